@@ -1,0 +1,37 @@
+# One command each: every target creates the virtual environment when missing,
+# installs the pinned packages, builds what it needs and runs.
+PYTHON ?= python3.11
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+FMU    := dist/FlexibleFiveBar.fmu
+JOBS   ?= 2
+
+.PHONY: demo test bench fmu lint clean venv
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml constraints.txt
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade "pip==26.3"
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev]"
+	@touch $(STAMP)
+
+fmu: $(STAMP)
+	$(PY) -m fmu_build
+
+demo: $(STAMP) fmu
+	$(PY) -m cosim demo --out results
+
+test: $(STAMP) fmu
+	$(PY) -m ruff check .
+	$(PY) -m pytest -n $(JOBS) -q tests
+
+bench: $(STAMP) fmu
+	$(PY) -m cosim.bench
+
+lint: $(STAMP)
+	$(PY) -m ruff check .
+
+clean:
+	rm -rf build dist results .pytest_cache
