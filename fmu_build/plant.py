@@ -1,0 +1,244 @@
+"""Numeric Python API of the plant, evaluated from the one symbolic definition.
+
+Shapes (default mesh, n = 18 elastic DOFs): state ``x`` (40,) = [udot (n), qdot (2), u (n), q (2)]
+in m, rad and their rates; torques ``tau`` (2,) in N.m; mass matrix (20, 20).
+
+Example::
+
+    from fmu_build.plant import Plant, Params, home_q
+    plant = Plant()                      # formulation "erls", mesh (1, 2, 2, 1)
+    x0 = plant.state(q=home_q())
+    xdot = plant.rhs(x0, [0.5, 0.0])
+    lin = plant.linearize()              # F_lin, G_lin, H_lin at home
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+import scipy.linalg as sla
+
+from fmu_build.kinematics import forward_kinematics, home_q, inverse_kinematics  # noqa: F401
+from fmu_build.mesh import DEFAULT_ELEMENTS, Mesh
+from fmu_build.params import DEFAULT_PARAMS, Params
+from fmu_build.symbolic import FORMULATIONS, SymbolicModel, build_model
+
+__all__ = [
+    "LinearModel", "Params", "Plant", "forward_kinematics", "home_q", "inverse_kinematics", "rhs",
+]
+
+
+@lru_cache(maxsize=8)
+def symbolic_model(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> SymbolicModel:
+    """The (cached) symbolic model for a mesh."""
+    return build_model(tuple(elements))
+
+
+@dataclass(frozen=True)
+class LinearModel:
+    """Continuous-time linearization of Eqs. (4)-(8) of the paper at rest at pose ``q_e``.
+
+    ``xdot = F x + G w``, ``y = H x`` in deviations from ``x_e`` (x as in :class:`Plant`),
+    ``w = (tau1, tau2)`` [N.m], ``y = (u1, u_n, q1, q2)`` (u_n = u18 for the default mesh).
+
+    Attributes:
+        F: (nx, nx) state matrix. G: (nx, 2) input matrix. H: (4, nx) output matrix.
+        q_e: (2,) linearization pose [rad]. x_e: (nx,) linearization state.
+        M: (nz, nz) mass matrix M_lin. K: (nz, nz) stiffness K_lin. D: (nz, nz) damping D_lin.
+    """
+
+    F: np.ndarray
+    G: np.ndarray
+    H: np.ndarray
+    q_e: np.ndarray
+    x_e: np.ndarray
+    M: np.ndarray
+    K: np.ndarray
+    D: np.ndarray
+
+    @property
+    def n_x(self) -> int:
+        """Number of states."""
+        return self.F.shape[0]
+
+
+class Plant:
+    """The nonlinear ERLS-FEM plant for one mesh and one formulation.
+
+    Args:
+        elements: beam elements per link (n1, n2, n3, n4); default (1, 2, 2, 1) gives 18 DOFs.
+        formulation: ``"erls"`` (the paper's published equations, default) or ``"consistent"``
+            (energy-consistent Lagrangian of the same kinematics).
+    """
+
+    def __init__(self, elements: tuple[int, ...] = DEFAULT_ELEMENTS,
+                 formulation: str = "erls") -> None:
+        if formulation not in FORMULATIONS:
+            raise ValueError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
+        self.formulation = formulation
+        self.model = symbolic_model(tuple(int(e) for e in elements))
+        self.mesh: Mesh = self.model.mesh
+        f = self.model.functions
+        self._mass = f[f"{formulation}_mass"]
+        self._force = f[f"{formulation}_force"]
+        self._resjac = f[f"{formulation}_resjac"]
+        self._energy = f[f"{formulation}_energy"]
+        self._outputs = f["outputs"]
+
+    # sizes -------------------------------------------------------------------------------
+    @property
+    def n_u(self) -> int:
+        """Number of elastic DOFs."""
+        return self.mesh.n_u
+
+    @property
+    def n_z(self) -> int:
+        """Number of second-order DOFs (n_u + 2)."""
+        return self.mesh.n_z
+
+    @property
+    def n_x(self) -> int:
+        """Number of states (2 n_z)."""
+        return self.mesh.n_x
+
+    # helpers -----------------------------------------------------------------------------
+    def state(self, q: np.ndarray | None = None, qd: np.ndarray | None = None,
+              u: np.ndarray | None = None, ud: np.ndarray | None = None) -> np.ndarray:
+        """Assemble a state vector x (n_x,); missing parts are zero, q defaults to home."""
+        n = self.n_u
+        x = np.zeros(self.n_x)
+        x[n + 2 + n:] = home_q() if q is None else np.asarray(q, float).reshape(2)
+        if qd is not None:
+            x[n:n + 2] = np.asarray(qd, float).reshape(2)
+        if u is not None:
+            x[n + 2:2 * n + 2] = np.asarray(u, float).reshape(n)
+        if ud is not None:
+            x[:n] = np.asarray(ud, float).reshape(n)
+        return x
+
+    def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Split x into (udot, qdot, u, q)."""
+        n = self.n_u
+        x = np.asarray(x, float)
+        return x[:n], x[n:n + 2], x[n + 2:2 * n + 2], x[2 * n + 2:]
+
+    def _check(self, x: np.ndarray, tau: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+        x = np.asarray(x, dtype=float).reshape(-1)
+        if x.size != self.n_x:
+            raise ValueError(f"state must have {self.n_x} entries, got {x.size}")
+        if tau is None:
+            return (x,)
+        tau = np.asarray(tau, dtype=float).reshape(-1)
+        if tau.size != 2:
+            raise ValueError(f"tau must have 2 entries (tau1, tau2), got {tau.size}")
+        return x, tau
+
+    # model functions ---------------------------------------------------------------------
+    def mass_matrix(self, x: np.ndarray, params: Params = DEFAULT_PARAMS) -> np.ndarray:
+        """Mass matrix M(x) of ``M zdd = f``, shape (n_z, n_z) [kg, kg m, kg m^2 blocks]."""
+        (x,) = self._check(x)
+        return np.array(self._mass(x, params.vector()))
+
+    def force(self, x: np.ndarray, tau: np.ndarray,
+              params: Params = DEFAULT_PARAMS) -> np.ndarray:
+        """Right-hand side f(x, tau) of ``M zdd = f``, shape (n_z,)."""
+        x, tau = self._check(x, tau)
+        return np.array(self._force(x, tau, params.vector())).reshape(-1)
+
+    def accelerations(self, x: np.ndarray, tau: np.ndarray,
+                      params: Params = DEFAULT_PARAMS) -> np.ndarray:
+        """zdd = M^-1 f, shape (n_z,)."""
+        x, tau = self._check(x, tau)
+        p = params.vector()
+        M = np.array(self._mass(x, p))
+        f = np.array(self._force(x, tau, p)).reshape(-1)
+        return sla.cho_solve(sla.cho_factor(M), f)
+
+    def rhs(self, x: np.ndarray, tau: np.ndarray, params: Params = DEFAULT_PARAMS) -> np.ndarray:
+        """State derivative xdot = [zdd; zd], shape (n_x,)."""
+        x, tau = self._check(x, tau)
+        return np.concatenate([self.accelerations(x, tau, params), x[:self.n_z]])
+
+    def jacobian(self, x: np.ndarray, tau: np.ndarray,
+                 params: Params = DEFAULT_PARAMS) -> np.ndarray:
+        """Exact Jacobian d xdot / dx, shape (n_x, n_x), by automatic differentiation."""
+        x, tau = self._check(x, tau)
+        p = params.vector()
+        M = np.array(self._mass(x, p))
+        cf = sla.cho_factor(M)
+        a = sla.cho_solve(cf, np.array(self._force(x, tau, p)).reshape(-1))
+        Jr = np.array(self._resjac(x, tau, a, p))
+        nz = self.n_z
+        top = -sla.cho_solve(cf, Jr)
+        bottom = np.hstack([np.eye(nz), np.zeros((nz, nz))])
+        return np.vstack([top, bottom])
+
+    def energy(self, x: np.ndarray, params: Params = DEFAULT_PARAMS) -> float:
+        """Total energy: kinetic + elastic (+ gravity potential) [J]."""
+        (x,) = self._check(x)
+        return float(self._energy(x, params.vector()))
+
+    def end_effector(self, x: np.ndarray, params: Params = DEFAULT_PARAMS) -> np.ndarray:
+        """End-effector position C(q) + elastic displacement of C, shape (2,) [m]."""
+        (x,) = self._check(x)
+        return np.array(self._outputs(x, params.vector())).reshape(2)
+
+    def outputs(self, x: np.ndarray) -> np.ndarray:
+        """Measured outputs y = (u1, u_n, q1, q2), shape (4,)."""
+        (x,) = self._check(x)
+        return x[self.output_indices()]
+
+    def output_indices(self) -> np.ndarray:
+        """Indices in x of the measured outputs (u1, u_n, q1, q2)."""
+        n = self.n_u
+        return np.array([n + 2, 2 * n + 1, 2 * n + 2, 2 * n + 3])
+
+    # linearization -----------------------------------------------------------------------
+    def linearize(self, q_e: np.ndarray | None = None,
+                  params: Params = DEFAULT_PARAMS) -> LinearModel:
+        """Linearized model (Eqs. 4-8) at rest at pose ``q_e`` (default home).
+
+        ``F = [[-M^-1 D, -M^-1 K], [I, 0]]``, ``G = [M^-1 [0; I]; 0]``, with D and K the exact
+        Jacobians of -f with respect to zdot and z at rest (identical for both formulations).
+        """
+        q_e = home_q(params) if q_e is None else np.asarray(q_e, float).reshape(2)
+        x_e = self.state(q=q_e)
+        nz, n = self.n_z, self.n_u
+        p = params.vector()
+        M = np.array(self._mass(x_e, p))
+        cf = sla.cho_factor(M)
+        a = sla.cho_solve(cf, np.array(self._force(x_e, np.zeros(2), p)).reshape(-1))
+        Jr = np.array(self._resjac(x_e, np.zeros(2), a, p))
+        D, K = Jr[:, :nz], Jr[:, nz:]
+        F = np.zeros((2 * nz, 2 * nz))
+        F[:nz, :] = -sla.cho_solve(cf, Jr)
+        F[nz:, :nz] = np.eye(nz)
+        B = np.zeros((nz, 2))
+        B[n:, :] = np.eye(2)
+        G = np.zeros((2 * nz, 2))
+        G[:nz, :] = sla.cho_solve(cf, B)
+        H = np.zeros((4, 2 * nz))
+        H[np.arange(4), self.output_indices()] = 1.0
+        return LinearModel(F=F, G=G, H=H, q_e=q_e, x_e=x_e, M=M, K=K, D=D)
+
+    def natural_frequencies(self, q_e: np.ndarray | None = None,
+                            params: Params = DEFAULT_PARAMS) -> np.ndarray:
+        """Undamped elastic natural frequencies [Hz] at pose q_e: eig(K_lin, M_lin) without the
+        two rigid (zero) modes, ascending, shape (n_u,)."""
+        lin = self.linearize(q_e, params)
+        w2 = sla.eigh(0.5 * (lin.K + lin.K.T), lin.M, eigvals_only=True)
+        w2 = np.sort(w2)[2:]
+        return np.sqrt(np.maximum(w2, 0.0)) / (2 * np.pi)
+
+
+@lru_cache(maxsize=8)
+def _plant(formulation: str, elements: tuple[int, ...]) -> Plant:
+    return Plant(elements, formulation)
+
+
+def rhs(x: np.ndarray, tau: np.ndarray, params: Params = DEFAULT_PARAMS,
+        formulation: str = "erls", elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> np.ndarray:
+    """State derivative xdot (n_x,) of the plant; see :meth:`Plant.rhs`."""
+    return _plant(formulation, tuple(elements)).rhs(x, tau, params)
