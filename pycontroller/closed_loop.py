@@ -1,0 +1,62 @@
+"""Linear closed-loop analysis: plant + Kalman observer + unconstrained MPC.
+
+With no active constraint the MPC is the linear law ``dW = L [xa; w(k-1); T]`` (Eq. 29), so the
+loop on a linear plant ``(A_p, B_p, C_p)`` (deviations, same state size as the design's plant
+or any other model, e.g. a linearization at another pose) is linear. Loop state
+``s(k) = [x(k); xa(k-1|k-1); w(k-1)]``::
+
+    xa(k|k) = (I - K Ca)(Aa xa(k-1|k-1) + Ba w(k-1)) + K Cp x(k)
+    w(k)    = w(k-1) + L_x xa(k|k) + L_w w(k-1)          (regulation, T = 0)
+    x(k+1)  = Ap x(k) + Bp w(k)
+
+Its spectral radius decides stability of the frozen loop (conventions: "Known behaviour").
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pycontroller.controller import Controller
+from pycontroller.linear_model import Array
+from pycontroller.prediction import DiscreteModel
+
+
+def closed_loop_matrix(ctrl: Controller, plant: DiscreteModel | None = None) -> Array:
+    """Closed-loop transition matrix (n + na + m square) of ``ctrl`` on ``plant``.
+
+    Args:
+        ctrl: a controller (its current design, gain and unconstrained MPC law are used).
+        plant: discrete plant in deviations; default the controller's own model.
+    """
+    model = ctrl.observer.model
+    p = plant if plant is not None else model.base
+    Aa, Ba, Ca = model.A, model.B, model.C
+    K = ctrl.observer.kf.K
+    n, na, m = p.n_states, model.n_aug, p.n_inputs
+    L = ctrl.mpc._Lunc_first  # (m, na + m + Hp nz)
+    Lx, Lw = L[:, :na], L[:, na:na + m]
+    IKC = np.eye(na) - K @ Ca
+    # xa(k) = Xx x + Xa xa(k-1) + Xw w(k-1)
+    Xx = K @ p.C
+    Xa = IKC @ Aa
+    Xw = IKC @ Ba
+    # w(k) = Wx x + Wa xa(k-1) + Ww w(k-1)
+    Wx = Lx @ Xx
+    Wa = Lx @ Xa
+    Ww = np.eye(m) + Lx @ Xw + Lw
+    M = np.zeros((n + na + m, n + na + m))
+    M[:n, :n] = p.A + p.B @ Wx
+    M[:n, n:n + na] = p.B @ Wa
+    M[:n, n + na:] = p.B @ Ww
+    M[n:n + na, :n] = Xx
+    M[n:n + na, n:n + na] = Xa
+    M[n:n + na, n + na:] = Xw
+    M[n + na:, :n] = Wx
+    M[n + na:, n:n + na] = Wa
+    M[n + na:, n + na:] = Ww
+    return M
+
+
+def spectral_radius(M: Array) -> float:
+    """Largest eigenvalue modulus of ``M``."""
+    return float(np.max(np.abs(np.linalg.eigvals(M))))

@@ -1,0 +1,179 @@
+"""The controller facade a co-simulation master calls once per control period.
+
+Usage::
+
+    from pycontroller import Controller, ControllerSettings
+    from pycontroller.linear_model import plant_model
+
+    ctrl = Controller(plant_model(), ControllerSettings())
+    tau_applied = None                     # nothing applied before the first step
+    for k in range(N):
+        y = read_outputs()                 # (4,) [u1, u18, q1, q2], rad, absolute
+        tau, info = ctrl.step(y, ref_window(k), tau_applied)
+        tau_applied = apply(tau)           # what the plant really got (e.g. after clipping)
+
+``ref_window(k)``: (4,) set-point ``s(k) = [0, 0, q1D, q2D]`` or (L, 4) rows ``s(k), s(k+1), ...``
+(lookahead uses rows 1..Hp; missing rows repeat the last one).
+
+Scheduled linearization (issue 9): build :class:`Design` objects off-line (or in a background
+thread) with :meth:`Controller.design_for`, then :meth:`Controller.use_design` swaps the
+observer's and the MPC's model in well under a millisecond without a jump in the estimate.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pycontroller.disturbance import AugmentedModel, DisturbanceSettings, augment
+from pycontroller.linear_model import Array, LinearModel
+from pycontroller.mpc import CondensedMpc, MpcSettings
+from pycontroller.observer import KalmanObserver, NoiseSettings, steady_state_gain
+from pycontroller.prediction import TS_DEFAULT, discretize
+from pycontroller.reference import ReferenceShaper, approach_factor
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """All controller settings.
+
+    Attributes:
+        Ts: control period [s].
+        mpc: MPC tuning and constraints.
+        disturbance: disturbance integrators of the observer / prediction model.
+        noise: observer noise covariances.
+        observer_time_varying: full Kalman recursion instead of the steady-state gain.
+    """
+
+    Ts: float = TS_DEFAULT
+    mpc: MpcSettings = field(default_factory=MpcSettings)
+    disturbance: DisturbanceSettings = field(default_factory=DisturbanceSettings)
+    noise: NoiseSettings = field(default_factory=NoiseSettings)
+    observer_time_varying: bool = False
+
+
+@dataclass(frozen=True)
+class Design:
+    """Everything model-dependent, precomputable: augmented model and Kalman gain.
+
+    Attributes:
+        linear: the continuous model it came from.
+        model: augmented discrete model.
+        gain: ``(K, P)`` steady-state Kalman gain and a-priori covariance.
+    """
+
+    linear: LinearModel
+    model: AugmentedModel
+    gain: tuple[Array, Array]
+
+    @classmethod
+    def build(cls, linear: LinearModel, settings: ControllerSettings) -> Design:
+        """Discretize, augment (raises ``UnobservableDisturbanceError``) and design the gain."""
+        model = augment(discretize(linear, settings.Ts), settings.disturbance)
+        return cls(linear=linear, model=model, gain=steady_state_gain(model, settings.noise))
+
+
+@dataclass(slots=True)
+class StepInfo:
+    """Per-step report.
+
+    Attributes:
+        status: MPC status (``"unconstrained"``, ``"solved"``, ``"solved_inaccurate"`` or
+            ``"fallback:..."``). ok: False on fallback.
+        iterations: osqp iterations. slack: (ns,) soft-constraint slacks.
+        t_observer, t_mpc, t_total: compute times of this step [s].
+    """
+
+    status: str
+    ok: bool
+    iterations: int
+    slack: Array
+    t_observer: float
+    t_mpc: float
+    t_total: float
+
+
+class Controller:
+    """Kalman observer + condensed MPC, stepped once per ``Ts``.
+
+    Args:
+        model: the linear model (or a prebuilt :class:`Design`) for prediction and observation.
+        settings: :class:`ControllerSettings`.
+        x0: (n,) initial absolute state estimate; default the linearization state.
+    """
+
+    def __init__(self, model: LinearModel | Design, settings: ControllerSettings | None = None,
+                 x0: Array | None = None) -> None:
+        self.settings = settings if settings is not None else ControllerSettings()
+        design = model if isinstance(model, Design) else Design.build(model, self.settings)
+        self.design = design
+        s = self.settings
+        self.observer = KalmanObserver(design.model, s.noise, s.observer_time_varying, x0,
+                                       design.gain)
+        self.mpc = CondensedMpc(design.model, s.mpc)
+        self.shaper = ReferenceShaper(s.mpc.Hp, design.model.C.shape[0],
+                                      approach_factor(s.Ts, s.mpc.T_ref), s.mpc.lookahead)
+        self._tau_prev = design.model.base.tau_e.copy()
+
+    def design_for(self, linear: LinearModel) -> Design:
+        """Build a :class:`Design` for another linearization with this controller's settings."""
+        return Design.build(linear, self.settings)
+
+    def use_design(self, design: Design) -> None:
+        """Swap the prediction and observer model at run time; the absolute estimate is kept."""
+        self.observer.set_model(design.model, design.gain)
+        self.mpc.set_model(design.model)
+        self.design = design
+
+    def reset(self, x0: Array | None = None) -> None:
+        """Restart the observer at ``x0`` (n,) absolute, zero disturbances."""
+        self.observer.reset(x0)
+        self._tau_prev = self.design.model.base.tau_e.copy()
+
+    @property
+    def x_hat(self) -> Array:
+        """(n,) absolute plant-state estimate x(k|k)."""
+        return self.observer.x_abs
+
+    @property
+    def disturbance_estimate(self) -> Array:
+        """Estimated output disturbances (integrated outputs) then torque offsets [N m]."""
+        return self.observer.disturbances
+
+    def step(self, y_meas: Array, reference: Array,
+             tau_applied_prev: Array | None) -> tuple[Array, StepInfo]:
+        """One control period.
+
+        Args:
+            y_meas: (p,) measured outputs ``[u1, u18, q1, q2]`` at time k [rad, absolute].
+            reference: (nz,) set-point ``s(k)`` or (L, nz) window ``s(k), s(k+1), ...``.
+            tau_applied_prev: (m,) torque actually applied over [k-1, k] [N m]; None on the
+                first step (the observer then skips its predict); None later means "what I
+                commanded last" is taken as applied.
+
+        Returns:
+            ``(tau, info)``: (m,) torque to apply over [k, k+1] [N m], never NaN; and a
+            :class:`StepInfo`.
+        """
+        t0 = time.perf_counter()
+        if tau_applied_prev is None and self.observer._started:
+            tau_applied_prev = self._tau_prev
+        xa = self.observer.step(y_meas, tau_applied_prev)
+        t1 = time.perf_counter()
+        base = self.observer.model.base
+        if tau_applied_prev is not None:
+            self._tau_prev = np.asarray(tau_applied_prev, dtype=float)
+        z_now = (np.asarray(y_meas, dtype=float) if self.settings.mpc.reference_from
+                 == "measurement" else self.observer.z_estimate())
+        r = self.shaper(reference, z_now)
+        T_dev = r - base.y_e
+        w_prev_dev = self._tau_prev - base.tau_e
+        res = self.mpc.solve(xa, w_prev_dev, T_dev)
+        tau = base.tau_e + w_prev_dev + res.dtau
+        self._tau_prev = tau
+        t2 = time.perf_counter()
+        info = StepInfo(res.status, not res.status.startswith("fallback"), res.iterations,
+                        res.slack, t1 - t0, t2 - t1, t2 - t0)
+        return tau, info

@@ -1,0 +1,455 @@
+"""Condensed constrained MPC (paper, Eqs. 14-29) solved with osqp.
+
+Prediction (augmented model in deviations, ``z = y``; ``i = 1..Hp``, moves ``l = 0..Hc-1``)::
+
+    Z = Psi xa(k|k) + Upsilon w(k-1) + Theta dW          (Eq. 20)
+    Psi_i = C A^i,  Upsilon_i = S_i,  Theta_{i,l} = S_{i-l} (i > l, else 0)
+    S_i = sum_{j<i} C A^j B  (step response)
+
+Torques after the control horizon are held: ``w(k+j) = w(k-1) + sum_{l<=min(j,Hc-1)} dw(l)``.
+
+Cost (MATLAB MPC Toolbox form; the paper's Eq. 21 plus the torque term of its Table III)::
+
+    V = sum_{i=1..Hp} ||z(k+i) - r(k+i|k)||^2_Q + sum_{l<Hc} ||dw(l)||^2_Rd
+        + sum_{j<Hp} ||w(k+j) - tau_e||^2_Rw + slack terms
+
+with, per channel, weight convention ``"matlab"``: ``Q = (w_z / s_z)^2``,
+``Rd = (w_dtau / s_tau)^2``, ``Rw = (w_tau / s_tau)^2`` (weights enter squared, divided by
+scale factors), or ``"unsquared"``: ``Q = w_z / s_z^2`` etc.
+The QP in ``theta = [dW (Hc m); eps (ns)]`` is
+``min 1/2 theta' P theta + q' theta``, ``l <= Aq theta <= u`` with ``P = 2 (Theta' Q Theta + Rd +
+Lambda' Rw Lambda)`` and ``q = 2 Theta' Q (Psi xa + Upsilon w - T) + 2 Lambda' Rw 1 w``; its
+unconstrained minimizer ``-P^-1 q`` is Eq. (29) (``1/2 H^-1 G`` with ``H = P / 2``, ``G = -q``).
+
+Constraints (Eqs. 23-25): hard torque bounds over the control horizon, hard increment bounds,
+and soft output bounds ``z_min - s_z eps <= z <= z_max + s_z eps``, ``eps >= 0`` (one slack per
+bounded channel), with cost ``rho_q eps^2 + rho_l eps``.
+
+The QP is built once with a fixed sparsity pattern; per step only ``q, l, u`` change; a model
+swap (:meth:`CondensedMpc.set_model`) rewrites the values of ``P`` and ``Aq`` in place.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import osqp
+import scipy.linalg as sla
+import scipy.sparse as spa
+
+from pycontroller.disturbance import AugmentedModel
+from pycontroller.linear_model import Array
+
+INF = np.inf
+
+
+@dataclass(frozen=True)
+class MpcSettings:
+    """MPC tuning; defaults: paper's Table IV with MATLAB's weight convention.
+
+    Attributes:
+        Hp: prediction horizon [samples], >= 1.
+        Hc: control horizon [samples], 1 <= Hc <= Hp.
+        w_tau: (m,) weights on torques. w_dtau: (m,) weights on torque increments.
+        w_z: (nz,) weights on z = [u1, u18, q1, q2].
+        scale_tau: (m,) torque scale factors [N m]. scale_z: (nz,) output scale factors [rad].
+        weight_convention: ``"matlab"`` (squared) or ``"unsquared"``.
+        tau_min, tau_max: (m,) torque bounds [N m] (absolute). dtau_min, dtau_max: (m,)
+            increment bounds per sample [N m].
+        z_min, z_max: (nz,) soft bounds on z [rad] (absolute); infinite entries are unbounded.
+        slack_quadratic, slack_linear: soft-constraint penalty ``rho_q eps^2 + rho_l eps``.
+        T_ref: time constant of the reference trajectory, Eqs. 10-12 [s]; 0 = raw set-point.
+        lookahead: use the future set-points s(k+i) (True) or hold s(k) over the horizon.
+        reference_from: ``"estimate"`` (z from the observer) or ``"measurement"`` (y(k)) for the
+            error epsilon(k) of Eq. 10.
+        unconstrained_shortcut: skip osqp when the unconstrained optimum (Eq. 29) satisfies
+            every constraint; it is then the QP's optimum (convex problem).
+        eps_abs, eps_rel, max_iter, polishing: osqp settings.
+    """
+
+    Hp: int = 10
+    Hc: int = 5
+    w_tau: tuple[float, ...] = (0.1, 0.1)
+    w_dtau: tuple[float, ...] = (0.1, 0.1)
+    w_z: tuple[float, ...] = (3000.0, 2000.0, 4000.0, 7000.0)
+    scale_tau: tuple[float, ...] = (1.0, 1.0)
+    scale_z: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+    weight_convention: str = "matlab"
+    tau_min: tuple[float, ...] = (-INF, -INF)
+    tau_max: tuple[float, ...] = (INF, INF)
+    dtau_min: tuple[float, ...] = (-INF, -INF)
+    dtau_max: tuple[float, ...] = (INF, INF)
+    z_min: tuple[float, ...] = (-INF, -INF, -INF, -INF)
+    z_max: tuple[float, ...] = (INF, INF, INF, INF)
+    slack_quadratic: float = 1.0e10
+    slack_linear: float = 1.0e8
+    T_ref: float = 0.0
+    lookahead: bool = True
+    reference_from: str = "estimate"
+    unconstrained_shortcut: bool = True
+    eps_abs: float = 1.0e-7
+    eps_rel: float = 1.0e-7
+    max_iter: int = 4000
+    polishing: bool = False
+    osqp_extra: dict[str, object] = field(default_factory=dict)
+
+    def validate(self, m: int, nz: int) -> None:
+        """Raise ``ValueError`` with a clear message for inconsistent settings."""
+        if not isinstance(self.Hp, int) or self.Hp < 1:
+            raise ValueError(f"Hp must be an integer >= 1, got {self.Hp!r}")
+        if not isinstance(self.Hc, int) or self.Hc < 1:
+            raise ValueError(f"Hc must be an integer >= 1, got {self.Hc!r}")
+        if self.Hc > self.Hp:
+            raise ValueError(f"Hc ({self.Hc}) must not exceed Hp ({self.Hp})")
+        for name, size in (("w_tau", m), ("w_dtau", m), ("scale_tau", m), ("tau_min", m),
+                           ("tau_max", m), ("dtau_min", m), ("dtau_max", m), ("w_z", nz),
+                           ("scale_z", nz), ("z_min", nz), ("z_max", nz)):
+            if len(getattr(self, name)) != size:
+                raise ValueError(f"{name} must have {size} entries")
+        if min(self.w_tau + self.w_dtau + self.w_z) < 0:
+            raise ValueError("weights must be >= 0")
+        if min(self.scale_tau + self.scale_z) <= 0:
+            raise ValueError("scale factors must be > 0")
+        if self.weight_convention not in ("matlab", "unsquared"):
+            raise ValueError("weight_convention must be 'matlab' or 'unsquared'")
+        if any(a > b for a, b in zip(self.tau_min, self.tau_max, strict=True)) or any(
+                a > b for a, b in zip(self.dtau_min, self.dtau_max, strict=True)) or any(
+                a > b for a, b in zip(self.z_min, self.z_max, strict=True)):
+            raise ValueError("each lower bound must not exceed its upper bound")
+        if max(self.dtau_min) > 0 or min(self.dtau_max) < 0:
+            raise ValueError("increment bounds must include 0")
+        if self.T_ref < 0:
+            raise ValueError("T_ref must be >= 0")
+        if self.reference_from not in ("estimate", "measurement"):
+            raise ValueError("reference_from must be 'estimate' or 'measurement'")
+        if min(self.w_dtau) <= 0 and min(self.w_tau) <= 0:
+            raise ValueError("need w_dtau > 0 or w_tau > 0 for a strictly convex QP")
+
+    def quadratic_weights(self) -> tuple[Array, Array, Array]:
+        """Diagonals ``(Q (nz,), Rd (m,), Rw (m,))`` of the cost under the chosen convention."""
+        wz, sz = np.asarray(self.w_z, float), np.asarray(self.scale_z, float)
+        wd, wt = np.asarray(self.w_dtau, float), np.asarray(self.w_tau, float)
+        st = np.asarray(self.scale_tau, float)
+        if self.weight_convention == "matlab":
+            return (wz / sz) ** 2, (wd / st) ** 2, (wt / st) ** 2
+        return wz / sz**2, wd / st**2, wt / st**2
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """Condensed prediction matrices of Eq. (20) for one model.
+
+    Attributes:
+        Psi: (Hp nz, na). Upsilon: (Hp nz, m). Theta: (Hp nz, Hc m).
+    """
+
+    Psi: Array
+    Upsilon: Array
+    Theta: Array
+
+
+def condense(model: AugmentedModel, Hp: int, Hc: int) -> Prediction:
+    """Build ``Psi, Upsilon, Theta`` of Eq. (20) for ``model`` (z = the model's outputs)."""
+    A, B, C = model.A, model.B, model.C
+    nz, m = C.shape[0], B.shape[1]
+    Psi = np.empty((Hp * nz, A.shape[0]))
+    steps = np.empty((Hp + 1, nz, m))  # steps[i] = S_i, S_0 = 0
+    steps[0] = 0.0
+    CAj = C.copy()
+    for i in range(1, Hp + 1):
+        steps[i] = steps[i - 1] + CAj @ B
+        CAj = CAj @ A
+        Psi[(i - 1) * nz:i * nz] = CAj
+    Upsilon = steps[1:].reshape(Hp * nz, m)
+    Theta = np.zeros((Hp * nz, Hc * m))
+    for i in range(1, Hp + 1):
+        for ll in range(min(i, Hc)):
+            Theta[(i - 1) * nz:i * nz, ll * m:(ll + 1) * m] = steps[i - ll]
+    return Prediction(Psi=Psi, Upsilon=Upsilon, Theta=Theta)
+
+
+def _csc_with_pattern(mask: Array) -> tuple[spa.csc_matrix, Array, Array]:
+    """CSC matrix whose structure is exactly ``mask`` (explicit zeros kept); returns it with
+    the (row, col) index arrays in data order."""
+    rows_list, cols_list = [], []
+    for j in range(mask.shape[1]):
+        r = np.nonzero(mask[:, j])[0]
+        rows_list.append(r)
+        cols_list.append(np.full(r.size, j))
+    rows = np.concatenate(rows_list).astype(np.int64)
+    cols = np.concatenate(cols_list).astype(np.int64)
+    indptr = np.concatenate([[0], np.cumsum([r.size for r in rows_list])]).astype(np.int64)
+    mat = spa.csc_matrix((np.zeros(rows.size), rows, indptr), shape=mask.shape)
+    return mat, rows, cols
+
+
+@dataclass
+class MoveResult:
+    """Outcome of one MPC solve.
+
+    Attributes:
+        dtau: (m,) first increment (deviation units) [N m].
+        dW: (Hc m,) the whole optimal increment sequence.
+        status: ``"unconstrained"`` (Eq. 29 optimum, feasible), ``"solved"``,
+            ``"solved_inaccurate"`` (osqp), or ``"fallback:<osqp status>"``.
+        iterations: osqp iterations (0 when osqp was not called).
+        slack: (ns,) slack values (zeros when no soft bounds or unconstrained).
+    """
+
+    dtau: Array
+    dW: Array
+    status: str
+    iterations: int
+    slack: Array
+
+
+class CondensedMpc:
+    """The QP of the module docstring, built once, updated each step, solved by osqp.
+
+    Args:
+        model: augmented discrete model (deviations) used for prediction.
+        settings: :class:`MpcSettings`.
+    """
+
+    def __init__(self, model: AugmentedModel, settings: MpcSettings | None = None) -> None:
+        s = settings if settings is not None else MpcSettings()
+        m, nz = model.B.shape[1], model.C.shape[0]
+        s.validate(m, nz)
+        self.settings = s
+        self.m, self.nz, self.Hp, self.Hc = m, nz, s.Hp, s.Hc
+        self.na = model.n_aug
+        self.nd = s.Hc * m
+        Qd, Rd, Rw = s.quadratic_weights()
+        self._Qbar = np.tile(Qd, s.Hp)            # (Hp nz,)
+        self._Rdbar = np.tile(Rd, s.Hc)           # (Hc m,)
+        self._Rwbar = np.tile(Rw, s.Hp)           # (Hp m,)
+        # Lambda: w(k+j) - w(k-1) = Lambda dW, j = 0..Hp-1 (held after Hc)
+        Lam = np.zeros((s.Hp * m, self.nd))
+        for j in range(s.Hp):
+            for ll in range(min(j + 1, s.Hc)):
+                Lam[j * m:(j + 1) * m, ll * m:(ll + 1) * m] = np.eye(m)
+        self._Lam = Lam
+        self._LamRw = Lam.T * self._Rwbar            # (nd, Hp m)
+        self._ones_w = np.tile(np.eye(m), (s.Hp, 1))  # (Hp m, m)
+        # soft output bounds
+        zmin, zmax = np.asarray(s.z_min, float), np.asarray(s.z_max, float)
+        self._soft_ch = np.nonzero(np.isfinite(zmin) | np.isfinite(zmax))[0]
+        self.ns = int(self._soft_ch.size)
+        self.nv = self.nd + self.ns
+        self._tau_min = np.asarray(s.tau_min, float)
+        self._tau_max = np.asarray(s.tau_max, float)
+        self._dmin = np.asarray(s.dtau_min, float)
+        self._dmax = np.asarray(s.dtau_max, float)
+        self._build_structure()
+        self._solver: osqp.OSQP | None = None
+        self._last_was_osqp = False
+        self.set_model(model)
+
+    # ----------------------------------------------------------------- structure
+    def _build_structure(self) -> None:
+        s, m, nz, nd, ns = self.settings, self.m, self.nz, self.nd, self.ns
+        Hp, Hc = s.Hp, s.Hc
+        # P: dense upper triangle over dW, diagonal over eps
+        Pmask = np.zeros((self.nv, self.nv), dtype=bool)
+        Pmask[:nd, :nd] = np.triu(np.ones((nd, nd), dtype=bool))
+        Pmask[nd:, nd:] = np.eye(ns, dtype=bool)
+        self._P, self._P_rows, self._P_cols = _csc_with_pattern(Pmask)
+        # A rows: [torque (Hc m); increments (nd); z upper (Hp ns); z lower (Hp ns); eps (ns)]
+        self.n_rows = 2 * nd + 2 * Hp * ns + ns
+        Amask = np.zeros((self.n_rows, self.nv), dtype=bool)
+        Amask[:nd, :nd] = self._Lam[:nd] != 0
+        Amask[nd:2 * nd, :nd] = np.eye(nd, dtype=bool)
+        theta_mask = np.zeros((Hp * nz, nd), dtype=bool)
+        for i in range(1, Hp + 1):
+            theta_mask[(i - 1) * nz:i * nz, :min(i, Hc) * m] = True
+        if ns:
+            sel = (np.arange(Hp)[:, None] * nz + self._soft_ch[None, :]).ravel()
+            self._z_sel = sel
+            r0 = 2 * nd
+            for blk in range(2):
+                rows = slice(r0 + blk * Hp * ns, r0 + (blk + 1) * Hp * ns)
+                Amask[rows, :nd] = theta_mask[sel]
+                Amask[rows, nd:] = np.tile(np.eye(ns, dtype=bool), (Hp, 1))
+            Amask[2 * nd + 2 * Hp * ns:, nd:] = np.eye(ns, dtype=bool)
+        self._A, self._A_rows, self._A_cols = _csc_with_pattern(Amask)
+        self._l = np.empty(self.n_rows)
+        self._u = np.empty(self.n_rows)
+        self._q = np.zeros(self.nv)
+        # constant bound parts
+        self._l[nd:2 * nd] = np.tile(self._dmin, Hc)
+        self._u[nd:2 * nd] = np.tile(self._dmax, Hc)
+        if ns:
+            self._l[2 * nd + 2 * Hp * ns:] = 0.0
+            self._u[2 * nd + 2 * Hp * ns:] = INF
+            self._u[2 * nd + Hp * ns:2 * nd + 2 * Hp * ns] = INF
+            self._l[2 * nd:2 * nd + Hp * ns] = -INF
+            self._q[nd:] = s.slack_linear
+
+    # ----------------------------------------------------------------- model
+    def set_model(self, model: AugmentedModel) -> None:
+        """(Re)compute every model-dependent matrix for ``model`` and push the new values of
+        ``P`` and ``Aq`` to osqp (same sparsity pattern). Cost ~ms: precompute designs and
+        swap if this must happen inside a 1 ms step."""
+        if model.n_aug != self.na or model.B.shape[1] != self.m or model.C.shape[0] != self.nz:
+            raise ValueError("model dimensions differ from the ones the QP was built for")
+        s, nd, ns, m = self.settings, self.nd, self.ns, self.m
+        self.model = model
+        tau_e = model.base.tau_e
+        self._tau_min_dev = self._tau_min - tau_e
+        self._tau_max_dev = self._tau_max - tau_e
+        z_e = model.base.y_e
+        self._zmin_dev = np.asarray(s.z_min, float) - z_e
+        self._zmax_dev = np.asarray(s.z_max, float) - z_e
+        pred = condense(model, s.Hp, s.Hc)
+        self.pred = pred
+        Th, Qb = pred.Theta, self._Qbar
+        ThQ = Th.T * Qb                                      # (nd, Hp nz)
+        Hdw = ThQ @ Th + np.diag(self._Rdbar) + self._LamRw @ self._Lam
+        Pfull = np.zeros((self.nv, self.nv))
+        Pfull[:nd, :nd] = 2.0 * Hdw
+        Pfull[nd:, nd:] = 2.0 * s.slack_quadratic * np.eye(ns)
+        self._Pdw = Pfull[:nd, :nd].copy()
+        # q = Kq @ [xa; w_prev; T]  (T: stacked reference deviations, Hp nz)
+        Kx = 2.0 * ThQ @ pred.Psi
+        Kw = 2.0 * (ThQ @ pred.Upsilon + self._LamRw @ self._ones_w)
+        KT = -2.0 * ThQ
+        self._Kq = np.hstack([Kx, Kw, KT])
+        self._v = np.zeros(self._Kq.shape[1])
+        chol = sla.cho_factor(self._Pdw)
+        # unconstrained minimizer dW* = L @ v  (Eq. 29)
+        self._Lunc = -sla.cho_solve(chol, self._Kq)
+        self._Lunc_first = self._Lunc[:m].copy()
+        # free response on the softly bounded channels: zf = Kf @ [xa; w_prev]
+        if ns:
+            sel = self._z_sel
+            self._Kf = np.hstack([pred.Psi[sel], pred.Upsilon[sel]])
+            self._Th_soft = pred.Theta[sel]
+            sz = np.asarray(s.scale_z, float)[self._soft_ch]
+            slack_cols = np.tile(np.diag(sz), (s.Hp, 1))
+        Afull = np.zeros((self.n_rows, self.nv))
+        Afull[:nd, :nd] = self._Lam[:nd]
+        Afull[nd:2 * nd, :nd] = np.eye(nd)
+        if ns:
+            r0, hs = 2 * nd, s.Hp * ns
+            Afull[r0:r0 + hs, :nd] = self._Th_soft
+            Afull[r0:r0 + hs, nd:] = -slack_cols
+            Afull[r0 + hs:r0 + 2 * hs, :nd] = self._Th_soft
+            Afull[r0 + hs:r0 + 2 * hs, nd:] = slack_cols
+            Afull[r0 + 2 * hs:, nd:] = np.eye(ns)
+        Pdata = Pfull[self._P_rows, self._P_cols]
+        Adata = Afull[self._A_rows, self._A_cols]
+        if self._solver is None:
+            self._P.data[:] = Pdata
+            self._A.data[:] = Adata
+            self._setup_solver()
+        else:
+            self._solver.update(Px=Pdata, Ax=Adata)
+
+    def _setup_solver(self) -> None:
+        s = self.settings
+        self._fill_bounds(np.zeros(self.m), np.zeros(self.na + self.m))
+        solver = osqp.OSQP()
+        solver.setup(self._P, self._q, self._A, self._l, self._u, verbose=False,
+                     eps_abs=s.eps_abs, eps_rel=s.eps_rel, max_iter=s.max_iter,
+                     polishing=s.polishing, warm_starting=True, **s.osqp_extra)
+        self._solver = solver
+
+    def _fill_bounds(self, w_prev_dev: Array, xw: Array) -> None:
+        nd, ns, Hp = self.nd, self.ns, self.Hp
+        self._l[:nd] = np.tile(self._tau_min_dev - w_prev_dev, self.Hc)
+        self._u[:nd] = np.tile(self._tau_max_dev - w_prev_dev, self.Hc)
+        if ns:
+            zf = self._Kf @ xw
+            hs = Hp * ns
+            zmax = np.tile(self._zmax_dev[self._soft_ch], Hp)
+            zmin = np.tile(self._zmin_dev[self._soft_ch], Hp)
+            self._u[2 * nd:2 * nd + hs] = zmax - zf
+            self._l[2 * nd + hs:2 * nd + 2 * hs] = zmin - zf
+
+    # ----------------------------------------------------------------- solve
+    def linear_term(self, xa: Array, w_prev_dev: Array, T_dev: Array) -> Array:
+        """QP linear term over dW, (nd,), for ``xa`` (na,), ``w_prev_dev`` (m,), ``T_dev``
+        (Hp, nz) reference deviations."""
+        v = self._v
+        na, m = self.na, self.m
+        v[:na] = xa
+        v[na:na + m] = w_prev_dev
+        v[na + m:] = T_dev.ravel()
+        return self._Kq @ v
+
+    def unconstrained(self, xa: Array, w_prev_dev: Array, T_dev: Array) -> Array:
+        """Eq. (29): the unconstrained optimal increments dW (Hc m,) [N m]."""
+        v = self._v
+        na, m = self.na, self.m
+        v[:na] = xa
+        v[na:na + m] = w_prev_dev
+        v[na + m:] = T_dev.ravel()
+        return self._Lunc @ v
+
+    @property
+    def hessian(self) -> Array:
+        """(nd, nd) Hessian ``P`` over dW (``2 H`` of Eq. 28)."""
+        return self._Pdw
+
+    def _feasible(self, dW: Array, w_prev_dev: Array, xw: Array) -> bool:
+        m = self.m
+        if np.any(dW < np.tile(self._dmin, self.Hc)) or np.any(dW > np.tile(self._dmax, self.Hc)):
+            return False
+        w = w_prev_dev + np.cumsum(dW.reshape(self.Hc, m), axis=0)
+        if np.any(w < self._tau_min_dev) or np.any(w > self._tau_max_dev):
+            return False
+        if self.ns:
+            z = self._Kf @ xw + self._Th_soft @ dW
+            zmax = np.tile(self._zmax_dev[self._soft_ch], self.Hp)
+            zmin = np.tile(self._zmin_dev[self._soft_ch], self.Hp)
+            if np.any(z > zmax) or np.any(z < zmin):
+                return False
+        return True
+
+    def solve(self, xa: Array, w_prev_dev: Array, T_dev: Array,
+              force_qp: bool = False) -> MoveResult:
+        """Optimal increments for the estimate ``xa`` (na,), the previous torque deviation
+        ``w_prev_dev`` (m,) [N m] and reference deviations ``T_dev`` (Hp, nz).
+
+        Never returns NaN: on osqp failure the increment is the one that brings the previous
+        torque inside the torque bounds (``status`` starts with ``"fallback"``).
+        """
+        s, nd, m = self.settings, self.nd, self.m
+        v = self._v
+        na = self.na
+        v[:na] = xa
+        v[na:na + m] = w_prev_dev
+        v[na + m:] = T_dev.ravel()
+        xw = v[:na + m]
+        if s.unconstrained_shortcut and not force_qp:
+            dW = self._Lunc @ v
+            if self._feasible(dW, w_prev_dev, xw):
+                self._last_was_osqp = False
+                return MoveResult(dW[:m].copy(), dW, "unconstrained", 0, np.zeros(self.ns))
+        solver = self._solver
+        assert solver is not None
+        self._q[:nd] = self._Kq @ v
+        self._fill_bounds(w_prev_dev, xw)
+        solver.update(q=self._q, l=self._l, u=self._u)
+        if not self._last_was_osqp:
+            x0 = np.zeros(self.nv)
+            x0[:nd] = np.clip(self._Lunc @ v, -1e3, 1e3)
+            solver.warm_start(x=x0, y=np.zeros(self.n_rows))
+        res = solver.solve(raise_error=False)
+        self._last_was_osqp = True
+        status = str(res.info.status)
+        x = res.x
+        ok = res.info.status_val in (1, 2) and x is not None and np.all(np.isfinite(x))
+        if ok:
+            dW = np.array(x[:nd])
+            # exact hard bounds on the applied move (osqp meets them to eps_abs only)
+            d0 = np.clip(dW[:m], self._dmin, self._dmax)
+            d0 = np.clip(w_prev_dev + d0, self._tau_min_dev, self._tau_max_dev) - w_prev_dev
+            tag = "solved" if res.info.status_val == 1 else "solved_inaccurate"
+            return MoveResult(d0, dW, tag, int(res.info.iter), np.array(x[nd:]))
+        self._last_was_osqp = False
+        d0 = np.clip(w_prev_dev, self._tau_min_dev, self._tau_max_dev) - w_prev_dev
+        dW = np.zeros(nd)
+        dW[:m] = d0
+        return MoveResult(d0, dW, f"fallback:{status}", int(res.info.iter), np.zeros(self.ns))

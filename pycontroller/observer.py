@@ -1,0 +1,241 @@
+"""Kalman state observer (paper, section 3.2, Eq. 9) on ``filterpy``'s ``KalmanFilter``.
+
+The filter runs on the augmented model of :mod:`pycontroller.disturbance` in deviations from
+the current model's linearization point; the *estimate handed out* is absolute (physical
+coordinates, ``q`` as absolute angles), so the model can be swapped at run time without a jump:
+``x_abs = x_e_old + dx_old = x_e_new + dx_new``.
+
+Time convention, one call per control period ``k``::
+
+    predict:  xa(k|k-1) = A xa(k-1|k-1) + B (w(k-1) - tau_e)   (w(k-1): the torque actually
+                                                                 applied over [k-1, k])
+    update:   xa(k|k)   = xa(k|k-1) + K (y(k) - y_e - C xa(k|k-1))
+
+Steady-state mode (default, the paper's asymptotic estimator): ``K`` from the a-priori
+covariance of ``scipy.linalg.solve_discrete_are``, then ``predict_steadystate`` /
+``update_steadystate``. Time-varying mode: filterpy's full ``predict`` / ``update``.
+
+Noise model (all variances per sample at ``Ts``):
+
+- process noise enters through the torques (``B Sigma_tau B^T``), default variance
+  ``PSD / Ts = 1e-4 / 1e-3 = 0.1 (N m)^2`` per motor: the conventions' torque-noise reading;
+- each disturbance integrator is driven by white noise (random-walk increments);
+- measurement noise, white, per output (switchable; off leaves a tiny floor so the Riccati
+  equation stays regular).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+from filterpy.kalman import KalmanFilter
+
+from pycontroller.disturbance import AugmentedModel
+from pycontroller.linear_model import Array
+
+
+@dataclass(frozen=True)
+class NoiseSettings:
+    """Covariances of the observer's noise model (defaults documented in docs/controller.md).
+
+    Attributes:
+        torque_var: (m,) variance of white noise on each torque [(N m)^2].
+        state_var: variance of white noise on every plant state (model-error allowance,
+            default 0) [state units^2].
+        output_disturbance_var: increment variance of each output integrator per sample
+            [(y units)^2].
+        input_disturbance_var: increment variance of each torque integrator per sample
+            [(N m)^2].
+        measurement_noise: switch of the measurement-noise model.
+        measurement_std: (p,) standard deviation of the measurement noise on
+            ``y = [u1, u18, q1, q2]`` [rad].
+        measurement_floor_std: std used for every output when ``measurement_noise`` is off
+            [rad].
+    """
+
+    torque_var: tuple[float, ...] = (0.1, 0.1)
+    state_var: float = 0.0
+    output_disturbance_var: float = (1.0e-6) ** 2
+    input_disturbance_var: float = (1.0e-2) ** 2
+    measurement_noise: bool = True
+    measurement_std: tuple[float, ...] = (1.0e-5, 1.0e-5, 1.0e-5, 1.0e-5)
+    measurement_floor_std: float = 1.0e-9
+
+
+def noise_covariances(model: AugmentedModel, noise: NoiseSettings) -> tuple[Array, Array]:
+    """Process (na, na) and measurement (p, p) covariances of ``noise`` for ``model``."""
+    n, na = model.n_plant, model.n_aug
+    no = len(model.output_idx)
+    Bp = model.base.B
+    tv = np.asarray(noise.torque_var, dtype=float)
+    if tv.shape != (Bp.shape[1],):
+        raise ValueError(f"torque_var must have {Bp.shape[1]} entries")
+    Q = np.zeros((na, na))
+    Q[:n, :n] = Bp @ np.diag(tv) @ Bp.T + noise.state_var * np.eye(n)
+    Q[n:n + no, n:n + no] = noise.output_disturbance_var * np.eye(no)
+    Q[n + no:, n + no:] = noise.input_disturbance_var * np.eye(na - n - no)
+    p = model.C.shape[0]
+    if noise.measurement_noise:
+        std = np.asarray(noise.measurement_std, dtype=float)
+        if std.shape != (p,):
+            raise ValueError(f"measurement_std must have {p} entries")
+    else:
+        std = np.full(p, noise.measurement_floor_std)
+    R = np.diag(std**2)
+    return Q, R
+
+
+def steady_state_gain(model: AugmentedModel, noise: NoiseSettings) -> tuple[Array, Array]:
+    """Steady-state Kalman gain of the current-estimate form.
+
+    Returns:
+        ``(K, P)``: (na, p) gain for ``x(k|k) = x(k|k-1) + K (y - C x(k|k-1))`` and the
+        (na, na) a-priori covariance ``P`` solving the filter DARE.
+
+    Raises:
+        np.linalg.LinAlgError / ValueError from scipy if no stabilizing solution exists
+        (e.g. an unobservable disturbance model).
+    """
+    Q, R = noise_covariances(model, noise)
+    A, C = model.A, model.C
+    P = sla.solve_discrete_are(A.T, C.T, Q, R)
+    P = 0.5 * (P + P.T)
+    S = C @ P @ C.T + R
+    K = sla.solve(S, C @ P, assume_a="pos").T
+    return K, P
+
+
+class KalmanObserver:
+    """Kalman observer on a filterpy ``KalmanFilter``; absolute estimates, swappable model.
+
+    Args:
+        model: augmented discrete model (deviations).
+        noise: noise settings.
+        time_varying: run the full Kalman recursion instead of the steady-state gain.
+        x0: (n,) initial absolute plant state estimate; default the linearization state.
+        gain: optional precomputed ``(K, P)`` from :func:`steady_state_gain`.
+    """
+
+    def __init__(self, model: AugmentedModel, noise: NoiseSettings | None = None,
+                 time_varying: bool = False, x0: Array | None = None,
+                 gain: tuple[Array, Array] | None = None) -> None:
+        self.noise = noise if noise is not None else NoiseSettings()
+        self.time_varying = bool(time_varying)
+        na, p, m = model.n_aug, model.C.shape[0], model.B.shape[1]
+        self.kf = KalmanFilter(dim_x=na, dim_z=p, dim_u=m)
+        self._model = model
+        self._install(model, gain)
+        self.kf.P = self._P_ss.copy()
+        self._started = False
+        self._u = np.zeros((m, 1))
+        self.reset(x0)
+
+    def _install(self, model: AugmentedModel, gain: tuple[Array, Array] | None) -> None:
+        K, P = gain if gain is not None else steady_state_gain(model, self.noise)
+        Q, R = noise_covariances(model, self.noise)
+        kf = self.kf
+        kf.F, kf.B, kf.H = model.A, model.B, model.C
+        kf.K, kf.Q, kf.R = K, Q, R
+        self._P_ss = P
+        self._model = model
+        self._x_e = model.base.x_e
+        self._tau_e = model.base.tau_e.reshape(-1, 1)
+        self._y_e = model.base.y_e.reshape(-1, 1)
+
+    @property
+    def model(self) -> AugmentedModel:
+        """The augmented model in use."""
+        return self._model
+
+    def reset(self, x0: Array | None = None, disturbances: Array | None = None) -> None:
+        """Set the estimate: ``x0`` (n,) absolute plant state, ``disturbances`` (na - n,)."""
+        n, na = self._model.n_plant, self._model.n_aug
+        x = np.zeros((na, 1))
+        if x0 is not None:
+            x[:n, 0] = np.asarray(x0, dtype=float) - self._x_e
+        if disturbances is not None:
+            x[n:, 0] = disturbances
+        self.kf.x = x
+        self.kf.P = self._P_ss.copy()
+        self._started = False
+
+    def step(self, y: Array, tau_prev: Array | None) -> Array:
+        """Predict with the applied torque ``tau_prev`` (m,) [N m], correct with ``y`` (p,).
+
+        On the first call after construction/reset, or with ``tau_prev=None``, the predict is
+        skipped (the estimate is taken as ``x(k|k-1)``). Returns the (na,) deviation estimate
+        ``xa(k|k)`` (a view: copy it to keep it).
+        """
+        kf = self.kf
+        if self._started and tau_prev is not None:
+            self._u[:, 0] = tau_prev
+            self._u -= self._tau_e
+            if self.time_varying:
+                kf.predict(u=self._u)
+            else:
+                kf.predict_steadystate(u=self._u)
+        self._started = True
+        z = np.asarray(y, dtype=float).reshape(-1, 1) - self._y_e
+        if self.time_varying:
+            kf.update(z)
+        else:
+            kf.update_steadystate(z)
+        return kf.x[:, 0]
+
+    @property
+    def x_dev(self) -> Array:
+        """(na,) current augmented estimate in deviations from the model's ``x_e``."""
+        return self.kf.x[:, 0]
+
+    @property
+    def x_abs(self) -> Array:
+        """(n,) current absolute plant-state estimate (physical coordinates)."""
+        return self._x_e + self.kf.x[: self._model.n_plant, 0]
+
+    @property
+    def disturbances(self) -> Array:
+        """(na - n,) estimated output then input disturbances."""
+        return self.kf.x[self._model.n_plant:, 0].copy()
+
+    def z_estimate(self) -> Array:
+        """(p,) estimated outputs ``y_e + C xa`` (absolute, including output disturbances)."""
+        return self._y_e[:, 0] + self._model.C @ self.kf.x[:, 0]
+
+    def set_model(self, model: AugmentedModel, gain: tuple[Array, Array] | None = None) -> None:
+        """Swap the model (and gain) keeping the absolute estimate unchanged.
+
+        The disturbance states are carried over where both models have the same integrator
+        (same output or torque index), else started at zero. In time-varying mode the plant
+        block of ``P`` is kept, disturbance blocks follow the same mapping.
+        """
+        old = self._model
+        n_old, n_new = old.n_plant, model.n_plant
+        if n_old != n_new:
+            raise ValueError("the plant state dimension must not change")
+        x_abs = self.x_abs
+        x_old = self.kf.x[:, 0]
+        P_old = self.kf.P
+        keep_old = list(range(n_old))
+        keep_new = list(range(n_new))
+        for j, i in enumerate(model.output_idx):
+            if i in old.output_idx:
+                keep_new.append(n_new + j)
+                keep_old.append(n_old + old.output_idx.index(i))
+        no_new, no_old = len(model.output_idx), len(old.output_idx)
+        for j, i in enumerate(model.input_idx):
+            if i in old.input_idx:
+                keep_new.append(n_new + no_new + j)
+                keep_old.append(n_old + no_old + old.input_idx.index(i))
+        x_new = np.zeros((model.n_aug, 1))
+        x_new[keep_new, 0] = x_old[keep_old]
+        self._install(model, gain)
+        x_new[:n_new, 0] = x_abs - self._x_e
+        P_new = self._P_ss.copy()
+        if self.time_varying:
+            P_new[np.ix_(keep_new, keep_new)] = P_old[np.ix_(keep_old, keep_old)]
+        if self.kf.dim_x != model.n_aug:
+            raise ValueError("the augmented dimension must not change (same disturbance count)")
+        self.kf.x = x_new
+        self.kf.P = P_new
