@@ -82,8 +82,8 @@ class MpcSettings:
     dtau_max: tuple[float, ...] = (INF, INF)
     z_min: tuple[float, ...] = (-INF, -INF, -INF, -INF)
     z_max: tuple[float, ...] = (INF, INF, INF, INF)
-    slack_quadratic: float = 1.0e10
-    slack_linear: float = 1.0e8
+    slack_quadratic: float = 1.0e8
+    slack_linear: float = 1.0e6
     T_ref: float = 0.0
     lookahead: bool = True
     reference_from: str = "estimate"

@@ -95,8 +95,9 @@ def steady_state_gain(model: AugmentedModel, noise: NoiseSettings) -> tuple[Arra
         (na, na) a-priori covariance ``P`` solving the filter DARE.
 
     Raises:
-        np.linalg.LinAlgError / ValueError from scipy if no stabilizing solution exists
-        (e.g. an unobservable disturbance model).
+        ValueError (or np.linalg.LinAlgError from scipy) if no stabilizing solution exists,
+        e.g. for an unobservable disturbance model: the error dynamics ``A - K C A`` are
+        checked to have spectral radius < 1.
     """
     Q, R = noise_covariances(model, noise)
     A, C = model.A, model.C
@@ -104,6 +105,13 @@ def steady_state_gain(model: AugmentedModel, noise: NoiseSettings) -> tuple[Arra
     P = 0.5 * (P + P.T)
     S = C @ P @ C.T + R
     K = sla.solve(S, C @ P, assume_a="pos").T
+    if not np.all(np.isfinite(K)):
+        raise ValueError("Kalman gain is not finite: the Riccati equation has no solution")
+    rho = float(np.max(np.abs(np.linalg.eigvals(A - K @ C @ A))))
+    if rho >= 1.0 - 1.0e-12:
+        raise ValueError(
+            f"the Riccati solution is not stabilizing (observer spectral radius {rho:.12f}); "
+            "the (augmented) model is not detectable from the measured outputs")
     return K, P
 
 
@@ -149,8 +157,11 @@ class KalmanObserver:
         """The augmented model in use."""
         return self._model
 
-    def reset(self, x0: Array | None = None, disturbances: Array | None = None) -> None:
-        """Set the estimate: ``x0`` (n,) absolute plant state, ``disturbances`` (na - n,)."""
+    def reset(self, x0: Array | None = None, disturbances: Array | None = None,
+              P0: Array | None = None) -> None:
+        """Set the estimate: ``x0`` (n,) absolute plant state, ``disturbances`` (na - n,),
+        and (time-varying mode) the a-priori covariance ``P0`` (na, na), default the
+        steady-state one."""
         n, na = self._model.n_plant, self._model.n_aug
         x = np.zeros((na, 1))
         if x0 is not None:
@@ -158,7 +169,7 @@ class KalmanObserver:
         if disturbances is not None:
             x[n:, 0] = disturbances
         self.kf.x = x
-        self.kf.P = self._P_ss.copy()
+        self.kf.P = self._P_ss.copy() if P0 is None else np.array(P0, dtype=float)
         self._started = False
 
     def step(self, y: Array, tau_prev: Array | None) -> Array:
