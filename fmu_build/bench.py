@@ -1,0 +1,170 @@
+"""Benchmark of the FlexibleFiveBar FMU: real-time factor, cost per doStep, accuracy vs speed.
+
+``python -m fmu_build.bench [--fmu dist/FlexibleFiveBar.fmu] [--quick]`` (``make bench``).
+Runs the impulse test of issue 3 (1 s in 1 ms doSteps, one instance, this process's core) for
+the default integrator settings and a few alternatives, and compares each against the scipy
+Radau reference (``fmu_build.fmu_reference``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import shutil
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from fmu_build import fmu_variables as fv
+from fmu_build.fmu_reference import BAR, cached_reference, compare, impulse_torque
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+DEFAULT_FMU = ROOT / "dist" / "FlexibleFiveBar.fmu"
+
+
+@dataclass
+class Run:
+    """Result of one FMU run on the communication grid."""
+
+    t: np.ndarray
+    q: np.ndarray  # (n+1, 2)
+    u1: np.ndarray
+    utip: np.ndarray
+    C: np.ndarray  # (n+1, 2)
+    seconds: float  # wall time of the doStep loop (setReal + doStep + getReal)
+    n_steps: int
+
+
+class FmuRunner:
+    """Loads an FMU once (fmpy low-level API) and runs the impulse test with given settings."""
+
+    def __init__(self, fmu: pathlib.Path | str = DEFAULT_FMU) -> None:
+        from fmpy import extract, read_model_description
+
+        self.fmu = pathlib.Path(fmu)
+        self.md = read_model_description(str(self.fmu))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.unzipdir = extract(str(self.fmu))
+        self.n_u = sum(1 for v in self.md.modelVariables if v.name.startswith("u["))
+
+    def close(self) -> None:
+        """Remove the extracted FMU."""
+        shutil.rmtree(self.unzipdir, ignore_errors=True)
+
+    def slave(self, name: str = "inst") -> Any:
+        """A new FMU2Slave instance (not yet instantiated)."""
+        from fmpy.fmi2 import FMU2Slave
+
+        return FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
+                         modelIdentifier=self.md.coSimulation.modelIdentifier,
+                         instanceName=name)
+
+    def run(self, method: int = fv.DEFAULT_METHOD, hmax: float = fv.DEFAULT_HMAX,
+            jac_interval: int = fv.DEFAULT_JAC_INTERVAL, formulation: int = 0,
+            t_end: float = 1.0, dt: float = 1e-3,
+            torque: Callable[[float], tuple[float, float]] = impulse_torque) -> Run:
+        """Run 0..t_end in doSteps of dt with the torques ``torque(t)`` held over each step."""
+        vr = self.vr
+        s = self.slave()
+        s.instantiate(loggingOn=False)
+        try:
+            s.setInteger([vr["integrator_method"], vr["jacobian_interval"], vr["formulation"]],
+                         [method, jac_interval, formulation])
+            s.setReal([vr["integrator_hmax"]], [hmax])
+            s.setupExperiment(startTime=0.0)
+            s.enterInitializationMode()
+            s.exitInitializationMode()
+            n = int(round(t_end / dt))
+            out = np.empty((n + 1, 6))
+            ovr = [vr[k] for k in ("q1", "q2", "u1", f"u{self.n_u}", "xC", "yC")]
+            ivr = [vr["tau1"], vr["tau2"]]
+            out[0] = s.getReal(ovr)
+            t0 = time.perf_counter()
+            for k in range(n):
+                t = k * dt
+                s.setReal(ivr, list(torque(t)))
+                s.doStep(t, dt)
+                out[k + 1] = s.getReal(ovr)
+            secs = time.perf_counter() - t0
+            s.terminate()
+        finally:
+            s.freeInstance()
+        return Run(np.arange(n + 1) * dt, out[:, 0:2], out[:, 2], out[:, 3], out[:, 4:6],
+                   secs, n)
+
+
+#: Settings compared by the benchmark: (label, method, hmax, jacobian_interval).
+SETTINGS: tuple[tuple[str, int, float, int], ...] = (
+    ("ROS34PW2 h=1ms", 0, 1e-3, 1),
+    ("ROS34PW2 h=0.5ms", 0, 5e-4, 1),
+    ("ROS34PW2 h=0.25ms", 0, 2.5e-4, 1),
+    ("ROS34PW2 h=0.25ms J/5", 0, 2.5e-4, 5),
+    ("ROS34PW2 h=0.2ms", 0, 2e-4, 1),
+    ("SHAMP4 h=0.5ms", 1, 5e-4, 1),
+    ("SHAMP4 h=0.25ms", 1, 2.5e-4, 1),
+    ("SHAMP4 h=0.25ms J/sub", 1, 2.5e-4, 0),
+    ("RODAS4 h=1ms", 2, 1e-3, 1),
+    ("RODAS4 h=0.5ms", 2, 5e-4, 1),
+    ("RODAS4 h=0.5ms J/sub", 2, 5e-4, 0),
+)
+
+
+def _fmt_row(label: str, run: Run, err: dict[str, float]) -> str:
+    us = run.seconds / run.n_steps * 1e6
+    rtf = (run.t[-1] - run.t[0]) / run.seconds
+    ok = all(err[k] <= BAR[k] for k in BAR)
+    return (f"{label:<24s} {us:8.1f} {rtf:8.1f} {err['dq']:10.2e} {100 * err['du1_rel']:8.3f} "
+            f"{100 * err['dutip_rel']:8.3f} {1e6 * err['dC']:8.3f}  {'meets bar' if ok else '-'}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the real-time factor, us per doStep, and accuracy vs speed for several settings."""
+    ap = argparse.ArgumentParser(prog="python -m fmu_build.bench", description=__doc__)
+    ap.add_argument("--fmu", type=pathlib.Path, default=DEFAULT_FMU)
+    ap.add_argument("--repeat", type=int, default=3, help="runs per setting (best time kept)")
+    ap.add_argument("--quick", action="store_true", help="default setting only")
+    args = ap.parse_args(argv)
+    if not args.fmu.exists():
+        print(f"error: {args.fmu} not found; build it with python -m fmu_build")
+        return 1
+    runner = FmuRunner(args.fmu)
+    try:
+        print("reference: scipy solve_ivp Radau rtol 1e-10 (cached under build/reference)")
+        ref = cached_reference()
+        print(f"  (computed in {ref.seconds:.1f} s)")
+        print("impulse test: tau1 = 0.5 N.m on 0-10 ms, tau2 = -0.5 N.m on 20-30 ms, "
+              "1 s in 1 ms doSteps, one core")
+        print(f"accuracy bar: |dq| <= {BAR['dq']:.0e} rad, |du1|,|du_tip| <= "
+              f"{100 * BAR['du1_rel']:.0f} % of peak, |dC| <= {1e6 * BAR['dC']:.0f} um\n")
+        hdr = (f"{'setting':<24s} {'us/step':>8s} {'RTF':>8s} {'max|dq|':>10s} {'du1 %':>8s} "
+               f"{'dutip %':>8s} {'dC um':>8s}")
+        print(hdr)
+        print("-" * len(hdr))
+        settings = list(SETTINGS)
+        default = (f"DEFAULT ({fv.METHODS[fv.DEFAULT_METHOD][0]})", fv.DEFAULT_METHOD,
+                   fv.DEFAULT_HMAX, fv.DEFAULT_JAC_INTERVAL)
+        settings = [default] if args.quick else [default, *settings]
+        for label, method, hmax, jac in settings:
+            best: Run | None = None
+            for _ in range(max(1, args.repeat)):
+                r = runner.run(method=method, hmax=hmax, jac_interval=jac)
+                if best is None or r.seconds < best.seconds:
+                    best = r
+            assert best is not None
+            err = compare(ref, best.q, best.u1, best.utip, best.C)
+            print(_fmt_row(label, best, err), flush=True)
+        # cost of the FMI layer alone, for context
+        print("\nRTF = simulated time / wall time of the master loop (setReal, doStep, getReal "
+              "of 6 outputs per step, through fmpy/ctypes).")
+    finally:
+        runner.close()
+    return 0
+
+
+if __name__ == "__main__":
+    with tempfile.TemporaryDirectory():
+        raise SystemExit(main())

@@ -1,0 +1,374 @@
+/*
+ * ffb_integrator.c - see ffb_integrator.h for the method and the reduced stage solve.
+ *
+ * Coefficient sources (checked against the Rosenbrock order conditions up to order 4 in
+ * tests/test_fmu_integrator_tables.py via the same numbers re-typed in Python):
+ *   ROS34PW2: J. Rang, L. Angermann, BIT 45 (2005) 761-787, Table (alpha, gamma, b).
+ *   SHAMP4:   L. F. Shampine, ACM TOMS 8 (1982), transformed form as in Hairer & Wanner ROS4.
+ *   RODAS4:   Hairer & Wanner, Solving ODEs II, sec. VI.4 (code RODAS), transformed form.
+ */
+#include "ffb_integrator.h"
+
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "ffb_linalg.h"
+
+/* ---------------------------------------------------------------- coefficient tables */
+
+static const double ros34pw2_gamma = 4.3586652150845900e-01;
+static const double ros34pw2_alpha[4][4] = {
+    {0.0, 0.0, 0.0, 0.0},
+    {8.7173304301691801e-01, 0.0, 0.0, 0.0},
+    {8.4457060015369423e-01, -1.1299064236484185e-01, 0.0, 0.0},
+    {0.0, 0.0, 1.0, 0.0},
+};
+static const double ros34pw2_Gamma[4][4] = {
+    {4.3586652150845900e-01, 0.0, 0.0, 0.0},
+    {-8.7173304301691801e-01, 4.3586652150845900e-01, 0.0, 0.0},
+    {-9.0338057013044082e-01, 5.4180672388095326e-02, 4.3586652150845900e-01, 0.0},
+    {2.4212380706095346e-01, -1.2232505839045147e+00, 5.4526025533510214e-01,
+     4.3586652150845900e-01},
+};
+static const double ros34pw2_b[4] = {2.4212380706095346e-01, -1.2232505839045147e+00,
+                                     1.5452602553351020e+00, 4.3586652150845900e-01};
+
+static const double shamp4_gamma = 0.5;
+static const double shamp4_a[4][4] = {
+    {0.0, 0.0, 0.0, 0.0},
+    {2.0, 0.0, 0.0, 0.0},
+    {48.0 / 25.0, 6.0 / 25.0, 0.0, 0.0},
+    {48.0 / 25.0, 6.0 / 25.0, 0.0, 0.0},
+};
+static const double shamp4_c[4][4] = {
+    {0.0, 0.0, 0.0, 0.0},
+    {-8.0, 0.0, 0.0, 0.0},
+    {372.0 / 25.0, 12.0 / 5.0, 0.0, 0.0},
+    {-112.0 / 125.0, -54.0 / 125.0, -2.0 / 5.0, 0.0},
+};
+static const double shamp4_m[4] = {19.0 / 9.0, 1.0 / 2.0, 25.0 / 108.0, 125.0 / 108.0};
+
+static const double rodas4_gamma = 0.25;
+static const double rodas4_a[6][6] = {
+    {0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {1.544, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {0.9466785280815826, 0.2557011698983284, 0.0, 0.0, 0.0, 0.0},
+    {3.314825187068521, 2.896124015972201, 0.9986419139977817, 0.0, 0.0, 0.0},
+    {1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 0.0, 0.0},
+    {1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 1.0, 0.0},
+};
+static const double rodas4_c[6][6] = {
+    {0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {-5.6688, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {-2.430093356833875, -0.2063599157091915, 0.0, 0.0, 0.0, 0.0},
+    {-0.1073529058151375, -9.594562251023355, -20.47028614809616, 0.0, 0.0, 0.0},
+    {7.496443313967647, -10.24680431464352, -33.99990352819905, 11.70890893206160, 0.0, 0.0},
+    {8.083246795921522, -7.981132988064893, -31.52159432874371, 16.31930543123136,
+     -6.058818238834054, 0.0},
+};
+static const double rodas4_m[6] = {1.221224509226641, 6.019134481288629, 12.53708332932087,
+                                   -0.6878860361058950, 1.0, 1.0};
+
+const char *ffb_method_name(int method)
+{
+    switch (method) {
+    case FFB_METHOD_ROS34PW2: return "ROS34PW2";
+    case FFB_METHOD_SHAMP4: return "SHAMP4";
+    case FFB_METHOD_RODAS4: return "RODAS4";
+    default: return NULL;
+    }
+}
+
+/* Transformed coefficients from (alpha, Gamma, b): a = alpha Gamma^-1, c = -Gamma^-1 (strictly
+ * lower), m = b Gamma^-1. */
+static void ffb_tableau_from_agb(ffb_tableau *t, int s, double gamma, const double alpha[4][4],
+                                 const double Gam[4][4], const double *b)
+{
+    double Gi[FFB_MAX_STAGES][FFB_MAX_STAGES];
+    int i, j, k;
+    memset(Gi, 0, sizeof(Gi));
+    /* inverse of the lower triangular Gamma, column by column */
+    for (j = 0; j < s; j++) {
+        for (i = j; i < s; i++) {
+            double v = (i == j) ? 1.0 : 0.0;
+            for (k = j; k < i; k++) {
+                v -= Gam[i][k] * Gi[k][j];
+            }
+            Gi[i][j] = v / Gam[i][i];
+        }
+    }
+    t->stages = s;
+    t->gamma = gamma;
+    for (i = 0; i < s; i++) {
+        for (j = 0; j < s; j++) {
+            double v = 0.0;
+            for (k = 0; k < s; k++) {
+                v += alpha[i][k] * Gi[k][j];
+            }
+            t->a[i][j] = (j < i) ? v : 0.0;
+            t->c[i][j] = (j < i) ? -Gi[i][j] : 0.0;
+        }
+        {
+            double v = 0.0;
+            for (k = 0; k < s; k++) {
+                v += b[k] * Gi[k][i];
+            }
+            t->m[i] = v;
+        }
+    }
+}
+
+static void ffb_tableau_copy(ffb_tableau *t, int s, double gamma, const double *a,
+                             const double *c, const double *m)
+{
+    int i, j;
+    t->stages = s;
+    t->gamma = gamma;
+    for (i = 0; i < s; i++) {
+        for (j = 0; j < s; j++) {
+            t->a[i][j] = a[i * s + j];
+            t->c[i][j] = c[i * s + j];
+        }
+        t->m[i] = m[i];
+    }
+}
+
+static int ffb_tableau_init(ffb_tableau *t, int method)
+{
+    int i, j;
+    memset(t, 0, sizeof(*t));
+    t->method = method;
+    switch (method) {
+    case FFB_METHOD_ROS34PW2:
+        ffb_tableau_from_agb(t, 4, ros34pw2_gamma, ros34pw2_alpha, ros34pw2_Gamma, ros34pw2_b);
+        t->order = 3;
+        break;
+    case FFB_METHOD_SHAMP4:
+        ffb_tableau_copy(t, 4, shamp4_gamma, &shamp4_a[0][0], &shamp4_c[0][0], shamp4_m);
+        t->order = 4;
+        break;
+    case FFB_METHOD_RODAS4:
+        ffb_tableau_copy(t, 6, rodas4_gamma, &rodas4_a[0][0], &rodas4_c[0][0], rodas4_m);
+        t->order = 4;
+        break;
+    default:
+        return -1;
+    }
+    t->name = ffb_method_name(method);
+    for (i = 1; i < t->stages; i++) {
+        int same = 1;
+        for (j = 0; j < t->stages; j++) {
+            if (t->a[i][j] != t->a[i - 1][j]) {
+                same = 0;
+                break;
+            }
+        }
+        t->reuse_prev[i] = same;
+    }
+    return 0;
+}
+
+/* ---------------------------------------------------------------- state */
+
+void ffb_integ_state_init(ffb_integ_state *st, int method, double hmax, int jac_interval)
+{
+    memset(st, 0, sizeof(*st));
+    st->method = method;
+    st->hmax = hmax;
+    st->jac_interval = jac_interval;
+    st->jac_valid = 0;
+    st->w_valid = 0;
+}
+
+void ffb_integ_invalidate(ffb_integ_state *st)
+{
+    st->jac_valid = 0;
+    st->w_valid = 0;
+}
+
+int ffb_accelerations(ffb_model_work *mw, int form, const double *x, const double *tau,
+                      const double *p, double *Ms, double *zdd)
+{
+    if (ffb_eval_mass(mw, form, x, p, Ms) != 0) return FFB_INTEG_MODEL;
+    if (ffb_eval_force(mw, form, x, tau, p, zdd) != 0) return FFB_INTEG_MODEL;
+    if (!ffb_all_finite(zdd, FFB_NZ)) return FFB_INTEG_NONFINITE;
+    if (ffb_chol_factor(Ms, FFB_NZ) != 0) return FFB_INTEG_MASS_NOT_SPD;
+    ffb_chol_solve(Ms, FFB_NZ, zdd);
+    if (!ffb_all_finite(zdd, FFB_NZ)) return FFB_INTEG_NONFINITE;
+    return FFB_INTEG_OK;
+}
+
+/* F(x) = [M^-1 f; z'] into Fx. */
+static int ffb_rhs(ffb_integ_scratch *sc, ffb_model_work *mw, int form, const double *x,
+                   const double *tau, const double *p, double *Fx)
+{
+    int rc = ffb_accelerations(mw, form, x, tau, p, sc->Ms, Fx);
+    if (rc != FFB_INTEG_OK) return rc;
+    memcpy(Fx + FFB_NZ, x, sizeof(double) * FFB_NZ);
+    return FFB_INTEG_OK;
+}
+
+/* Jacobian at x: M0 = M(x), [C0 | K0] = d(M a - f)/dx at a = M^-1 f. */
+static int ffb_refresh_jacobian(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work *mw,
+                                int form, const double *p, const double *tau, const double *x)
+{
+    int rc = ffb_accelerations(mw, form, x, tau, p, sc->Ms, sc->acc);
+    if (rc != FFB_INTEG_OK) return rc;
+    if (ffb_eval_mass(mw, form, x, p, st->M0) != 0) return FFB_INTEG_MODEL;
+    if (ffb_eval_resjac(mw, form, x, tau, sc->acc, p, sc->J) != 0) return FFB_INTEG_MODEL;
+    if (!ffb_all_finite(sc->J, (size_t)FFB_NZ * FFB_NX)) return FFB_INTEG_NONFINITE;
+    memcpy(st->C0, sc->J, sizeof(double) * FFB_NZ * FFB_NZ);
+    memcpy(st->K0, sc->J + FFB_NZ * FFB_NZ, sizeof(double) * FFB_NZ * FFB_NZ);
+    st->jac_valid = 1;
+    st->jac_age = 0;
+    st->w_valid = 0;
+    st->n_jac += 1.0;
+    return FFB_INTEG_OK;
+}
+
+static int ffb_factor_w(ffb_integ_state *st, double hg, double h)
+{
+    int k;
+    const double hg2 = hg * hg;
+    for (k = 0; k < FFB_NZ * FFB_NZ; k++) {
+        st->W[k] = st->M0[k] + hg * st->C0[k] + hg2 * st->K0[k];
+    }
+    st->n_lu += 1.0;
+    if (ffb_lu_factor(st->W, FFB_NZ, st->piv) != 0) {
+        st->w_valid = 0;
+        return FFB_INTEG_SINGULAR;
+    }
+    st->w_valid = 1;
+    st->w_h = h;
+    return FFB_INTEG_OK;
+}
+
+/* One substep of size h from x into sc->xnew. */
+static int ffb_substep(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work *mw, int form,
+                       const double *p, const double *tau, const double *x, double h)
+{
+    const ffb_tableau *t = &sc->tab;
+    const double hg = h * t->gamma;
+    const double inv_h = 1.0 / h;
+    int i, j, k, rc;
+
+    for (i = 0; i < t->stages; i++) {
+        double *Ui = sc->U[i];
+        double *Rv = sc->R;
+        double *Rz = sc->R + FFB_NZ;
+        /* stage argument and F */
+        if (i == 0 || !t->reuse_prev[i]) {
+            memcpy(sc->Y, x, sizeof(double) * FFB_NX);
+            for (j = 0; j < i; j++) {
+                const double aij = t->a[i][j];
+                if (aij != 0.0) {
+                    for (k = 0; k < FFB_NX; k++) sc->Y[k] += aij * sc->U[j][k];
+                }
+            }
+            rc = ffb_rhs(sc, mw, form, sc->Y, tau, p, sc->F);
+            if (rc != FFB_INTEG_OK) return rc;
+            st->n_feval += 1.0;
+        }
+        /* R = F + sum c_ij / h U_j */
+        memcpy(sc->R, sc->F, sizeof(double) * FFB_NX);
+        for (j = 0; j < i; j++) {
+            const double cij = t->c[i][j] * inv_h;
+            if (cij != 0.0) {
+                for (k = 0; k < FFB_NX; k++) sc->R[k] += cij * sc->U[j][k];
+            }
+        }
+        /* reduced solve: W U_v = hg (M0 R_v - hg K0 R_z), U_z = hg (R_z + U_v) */
+        ffb_matvec(st->M0, FFB_NZ, Rv, sc->rhs);
+        ffb_matvec_add(st->K0, FFB_NZ, -hg, Rz, sc->rhs);
+        for (k = 0; k < FFB_NZ; k++) sc->rhs[k] *= hg;
+        ffb_lu_solve(st->W, st->piv, FFB_NZ, sc->rhs);
+        for (k = 0; k < FFB_NZ; k++) {
+            Ui[k] = sc->rhs[k];
+            Ui[FFB_NZ + k] = hg * (Rz[k] + sc->rhs[k]);
+        }
+    }
+    memcpy(sc->xnew, x, sizeof(double) * FFB_NX);
+    for (i = 0; i < t->stages; i++) {
+        const double mi = t->m[i];
+        for (k = 0; k < FFB_NX; k++) sc->xnew[k] += mi * sc->U[i][k];
+    }
+    if (!ffb_all_finite(sc->xnew, FFB_NX)) return FFB_INTEG_NONFINITE;
+    st->n_steps += 1.0;
+    return FFB_INTEG_OK;
+}
+
+static const char *ffb_integ_reason(int rc)
+{
+    switch (rc) {
+    case FFB_INTEG_MASS_NOT_SPD: return "mass matrix not positive definite";
+    case FFB_INTEG_NONFINITE: return "non-finite state, force or Jacobian (divergence)";
+    case FFB_INTEG_SINGULAR: return "singular Newton matrix M + hgC + (hg)^2 K";
+    case FFB_INTEG_MODEL: return "a generated model function failed";
+    case FFB_INTEG_BAD_SETTINGS: return "invalid integrator settings";
+    default: return "unknown failure";
+    }
+}
+
+int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work *mw, int form,
+                      const double *p, const double *tau, double *x, double H, double *t_done,
+                      char *msg, size_t msg_len)
+{
+    long n, k;
+    double h;
+    int rc = FFB_INTEG_OK;
+
+    *t_done = 0.0;
+    if (msg_len > 0) msg[0] = '\0';
+    if (!(H > 0.0) || !isfinite(H) || !(st->hmax > 0.0) || st->jac_interval < 0) {
+        snprintf(msg, msg_len, "%s (H = %g, hmax = %g, jacobian_interval = %d)",
+                 ffb_integ_reason(FFB_INTEG_BAD_SETTINGS), H, st->hmax, st->jac_interval);
+        return FFB_INTEG_BAD_SETTINGS;
+    }
+    if (sc->tab_method != st->method) {
+        if (ffb_tableau_init(&sc->tab, st->method) != 0) {
+            sc->tab_method = -1;
+            snprintf(msg, msg_len, "unknown integrator method %d", st->method);
+            return FFB_INTEG_BAD_SETTINGS;
+        }
+        sc->tab_method = st->method;
+    }
+    {
+        /* equal substeps no longer than hmax (a relative slack avoids an extra step from
+         * round-off, e.g. 1e-3 / 2.5e-4) */
+        const double r = H / st->hmax;
+        n = (long)ceil(r * (1.0 - 1e-12));
+        if (n < 1) n = 1;
+        if (n > 100000000L) {
+            snprintf(msg, msg_len, "too many substeps (H = %g, hmax = %g)", H, st->hmax);
+            return FFB_INTEG_BAD_SETTINGS;
+        }
+        h = H / (double)n;
+    }
+    if (st->jac_interval >= 1 && (!st->jac_valid || st->jac_age >= st->jac_interval)) {
+        rc = ffb_refresh_jacobian(st, sc, mw, form, p, tau, x);
+    }
+    for (k = 0; k < n && rc == FFB_INTEG_OK; k++) {
+        if (st->jac_interval == 0) {
+            rc = ffb_refresh_jacobian(st, sc, mw, form, p, tau, x);
+            if (rc != FFB_INTEG_OK) break;
+        }
+        if (!st->w_valid || st->w_h != h) {
+            rc = ffb_factor_w(st, h * sc->tab.gamma, h);
+            if (rc != FFB_INTEG_OK) break;
+        }
+        rc = ffb_substep(st, sc, mw, form, p, tau, x, h);
+        if (rc != FFB_INTEG_OK) break;
+        memcpy(x, sc->xnew, sizeof(double) * FFB_NX);
+        *t_done = (double)(k + 1) * h;
+    }
+    if (rc != FFB_INTEG_OK) {
+        ffb_integ_invalidate(st);
+        snprintf(msg, msg_len, "%s in substep %ld of %ld (h = %g)", ffb_integ_reason(rc), k + 1,
+                 n, h);
+        return rc;
+    }
+    st->jac_age += 1;
+    *t_done = H;
+    return FFB_INTEG_OK;
+}

@@ -1,0 +1,113 @@
+/*
+ * ffb_integrator.h - linearly implicit (Rosenbrock / W) integrator for the five-bar plant
+ *   M(z) z'' = f(z, z', tau),   state x = [z'; z] (NX = 2 NZ), tau held constant over a call.
+ *
+ * Method (transformed Rosenbrock form, Hairer & Wanner, Solving ODEs II, sec. IV.7):
+ *   Y_i = x + sum_{j<i} a_ij U_j
+ *   (I/(h g) - A) U_i = F(Y_i) + sum_{j<i} (c_ij/h) U_j,     x_new = x + sum_i m_i U_i,
+ * with F(x) = [M^-1 f; z'] and A an approximation of dF/dx built from a *frozen* residual Jacobian
+ * J = d(M a - f)/dx = [C | K] (damping-like and stiffness-like blocks) and the mass matrix M0,
+ * all taken at one point:  A = [[-M0^-1 C, -M0^-1 K], [I, 0]].
+ * The 2NZ x 2NZ stage system is reduced exactly to NZ x NZ with the second-order structure:
+ *   (M0 + hg C + (hg)^2 K) U_v = hg (M0 R_v - hg K R_z),   U_z = hg (R_z + U_v),
+ * so one LU of an NZ x NZ matrix serves every stage and substep while h and J stay unchanged.
+ * F itself is always evaluated exactly (mass matrix + Cholesky per stage).
+ *
+ * Settings: method, maximal substep hmax (each communication step H is split into
+ * ceil(H/hmax) equal substeps), and how often the Jacobian is refreshed.
+ * No global mutable state: everything lives in the structs below, owned by the caller.
+ */
+#ifndef FFB_INTEGRATOR_H
+#define FFB_INTEGRATOR_H
+
+#include <stddef.h>
+
+#include "ffb_model_glue.h"
+
+#define FFB_MAX_STAGES 6
+
+enum {
+    FFB_METHOD_ROS34PW2 = 0, /* W-method, order 3, 4 stages, L-stable (Rang & Angermann 2005) */
+    FFB_METHOD_SHAMP4 = 1,   /* Rosenbrock, order 4, 4 stages / 3 F-evaluations (Shampine 1982) */
+    FFB_METHOD_RODAS4 = 2,   /* Rosenbrock, order 4, 6 stages, stiffly accurate, L-stable */
+    FFB_N_METHODS = 3
+};
+
+enum {
+    FFB_INTEG_OK = 0,
+    FFB_INTEG_MASS_NOT_SPD = 1, /* mass matrix not positive definite at a stage */
+    FFB_INTEG_NONFINITE = 2,    /* non-finite state, force or Jacobian */
+    FFB_INTEG_SINGULAR = 3,     /* Newton (W) matrix singular */
+    FFB_INTEG_MODEL = 4,        /* a generated model function reported failure */
+    FFB_INTEG_BAD_SETTINGS = 5
+};
+
+/* Method coefficients in transformed form (built from the constant tables by ffb_tableau_init). */
+typedef struct {
+    int method;
+    int stages;
+    int order;
+    double gamma;
+    double a[FFB_MAX_STAGES][FFB_MAX_STAGES];
+    double c[FFB_MAX_STAGES][FFB_MAX_STAGES];
+    double m[FFB_MAX_STAGES];
+    int reuse_prev[FFB_MAX_STAGES]; /* stage argument equals the previous one: reuse F */
+    const char *name;
+} ffb_tableau;
+
+/* Settings and memory of the integrator that belong to the simulation state (plain data:
+ * copied by fmi2GetFMUstate and serialized byte for byte). */
+typedef struct {
+    int method;
+    int jac_interval;  /* 0: refresh J every substep; k >= 1: every k communication steps */
+    double hmax;       /* maximal internal step [s] */
+    int jac_valid;
+    int jac_age;       /* communication steps since the last refresh */
+    int w_valid;
+    double w_h;        /* step size the W factorization belongs to */
+    double M0[FFB_NZ * FFB_NZ];
+    double C0[FFB_NZ * FFB_NZ];
+    double K0[FFB_NZ * FFB_NZ];
+    double W[FFB_NZ * FFB_NZ];
+    int piv[FFB_NZ];
+    /* statistics */
+    double n_steps, n_feval, n_jac, n_lu;
+} ffb_integ_state;
+
+/* Scratch memory (not part of the state). */
+typedef struct {
+    ffb_tableau tab;
+    int tab_method; /* method the tableau was built for, -1 if none */
+    double U[FFB_MAX_STAGES][FFB_NX];
+    double Y[FFB_NX];
+    double F[FFB_NX];
+    double R[FFB_NX];
+    double rhs[FFB_NZ];
+    double Ms[FFB_NZ * FFB_NZ];
+    double J[FFB_NZ * FFB_NX];
+    double acc[FFB_NZ];
+    double xnew[FFB_NX];
+} ffb_integ_scratch;
+
+/* Name of a method, or NULL for an unknown id. */
+const char *ffb_method_name(int method);
+
+/* Resets the state part to the given settings (Jacobian invalid, statistics zero). */
+void ffb_integ_state_init(ffb_integ_state *st, int method, double hmax, int jac_interval);
+
+/* Marks the frozen Jacobian stale (e.g. after a parameter or formulation change). */
+void ffb_integ_invalidate(ffb_integ_state *st);
+
+/* Evaluates the accelerations zdd = M(x)^-1 f(x, tau) (Ms is scratch, NZ*NZ).
+ * Returns an FFB_INTEG_* code. */
+int ffb_accelerations(ffb_model_work *mw, int form, const double *x, const double *tau,
+                      const double *p, double *Ms, double *zdd);
+
+/* Advances x over H > 0 with tau constant. On success returns FFB_INTEG_OK and x holds the new
+ * state. On failure x holds the last completed substep, *t_done the time advanced (0 <= t_done
+ * < H) and msg a description. */
+int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work *mw, int form,
+                      const double *p, const double *tau, double *x, double H, double *t_done,
+                      char *msg, size_t msg_len);
+
+#endif /* FFB_INTEGRATOR_H */
