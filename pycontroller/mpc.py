@@ -34,12 +34,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import osqp
 import scipy.linalg as sla
 import scipy.sparse as spa
 
 from pycontroller.disturbance import AugmentedModel
 from pycontroller.linear_model import Array
+from pycontroller.qp_solver import OsqpRunner
 
 INF = np.inf
 
@@ -65,7 +65,18 @@ class MpcSettings:
             error epsilon(k) of Eq. 10.
         unconstrained_shortcut: skip osqp when the unconstrained optimum (Eq. 29) satisfies
             every constraint; it is then the QP's optimum (convex problem).
-        eps_abs, eps_rel, max_iter, polishing: osqp settings.
+        qp_variables: what osqp solves for (the cost and the solution are the same):
+            ``"increments"`` (dW, Eq. 15), ``"torques"`` (``eta_j = w(k+j) - w(k-1)``: torque
+            bounds become plain variable bounds, increment bounds a bidiagonal block) or
+            ``"whitened"`` (``eta = L' dW`` with ``P = L L'``: identity Hessian, dense rows).
+            Measured on the benchmark loop (docs/controller.md) for osqp's iteration count.
+        eps_abs, eps_rel, max_iter, polishing, check_termination: osqp settings; ``max_iter``
+            bounds the worst-case latency (200: ~0.3 ms of osqp; on the benchmark loop the
+            capped solves change k1 by < 1e-3 relative, docs/controller.md).
+        accept_suboptimal: when osqp stops at ``max_iter`` with a finite iterate, apply its
+            first move clipped to the hard bounds (status ``"suboptimal"``, like MATLAB's
+            UseSuboptimalSolution) instead of the fallback; lower ``max_iter`` bounds the
+            latency.
     """
 
     Hp: int = 10
@@ -88,10 +99,13 @@ class MpcSettings:
     lookahead: bool = True
     reference_from: str = "estimate"
     unconstrained_shortcut: bool = True
-    eps_abs: float = 1.0e-7
-    eps_rel: float = 1.0e-7
-    max_iter: int = 4000
-    polishing: bool = False
+    qp_variables: str = "torques"
+    eps_abs: float = 1.0e-5
+    eps_rel: float = 1.0e-5
+    max_iter: int = 200
+    polishing: bool = True
+    check_termination: int = 5
+    accept_suboptimal: bool = True
     osqp_extra: dict[str, object] = field(default_factory=dict)
 
     def validate(self, m: int, nz: int) -> None:
@@ -121,6 +135,8 @@ class MpcSettings:
             raise ValueError("increment bounds must include 0")
         if self.T_ref < 0:
             raise ValueError("T_ref must be >= 0")
+        if self.qp_variables not in ("increments", "torques", "whitened"):
+            raise ValueError("qp_variables must be 'increments', 'torques' or 'whitened'")
         if self.reference_from not in ("estimate", "measurement"):
             raise ValueError("reference_from must be 'estimate' or 'measurement'")
         if min(self.w_dtau) <= 0 and min(self.w_tau) <= 0:
@@ -192,7 +208,8 @@ class MoveResult:
         dtau: (m,) first increment (deviation units) [N m].
         dW: (Hc m,) the whole optimal increment sequence.
         status: ``"unconstrained"`` (Eq. 29 optimum, feasible), ``"solved"``,
-            ``"solved_inaccurate"`` (osqp), or ``"fallback:<osqp status>"``.
+            ``"solved_inaccurate"``, ``"suboptimal"`` (osqp hit ``max_iter``), or
+            ``"fallback:<osqp status>"``.
         iterations: osqp iterations (0 when osqp was not called).
         slack: (ns,) slack values (zeros when no soft bounds or unconstrained).
     """
@@ -242,7 +259,7 @@ class CondensedMpc:
         self._dmin = np.asarray(s.dtau_min, float)
         self._dmax = np.asarray(s.dtau_max, float)
         self._build_structure()
-        self._solver: osqp.OSQP | None = None
+        self._solver: OsqpRunner | None = None
         self._last_was_osqp = False
         self.set_model(model)
 
@@ -258,11 +275,14 @@ class CondensedMpc:
         # A rows: [torque (Hc m); increments (nd); z upper (Hp ns); z lower (Hp ns); eps (ns)]
         self.n_rows = 2 * nd + 2 * Hp * ns + ns
         Amask = np.zeros((self.n_rows, self.nv), dtype=bool)
-        Amask[:nd, :nd] = self._Lam[:nd] != 0
-        Amask[nd:2 * nd, :nd] = np.eye(nd, dtype=bool)
         theta_mask = np.zeros((Hp * nz, nd), dtype=bool)
         for i in range(1, Hp + 1):
             theta_mask[(i - 1) * nz:i * nz, :min(i, Hc) * m] = True
+        # dW = Tw eta: structural pattern of each block times Tw's pattern
+        Tpat = self._transform_pattern()
+        Amask[:nd, :nd] = ((self._Lam[:nd] != 0).astype(int) @ Tpat) > 0
+        Amask[nd:2 * nd, :nd] = Tpat > 0
+        theta_mask = (theta_mask.astype(int) @ Tpat) > 0
         if ns:
             sel = (np.arange(Hp)[:, None] * nz + self._soft_ch[None, :]).ravel()
             self._z_sel = sel
@@ -277,14 +297,26 @@ class CondensedMpc:
         self._u = np.empty(self.n_rows)
         self._q = np.zeros(self.nv)
         # constant bound parts
-        self._l[nd:2 * nd] = np.tile(self._dmin, Hc)
-        self._u[nd:2 * nd] = np.tile(self._dmax, Hc)
+        self._dmin_t = np.tile(self._dmin, Hc)
+        self._dmax_t = np.tile(self._dmax, Hc)
+        self._l[nd:2 * nd] = self._dmin_t
+        self._u[nd:2 * nd] = self._dmax_t
         if ns:
             self._l[2 * nd + 2 * Hp * ns:] = 0.0
             self._u[2 * nd + 2 * Hp * ns:] = INF
             self._u[2 * nd + Hp * ns:2 * nd + 2 * Hp * ns] = INF
             self._l[2 * nd:2 * nd + Hp * ns] = -INF
             self._q[nd:] = s.slack_linear
+
+    def _transform_pattern(self) -> Array:
+        """0/1 pattern of ``Tw`` (dW = Tw eta) for the chosen QP variables."""
+        nd, m = self.nd, self.m
+        kind = self.settings.qp_variables
+        if kind == "increments":
+            return np.eye(nd, dtype=int)
+        if kind == "torques":
+            return (np.eye(nd) - np.eye(nd, k=-m) != 0).astype(int)
+        return np.triu(np.ones((nd, nd), dtype=int))  # whitened: Lc^-T is upper triangular
 
     # ----------------------------------------------------------------- model
     def set_model(self, model: AugmentedModel) -> None:
@@ -301,15 +333,15 @@ class CondensedMpc:
         z_e = model.base.y_e
         self._zmin_dev = np.asarray(s.z_min, float) - z_e
         self._zmax_dev = np.asarray(s.z_max, float) - z_e
+        if ns:
+            self._zmin_t = np.tile(self._zmin_dev[self._soft_ch], s.Hp)
+            self._zmax_t = np.tile(self._zmax_dev[self._soft_ch], s.Hp)
         pred = condense(model, s.Hp, s.Hc)
         self.pred = pred
         Th, Qb = pred.Theta, self._Qbar
         ThQ = Th.T * Qb                                      # (nd, Hp nz)
         Hdw = ThQ @ Th + np.diag(self._Rdbar) + self._LamRw @ self._Lam
-        Pfull = np.zeros((self.nv, self.nv))
-        Pfull[:nd, :nd] = 2.0 * Hdw
-        Pfull[nd:, nd:] = 2.0 * s.slack_quadratic * np.eye(ns)
-        self._Pdw = Pfull[:nd, :nd].copy()
+        self._Pdw = 2.0 * Hdw
         # q = Kq @ [xa; w_prev; T]  (T: stacked reference deviations, Hp nz)
         Kx = 2.0 * ThQ @ pred.Psi
         Kw = 2.0 * (ThQ @ pred.Upsilon + self._LamRw @ self._ones_w)
@@ -320,6 +352,22 @@ class CondensedMpc:
         # unconstrained minimizer dW* = L @ v  (Eq. 29)
         self._Lunc = -sla.cho_solve(chol, self._Kq)
         self._Lunc_first = self._Lunc[:m].copy()
+        # QP variables: dW = Tw eta (see MpcSettings.qp_variables)
+        if s.qp_variables == "whitened":
+            Lc = np.linalg.cholesky(self._Pdw)
+            self._Tw = sla.solve_triangular(Lc, np.eye(nd), lower=True).T
+            self._Tw_inv = Lc.T.copy()
+        elif s.qp_variables == "torques":
+            self._Tw = np.eye(nd) - np.eye(nd, k=-m)
+            self._Tw_inv = self._Lam[:nd].copy()
+        else:
+            self._Tw = np.eye(nd)
+            self._Tw_inv = np.eye(nd)
+        P_eta = self._Tw.T @ self._Pdw @ self._Tw
+        self._Kq_eta = self._Tw.T @ self._Kq
+        Pfull = np.zeros((self.nv, self.nv))
+        Pfull[:nd, :nd] = P_eta
+        Pfull[nd:, nd:] = 2.0 * s.slack_quadratic * np.eye(ns)
         # free response on the softly bounded channels: zf = Kf @ [xa; w_prev]
         if ns:
             sel = self._z_sel
@@ -327,14 +375,16 @@ class CondensedMpc:
             self._Th_soft = pred.Theta[sel]
             sz = np.asarray(s.scale_z, float)[self._soft_ch]
             slack_cols = np.tile(np.diag(sz), (s.Hp, 1))
+        Tw = self._Tw
         Afull = np.zeros((self.n_rows, self.nv))
-        Afull[:nd, :nd] = self._Lam[:nd]
-        Afull[nd:2 * nd, :nd] = np.eye(nd)
+        Afull[:nd, :nd] = self._Lam[:nd] @ Tw
+        Afull[nd:2 * nd, :nd] = Tw
         if ns:
             r0, hs = 2 * nd, s.Hp * ns
-            Afull[r0:r0 + hs, :nd] = self._Th_soft
+            ThT = self._Th_soft @ Tw
+            Afull[r0:r0 + hs, :nd] = ThT
             Afull[r0:r0 + hs, nd:] = -slack_cols
-            Afull[r0 + hs:r0 + 2 * hs, :nd] = self._Th_soft
+            Afull[r0 + hs:r0 + 2 * hs, :nd] = ThT
             Afull[r0 + hs:r0 + 2 * hs, nd:] = slack_cols
             Afull[r0 + 2 * hs:, nd:] = np.eye(ns)
         Pdata = Pfull[self._P_rows, self._P_cols]
@@ -344,28 +394,28 @@ class CondensedMpc:
             self._A.data[:] = Adata
             self._setup_solver()
         else:
-            self._solver.update(Px=Pdata, Ax=Adata)
+            self._solver.update_matrices(Pdata, Adata)
 
     def _setup_solver(self) -> None:
         s = self.settings
         self._fill_bounds(np.zeros(self.m), np.zeros(self.na + self.m))
-        solver = osqp.OSQP()
-        solver.setup(self._P, self._q, self._A, self._l, self._u, verbose=False,
-                     eps_abs=s.eps_abs, eps_rel=s.eps_rel, max_iter=s.max_iter,
-                     polishing=s.polishing, warm_starting=True, **s.osqp_extra)
-        self._solver = solver
+        self._solver = OsqpRunner(self._P, self._q, self._A, self._l, self._u, verbose=False,
+                                  eps_abs=s.eps_abs, eps_rel=s.eps_rel, max_iter=s.max_iter,
+                                  polishing=s.polishing, warm_starting=True,
+                                  check_termination=s.check_termination, **s.osqp_extra)
 
     def _fill_bounds(self, w_prev_dev: Array, xw: Array) -> None:
         nd, ns, Hp = self.nd, self.ns, self.Hp
-        self._l[:nd] = np.tile(self._tau_min_dev - w_prev_dev, self.Hc)
-        self._u[:nd] = np.tile(self._tau_max_dev - w_prev_dev, self.Hc)
+        m = self.m
+        lo = self._l[:nd].reshape(self.Hc, m)
+        hi = self._u[:nd].reshape(self.Hc, m)
+        lo[:] = self._tau_min_dev - w_prev_dev
+        hi[:] = self._tau_max_dev - w_prev_dev
         if ns:
             zf = self._Kf @ xw
             hs = Hp * ns
-            zmax = np.tile(self._zmax_dev[self._soft_ch], Hp)
-            zmin = np.tile(self._zmin_dev[self._soft_ch], Hp)
-            self._u[2 * nd:2 * nd + hs] = zmax - zf
-            self._l[2 * nd + hs:2 * nd + 2 * hs] = zmin - zf
+            self._u[2 * nd:2 * nd + hs] = self._zmax_t - zf
+            self._l[2 * nd + hs:2 * nd + 2 * hs] = self._zmin_t - zf
 
     # ----------------------------------------------------------------- solve
     def linear_term(self, xa: Array, w_prev_dev: Array, T_dev: Array) -> Array:
@@ -393,17 +443,14 @@ class CondensedMpc:
         return self._Pdw
 
     def _feasible(self, dW: Array, w_prev_dev: Array, xw: Array) -> bool:
-        m = self.m
-        if np.any(dW < np.tile(self._dmin, self.Hc)) or np.any(dW > np.tile(self._dmax, self.Hc)):
+        if np.any(dW < self._dmin_t) or np.any(dW > self._dmax_t):
             return False
-        w = w_prev_dev + np.cumsum(dW.reshape(self.Hc, m), axis=0)
+        w = w_prev_dev + np.cumsum(dW.reshape(self.Hc, self.m), axis=0)
         if np.any(w < self._tau_min_dev) or np.any(w > self._tau_max_dev):
             return False
         if self.ns:
             z = self._Kf @ xw + self._Th_soft @ dW
-            zmax = np.tile(self._zmax_dev[self._soft_ch], self.Hp)
-            zmin = np.tile(self._zmin_dev[self._soft_ch], self.Hp)
-            if np.any(z > zmax) or np.any(z < zmin):
+            if np.any(z > self._zmax_t) or np.any(z < self._zmin_t):
                 return False
         return True
 
@@ -429,27 +476,26 @@ class CondensedMpc:
                 return MoveResult(dW[:m].copy(), dW, "unconstrained", 0, np.zeros(self.ns))
         solver = self._solver
         assert solver is not None
-        self._q[:nd] = self._Kq @ v
+        self._q[:nd] = self._Kq_eta @ v
         self._fill_bounds(w_prev_dev, xw)
-        solver.update(q=self._q, l=self._l, u=self._u)
+        solver.update_vectors(self._q, self._l, self._u)
         if not self._last_was_osqp:
             x0 = np.zeros(self.nv)
-            x0[:nd] = np.clip(self._Lunc @ v, -1e3, 1e3)
-            solver.warm_start(x=x0, y=np.zeros(self.n_rows))
-        res = solver.solve(raise_error=False)
+            x0[:nd] = self._Tw_inv @ np.clip(self._Lunc @ v, self._dmin_t, self._dmax_t)
+            solver.warm_start(x0, np.zeros(self.n_rows))
+        code, iters, x, status = solver.solve()
         self._last_was_osqp = True
-        status = str(res.info.status)
-        x = res.x
-        ok = res.info.status_val in (1, 2) and x is not None and np.all(np.isfinite(x))
-        if ok:
-            dW = np.array(x[:nd])
+        finite = x is not None and bool(np.all(np.isfinite(x)))
+        accept = (1, 2, 7) if s.accept_suboptimal else (1, 2)
+        if finite and code in accept:
+            dW = self._Tw @ x[:nd]
             # exact hard bounds on the applied move (osqp meets them to eps_abs only)
             d0 = np.clip(dW[:m], self._dmin, self._dmax)
             d0 = np.clip(w_prev_dev + d0, self._tau_min_dev, self._tau_max_dev) - w_prev_dev
-            tag = "solved" if res.info.status_val == 1 else "solved_inaccurate"
-            return MoveResult(d0, dW, tag, int(res.info.iter), np.array(x[nd:]))
+            tag = {1: "solved", 2: "solved_inaccurate", 7: "suboptimal"}[code]
+            return MoveResult(d0, dW, tag, iters, np.array(x[nd:]))
         self._last_was_osqp = False
         d0 = np.clip(w_prev_dev, self._tau_min_dev, self._tau_max_dev) - w_prev_dev
         dW = np.zeros(nd)
         dW[:m] = d0
-        return MoveResult(d0, dW, f"fallback:{status}", int(res.info.iter), np.zeros(self.ns))
+        return MoveResult(d0, dW, f"fallback:{status}", iters, np.zeros(self.ns))

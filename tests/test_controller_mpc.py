@@ -65,7 +65,8 @@ def test_unconstrained_move_equals_weighted_least_squares(design: Design,
                                                           convention: str) -> None:
     """Reference: the cost built by simulation as a stacked weighted residual, minimized by
     numpy's least squares (no condensed matrices involved)."""
-    s = MpcSettings(Hp=10, Hc=5, weight_convention=convention)
+    s = MpcSettings(Hp=10, Hc=5, weight_convention=convention, eps_abs=1e-10, eps_rel=1e-10,
+                    max_iter=100000)
     mpc = CondensedMpc(design.model, s)
     Qd, Rd, Rw = s.quadratic_weights()
     if convention == "matlab":
@@ -98,7 +99,10 @@ def test_unconstrained_move_equals_weighted_least_squares(design: Design,
 def test_paper_eq29_closed_form(design: Design) -> None:
     """Without the torque term (the paper's Eq. 21): dW = 1/2 H^-1 G, H = Theta'Q Theta + R,
     G = 2 Theta' Q E(k), E(k) = T - Psi x - Upsilon w(k-1); osqp must reproduce it."""
-    s = MpcSettings(w_tau=(0.0, 0.0))
+    # osqp stops on ADMM residuals; with no active constraint there is nothing to polish, so
+    # the formulation is checked at a tight solver tolerance
+    s = MpcSettings(w_tau=(0.0, 0.0), eps_abs=1e-10, eps_rel=1e-10,
+                    max_iter=100000)
     mpc = CondensedMpc(design.model, s)
     pred = condense(design.model, s.Hp, s.Hc)
     Qd, Rd, _ = s.quadratic_weights()
@@ -146,8 +150,9 @@ def test_constraints_hold_and_unreachable_reference_saturates(home: LinearModel)
     # clean saturation: the torque ramps at the increment limit then sits on the bound
     k_sat = int(np.ceil(tau_max / dtau_max))
     np.testing.assert_allclose(np.abs(tau[k_sat:k_sat + 50, 0]), tau_max, atol=1e-9)
+    # (interior ramp steps come from osqp's iterate: eps_abs = 1e-5 -> ~1e-6 N m)
     np.testing.assert_allclose(np.abs(tau[1:k_sat - 1, 0] - tau[:k_sat - 2, 0]), dtau_max,
-                               atol=1e-9)
+                               atol=2e-6)
 
 
 def test_soft_output_bound_limits_vibration(home: LinearModel) -> None:
