@@ -150,9 +150,9 @@ def test_constraints_hold_and_unreachable_reference_saturates(home: LinearModel)
     # clean saturation: the torque ramps at the increment limit then sits on the bound
     k_sat = int(np.ceil(tau_max / dtau_max))
     np.testing.assert_allclose(np.abs(tau[k_sat:k_sat + 50, 0]), tau_max, atol=1e-9)
-    # (interior ramp steps come from osqp's iterate: eps_abs = 1e-5 -> ~1e-6 N m)
+    # (interior ramp steps are osqp iterates, capped at max_iter = 200: within 1% of the limit)
     np.testing.assert_allclose(np.abs(tau[1:k_sat - 1, 0] - tau[:k_sat - 2, 0]), dtau_max,
-                               atol=2e-6)
+                               atol=0.01 * dtau_max)
 
 
 def test_soft_output_bound_limits_vibration(home: LinearModel) -> None:
@@ -187,7 +187,8 @@ def test_model_swap_equals_fresh_build(home: LinearModel) -> None:
     from scratch for the new model (with active constraints, so osqp is exercised)."""
     s = ControllerSettings(mpc=MpcSettings(tau_min=(-0.3, -0.3), tau_max=(0.3, 0.3),
                                            z_min=(-2e-3, -2e-3, -np.inf, -np.inf),
-                                           z_max=(2e-3, 2e-3, np.inf, np.inf)))
+                                           z_max=(2e-3, 2e-3, np.inf, np.inf),
+                                           eps_abs=1e-9, eps_rel=1e-9, max_iter=100000))
     d_home = Design.build(home, s)
     other = plant_model(q_e=home.q_e + np.deg2rad([20.0, 15.0]))
     d_other = Design.build(other, s)
