@@ -274,8 +274,9 @@ def compile_shared_library(cc: str, gen_dir: pathlib.Path, obj_dir: pathlib.Path
     todo = []
     for src, obj, flags in tasks:
         stamp = obj.with_suffix(".stamp")
-        s = _stamp(src, flags) + _stamp(gen_dir / "ffb_fmu_config.h", [])
+        s = _stamp(src, flags)
         if src.parent == C_DIR:
+            s += _stamp(gen_dir / "ffb_fmu_config.h", []) + _stamp(gen_dir / "ffb_model_info.h", [])
             for h in RUNTIME_HEADERS:
                 s += _stamp(C_DIR / h, [])
         if obj.exists() and stamp.exists() and stamp.read_text() == s:

@@ -16,12 +16,13 @@ METHODS: dict[int, tuple[str, str]] = {
     0: ("ROS34PW2", "Rosenbrock-W, order 3, 4 stages, L-stable (Rang & Angermann 2005)"),
     1: ("SHAMP4", "Rosenbrock, order 4, 4 stages with 3 evaluations (Shampine 1982), A-stable"),
     2: ("RODAS4", "Rosenbrock, order 4, 6 stages, stiffly accurate, L-stable (Hairer & Wanner)"),
+    3: ("RODAS5P", "Rosenbrock, order 5, 8 stages, stiffly accurate (Steinebach 2023)"),
 }
 
 #: Default integrator settings (chosen by measurement, see docs/fmu.md and fmu_build/bench.py).
-DEFAULT_METHOD = 0
-DEFAULT_HMAX = 2.5e-4
-DEFAULT_JAC_INTERVAL = 1
+DEFAULT_METHOD = 3
+DEFAULT_HMAX = 2e-4
+DEFAULT_JAC_INTERVAL = 0
 
 FORMULATIONS = ("erls", "consistent")
 

@@ -6,6 +6,9 @@
  *   ROS34PW2: J. Rang, L. Angermann, BIT 45 (2005) 761-787, Table (alpha, gamma, b).
  *   SHAMP4:   L. F. Shampine, ACM TOMS 8 (1982), transformed form as in Hairer & Wanner ROS4.
  *   RODAS4:   Hairer & Wanner, Solving ODEs II, sec. VI.4 (code RODAS), transformed form.
+ *   RODAS5P:  G. Steinebach, "Construction of Rosenbrock-Wanner methods for non-linear
+ *             partial differential equations" (2023), transformed form; stages 7 and 8 and the
+ *             solution continue the stage-6 argument with U6, U7, U8 (stiffly accurate).
  */
 #include "ffb_integrator.h"
 
@@ -70,12 +73,45 @@ static const double rodas4_c[6][6] = {
 static const double rodas4_m[6] = {1.221224509226641, 6.019134481288629, 12.53708332932087,
                                    -0.6878860361058950, 1.0, 1.0};
 
+static const double rodas5p_gamma = 0.21193756319429014;
+static const double rodas5p_a6[5] = {-7.502846399306121, 2.561846144803919, -11.627539656261098,
+                                     -0.18268767659942256, 0.030198172008377946};
+static const double rodas5p_a[8][8] = {
+    {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {2.849394379747939, 0.45842242204463923, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {-6.954028509809101, 2.489845061869568, -10.358996098473584, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {2.8029986275628964, 0.5072464736228206, -0.3988312541770524, -0.04721187230404641, 0.0, 0.0,
+     0.0, 0.0},
+    {-7.502846399306121, 2.561846144803919, -11.627539656261098, -0.18268767659942256,
+     0.030198172008377946, 0.0, 0.0, 0.0},
+    {-7.502846399306121, 2.561846144803919, -11.627539656261098, -0.18268767659942256,
+     0.030198172008377946, 1.0, 0.0, 0.0},
+    {-7.502846399306121, 2.561846144803919, -11.627539656261098, -0.18268767659942256,
+     0.030198172008377946, 1.0, 1.0, 0.0},
+};
+static const double rodas5p_c[8][8] = {
+    {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {-14.155112264123755, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {-17.97296035885952, -2.859693295451294, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {147.12150275711716, -1.41221402718213, 71.68940251302358, 0.0, 0.0, 0.0, 0.0, 0.0},
+    {165.43517024871676, -0.4592823456491126, 42.90938336958603, -5.961986721573306, 0.0, 0.0,
+     0.0, 0.0},
+    {24.854864614690072, -3.0009227002832186, 47.4931110020768, 5.5814197821558125,
+     -0.6610691825249471, 0.0, 0.0, 0.0},
+    {30.91273214028599, -3.1208243349937974, 77.79954646070892, 34.28646028294783,
+     -19.097331116725623, -28.087943162872662, 0.0, 0.0},
+    {37.80277123390563, -3.2571969029072276, 112.26918849496327, 66.9347231244047,
+     -40.06618937091002, -54.66780262877968, -9.48861652309627, 0.0},
+};
+
 const char *ffb_method_name(int method)
 {
     switch (method) {
     case FFB_METHOD_ROS34PW2: return "ROS34PW2";
     case FFB_METHOD_SHAMP4: return "SHAMP4";
     case FFB_METHOD_RODAS4: return "RODAS4";
+    case FFB_METHOD_RODAS5P: return "RODAS5P";
     default: return NULL;
     }
 }
@@ -152,6 +188,15 @@ static int ffb_tableau_init(ffb_tableau *t, int method)
         ffb_tableau_copy(t, 6, rodas4_gamma, &rodas4_a[0][0], &rodas4_c[0][0], rodas4_m);
         t->order = 4;
         break;
+    case FFB_METHOD_RODAS5P: {
+        double m[8];
+        int k;
+        for (k = 0; k < 5; k++) m[k] = rodas5p_a6[k];
+        m[5] = m[6] = m[7] = 1.0;
+        ffb_tableau_copy(t, 8, rodas5p_gamma, &rodas5p_a[0][0], &rodas5p_c[0][0], m);
+        t->order = 5;
+        break;
+    }
     default:
         return -1;
     }
@@ -213,9 +258,17 @@ static int ffb_rhs(ffb_integ_scratch *sc, ffb_model_work *mw, int form, const do
 static int ffb_refresh_jacobian(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work *mw,
                                 int form, const double *p, const double *tau, const double *x)
 {
-    int rc = ffb_accelerations(mw, form, x, tau, p, sc->Ms, sc->acc);
-    if (rc != FFB_INTEG_OK) return rc;
     if (ffb_eval_mass(mw, form, x, p, st->M0) != 0) return FFB_INTEG_MODEL;
+    if (ffb_eval_force(mw, form, x, tau, p, sc->acc) != 0) return FFB_INTEG_MODEL;
+    if (!ffb_all_finite(sc->acc, FFB_NZ)) return FFB_INTEG_NONFINITE;
+    memcpy(sc->Ms, st->M0, sizeof(double) * FFB_NZ * FFB_NZ);
+    if (ffb_chol_factor(sc->Ms, FFB_NZ) != 0) return FFB_INTEG_MASS_NOT_SPD;
+    ffb_chol_solve(sc->Ms, FFB_NZ, sc->acc);
+    if (!ffb_all_finite(sc->acc, FFB_NZ)) return FFB_INTEG_NONFINITE;
+    /* F(x) is a by-product: the first stage of the next substep from x reuses it */
+    memcpy(sc->F0, sc->acc, sizeof(double) * FFB_NZ);
+    memcpy(sc->F0 + FFB_NZ, x, sizeof(double) * FFB_NZ);
+    sc->f0_valid = 1;
     if (ffb_eval_resjac(mw, form, x, tau, sc->acc, p, sc->J) != 0) return FFB_INTEG_MODEL;
     if (!ffb_all_finite(sc->J, (size_t)FFB_NZ * FFB_NX)) return FFB_INTEG_NONFINITE;
     memcpy(st->C0, sc->J, sizeof(double) * FFB_NZ * FFB_NZ);
@@ -258,7 +311,10 @@ static int ffb_substep(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_wor
         double *Rv = sc->R;
         double *Rz = sc->R + FFB_NZ;
         /* stage argument and F */
-        if (i == 0 || !t->reuse_prev[i]) {
+        if (i == 0 && sc->f0_valid) {
+            memcpy(sc->F, sc->F0, sizeof(double) * FFB_NX);
+            sc->f0_valid = 0;
+        } else if (i == 0 || !t->reuse_prev[i]) {
             memcpy(sc->Y, x, sizeof(double) * FFB_NX);
             for (j = 0; j < i; j++) {
                 const double aij = t->a[i][j];
@@ -345,6 +401,7 @@ int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work
         }
         h = H / (double)n;
     }
+    sc->f0_valid = 0;
     if (st->jac_interval >= 1 && (!st->jac_valid || st->jac_age >= st->jac_interval)) {
         rc = ffb_refresh_jacobian(st, sc, mw, form, p, tau, x);
     }

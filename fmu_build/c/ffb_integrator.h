@@ -24,13 +24,14 @@
 
 #include "ffb_model_glue.h"
 
-#define FFB_MAX_STAGES 6
+#define FFB_MAX_STAGES 8
 
 enum {
     FFB_METHOD_ROS34PW2 = 0, /* W-method, order 3, 4 stages, L-stable (Rang & Angermann 2005) */
     FFB_METHOD_SHAMP4 = 1,   /* Rosenbrock, order 4, 4 stages / 3 F-evaluations (Shampine 1982) */
     FFB_METHOD_RODAS4 = 2,   /* Rosenbrock, order 4, 6 stages, stiffly accurate, L-stable */
-    FFB_N_METHODS = 3
+    FFB_METHOD_RODAS5P = 3,  /* Rosenbrock, order 5, 8 stages, stiffly accurate (Steinebach) */
+    FFB_N_METHODS = 4
 };
 
 enum {
@@ -87,6 +88,8 @@ typedef struct {
     double J[FFB_NZ * FFB_NX];
     double acc[FFB_NZ];
     double xnew[FFB_NX];
+    double F0[FFB_NX]; /* F at the point of the last Jacobian refresh */
+    int f0_valid;
 } ffb_integ_scratch;
 
 /* Name of a method, or NULL for an unknown id. */

@@ -7,24 +7,27 @@
 
 int ffb_chol_factor(double *A, int n)
 {
+    /* right-looking, column oriented: every inner loop runs down a contiguous column */
     int i, j, k;
     for (j = 0; j < n; j++) {
-        double d = A[j + (size_t)n * j];
-        for (k = 0; k < j; k++) {
-            const double l = A[j + (size_t)n * k];
-            d -= l * l;
-        }
+        double *cj = A + (size_t)n * j;
+        double d = cj[j];
+        double inv;
         if (!(d > 0.0) || !isfinite(d)) {
             return j + 1;
         }
         d = sqrt(d);
-        A[j + (size_t)n * j] = d;
+        cj[j] = d;
+        inv = 1.0 / d;
         for (i = j + 1; i < n; i++) {
-            double s = A[i + (size_t)n * j];
-            for (k = 0; k < j; k++) {
-                s -= A[i + (size_t)n * k] * A[j + (size_t)n * k];
+            cj[i] *= inv;
+        }
+        for (k = j + 1; k < n; k++) {
+            double *ck = A + (size_t)n * k;
+            const double lkj = cj[k];
+            for (i = k; i < n; i++) {
+                ck[i] -= cj[i] * lkj;
             }
-            A[i + (size_t)n * j] = s / d;
         }
     }
     return 0;
@@ -33,21 +36,23 @@ int ffb_chol_factor(double *A, int n)
 void ffb_chol_solve(const double *L, int n, double *b)
 {
     int i, k;
-    /* forward: L y = b */
-    for (i = 0; i < n; i++) {
-        double s = b[i];
-        for (k = 0; k < i; k++) {
-            s -= L[i + (size_t)n * k] * b[k];
+    /* forward: L y = b, column oriented */
+    for (k = 0; k < n; k++) {
+        const double *ck = L + (size_t)n * k;
+        const double yk = b[k] / ck[k];
+        b[k] = yk;
+        for (i = k + 1; i < n; i++) {
+            b[i] -= ck[i] * yk;
         }
-        b[i] = s / L[i + (size_t)n * i];
     }
-    /* backward: L^T x = y */
+    /* backward: L^T x = y, dot products down the columns of L */
     for (i = n - 1; i >= 0; i--) {
+        const double *ci = L + (size_t)n * i;
         double s = b[i];
         for (k = i + 1; k < n; k++) {
-            s -= L[k + (size_t)n * i] * b[k];
+            s -= ci[k] * b[k];
         }
-        b[i] = s / L[i + (size_t)n * i];
+        b[i] = s / ci[i];
     }
 }
 
