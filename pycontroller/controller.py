@@ -17,13 +17,13 @@ Usage::
 
 Scheduled linearization (issue 9): build :class:`Design` objects off-line (or in a background
 thread) with :meth:`Controller.design_for`, then :meth:`Controller.use_design` swaps the
-observer's and the MPC's model in well under a millisecond without a jump in the estimate.
+observer's and the MPC's model (~0.05 ms) without a jump in the estimate.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -62,11 +62,15 @@ class Design:
         linear: the continuous model it came from.
         model: augmented discrete model.
         gain: ``(K, P)`` steady-state Kalman gain and a-priori covariance.
+        mpc_prepared: the QP's model-dependent data for one controller's MPC
+            (:meth:`CondensedMpc.prepare`), set by :meth:`Controller.design_for`; with it
+            :meth:`Controller.use_design` only pushes values.
     """
 
     linear: LinearModel
     model: AugmentedModel
     gain: tuple[Array, Array]
+    mpc_prepared: dict[str, object] | None = None
 
     @classmethod
     def build(cls, linear: LinearModel, settings: ControllerSettings) -> Design:
@@ -118,13 +122,21 @@ class Controller:
         self._tau_prev = design.model.base.tau_e.copy()
 
     def design_for(self, linear: LinearModel) -> Design:
-        """Build a :class:`Design` for another linearization with this controller's settings."""
-        return Design.build(linear, self.settings)
+        """Build a :class:`Design` for another linearization with this controller's settings,
+        including this controller's QP data (~60-90 ms: ZOH, Riccati, condensing)."""
+        d = Design.build(linear, self.settings)
+        return replace(d, mpc_prepared=self.mpc.prepare(d.model))
 
     def use_design(self, design: Design) -> None:
-        """Swap the prediction and observer model at run time; the absolute estimate is kept."""
+        """Swap the prediction and observer model at run time; the absolute estimate is kept.
+        With a design from :meth:`design_for` this costs ~0.05 ms, else the QP data are
+        computed here (~0.5 ms more at Hp = 20)."""
         self.observer.set_model(design.model, design.gain)
-        self.mpc.set_model(design.model)
+        prepared = design.mpc_prepared
+        if prepared is not None and prepared.get("_owner") == id(self.mpc):
+            self.mpc.apply(prepared)
+        else:
+            self.mpc.set_model(design.model)
         self.design = design
 
     def reset(self, x0: Array | None = None) -> None:

@@ -34,7 +34,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg as sla
 import scipy.sparse as spa
 
 from pycontroller.disturbance import AugmentedModel
@@ -261,6 +260,7 @@ class CondensedMpc:
         self._build_structure()
         self._solver: OsqpRunner | None = None
         self._last_was_osqp = False
+        self._v = np.zeros(self.na + m + s.Hp * nz)  # [xa; w_prev; T] work vector
         self.set_model(model)
 
     # ----------------------------------------------------------------- structure
@@ -319,82 +319,94 @@ class CondensedMpc:
         return np.triu(np.ones((nd, nd), dtype=int))  # whitened: Lc^-T is upper triangular
 
     # ----------------------------------------------------------------- model
-    def set_model(self, model: AugmentedModel) -> None:
-        """(Re)compute every model-dependent matrix for ``model`` and push the new values of
-        ``P`` and ``Aq`` to osqp (same sparsity pattern). Cost ~ms: precompute designs and
-        swap if this must happen inside a 1 ms step."""
+    def prepare(self, model: AugmentedModel) -> dict[str, object]:
+        """Every model-dependent quantity of the QP for ``model``, without touching the
+        running problem (pure; ~0.3-0.5 ms for Hp = 10-20). Pass the result to :meth:`apply`.
+        """
         if model.n_aug != self.na or model.B.shape[1] != self.m or model.C.shape[0] != self.nz:
             raise ValueError("model dimensions differ from the ones the QP was built for")
         s, nd, ns, m = self.settings, self.nd, self.ns, self.m
-        self.model = model
+        d: dict[str, object] = {"model": model}
         tau_e = model.base.tau_e
-        self._tau_min_dev = self._tau_min - tau_e
-        self._tau_max_dev = self._tau_max - tau_e
+        d["_tau_min_dev"] = self._tau_min - tau_e
+        d["_tau_max_dev"] = self._tau_max - tau_e
         z_e = model.base.y_e
-        self._zmin_dev = np.asarray(s.z_min, float) - z_e
-        self._zmax_dev = np.asarray(s.z_max, float) - z_e
+        zmin_dev = np.asarray(s.z_min, float) - z_e
+        zmax_dev = np.asarray(s.z_max, float) - z_e
         if ns:
-            self._zmin_t = np.tile(self._zmin_dev[self._soft_ch], s.Hp)
-            self._zmax_t = np.tile(self._zmax_dev[self._soft_ch], s.Hp)
+            d["_zmin_t"] = np.tile(zmin_dev[self._soft_ch], s.Hp)
+            d["_zmax_t"] = np.tile(zmax_dev[self._soft_ch], s.Hp)
         pred = condense(model, s.Hp, s.Hc)
-        self.pred = pred
+        d["pred"] = pred
         Th, Qb = pred.Theta, self._Qbar
         ThQ = Th.T * Qb                                      # (nd, Hp nz)
-        Hdw = ThQ @ Th + np.diag(self._Rdbar) + self._LamRw @ self._Lam
-        self._Pdw = 2.0 * Hdw
+        Pdw = 2.0 * (ThQ @ Th + np.diag(self._Rdbar) + self._LamRw @ self._Lam)
+        d["_Pdw"] = Pdw
         # q = Kq @ [xa; w_prev; T]  (T: stacked reference deviations, Hp nz)
         Kx = 2.0 * ThQ @ pred.Psi
         Kw = 2.0 * (ThQ @ pred.Upsilon + self._LamRw @ self._ones_w)
         KT = -2.0 * ThQ
-        self._Kq = np.hstack([Kx, Kw, KT])
-        self._v = np.zeros(self._Kq.shape[1])
-        chol = sla.cho_factor(self._Pdw)
-        # unconstrained minimizer dW* = L @ v  (Eq. 29)
-        self._Lunc = -sla.cho_solve(chol, self._Kq)
-        self._Lunc_first = self._Lunc[:m].copy()
+        Kq = np.hstack([Kx, Kw, KT])
+        d["_Kq"] = Kq
+        # unconstrained minimizer dW* = L @ v  (Eq. 29). numpy's solver: scipy's bundled
+        # OpenBLAS takes ~20 ms for this 20 x 128 solve on a busy 2-core machine.
+        Lc = np.linalg.cholesky(Pdw)  # raises LinAlgError if P is not positive definite
+        Lunc = -np.linalg.solve(Pdw, Kq)
+        d["_Lunc"] = Lunc
+        d["_Lunc_first"] = Lunc[:m].copy()
         # QP variables: dW = Tw eta (see MpcSettings.qp_variables)
         if s.qp_variables == "whitened":
-            Lc = np.linalg.cholesky(self._Pdw)
-            self._Tw = sla.solve_triangular(Lc, np.eye(nd), lower=True).T
-            self._Tw_inv = Lc.T.copy()
+            Tw, Tw_inv = np.linalg.inv(Lc).T, Lc.T.copy()
         elif s.qp_variables == "torques":
-            self._Tw = np.eye(nd) - np.eye(nd, k=-m)
-            self._Tw_inv = self._Lam[:nd].copy()
+            Tw, Tw_inv = np.eye(nd) - np.eye(nd, k=-m), self._Lam[:nd].copy()
         else:
-            self._Tw = np.eye(nd)
-            self._Tw_inv = np.eye(nd)
-        P_eta = self._Tw.T @ self._Pdw @ self._Tw
-        self._Kq_eta = self._Tw.T @ self._Kq
+            Tw, Tw_inv = np.eye(nd), np.eye(nd)
+        d["_Tw"], d["_Tw_inv"] = Tw, Tw_inv
+        d["_Kq_eta"] = Tw.T @ Kq
         Pfull = np.zeros((self.nv, self.nv))
-        Pfull[:nd, :nd] = P_eta
+        Pfull[:nd, :nd] = Tw.T @ Pdw @ Tw
         Pfull[nd:, nd:] = 2.0 * s.slack_quadratic * np.eye(ns)
-        # free response on the softly bounded channels: zf = Kf @ [xa; w_prev]
-        if ns:
-            sel = self._z_sel
-            self._Kf = np.hstack([pred.Psi[sel], pred.Upsilon[sel]])
-            self._Th_soft = pred.Theta[sel]
-            sz = np.asarray(s.scale_z, float)[self._soft_ch]
-            slack_cols = np.tile(np.diag(sz), (s.Hp, 1))
-        Tw = self._Tw
         Afull = np.zeros((self.n_rows, self.nv))
         Afull[:nd, :nd] = self._Lam[:nd] @ Tw
         Afull[nd:2 * nd, :nd] = Tw
         if ns:
+            # free response on the softly bounded channels: zf = Kf @ [xa; w_prev]
+            sel = self._z_sel
+            d["_Kf"] = np.hstack([pred.Psi[sel], pred.Upsilon[sel]])
+            Th_soft = pred.Theta[sel]
+            d["_Th_soft"] = Th_soft
+            sz = np.asarray(s.scale_z, float)[self._soft_ch]
+            slack_cols = np.tile(np.diag(sz), (s.Hp, 1))
             r0, hs = 2 * nd, s.Hp * ns
-            ThT = self._Th_soft @ Tw
+            ThT = Th_soft @ Tw
             Afull[r0:r0 + hs, :nd] = ThT
             Afull[r0:r0 + hs, nd:] = -slack_cols
             Afull[r0 + hs:r0 + 2 * hs, :nd] = ThT
             Afull[r0 + hs:r0 + 2 * hs, nd:] = slack_cols
             Afull[r0 + 2 * hs:, nd:] = np.eye(ns)
-        Pdata = Pfull[self._P_rows, self._P_cols]
-        Adata = Afull[self._A_rows, self._A_cols]
+        d["_Pdata"] = Pfull[self._P_rows, self._P_cols]
+        d["_Adata"] = Afull[self._A_rows, self._A_cols]
+        d["_owner"] = id(self)
+        return d
+
+    def apply(self, prepared: dict[str, object]) -> None:
+        """Install a :meth:`prepare` result: new values of ``P`` and ``Aq`` go to osqp in the
+        fixed sparsity pattern (osqp refactors its KKT matrix; ~0.05 ms in all)."""
+        if prepared.get("_owner") != id(self):
+            raise ValueError("prepared data belongs to another CondensedMpc")
+        self.__dict__.update({k: v for k, v in prepared.items() if k != "_owner"})
+        Pdata, Adata = self._Pdata, self._Adata
         if self._solver is None:
             self._P.data[:] = Pdata
             self._A.data[:] = Adata
             self._setup_solver()
         else:
             self._solver.update_matrices(Pdata, Adata)
+        self._last_was_osqp = False
+
+    def set_model(self, model: AugmentedModel) -> None:
+        """Switch the prediction model: :meth:`apply` of :meth:`prepare`."""
+        self.apply(self.prepare(model))
 
     def _setup_solver(self) -> None:
         s = self.settings

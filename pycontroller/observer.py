@@ -104,7 +104,7 @@ def steady_state_gain(model: AugmentedModel, noise: NoiseSettings) -> tuple[Arra
     P = sla.solve_discrete_are(A.T, C.T, Q, R)
     P = 0.5 * (P + P.T)
     S = C @ P @ C.T + R
-    K = sla.solve(S, C @ P, assume_a="pos").T
+    K = np.linalg.solve(S, C @ P).T
     if not np.all(np.isfinite(K)):
         raise ValueError("Kalman gain is not finite: the Riccati equation has no solution")
     rho = float(np.max(np.abs(np.linalg.eigvals(A - K @ C @ A))))
