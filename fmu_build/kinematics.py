@@ -35,7 +35,8 @@ def rigid_geometry(q: ca.SX, L: ca.SX) -> dict[str, ca.SX]:
     Returns:
         dict with points A, B, C, D, E (2x1), unit link directions e1..e4, link angles theta
         (4x1: q1, angle of B->C, angle of C->D, q2), and the assembly indicators ``h2`` (> 0 iff
-        assemblable) [m^2], ``sB`` (> 0 iff B left of A->C), ``sD`` (< 0 iff D right of E->C).
+        assemblable: min(h^2, rho^2 - (1e-4 L2)^2)) [m^2], ``sB`` (> 0 iff B left of A->C),
+        ``sD`` (< 0 iff D right of E->C).
     """
     L1, L2, L3, L4, L5 = (L[i] for i in range(5))
     e1 = ca.vertcat(ca.cos(q[0]), ca.sin(q[0]))
@@ -55,10 +56,13 @@ def rigid_geometry(q: ca.SX, L: ca.SX) -> dict[str, ca.SX]:
     e2 = (C - B) / L2
     e3 = (D - C) / L3
     theta = ca.vertcat(q[0], ca.atan2(e2[1], e2[0]), ca.atan2(e3[1], e3[0]), q[1])
+    # Assembly margin [m^2]: > 0 iff the dyad B-C-D closes (h^2 > 0) and B, D are distinct
+    # (rho > 1e-4 L2; at B = D the direction of B->D, hence C, is undefined).
+    margin = ca.fmin(h2, rho**2 - (1e-4 * L2) ** 2)
     return {
         "A": A, "B": B, "C": C, "D": D, "E": E,
         "e": [e1, e2, e3, e4], "theta": theta, "rho": rho,
-        "h2": h2, "sB": _cross(C - A, B - A), "sD": _cross(C - E, D - E),
+        "h2": margin, "sB": _cross(C - A, B - A), "sD": _cross(C - E, D - E),
     }
 
 
@@ -86,7 +90,7 @@ def check_pose(q: np.ndarray, params: Params = DEFAULT_PARAMS) -> None:
     out = _FK(q, np.array(params.L))
     h2, sB, sD = float(out[4]), float(out[5]), float(out[6])
     L2 = params.L[1]
-    if h2 <= SINGULAR_TOL * L2**2:
+    if not h2 > SINGULAR_TOL * L2**2:  # also catches NaN (B = D, direction undefined)
         raise KinematicsError(
             f"pose q = ({q[0]:.6f}, {q[1]:.6f}) rad cannot be assembled: |B-D| is outside "
             f"[|L2-L3|, L2+L3] or C is on the line B-D (h^2 = {h2:.3e} m^2)")

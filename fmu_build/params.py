@@ -82,13 +82,14 @@ class Params:
                 raise ValueError(f"damping {name} must be non-negative and finite, got {val!r}")
         if not all(np.isfinite(self.g)):
             raise ValueError(f"gravity must be finite, got {self.g!r}")
+        vec = np.array([self.E, self.J, self.a, self.b, self.m, *self.L, self.alpha, self.beta,
+                        *self.g], dtype=float)
+        vec.setflags(write=False)
+        object.__setattr__(self, "_vec", vec)
 
     def vector(self) -> np.ndarray:
         """The parameter vector ``p``, shape (14,), in :data:`PARAM_NAMES` order."""
-        return np.array(
-            [self.E, self.J, self.a, self.b, self.m, *self.L, self.alpha, self.beta, *self.g],
-            dtype=float,
-        )
+        return self._vec.copy()
 
     @classmethod
     def from_vector(cls, p: np.ndarray) -> Params:

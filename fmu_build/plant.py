@@ -71,16 +71,23 @@ class Plant:
         elements: beam elements per link (n1, n2, n3, n4); default (1, 2, 2, 1) gives 18 DOFs.
         formulation: ``"erls"`` (the paper's published equations, default) or ``"consistent"``
             (energy-consistent Lagrangian of the same kinematics).
+        compiled: evaluate through the generated C compiled into a shared library (same
+            results, ~50x faster calls; the first use compiles it, ~15 s, then it is cached).
     """
 
     def __init__(self, elements: tuple[int, ...] = DEFAULT_ELEMENTS,
-                 formulation: str = "erls") -> None:
+                 formulation: str = "erls", compiled: bool = False) -> None:
         if formulation not in FORMULATIONS:
             raise ValueError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
         self.formulation = formulation
-        self.model = symbolic_model(tuple(int(e) for e in elements))
+        elements = tuple(int(e) for e in elements)
+        self.model = symbolic_model(elements)
         self.mesh: Mesh = self.model.mesh
         f = self.model.functions
+        if compiled:
+            from fmu_build.compiled import functions as compiled_functions
+
+            f = {**f, **compiled_functions(elements)}
         self._mass = f[f"{formulation}_mass"]
         self._force = f[f"{formulation}_force"]
         self._resjac = f[f"{formulation}_resjac"]
@@ -139,22 +146,22 @@ class Plant:
     def mass_matrix(self, x: np.ndarray, params: Params = DEFAULT_PARAMS) -> np.ndarray:
         """Mass matrix M(x) of ``M zdd = f``, shape (n_z, n_z) [kg, kg m, kg m^2 blocks]."""
         (x,) = self._check(x)
-        return np.array(self._mass(x, params.vector()))
+        return np.array(self._mass(x, params._vec))
 
     def force(self, x: np.ndarray, tau: np.ndarray,
               params: Params = DEFAULT_PARAMS) -> np.ndarray:
         """Right-hand side f(x, tau) of ``M zdd = f``, shape (n_z,)."""
         x, tau = self._check(x, tau)
-        return np.array(self._force(x, tau, params.vector())).reshape(-1)
+        return np.array(self._force(x, tau, params._vec)).reshape(-1)
 
     def accelerations(self, x: np.ndarray, tau: np.ndarray,
                       params: Params = DEFAULT_PARAMS) -> np.ndarray:
         """zdd = M^-1 f, shape (n_z,)."""
         x, tau = self._check(x, tau)
-        p = params.vector()
-        M = np.array(self._mass(x, p))
-        f = np.array(self._force(x, tau, p)).reshape(-1)
-        return sla.cho_solve(sla.cho_factor(M), f)
+        p = params._vec
+        M = np.asarray(self._mass(x, p))
+        f = np.asarray(self._force(x, tau, p)).reshape(-1)
+        return np.linalg.solve(M, f)
 
     def rhs(self, x: np.ndarray, tau: np.ndarray, params: Params = DEFAULT_PARAMS) -> np.ndarray:
         """State derivative xdot = [zdd; zd], shape (n_x,)."""
@@ -165,7 +172,7 @@ class Plant:
                  params: Params = DEFAULT_PARAMS) -> np.ndarray:
         """Exact Jacobian d xdot / dx, shape (n_x, n_x), by automatic differentiation."""
         x, tau = self._check(x, tau)
-        p = params.vector()
+        p = params._vec
         M = np.array(self._mass(x, p))
         cf = sla.cho_factor(M)
         a = sla.cho_solve(cf, np.array(self._force(x, tau, p)).reshape(-1))
@@ -178,12 +185,12 @@ class Plant:
     def energy(self, x: np.ndarray, params: Params = DEFAULT_PARAMS) -> float:
         """Total energy: kinetic + elastic (+ gravity potential) [J]."""
         (x,) = self._check(x)
-        return float(self._energy(x, params.vector()))
+        return float(np.asarray(self._energy(x, params._vec)).reshape(-1)[0])
 
     def end_effector(self, x: np.ndarray, params: Params = DEFAULT_PARAMS) -> np.ndarray:
         """End-effector position C(q) + elastic displacement of C, shape (2,) [m]."""
         (x,) = self._check(x)
-        return np.array(self._outputs(x, params.vector())).reshape(2)
+        return np.array(self._outputs(x, params._vec)).reshape(2)
 
     def outputs(self, x: np.ndarray) -> np.ndarray:
         """Measured outputs y = (u1, u_n, q1, q2), shape (4,)."""
@@ -206,7 +213,7 @@ class Plant:
         q_e = home_q(params) if q_e is None else np.asarray(q_e, float).reshape(2)
         x_e = self.state(q=q_e)
         nz, n = self.n_z, self.n_u
-        p = params.vector()
+        p = params._vec
         M = np.array(self._mass(x_e, p))
         cf = sla.cho_factor(M)
         a = sla.cho_solve(cf, np.array(self._force(x_e, np.zeros(2), p)).reshape(-1))
