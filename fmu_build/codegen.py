@@ -115,8 +115,8 @@ def generate(outdir: pathlib.Path, elements: tuple[int, ...] = DEFAULT_ELEMENTS)
         f"#define FFB_NP {N_PARAMS}  /* parameters */",
         f"#define FFB_I_XC {mesh.i_xC}  /* 0-based index in u of x_C */",
         f"#define FFB_I_YC {mesh.i_yC}  /* 0-based index in u of y_C */",
-        f"#define FFB_HOME_Q1 {q_home[0]!r}",
-        f"#define FFB_HOME_Q2 {q_home[1]!r}",
+        f"#define FFB_HOME_Q1 {float(q_home[0])!r}",
+        f"#define FFB_HOME_Q2 {float(q_home[1])!r}",
         f"#define FFB_ELEMENTS {{{', '.join(str(e) for e in mesh.elements)}}}",
         "",
         "static const char *const FFB_PARAM_NAMES[FFB_NP] = {"

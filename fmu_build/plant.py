@@ -204,12 +204,14 @@ class Plant:
 
     # linearization -----------------------------------------------------------------------
     def linearize(self, q_e: np.ndarray | None = None,
-                  params: Params = DEFAULT_PARAMS) -> LinearModel:
+                  params: Params | None = None) -> LinearModel:
         """Linearized model (Eqs. 4-8) at rest at pose ``q_e`` (default home).
 
         ``F = [[-M^-1 D, -M^-1 K], [I, 0]]``, ``G = [M^-1 [0; I]; 0]``, with D and K the exact
         Jacobians of -f with respect to zdot and z at rest (identical for both formulations).
+        ``params=None`` means the nominal parameters.
         """
+        params = DEFAULT_PARAMS if params is None else params
         q_e = home_q(params) if q_e is None else np.asarray(q_e, float).reshape(2)
         x_e = self.state(q=q_e)
         nz, n = self.n_z, self.n_u
