@@ -90,24 +90,51 @@ static const char *const ffb_p_names[FFB_NP] = FFB_P_NAMES;
 
 /* ---------------------------------------------------------------- logging */
 
-static void ffb_log(ffb_instance *in, fmi2Status st, unsigned cat, const char *fmt, ...)
+/* Formats the message and hands it to the logger as the format itself with '%' doubled:
+ * printf-style loggers print it unchanged, and loggers that cannot read C varargs (e.g. Python
+ * ctypes callbacks) still receive the full text. */
+static void ffb_emit(const fmi2CallbackFunctions *cb, const char *name, fmi2Status st,
+                     const char *cat, const char *fmt, va_list ap)
 {
     char buf[FFB_MSGLEN];
+    char esc[2 * FFB_MSGLEN];
+    size_t i, j;
+    if (!cb || !cb->logger) return;
+    vsnprintf(buf, sizeof(buf), fmt, ap);
+    for (i = 0, j = 0; buf[i] != '\0' && j + 2 < sizeof(esc); i++) {
+        if (buf[i] == '%') esc[j++] = '%';
+        esc[j++] = buf[i];
+    }
+    esc[j] = '\0';
+    cb->logger(cb->componentEnvironment, name, st, cat, esc);
+}
+
+/* Logging before an instance exists (fmi2Instantiate failures): always an error. */
+static void ffb_log_early(const fmi2CallbackFunctions *cb, const char *name, const char *fmt,
+                          ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    ffb_emit(cb, name, fmi2Error, "logStatusError", fmt, ap);
+    va_end(ap);
+}
+
+static void ffb_log(ffb_instance *in, fmi2Status st, unsigned cat, const char *fmt, ...)
+{
     va_list ap;
     const char *cname;
     int always = (st == fmi2Error || st == fmi2Fatal || st == fmi2Discard);
     if (!in || !in->cb.logger) return;
     if (!always && !(in->logging_on && (in->cats & cat))) return;
-    va_start(ap, fmt);
-    vsnprintf(buf, sizeof(buf), fmt, ap);
-    va_end(ap);
     switch (cat) {
     case CAT_ERROR: cname = ffb_categories[0]; break;
     case CAT_DISCARD: cname = ffb_categories[1]; break;
     case CAT_WARNING: cname = ffb_categories[2]; break;
     default: cname = ffb_categories[3]; break;
     }
-    in->cb.logger(in->cb.componentEnvironment, in->name, st, cname, "%s", buf);
+    va_start(ap, fmt);
+    ffb_emit(&in->cb, in->name, st, cname, fmt, ap);
+    va_end(ap);
 }
 
 /* Logs an error, puts the instance into the error state and returns fmi2Error. */
@@ -354,43 +381,29 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     (void)fmuResourceLocation;
     (void)visible;
     if (!functions || !functions->allocateMemory || !functions->freeMemory) {
-        if (functions && functions->logger) {
-            functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
-                              "fmi2Instantiate: allocateMemory and freeMemory callbacks are "
-                              "required");
-        }
+        ffb_log_early(functions, name,
+                      "fmi2Instantiate: allocateMemory and freeMemory callbacks are required");
         return NULL;
     }
     if (!instanceName || !instanceName[0]) {
-        if (functions->logger) {
-            functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
-                              "fmi2Instantiate: missing instance name");
-        }
+        ffb_log_early(functions, name, "fmi2Instantiate: missing instance name");
         return NULL;
     }
     if (fmuType != fmi2CoSimulation) {
-        if (functions->logger) {
-            functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
-                              "fmi2Instantiate: %s supports co-simulation only",
-                              FFB_MODEL_IDENTIFIER);
-        }
+        ffb_log_early(functions, name, "fmi2Instantiate: %s supports co-simulation only",
+                      FFB_MODEL_IDENTIFIER);
         return NULL;
     }
     if (!fmuGUID || strcmp(fmuGUID, FFB_GUID) != 0) {
-        if (functions->logger) {
-            functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
-                              "fmi2Instantiate: wrong GUID '%s' (this binary is %s), "
-                              "modelDescription.xml and binary do not belong together",
-                              fmuGUID ? fmuGUID : "(null)", FFB_GUID);
-        }
+        ffb_log_early(functions, name,
+                      "fmi2Instantiate: wrong GUID '%s' (this binary is %s): "
+                      "modelDescription.xml and binary do not belong together",
+                      fmuGUID ? fmuGUID : "(null)", FFB_GUID);
         return NULL;
     }
     in = (ffb_instance *)functions->allocateMemory(1, sizeof(ffb_instance));
     if (!in) {
-        if (functions->logger) {
-            functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
-                              "fmi2Instantiate: out of memory");
-        }
+        ffb_log_early(functions, name, "fmi2Instantiate: out of memory");
         return NULL;
     }
     memset(in, 0, sizeof(*in));
@@ -401,8 +414,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     in->cats = loggingOn ? (CAT_ERROR | CAT_DISCARD | CAT_WARNING | CAT_CALLS) : 0u;
     in->sc.tab_method = -1;
     if (ffb_model_work_init(&in->mw, functions->allocateMemory, functions->freeMemory) != 0) {
-        functions->logger(functions->componentEnvironment, name, fmi2Error, "logStatusError",
-                          "fmi2Instantiate: out of memory for the model work arrays");
+        ffb_log_early(functions, name,
+                      "fmi2Instantiate: out of memory for the model work arrays");
         functions->freeMemory(in);
         return NULL;
     }

@@ -1,0 +1,177 @@
+# ruff: noqa: F811  (pytest fixtures imported from fmu_support are used as parameters)
+"""FMU packaging: modelDescription validity, variables, exports, sources, build errors."""
+
+from __future__ import annotations
+
+import pathlib
+import re
+import shutil
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+from fmu_support import (  # noqa: F401  (pytest fixtures)
+    ROOT,
+    fmu_dir,
+    fmu_path,
+    initialize,
+    make_slave,
+    model_description,
+    run_impulse,
+    vr,
+)
+
+
+def test_validate_fmu_reports_nothing(fmu_path: pathlib.Path) -> None:
+    from fmpy.validation import validate_fmu
+
+    assert validate_fmu(str(fmu_path)) == []
+
+
+def test_fmu_layout(fmu_path: pathlib.Path, model_description) -> None:
+    names = set(zipfile.ZipFile(fmu_path).namelist())
+    mid = model_description.coSimulation.modelIdentifier
+    assert mid == "FlexibleFiveBar"
+    assert "modelDescription.xml" in names
+    assert f"binaries/linux64/{mid}.so" in names
+    assert "documentation/index.html" in names
+    # every listed source file is shipped, and the hand-written runtime is among them
+    srcs = model_description.buildConfigurations[0].sourceFileSets[0].sourceFiles
+    for f in srcs:
+        assert f"sources/{f}" in names
+    assert {"fmi2_ffb.c", "ffb_integrator.c", "ffb_linalg.c", "ffb_model_glue.c"} <= set(srcs)
+    # FMI headers are not shipped (they come from the importer)
+    assert not any(n.endswith("fmi2Functions.h") for n in names)
+
+
+def test_capabilities_and_experiment(model_description) -> None:
+    cs = model_description.coSimulation
+    assert cs.canHandleVariableCommunicationStepSize
+    assert cs.canGetAndSetFMUstate
+    assert cs.canSerializeFMUstate
+    de = model_description.defaultExperiment
+    assert (float(de.startTime), float(de.stopTime), float(de.stepSize)) == (0.0, 1.0, 1e-3)
+
+
+def test_variables(model_description) -> None:
+    v = {x.name: x for x in model_description.modelVariables}
+    for n in ("tau1", "tau2"):
+        assert v[n].causality == "input" and v[n].unit == "N.m"
+    for n, unit in (("q1", "rad"), ("q2", "rad"), ("u1", "rad"), ("u18", "rad"), ("xC", "m"),
+                    ("yC", "m")):
+        assert v[n].causality == "output" and v[n].unit == unit, n
+    for i in range(1, 19):
+        assert v[f"u[{i}]"].causality == "local"
+        assert v[f"ud[{i}]"].unit in ("m/s", "rad/s")
+    assert v["u[1]"].unit == "rad" and v["u[2]"].unit == "m"
+    for n in ("E", "J", "a", "b", "m", "L1", "L2", "L3", "L4", "L5", "alpha", "beta", "gx", "gy",
+              "q1_start", "q2_start", "qd1_start", "qd2_start", "integrator_hmax"):
+        assert v[n].causality == "parameter" and v[n].variability == "fixed", n
+        assert v[n].description
+    for n in ("formulation", "integrator_method", "jacobian_interval"):
+        assert v[n].type == "Integer" and v[n].causality == "parameter"
+    assert float(v["q1_start"].start) == pytest.approx(2.950359, abs=1e-6)
+    assert float(v["q2_start"].start) == pytest.approx(0.191234, abs=1e-6)
+    assert float(v["E"].start) == 200e9
+    # outputs and initial unknowns are listed in the model structure
+    outs = {u.variable.name for u in model_description.outputs}
+    assert outs == {"q1", "q2", "u1", "u18", "xC", "yC"}
+    inits = {u.variable.name: u for u in model_description.initialUnknowns}
+    assert set(inits) == outs
+    assert {d.name for d in inits["xC"].dependencies} >= {"q1_start", "q2_start", "L2"}
+
+
+def test_value_references_match_c_header(model_description) -> None:
+    """fmu_variables.py and fmu_build/c/ffb_vr.h describe the same layout."""
+    from fmu_build import fmu_variables as fv
+
+    hdr = (ROOT / "fmu_build" / "c" / "ffb_vr.h").read_text()
+    macros = {m.group(1): int(m.group(2))
+              for m in re.finditer(r"#define (FFB_VR_\w+) (\d+)", hdr)}
+    pairs = {
+        "FFB_VR_Q1_START": fv.VR_Q1_START, "FFB_VR_TAU1": fv.VR_TAU1, "FFB_VR_TAU2": fv.VR_TAU2,
+        "FFB_VR_Q1": fv.VR_Q1, "FFB_VR_Q2": fv.VR_Q2, "FFB_VR_U1": fv.VR_U1,
+        "FFB_VR_UTIP": fv.VR_UTIP, "FFB_VR_XC": fv.VR_XC, "FFB_VR_YC": fv.VR_YC,
+        "FFB_VR_QD1": fv.VR_QD1, "FFB_VR_ENERGY": fv.VR_ENERGY, "FFB_VR_HMAX": fv.VR_HMAX,
+        "FFB_VR_U_BASE": fv.VR_U_BASE, "FFB_VR_UD_BASE": fv.VR_UD_BASE,
+        "FFB_VR_FORMULATION": fv.VRI_FORMULATION, "FFB_VR_METHOD": fv.VRI_METHOD,
+        "FFB_VR_JAC_INTERVAL": fv.VRI_JAC_INTERVAL,
+    }
+    for k, val in pairs.items():
+        assert macros[k] == val, k
+
+
+def test_only_fmi_symbols_exported(fmu_dir: pathlib.Path) -> None:
+    from fmu_build.__main__ import exported_symbols
+
+    if shutil.which("nm") is None:
+        pytest.fail("nm (binutils) is needed to inspect the exported symbols")
+    syms = exported_symbols(fmu_dir / "binaries" / "linux64" / "FlexibleFiveBar.so")
+    assert syms and all(s.startswith("fmi2") for s in syms), syms
+    for f in ("fmi2Instantiate", "fmi2DoStep", "fmi2GetFMUstate", "fmi2SerializeFMUstate",
+              "fmi2Reset", "fmi2GetRealStatus"):
+        assert f in syms
+
+
+def test_sources_compile_into_a_working_binary(fmu_dir: pathlib.Path, model_description, vr,
+                                               tmp_path: pathlib.Path) -> None:
+    """sources/ is complete: compiled on its own (as an importer would) it gives the same run."""
+    import fmpy
+
+    from fmu_build.__main__ import find_compiler
+
+    cc = find_compiler()
+    src = fmu_dir / "sources"
+    files = model_description.buildConfigurations[0].sourceFileSets[0].sourceFiles
+    work = tmp_path / "fmu"
+    shutil.copytree(fmu_dir, work)
+    so = work / "binaries" / "linux64" / "FlexibleFiveBar.so"
+    so.unlink()
+    inc = pathlib.Path(fmpy.__file__).parent / "c-code"
+    cmd = [cc, "-shared", "-fPIC", "-O0", "-w", "-I", str(src), "-I", str(inc), "-o", str(so),
+           *[str(src / f) for f in files], "-lm"]
+    subprocess.run(cmd, check=True, capture_output=True)
+    outs = []
+    for d in (fmu_dir, work):
+        s = make_slave(d, model_description)
+        initialize(s)
+        outs.append(run_impulse(s, vr, 20))
+        s.terminate()
+        s.freeInstance()
+    np.testing.assert_allclose(outs[1], outs[0], rtol=1e-9, atol=1e-13)
+
+
+def test_bad_elements_argument_is_a_clear_error() -> None:
+    res = subprocess.run([sys.executable, "-m", "fmu_build", "--elements", "1,2,x"],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert res.returncode == 2
+    assert "--elements" in res.stderr
+
+
+def test_missing_compiler_is_a_clear_error(tmp_path: pathlib.Path) -> None:
+    import os
+
+    env = dict(os.environ, CC="no-such-compiler-ffb")
+    res = subprocess.run([sys.executable, "-m", "fmu_build", "--out", str(tmp_path)],
+                         capture_output=True, text=True, cwd=ROOT, env=env)
+    assert res.returncode == 1
+    assert "no-such-compiler-ffb" in res.stderr and "not found" in res.stderr
+
+
+def test_refined_mesh_builds_under_its_own_name(tmp_path: pathlib.Path) -> None:
+    """Another mesh gives another model name, index-named tip output and the u18 alias."""
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+
+    from fmu_build.__main__ import build
+
+    fmu = build((1, 1, 1, 1), tmp_path / "dist", ROOT / "build")
+    assert fmu.name == "FlexibleFiveBar_1_1_1_1.fmu"
+    assert validate_fmu(str(fmu)) == []
+    md = read_model_description(str(fmu))
+    v = {x.name: x for x in md.modelVariables}
+    assert "u12" in v and "u[12]" in v and "u[13]" not in v
+    assert v["u18"].valueReference == v["u12"].valueReference  # alias of the tip rotation
+    assert md.coSimulation.modelIdentifier == "FlexibleFiveBar_1_1_1_1"
