@@ -80,8 +80,9 @@ def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: st
     ``torque_psd``: torque-noise PSD [N^2 m^2 s] (variance PSD / Ts per sample, conventions).
     """
     plant = discretize(linear, settings.Ts)
-    if force_qp:
-        settings = replace(settings, mpc=replace(settings.mpc, unconstrained_shortcut=False))
+    if force_qp:  # (no polishing: osqp prints a line per solve without an active set)
+        settings = replace(settings, mpc=replace(settings.mpc, unconstrained_shortcut=False,
+                                                 polishing=False))
     ctrl = Controller(linear, settings)
     rng = np.random.default_rng(seed)
     sp = back_and_forth(plant.y_e, settings.Ts)

@@ -77,12 +77,13 @@ class StructureReport:
         ]
         for i in self.weakest:
             lam = self.eigenvalues[i]
+            where = f"|lambda| = {abs(lam):.3e}"
             if Ts is not None and lam != 0:
                 s = np.log(lam) / Ts
-                where = f"s = {s.real:+.3e} {s.imag:+.3e}j 1/s ({abs(s.imag) / 2 / np.pi:.1f} Hz)"
-            else:
-                where = f"lambda = {lam:.6f}"
+                where += f", s = log(lambda)/Ts = {s.real:+.3e} {s.imag:+.3e}j 1/s"
             lines.append(f"  weakest mode {where}: margin {self.margins[i]:.3e}")
+        if Ts is not None:
+            lines.append("  (s aliases above 1/(2 Ts); its angle is meaningless for |lambda| ~ 0)")
         return "\n".join(lines)
 
 
@@ -155,3 +156,19 @@ def unobservable_at(A: Array, C: Array, lam: complex, tol: float = PBH_TOL) -> b
     scale = max(np.linalg.norm(A, 2), np.linalg.norm(Ct, 2))
     Mi = np.hstack([A - lam * np.eye(n), Ct])
     return bool(sla.svdvals(Mi)[-1] / scale <= tol)
+
+
+def report(A: Array, B: Array, C: Array, Ts: float | None = None) -> str:
+    """Controllability (from the torques) and observability (from the outputs) summaries of
+    ``(A, B, C)``, e.g. ``report(dm.A, dm.B, dm.C, dm.Ts)`` for a :class:`DiscreteModel`."""
+    return controllability(A, B).summary(Ts) + "\n" + observability(A, C).summary(Ts)
+
+
+def main() -> None:
+    """Print the report for the project's plant linearized at home (needs fmu_build)."""
+    from pycontroller.linear_model import plant_model
+    from pycontroller.prediction import discretize
+
+    dm = discretize(plant_model())
+    print("linearization at home, Ts = 1 ms, y = [u1, u18, q1, q2]")
+    print(report(dm.A, dm.B, dm.C, dm.Ts))
