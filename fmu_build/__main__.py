@@ -340,7 +340,24 @@ def generate_sources(elements: tuple[int, int, int, int], build_dir: pathlib.Pat
 def build(elements: tuple[int, int, int, int] = (1, 2, 2, 1),
           out_dir: pathlib.Path = ROOT / "dist",
           build_dir: pathlib.Path = ROOT / "build") -> pathlib.Path:
-    """Build the FMU; return the path of the .fmu file."""
+    """Build the FMU; return the path of the .fmu file.
+
+    Concurrent builds (e.g. pytest-xdist workers) are serialized with a lock file in
+    ``build_dir``; the second one then finds every object cached.
+    """
+    import fcntl
+
+    build_dir.mkdir(parents=True, exist_ok=True)
+    with open(build_dir / ".fmu_build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            return _build_locked(elements, out_dir, build_dir)
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def _build_locked(elements: tuple[int, int, int, int], out_dir: pathlib.Path,
+                  build_dir: pathlib.Path) -> pathlib.Path:
     t0 = time.perf_counter()
     cc = find_compiler()
     fmi_headers_dir()

@@ -124,6 +124,7 @@ def run_impulse(s: Any, vr: dict[str, int], n: int, k0: int = 0, dt: float = 1e-
     for i, k in enumerate(range(k0, k0 + n)):
         t = k * dt
         s.setReal([vr["tau1"], vr["tau2"]], list(impulse_torque(t)))
-        s.doStep(t, dt)
+        # the step size as fmpy's master computes it (difference of grid points)
+        s.doStep(t, (k + 1) * dt - t)
         out[i] = s.getReal(ovr)
     return out

@@ -1,4 +1,4 @@
-# ruff: noqa: F811  (pytest fixtures imported from fmu_support are used as parameters)
+# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """FMU against the Python reference (scipy Radau, rtol 1e-10) on the impulse test of issue 3.
 
 The bar (issue 3): over 1 s in 1 ms communication steps, max |dq| <= 1e-6 rad, max |du1|,
@@ -10,7 +10,7 @@ tolerance 1e4 times tighter than the bar, so the comparison measures the FMU's i
 from __future__ import annotations
 
 import numpy as np
-from fmu_support import (  # noqa: F401  (pytest fixtures)
+from fmu_support import (
     fmu_dir,
     fmu_path,
     initialize,

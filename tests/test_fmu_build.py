@@ -1,4 +1,4 @@
-# ruff: noqa: F811  (pytest fixtures imported from fmu_support are used as parameters)
+# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """FMU packaging: modelDescription validity, variables, exports, sources, build errors."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import zipfile
 
 import numpy as np
 import pytest
-from fmu_support import (  # noqa: F401  (pytest fixtures)
+from fmu_support import (
     ROOT,
     fmu_dir,
     fmu_path,

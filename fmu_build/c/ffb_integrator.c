@@ -350,6 +350,9 @@ static int ffb_substep(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_wor
         for (k = 0; k < FFB_NX; k++) sc->xnew[k] += mi * sc->U[i][k];
     }
     if (!ffb_all_finite(sc->xnew, FFB_NX)) return FFB_INTEG_NONFINITE;
+    for (k = 0; k < FFB_NU; k++) {
+        if (fabs(sc->xnew[FFB_NZ + k]) > FFB_U_LIMIT) return FFB_INTEG_OUT_OF_RANGE;
+    }
     st->n_steps += 1.0;
     return FFB_INTEG_OK;
 }
@@ -362,6 +365,9 @@ static const char *ffb_integ_reason(int rc)
     case FFB_INTEG_SINGULAR: return "singular Newton matrix M + hgC + (hg)^2 K";
     case FFB_INTEG_MODEL: return "a generated model function failed";
     case FFB_INTEG_BAD_SETTINGS: return "invalid integrator settings";
+    case FFB_INTEG_OUT_OF_RANGE:
+        return "an elastic displacement exceeds 1 m or 1 rad (outside the model's validity: "
+               "divergence or absurd load)";
     default: return "unknown failure";
     }
 }

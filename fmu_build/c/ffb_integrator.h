@@ -40,8 +40,14 @@ enum {
     FFB_INTEG_NONFINITE = 2,    /* non-finite state, force or Jacobian */
     FFB_INTEG_SINGULAR = 3,     /* Newton (W) matrix singular */
     FFB_INTEG_MODEL = 4,        /* a generated model function reported failure */
-    FFB_INTEG_BAD_SETTINGS = 5
+    FFB_INTEG_BAD_SETTINGS = 5,
+    FFB_INTEG_OUT_OF_RANGE = 6  /* elastic displacement beyond the model's validity */
 };
+
+/* Elastic DOFs (global-frame displacements [m] and rotations [rad]) beyond this magnitude mean
+ * the small-deformation finite-element model no longer applies (links are 0.3..0.6 m long):
+ * the integration is treated as divergent rather than returning absurd finite values. */
+#define FFB_U_LIMIT 1.0
 
 /* Method coefficients in transformed form (built from the constant tables by ffb_tableau_init). */
 typedef struct {
