@@ -105,3 +105,27 @@ def test_closed_loop_linear_analysis_matches_simulation(home, plant) -> None:
         np.testing.assert_allclose(s[:40], rec.x[k + 1] - plant.x_e, atol=1e-12 + 1e-8 *
                                    np.abs(rec.x[k + 1] - plant.x_e).max())
         np.testing.assert_allclose(s[40 + na:], rec.tau[k], atol=1e-10)
+
+
+def test_matlab_weight_convention_tracks_tighter_than_unsquared(home, plant) -> None:
+    """Squared weights (Q/R ratio 9e8 instead of 3e4) track the joint ramps more tightly:
+    measured k1 = 7.3 mrad vs 13.3 mrad on the linear model (conventions: ~2x lag)."""
+    from pycontroller.linear_loop import joint_ramp_setpoint
+
+    sp = joint_ramp_setpoint(plant.y_e, np.deg2rad([45.0, 30.0]), 0.5)
+    k1 = {}
+    for conv in ("matlab", "unsquared"):
+        rec = run_linear_loop(Controller(home, ControllerSettings(
+            mpc=MpcSettings(weight_convention=conv))), plant, sp, 700)
+        k1[conv] = np.linalg.norm((rec.y - rec.setpoint)[:, 2:], axis=1).max()
+    assert k1["unsquared"] > 1.5 * k1["matlab"], k1
+
+
+def test_time_varying_observer_and_measured_reference_options(home, plant) -> None:
+    s = ControllerSettings(observer_time_varying=True,
+                           mpc=MpcSettings(reference_from="measurement", T_ref=5e-3))
+    rec = run_linear_loop(Controller(home, s), plant, _step(plant), 1500,
+                          measurement_noise_std=np.full(4, 1e-5))
+    e = rec.y - rec.setpoint
+    assert np.all(np.abs(e[-300:, 2:].mean(axis=0)) < 1e-5)
+    assert np.all(np.isfinite(rec.tau))
