@@ -2,8 +2,10 @@
  * ffb_harness.c - a minimal FMI 2.0 co-simulation master in C, linked statically with the FMU
  * sources. Two uses:
  *   ffb_harness bench [method hmax jac_interval]   time 1 s of the impulse test in 1 ms steps
- *   ffb_harness check                              full run, reset, FMU state get/set and
- *                                                  (de)serialization round trips, misuse cases
+ *   ffb_harness full                               one full 1 s run with the defaults
+ *   ffb_harness check                              run, reset, FMU state get/set and
+ *                                                  (de)serialization round trips, misuse
+ *                                                  cases, divergence, all methods/formulations
  * Built with -fsanitize=address,undefined by tests/test_fmu_sanitizers.py ("check" must exit 0
  * with no sanitizer report). Exit code: 0 = all expectations met.
  */
@@ -230,6 +232,30 @@ static int check(void)
                            fmi2False) == NULL,
            "wrong GUID refused");
     EXPECT(n_errors_logged >= e0 + 8, "every misuse logged");
+    /* divergence: absurd torque -> fmi2Discard, finite outputs, then reset recovers */
+    fmi2Reset(c);
+    EXPECT(init(c) == 0, "init");
+    v = 1e6;
+    EXPECT(fmi2SetReal(c, tvr, 1, &v) == fmi2OK, "absurd torque accepted (finite)");
+    EXPECT(fmi2DoStep(c, 0.0, 1e-3, fmi2True) == fmi2Discard, "divergent step discarded");
+    EXPECT(fmi2GetReal(c, out_vr, 6, tmp) == fmi2OK && isfinite(tmp[4]), "finite after discard");
+    EXPECT(fmi2DoStep(c, 0.0, 1e-3, fmi2True) == fmi2Error, "no step after a discard");
+    fmi2Reset(c);
+    /* the consistent formulation and the other integrators run too */
+    {
+        const fmi2ValueReference ivr[2] = {FFB_VR_FORMULATION, FFB_VR_METHOD};
+        fmi2Integer iv[2];
+        int m;
+        for (m = 0; m < 4; m++) {
+            iv[0] = m % 2;
+            iv[1] = m;
+            fmi2Reset(c);
+            EXPECT(fmi2SetInteger(c, ivr, 2, iv) == fmi2OK, "set formulation and method");
+            EXPECT(init(c) == 0, "init");
+            EXPECT(run_steps(c, 0, 30, 1e-3, tmp) == 0, "run with another formulation/method");
+            EXPECT(fabs(tmp[6 * 29] - ref[6 * 29]) < 1e-3, "plausible result");
+        }
+    }
     fmi2FreeInstance(c);
     fmi2FreeInstance(d);
     free(ref);
@@ -244,6 +270,20 @@ int main(int argc, char **argv)
     if (argc >= 2 && strcmp(argv[1], "bench") == 0) {
         if (argc >= 5) return bench(atoi(argv[2]), atof(argv[3]), atoi(argv[4]));
         return bench(FFB_DEFAULT_METHOD, FFB_DEFAULT_HMAX, FFB_DEFAULT_JAC_INTERVAL);
+    }
+    if (argc >= 2 && strcmp(argv[1], "full") == 0) {
+        /* one full 1 s impulse run with the default settings */
+        fmi2Component c = new_instance("full", -1, 0, 0);
+        double *out = (double *)calloc(6 * 1000, sizeof(double));
+        int rc = (c && init(c) == 0 && run_steps(c, 0, 1000, 1e-3, out) == 0) ? 0 : 1;
+        if (rc == 0 && !isfinite(out[6 * 999])) rc = 1;
+        if (c) {
+            fmi2Terminate(c);
+            fmi2FreeInstance(c);
+        }
+        printf("full run: q = (%.9f, %.9f) rc = %d\n", out[6 * 999], out[6 * 999 + 1], rc);
+        free(out);
+        return rc;
     }
     if (argc >= 2 && strcmp(argv[1], "check") == 0) {
         verbose = argc >= 3;
