@@ -225,6 +225,8 @@ class KalmanObserver:
         n_old, n_new = old.n_plant, model.n_plant
         if n_old != n_new:
             raise ValueError("the plant state dimension must not change")
+        if self.kf.dim_x != model.n_aug:
+            raise ValueError("the augmented dimension must not change (same disturbance count)")
         x_abs = self.x_abs
         x_old = self.kf.x[:, 0]
         P_old = self.kf.P
@@ -246,7 +248,5 @@ class KalmanObserver:
         P_new = self._P_ss.copy()
         if self.time_varying:
             P_new[np.ix_(keep_new, keep_new)] = P_old[np.ix_(keep_old, keep_old)]
-        if self.kf.dim_x != model.n_aug:
-            raise ValueError("the augmented dimension must not change (same disturbance count)")
         self.kf.x = x_new
         self.kf.P = P_new

@@ -112,3 +112,5 @@ def test_model_swap_keeps_the_absolute_estimate(home, plant) -> None:
                                x_before[38:40] - other.linear.q_e, atol=1e-15)
     with pytest.raises(ValueError):
         ctrl.observer.set_model(augment(plant, DisturbanceSettings(enabled=False)))
+    np.testing.assert_allclose(ctrl.x_hat, x_before, atol=1e-15)  # a refused swap changes nothing
+    assert ctrl.observer.model is other.model
