@@ -1,0 +1,19 @@
+"""Co-simulation bench of the flexible five-bar: FMU plant + observer/MPC (issue 5).
+
+- :mod:`cosim.settings`     one flat, frozen :class:`Settings` object per run; validation, TOML,
+  ``--set``, hashing (a run is a pure function of its settings).
+- :mod:`cosim.trajectories` time laws (3rd/5th/7th order), joint ramps, straight line, IK.
+- :mod:`cosim.scenarios`    ``observer``, ``joint``, ``cartesian`` as sampled references.
+- :mod:`cosim.fmu_plant`    the FMU instance (fmpy FMU2Slave), parameters for plant mismatch.
+- :mod:`cosim.control`      controller construction and design schedules (fixed / grid / path).
+- :mod:`cosim.master`       the loop: read, observe, control, apply, doStep; failures.
+- :mod:`cosim.merit`        figures of merit (k1, k2, end-effector and path error, vibration,
+  latency, observer accuracy).
+- :mod:`cosim.outputs`, :mod:`cosim.plots`  CSV, JSON, summary, PNG.
+- :mod:`cosim.cli`          ``python -m cosim run|demo|settings``; :mod:`cosim.bench`.
+"""
+
+from cosim.master import RunResult, run
+from cosim.settings import Settings, SettingsError, make_settings, settings_hash
+
+__all__ = ["RunResult", "Settings", "SettingsError", "make_settings", "run", "settings_hash"]

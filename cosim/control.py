@@ -1,0 +1,203 @@
+"""Controller construction from :class:`~cosim.settings.Settings`, and design schedules.
+
+The controller is ``pycontroller.Controller`` (observer + MPC) with its nominal model; the
+schedule decides which linear design it uses at each step:
+
+- ``fixed``: one design at the home pose (or ``design_q1, design_q2``): the paper.
+- ``grid``: designs precomputed on a q1 x q2 grid (spacing ``schedule_step_deg``) covering the
+  reference's range; the one nearest to the current pose is used.
+- ``path``: designs at poses along the reference, spaced ``schedule_step_deg`` apart (joint-space
+  Euclidean distance); nearest one used. Fewer designs than ``grid`` for the same spacing.
+
+The pose that selects the design is the estimate ``q_hat`` or the set-point ``q_D(k)``
+(``schedule_from``). A swap goes through ``Controller.use_design`` (the absolute estimate is
+kept). :class:`DesignSchedule` is the hook issue 9 can replace: ``run(settings, schedule=...)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from functools import lru_cache
+from typing import Protocol
+
+import numpy as np
+
+from cosim.settings import Settings
+from cosim.trajectories import Array
+
+
+def controller_settings(s: Settings):  # -> pycontroller.ControllerSettings
+    """The pycontroller settings for ``s`` (Table IV tuning by default)."""
+    from pycontroller import ControllerSettings, MpcSettings
+
+    inf = math.inf
+    mpc = MpcSettings(
+        Hp=s.Hp, Hc=s.Hc, w_tau=(s.w_tau, s.w_tau), w_dtau=(s.w_dtau, s.w_dtau),
+        w_z=(s.w_u1, s.w_u18, s.w_q1, s.w_q2), weight_convention=s.weight_convention,
+        tau_min=(-s.tau_max, -s.tau_max) if s.tau_max < inf else (-inf, -inf),
+        tau_max=(s.tau_max, s.tau_max),
+        dtau_min=(-s.dtau_max, -s.dtau_max) if s.dtau_max < inf else (-inf, -inf),
+        dtau_max=(s.dtau_max, s.dtau_max), T_ref=s.T_ref, lookahead=s.lookahead)
+    return ControllerSettings(Ts=s.Ts, mpc=mpc)
+
+
+@lru_cache(maxsize=512)
+def _linear(q1: float, q2: float):  # -> pycontroller.LinearModel
+    from pycontroller.linear_model import plant_model
+
+    return plant_model(np.array([q1, q2]))
+
+
+_DESIGNS: dict[tuple[float, float, str], object] = {}
+
+
+def _design(q1: float, q2: float, csettings):  # -> pycontroller.Design
+    from pycontroller import Design
+
+    key = (q1, q2, repr(csettings))  # (the settings hold a dict: not hashable themselves)
+    if key not in _DESIGNS:
+        if len(_DESIGNS) > 512:
+            _DESIGNS.clear()
+        _DESIGNS[key] = Design.build(_linear(q1, q2), csettings)
+    return _DESIGNS[key]
+
+
+def linear_model_at(q: Array):  # -> pycontroller.LinearModel
+    """Nominal linearization at pose ``q`` (2,) [rad] (cached per process)."""
+    return _linear(float(q[0]), float(q[1]))
+
+
+def design_at(q: Array, csettings):  # -> pycontroller.Design
+    """Nominal design (ZOH, augmentation, Kalman gain) at ``q`` (cached per process)."""
+    return _design(float(q[0]), float(q[1]), csettings)
+
+
+def design_pose(s: Settings) -> Array:
+    """Linearization pose of the fixed design: ``(design_q1, design_q2)`` or home [rad]."""
+    from fmu_build.plant import home_q
+
+    q = home_q()
+    if not math.isnan(s.design_q1):
+        q[0] = s.design_q1
+    if not math.isnan(s.design_q2):
+        q[1] = s.design_q2
+    return q
+
+
+class DesignSchedule(Protocol):
+    """Chooses the controller's design each step (the hook of issue 9)."""
+
+    def prepare(self, ctrl) -> None:  # ctrl: pycontroller.Controller
+        """Called once before the loop (e.g. to bind precomputed designs to ``ctrl``)."""
+
+    def select(self, k: int, t: float, q_hat: Array, q_ref: Array):  # -> Design | None
+        """Design to use from step ``k`` on, or None to keep the current one.
+
+        Args:
+            k: step index. t: time [s]. q_hat: (2,) estimated pose [rad].
+            q_ref: (2,) set-point pose q_D(k) [rad].
+        """
+
+
+class FixedSchedule:
+    """One design for the whole run (the paper)."""
+
+    def prepare(self, ctrl) -> None:
+        """Nothing to prepare."""
+
+    def select(self, k: int, t: float, q_hat: Array, q_ref: Array) -> None:
+        """Always keep the current design."""
+        return None
+
+
+class NearestSchedule:
+    """Precomputed designs at ``poses`` (P, 2); the nearest to the selecting pose is used.
+
+    Args:
+        poses: (P, 2) design poses [rad]. csettings: controller settings.
+        source: ``"estimate"`` or ``"reference"``.
+    """
+
+    def __init__(self, poses: Array, csettings, source: str = "estimate") -> None:
+        self.poses = np.asarray(poses, dtype=float).reshape(-1, 2)
+        self.csettings = csettings
+        self.source = source
+        self.designs: list = []
+        self.current = -1
+        self.swaps = 0
+
+    def prepare(self, ctrl) -> None:
+        """Build (cached) designs and bind their QP data to ``ctrl``'s MPC."""
+        self.designs = []
+        for q in self.poses:
+            d = design_at(q, self.csettings)
+            self.designs.append(replace(d, mpc_prepared=ctrl.mpc.prepare(d.model)))
+        self.current = -1
+
+    def select(self, k: int, t: float, q_hat: Array, q_ref: Array):
+        """Nearest design to ``q_hat`` (or ``q_ref``); None if it is already in use."""
+        q = q_hat if self.source == "estimate" else q_ref
+        i = int(np.argmin(np.sum((self.poses - q[None, :]) ** 2, axis=1)))
+        if i == self.current:
+            return None
+        self.current = i
+        self.swaps += 1
+        return self.designs[i]
+
+
+def grid_poses(q_ref: Array, step: float) -> Array:
+    """q1 x q2 grid (spacing ``step`` [rad]) covering the range of ``q_ref`` (N, 2)."""
+    axes = []
+    for j in range(2):
+        lo, hi = float(q_ref[:, j].min()), float(q_ref[:, j].max())
+        n = max(1, int(math.ceil((hi - lo) / step - 1e-9)))
+        axes.append(np.linspace(lo, hi, n + 1) if hi > lo else np.array([lo]))
+    g1, g2 = np.meshgrid(*axes, indexing="ij")
+    return np.column_stack([g1.ravel(), g2.ravel()])
+
+
+def path_poses(q_ref: Array, step: float) -> Array:
+    """Poses along ``q_ref`` (N, 2), consecutive ones ``step`` [rad] apart (plus both ends)."""
+    poses = [q_ref[0]]
+    for q in q_ref[1:]:
+        if np.linalg.norm(q - poses[-1]) >= step:
+            poses.append(q)
+    if np.linalg.norm(q_ref[-1] - poses[-1]) > 0.25 * step:
+        poses.append(q_ref[-1])
+    return np.array(poses)
+
+
+def build_schedule(s: Settings, q_ref: Array) -> DesignSchedule:
+    """The schedule of ``s`` for the reference poses ``q_ref`` (N, 2)."""
+    cs = controller_settings(s)
+    if s.schedule == "fixed":
+        return FixedSchedule()
+    step = math.radians(s.schedule_step_deg)
+    poses = grid_poses(q_ref, step) if s.schedule == "grid" else path_poses(q_ref, step)
+    return NearestSchedule(poses, cs, s.schedule_from)
+
+
+def build_controller(s: Settings, q_start: Array):  # -> pycontroller.Controller
+    """Controller with the fixed design of ``s``, estimate started at rest at ``q_start``."""
+    from pycontroller import Controller
+
+    cs = controller_settings(s)
+    design = design_at(design_pose(s), cs)
+    x0 = design.linear.x_e.copy()
+    x0[:] = 0.0
+    x0[-2:] = q_start
+    return Controller(design, cs, x0=x0)
+
+
+def frozen_spectral_radius(s: Settings, q_design: Array, q_plant: Array) -> float:
+    """Spectral radius of the unconstrained loop: controller designed at ``q_design``, plant
+    linearized at ``q_plant`` (both [rad]); > 1 means the frozen loop is unstable."""
+    from pycontroller import Controller
+    from pycontroller.closed_loop import closed_loop_matrix, spectral_radius
+    from pycontroller.prediction import discretize
+
+    cs = controller_settings(s)
+    ctrl = Controller(design_at(q_design, cs), cs)
+    plant = discretize(linear_model_at(q_plant), s.Ts)
+    return spectral_radius(closed_loop_matrix(ctrl, plant))

@@ -1,0 +1,151 @@
+"""The plant side of the bench: one FMU2Slave instance of the FlexibleFiveBar FMU (fmpy).
+
+Instantiated once per run: ``setupExperiment``, ``enterInitializationMode``, parameters (plant
+mismatch, start pose, formulation), ``exitInitializationMode``, then one ``doStep`` per control
+period. Variable names follow ``fmu_build/fmu_variables.py``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import pathlib
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+
+from cosim.trajectories import Array
+
+#: Measured outputs, in the controller's order y = [u1, u18, q1, q2].
+MEASURED = ("u1", "u18", "q1", "q2")
+#: Nominal parameters set on the instance when scaled (name -> settings scale field).
+SCALED_PARAMS = {"E": "plant_E_scale", "m": "plant_m_scale", "alpha": "plant_alpha_scale",
+                 "beta": "plant_beta_scale"}
+
+
+class FmuError(RuntimeError):
+    """The FMU returned fmi2Discard/fmi2Error (or worse) or could not be loaded."""
+
+
+@lru_cache(maxsize=4)
+def fmu_sha256(path: str) -> str:
+    """SHA-256 of the FMU file (hex), to key caches by the plant's build."""
+    return hashlib.sha256(pathlib.Path(path).read_bytes()).hexdigest()
+
+
+@dataclass
+class FmuPlant:
+    """One running FMU instance.
+
+    Args:
+        path: FMU file. q_start: (2,) start pose [rad]. params: parameter name -> value set
+            on the instance (plant mismatch), e.g. ``{"E": 1.6e11}``. integers: Integer
+            parameters, e.g. ``{"formulation": 1}``. Ts: communication step [s].
+    """
+
+    path: str
+    q_start: Array
+    params: dict[str, float] = field(default_factory=dict)
+    integers: dict[str, int] = field(default_factory=dict)
+    Ts: float = 1e-3
+
+    def __post_init__(self) -> None:
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+
+        p = pathlib.Path(self.path)
+        if not p.is_file():
+            raise FmuError(f"FMU not found at {p}: build it with `python -m fmu_build`")
+        try:
+            self.md = read_model_description(str(p))
+        except Exception as exc:  # fmpy raises plain exceptions for bad archives
+            raise FmuError(f"cannot read {p}: {exc}") from exc
+        self.vr: dict[str, int] = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.start_values: dict[str, float] = {
+            v.name: float(v.start) for v in self.md.modelVariables
+            if v.start is not None and v.type == "Real"}
+        for name in (*MEASURED, "tau1", "tau2", "xC", "yC", "qd1", "qd2"):
+            if name not in self.vr:
+                raise FmuError(f"{p} has no variable {name!r}: not the FlexibleFiveBar FMU?")
+        self.n_u = sum(1 for v in self.md.modelVariables if v.name.startswith("u["))
+        self._dir = tempfile.mkdtemp(prefix="cosim_fmu_")
+        extract(str(p), self._dir)
+        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
+                               modelIdentifier=self.md.coSimulation.modelIdentifier,
+                               instanceName="cosim")
+        self._vr_y = [self.vr[n] for n in MEASURED]
+        self._vr_tau = [self.vr["tau1"], self.vr["tau2"]]
+        self._vr_C = [self.vr["xC"], self.vr["yC"]]
+        n = self.n_u
+        # full state in the paper's order x = [ud1..udn, qd1, qd2, u1..un, q1, q2]
+        self.state_names = ([f"ud[{i + 1}]" for i in range(n)] + ["qd1", "qd2"]
+                            + [f"u[{i + 1}]" for i in range(n)] + ["q1", "q2"])
+        self._vr_x = [self.vr[nm] for nm in self.state_names]
+        self._vr_all = self._vr_y + self._vr_C + self._vr_x
+        self.t = 0.0
+        self._alive = False
+        try:
+            self.slave.instantiate(loggingOn=False)
+            self._alive = True
+            self.slave.setupExperiment(startTime=0.0)
+            self.slave.enterInitializationMode()
+            real = {"q1_start": float(self.q_start[0]), "q2_start": float(self.q_start[1]),
+                    **self.params}
+            for k in real:
+                if k not in self.vr:
+                    raise FmuError(f"FMU has no parameter {k!r}")
+            self.slave.setReal([self.vr[k] for k in real], list(real.values()))
+            if self.integers:
+                self.slave.setInteger([self.vr[k] for k in self.integers],
+                                      list(self.integers.values()))
+            self.slave.exitInitializationMode()
+        except FmuError:
+            self.close()
+            raise
+        except Exception as exc:
+            self.close()
+            raise FmuError(f"FMU initialization failed: {exc}") from exc
+
+    def read(self) -> tuple[Array, Array, Array]:
+        """Current ``(y, C, x)``: y (4,) = [u1, u18, q1, q2] [rad]; C (2,) = (xC, yC) [m];
+        x (2 n_u + 4,) full state in the paper's order."""
+        v = np.array(self.slave.getReal(self._vr_all))
+        return v[:4], v[4:6], v[6:]
+
+    def step(self, tau: Array) -> None:
+        """Hold ``tau`` (2,) [N m] over one communication step and advance.
+
+        Raises:
+            FmuError: the FMU answered fmi2Discard, fmi2Error or fmi2Fatal.
+        """
+        try:
+            self.slave.setReal(self._vr_tau, [float(tau[0]), float(tau[1])])
+            self.slave.doStep(self.t, self.Ts)
+        except Exception as exc:
+            status = getattr(exc, "status", None)
+            label = {2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal"}.get(status, "failure")
+            raise FmuError(f"FMU doStep at t = {self.t:.4f} s returned {label}: {exc}") from exc
+        self.t += self.Ts
+
+    def close(self) -> None:
+        """Terminate and free the instance, remove the extracted files (idempotent)."""
+        if self._alive:
+            try:
+                self.slave.terminate()
+            except Exception:  # noqa: S110 - a failed instance may refuse terminate
+                pass
+            try:
+                self.slave.freeInstance()
+            except Exception:  # noqa: S110
+                pass
+            self._alive = False
+        shutil.rmtree(self._dir, ignore_errors=True)
+
+    def info(self) -> dict[str, Any]:
+        """GUID, generation date and content hash of the FMU."""
+        return {"path": str(self.path), "guid": self.md.guid,
+                "generated": self.md.generationDateAndTime,
+                "sha256": fmu_sha256(str(self.path))}

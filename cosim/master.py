@@ -1,0 +1,324 @@
+"""The co-simulation master: FMU plant + observer/MPC at Ts, like a hardware-in-the-loop bench.
+
+Per step ``k`` (time ``t_k = k Ts``, ``k = 0..N``):
+
+1. read the FMU's outputs ``y = [u1, u18, q1, q2]``, the end effector and the full state;
+2. add measurement noise (``meas_noise_std``) to get the measured ``y_m``;
+3. let the schedule choose the design (``Controller.use_design`` on a change);
+4. observer + MPC: ``tau = Controller.step(y_m, set-point window, tau(k-1))``; in the observer
+   scenario only the observer runs and ``tau`` is the prescribed impulse torque;
+5. check: estimate finite and within ``observer_bound`` of ``y_m``; ``|u1|, |u18|`` below
+   ``elastic_bound`` and the joint errors below ``joint_error_bound`` (divergence);
+6. apply ``tau + torque noise`` (zero-order hold) and ``doStep`` (except after the last row).
+
+Everything is recorded (``cosim.recorder``). A failure (FMU discard/error, divergence, controller
+exception or repeated solver fallbacks) ends the run with ``status = "failed"`` and a message;
+the rows recorded so far are kept. :func:`run` never raises for a failure of the run itself,
+only for bad settings (``SettingsError``) before anything runs.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import platform
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from cosim import control, merit
+from cosim.fmu_plant import SCALED_PARAMS, FmuError, FmuPlant
+from cosim.recorder import Recorder
+from cosim.scenarios import Scenario, build
+from cosim.settings import Settings, settings_hash, to_dict, validate
+from cosim.trajectories import Array
+
+#: Consecutive MPC fallbacks (osqp failures) that end a run.
+MAX_SOLVER_FAILURES = 10
+
+
+class RunFailureError(RuntimeError):
+    """A run-ending condition inside the loop (message for the user, kind for the JSON)."""
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+@dataclass
+class RunResult:
+    """Outcome of :func:`run`.
+
+    Attributes:
+        settings: the settings of the run. status: ``"ok"`` or ``"failed"``.
+        failure: failure kind (``"fmu"``, ``"diverged"``, ``"observer"``, ``"controller"``,
+            ``"solver"``) or None. message: human-readable outcome.
+        columns: recorded signal names (``t`` first). data: (rows, columns) array.
+        merit: figures of merit. meta: versions, FMU hash, wall times, real-time figures.
+    """
+
+    settings: Settings
+    status: str
+    failure: str | None
+    message: str
+    columns: list[str]
+    data: Array
+    merit: dict[str, Any]
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        """True if the run reached its end."""
+        return self.status == "ok"
+
+    def signals(self) -> dict[str, Array]:
+        """Column name -> (rows,) array."""
+        return {c: self.data[:, i] for i, c in enumerate(self.columns)}
+
+    def summary(self) -> str:
+        """One-screen summary of the figures of merit (see ``cosim.outputs``)."""
+        from cosim.outputs import summary_text
+
+        return summary_text(self)
+
+
+def versions() -> dict[str, str]:
+    """Versions of Python and the packages a run depends on, and the git commit."""
+    import subprocess
+
+    out = {"python": platform.python_version(), "platform": platform.platform()}
+    for mod in ("numpy", "scipy", "fmpy", "osqp", "filterpy", "casadi"):
+        try:
+            out[mod] = __import__(mod).__version__
+        except Exception:  # pragma: no cover - a missing optional package
+            out[mod] = "unavailable"
+    try:
+        from cosim.settings import ROOT
+
+        out["git"] = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
+                                    capture_output=True, text=True, timeout=5).stdout.strip()
+    except Exception:  # pragma: no cover
+        out["git"] = "unknown"
+    return out
+
+
+def plant_parameters(s: Settings) -> dict[str, float]:
+    """Parameters set on the FMU instance for the plant mismatch (only the scaled ones)."""
+    from fmu_build.params import DEFAULT_PARAMS
+
+    out = {}
+    for name, fld in SCALED_PARAMS.items():
+        scale = getattr(s, fld)
+        if scale != 1.0:
+            out[name] = float(getattr(DEFAULT_PARAMS, name)) * scale
+    return out
+
+
+def noise_sequences(s: Settings, n: int) -> tuple[Array, Array]:
+    """Torque noise (n, 2) [N m] (variance PSD / Ts, one independent stream per motor) and
+    measurement noise (n, 4) [rad], from ``seed``."""
+    ss = np.random.SeedSequence(s.seed)
+    g1, g2, gm = (np.random.default_rng(c) for c in ss.spawn(3))
+    tau = np.zeros((n, 2))
+    if s.torque_noise:
+        sigma = math.sqrt(s.torque_psd / s.Ts)
+        tau[:, 0] = sigma * g1.standard_normal(n)
+        tau[:, 1] = sigma * g2.standard_normal(n)
+    meas = s.meas_noise_std * gm.standard_normal((n, 4)) if s.meas_noise_std > 0 else \
+        np.zeros((n, 4))
+    return tau, meas
+
+
+def _pace(deadline: float) -> bool:
+    """Wait until ``deadline`` (perf_counter seconds); True if it was already missed."""
+    now = time.perf_counter()
+    if now > deadline:
+        return True
+    if deadline - now > 5e-4:
+        time.sleep(deadline - now - 4e-4)
+    while time.perf_counter() < deadline:
+        pass
+    return False
+
+
+def run(settings: Settings, progress: bool = False,
+        schedule: control.DesignSchedule | None = None) -> RunResult:
+    """Run one co-simulation; a pure function of ``settings`` (the noise is seeded).
+
+    Args:
+        settings: validated :class:`Settings` (raises ``SettingsError`` otherwise).
+        progress: show a tqdm progress bar.
+        schedule: design schedule overriding ``settings.schedule`` (hook for issue 9).
+
+    Returns:
+        :class:`RunResult` (status ``"failed"`` with the partial record on a run failure).
+    """
+    validate(settings)
+    s = settings
+    t_setup = time.perf_counter()
+    sc = build(s)
+    N = sc.n_steps
+    meta: dict[str, Any] = {"versions": versions(), "settings_hash": settings_hash(s),
+                            "n_steps": N, "duration": float(sc.t[-1])}
+    rec = Recorder(N + 1)
+    closed = sc.open_loop is None
+    setpoints = sc.setpoints()
+    win = s.Hp + 1 if s.lookahead else 1
+    tau_noise, meas_noise = noise_sequences(s, N + 1)
+
+    ctrl = control.build_controller(s, sc.q_start)
+    sched = schedule if schedule is not None else (
+        control.build_schedule(s, sc.q_D[:N + 1]) if closed else control.FixedSchedule())
+    sched.prepare(ctrl)
+    designs = getattr(sched, "designs", None)
+    plant: FmuPlant | None = None
+    status, failure, message = "ok", None, ""
+    misses = 0
+    solver_fail = 0
+    t_loop = 0.0
+    bar = None
+    try:
+        plant = FmuPlant(s.fmu, sc.q_start, plant_parameters(s),
+                         {"formulation": 1} if s.formulation == "consistent" else {}, s.Ts)
+        meta["fmu"] = plant.info()
+        meta["plant_parameters"] = plant_parameters(s)
+        meta["setup_seconds"] = time.perf_counter() - t_setup
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=N, desc=f"{s.scenario}", unit="step", mininterval=0.25,
+                       leave=False)
+        tau_prev: Array | None = None
+        design_index = 0
+        gc_was = gc.isenabled()
+        gc.disable()
+        t0 = time.perf_counter()
+        try:
+            for k in range(N + 1):
+                t = float(sc.t[k])
+                y, C, x = plant.read()
+                y_m = y + meas_noise[k]
+                rec.set(k, "t", t)
+                rec.put(k, "reference", (sc.q_D[k, 0], sc.q_D[k, 1], sc.qd_D[k, 0],
+                                         sc.qd_D[k, 1], sc.qdd_D[k, 0], sc.qdd_D[k, 1],
+                                         sc.C_D[k, 0], sc.C_D[k, 1]))
+                rec.put(k, "measured", y_m)
+                rec.put(k, "true_state", x)
+                ee = float(np.hypot(C[0] - sc.C_D[k, 0], C[1] - sc.C_D[k, 1]))
+                pe = (float(merit.segment_distance(C[None, :], *sc.segment)[0])
+                      if sc.segment is not None else math.nan)
+                rec.put(k, "end_effector", (C[0], C[1], ee, pe))
+                if not np.all(np.isfinite(y)):
+                    raise RunFailureError("fmu", f"FMU outputs are not finite at t = {t:.3f} s")
+                c0 = time.perf_counter()
+                cc0 = time.thread_time()
+                if closed:
+                    q_hat = ctrl.x_hat[-2:]
+                    new = sched.select(k, t, q_hat, sc.q_D[k])
+                    if new is not None:
+                        ctrl.use_design(new)
+                        if designs is not None:
+                            design_index = designs.index(new)
+                    try:
+                        tau, info = ctrl.step(y_m, setpoints[k:k + win], tau_prev)
+                    except Exception as exc:
+                        raise RunFailureError("controller", f"controller step failed at t = "
+                                                       f"{t:.3f} s: {exc!r}") from exc
+                    t_obs, t_mpc, iters, ok = info.t_observer, info.t_mpc, info.iterations, \
+                        info.ok
+                    solver_fail = 0 if ok else solver_fail + 1
+                else:
+                    tau = sc.open_loop[k]
+                    o0 = time.perf_counter()
+                    ctrl.observer.step(y_m, tau_prev)
+                    t_obs, t_mpc, iters, ok = time.perf_counter() - o0, 0.0, 0, True
+                c1 = time.perf_counter()
+                cc1 = time.thread_time()
+                x_hat = ctrl.x_hat
+                rec.put(k, "estimate", x_hat)
+                rec.put(k, "disturbance_estimate", ctrl.disturbance_estimate)
+                w = tau + tau_noise[k]
+                rec.put(k, "torque", (tau[0], tau[1], w[0], w[1]))
+                rec.put(k, "timing", (c1 - c0, cc1 - cc0, t_obs, t_mpc, math.nan, iters, float(ok),
+                                      design_index, 0.0))
+                # checks (the row is recorded first: the failing sample is in the output)
+                if not np.all(np.isfinite(x_hat)):
+                    raise RunFailureError("observer", f"observer estimate is not finite at "
+                                                 f"t = {t:.3f} s")
+                y_hat = x_hat[[20, 37, 38, 39]]
+                err = np.abs(y_hat - y_m)
+                if np.max(err) > s.observer_bound:
+                    raise RunFailureError("observer", f"observer diverged at t = {t:.3f} s: "
+                                     f"|y - y_hat| = {np.max(err):.3g} rad > observer_bound "
+                                     f"{s.observer_bound} rad")
+                if max(abs(y[0]), abs(y[1])) > s.elastic_bound:
+                    raise RunFailureError("diverged", f"closed loop diverged at t = {t:.3f} s: "
+                                     f"|u1|, |u18| = {abs(y[0]):.3g}, {abs(y[1]):.3g} rad > "
+                                     f"elastic_bound {s.elastic_bound} rad")
+                if closed:
+                    qe = np.abs(sc.q_D[k] - y[2:])
+                    if np.max(qe) > s.joint_error_bound:
+                        raise RunFailureError("diverged", f"closed loop diverged at t = {t:.3f} s:"
+                                         f" joint error {np.max(qe):.3g} rad > "
+                                         f"joint_error_bound {s.joint_error_bound} rad")
+                    if solver_fail >= MAX_SOLVER_FAILURES:
+                        raise RunFailureError("solver", f"MPC solver failed {solver_fail} steps in "
+                                         f"a row (last status {info.status!r}) at t = "
+                                         f"{t:.3f} s")
+                if k == N:
+                    break
+                f0 = time.perf_counter()
+                plant.step(w)
+                rec.set(k, "t_fmu", time.perf_counter() - f0)
+                tau_prev = tau
+                if s.realtime:
+                    missed = _pace(t0 + (k + 1) * s.Ts)
+                    misses += missed
+                    rec.set(k, "deadline_miss", float(missed))
+                if bar is not None and k % 50 == 49:
+                    bar.update(50)
+        finally:
+            t_loop = time.perf_counter() - t0
+            if gc_was:
+                gc.enable()
+    except RunFailureError as exc:
+        status, failure, message = "failed", exc.kind, str(exc)
+    except FmuError as exc:
+        status, failure, message = "failed", "fmu", str(exc)
+    finally:
+        if bar is not None:
+            bar.close()
+        if plant is not None:
+            plant.close()
+    if status == "ok":
+        message = f"completed {N} steps ({sc.t[-1]:.3f} s)"
+    data = rec.matrix().copy()
+    res = RunResult(s, status, failure, message, rec.columns, data, {}, meta)
+    d = res.signals()
+    res.merit = merit.figures_of_merit(d, s.scenario, sc.motion_end, (s.k2_start, s.k2_end),
+                                       s.Ts)
+    sim_time = float(d["t"][-1]) if data.shape[0] else 0.0
+    meta.update({"loop_seconds": t_loop, "simulated_seconds": sim_time,
+                 "real_time_factor": sim_time / t_loop if t_loop > 0 else math.nan,
+                 "realtime": s.realtime, "deadline_misses": misses,
+                 "rows": int(data.shape[0]), "motion_end": sc.motion_end,
+                 "design_swaps": int(getattr(sched, "swaps", 0)),
+                 "design_poses": np.asarray(getattr(sched, "poses", [control.design_pose(s)]))
+                 .tolist()})
+    f_fmu = d["t_fmu"][np.isfinite(d["t_fmu"])]
+    meta["fmu_step_median"] = float(np.median(f_fmu)) if f_fmu.size else math.nan
+    if s.frozen_check and closed:
+        try:
+            meta["frozen_rho_end"] = control.frozen_spectral_radius(
+                s, control.design_pose(s), sc.q_D[N])
+        except Exception as exc:  # diagnostic only
+            meta["frozen_rho_end"] = f"unavailable: {exc!r}"
+    meta["settings"] = to_dict(s)
+    return res
+
+
+def scenario_of(s: Settings) -> Scenario:
+    """The sampled scenario of ``s`` (for plots and studies)."""
+    return build(s)

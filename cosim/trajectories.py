@@ -1,0 +1,134 @@
+"""Time laws and reference trajectories (conventions.md, "Scenarios"; paper sections 5 and 6).
+
+All functions are vectorized over a time array ``t`` [s] of shape (N,).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+#: Coefficients of the normalized rest-to-rest polynomial s(tau), tau in [0, 1], by order:
+#: s(0) = 0, s(1) = 1, and derivatives 1..(order-1)/2 zero at both ends.
+POLY_COEFFS: dict[int, dict[int, float]] = {
+    3: {2: 3.0, 3: -2.0},
+    5: {3: 10.0, 4: -15.0, 5: 6.0},
+    7: {4: 35.0, 5: -84.0, 6: 70.0, 7: -20.0},
+}
+
+
+def poly_time_law(t: Array, T: float, order: int = 3) -> tuple[Array, Array, Array]:
+    """Normalized position, velocity and acceleration of the polynomial time law.
+
+    Args:
+        t: (N,) times [s]; values outside [0, T] are clamped (rest before and after).
+        T: motion time [s] (> 0).
+        order: 3 (zero velocity at the ends), 5 (+ zero acceleration), 7 (+ zero jerk).
+
+    Returns:
+        ``(s, s_dot, s_ddot)``, each (N,): s in [0, 1], s_dot [1/s], s_ddot [1/s^2].
+    """
+    if order not in POLY_COEFFS:
+        raise ValueError(f"order must be one of {tuple(POLY_COEFFS)}, got {order}")
+    tau = np.clip(np.asarray(t, dtype=float) / T, 0.0, 1.0)
+    inside = (np.asarray(t) >= 0.0) & (np.asarray(t) <= T)
+    s = np.zeros_like(tau)
+    sd = np.zeros_like(tau)
+    sdd = np.zeros_like(tau)
+    for p, c in POLY_COEFFS[order].items():
+        s += c * tau**p
+        sd += c * p * tau ** (p - 1) / T
+        sdd += c * p * (p - 1) * tau ** (p - 2) / T**2
+    return s, np.where(inside, sd, 0.0), np.where(inside, sdd, 0.0)
+
+
+def joint_ramps(t: Array, q0: Array, dq: Array, ramp_time: float) -> tuple[Array, Array]:
+    """Constant-speed ramps from ``q0`` by ``dq`` in ``ramp_time``, then hold.
+
+    Args:
+        t: (N,) times [s]. q0: (2,) start pose [rad]. dq: (2,) rotations [rad].
+        ramp_time: ramp duration [s].
+
+    Returns:
+        ``(q_D, qd_D)``: (N, 2) joint references [rad] and their rates [rad/s].
+    """
+    a = np.clip(np.asarray(t, dtype=float) / ramp_time, 0.0, 1.0)[:, None]
+    moving = ((np.asarray(t) >= 0) & (np.asarray(t) < ramp_time))[:, None]
+    q = np.asarray(q0, float)[None, :] + a * np.asarray(dq, float)[None, :]
+    qd = np.where(moving, np.asarray(dq, float)[None, :] / ramp_time, 0.0)
+    return q, qd
+
+
+def straight_line(t: Array, C0: Array, Cf: Array, T: float,
+                  order: int = 3) -> tuple[Array, Array, Array]:
+    """End-effector straight line from ``C0`` to ``Cf`` in ``T`` with a polynomial time law.
+
+    Returns:
+        ``(C, Cd, Cdd)``: (N, 2) position [m], velocity [m/s], acceleration [m/s^2].
+    """
+    s, sd, sdd = poly_time_law(t, T, order)
+    d = np.asarray(Cf, float) - np.asarray(C0, float)
+    return (np.asarray(C0, float)[None, :] + s[:, None] * d[None, :], sd[:, None] * d[None, :],
+            sdd[:, None] * d[None, :])
+
+
+def joint_references_from_path(C: Array, Cd: Array, Cdd: Array) -> tuple[Array, Array, Array]:
+    """Joint positions, velocities and accelerations from a Cartesian path (elbow-out IK).
+
+    Velocities and accelerations use the rigid Jacobian ``J = dC/dq``, computed by central
+    differences of the forward kinematics: ``qd = J^-1 Cd``, ``qdd = J^-1 (Cdd - Jdot qd)``
+    with ``Jdot qd`` from the second directional difference.
+
+    Args:
+        C, Cd, Cdd: (N, 2) position [m], velocity [m/s], acceleration [m/s^2].
+
+    Returns:
+        ``(q, qd, qdd)``: (N, 2) each [rad, rad/s, rad/s^2].
+    """
+    from fmu_build.plant import forward_kinematics, inverse_kinematics
+
+    N = C.shape[0]
+    q = np.empty((N, 2))
+    qd = np.empty((N, 2))
+    qdd = np.empty((N, 2))
+    h = 1e-6
+    cache: dict[tuple[float, float], Array] = {}
+    for i in range(N):
+        key = (float(C[i, 0]), float(C[i, 1]))
+        if key not in cache:
+            cache[key] = inverse_kinematics(C[i])
+        q[i] = cache[key]
+    for i in range(N):
+        qi = q[i]
+        J = np.empty((2, 2))
+        for j in range(2):
+            e = np.zeros(2)
+            e[j] = h
+            J[:, j] = (forward_kinematics(qi + e) - forward_kinematics(qi - e)) / (2 * h)
+        qd[i] = np.linalg.solve(J, Cd[i])
+        v = qd[i]
+        if np.any(v != 0.0):
+            hv = 1e-4 / max(float(np.linalg.norm(v)), 1e-12)
+            # d^2 C / ds^2 along v: C(q + hv v) - 2 C(q) + C(q - hv v), divided by hv^2
+            quad = (forward_kinematics(qi + hv * v) - 2 * forward_kinematics(qi)
+                    + forward_kinematics(qi - hv * v)) / hv**2
+        else:
+            quad = np.zeros(2)
+        qdd[i] = np.linalg.solve(J, Cdd[i] - quad)
+    return q, qd, qdd
+
+
+def impulse_torques(t: Array, amplitude: float = 0.5) -> Array:
+    """Observer test torques (paper Fig. 2): tau1 = +a on [0, 10) ms, tau2 = -a on [20, 30) ms.
+
+    Returns:
+        (N, 2) torques [N m] held over each step starting at ``t``.
+    """
+    t = np.asarray(t, dtype=float)
+    eps = 1e-9
+    tau = np.zeros((t.size, 2))
+    tau[(t >= -eps) & (t < 0.010 - eps), 0] = amplitude
+    tau[(t >= 0.020 - eps) & (t < 0.030 - eps), 1] = -amplitude
+    return tau
