@@ -9,6 +9,7 @@ Radau reference (``fmu_build.fmu_reference``).
 from __future__ import annotations
 
 import argparse
+import os
 import pathlib
 import shutil
 import tempfile
@@ -99,25 +100,58 @@ class FmuRunner:
 
 #: Settings compared by the benchmark: (label, method, hmax, jacobian_interval).
 SETTINGS: tuple[tuple[str, int, float, int], ...] = (
-    ("ROS34PW2 h=1ms", 0, 1e-3, 1),
-    ("ROS34PW2 h=0.5ms", 0, 5e-4, 1),
-    ("ROS34PW2 h=0.25ms", 0, 2.5e-4, 1),
-    ("ROS34PW2 h=0.25ms J/5", 0, 2.5e-4, 5),
-    ("ROS34PW2 h=0.2ms", 0, 2e-4, 1),
-    ("SHAMP4 h=0.5ms", 1, 5e-4, 1),
-    ("SHAMP4 h=0.25ms", 1, 2.5e-4, 1),
-    ("SHAMP4 h=0.25ms J/sub", 1, 2.5e-4, 0),
-    ("RODAS4 h=1ms", 2, 1e-3, 1),
-    ("RODAS4 h=0.5ms", 2, 5e-4, 1),
-    ("RODAS4 h=0.5ms J/sub", 2, 5e-4, 0),
+    ("ROS34PW2 h=1ms J/step", 0, 1e-3, 1),
+    ("ROS34PW2 h=0.25ms J/step", 0, 2.5e-4, 1),
+    ("ROS34PW2 h=0.25ms J/5steps", 0, 2.5e-4, 5),
+    ("ROS34PW2 h=62.5us J/step", 0, 6.25e-5, 1),
+    ("SHAMP4 h=0.25ms J/step", 1, 2.5e-4, 1),
+    ("SHAMP4 h=0.1ms J/sub", 1, 1e-4, 0),
+    ("RODAS4 h=0.5ms J/step", 2, 5e-4, 1),
+    ("RODAS4 h=0.2ms J/sub", 2, 2e-4, 0),
+    ("RODAS4 h=1/7ms J/sub", 2, 1e-3 / 7, 0),
+    ("RODAS5P h=1ms J/sub", 3, 1e-3, 0),
+    ("RODAS5P h=0.5ms J/sub", 3, 5e-4, 0),
+    ("RODAS5P h=0.25ms J/sub", 3, 2.5e-4, 0),
+    ("RODAS5P h=0.2ms J/step", 3, 2e-4, 1),
+    ("RODAS5P h=0.125ms J/sub", 3, 1.25e-4, 0),
 )
+
+
+def c_harness_timing(settings: list[tuple[str, int, float, int]],
+                     model: str = "FlexibleFiveBar") -> list[str]:
+    """Cost of the FMU alone: the C master fmu_build/c/harness/ffb_harness.c linked with the
+    objects of the last build (no Python in the loop). Returns its report lines."""
+    import subprocess
+
+    import fmpy
+
+    from fmu_build.__main__ import C_DIR, find_compiler
+
+    obj_dir = ROOT / "build" / "obj" / model
+    gen_dir = ROOT / "build" / "gen" / model
+    objs = sorted(str(p) for p in obj_dir.glob("*.o"))
+    if not objs:
+        return [f"(no objects in {obj_dir}: run python -m fmu_build first)"]
+    exe = ROOT / "build" / "bench" / "ffb_harness"
+    exe.parent.mkdir(parents=True, exist_ok=True)
+    fmi = pathlib.Path(fmpy.__file__).parent / "c-code"
+    subprocess.run([find_compiler(), "-std=c99", "-O2", "-D_POSIX_C_SOURCE=199309L",
+                    "-I", str(gen_dir), "-I", str(C_DIR), "-I", str(fmi),
+                    str(C_DIR / "harness" / "ffb_harness.c"), *objs, "-lm", "-o", str(exe)],
+                   check=True, capture_output=True)
+    lines = []
+    for label, method, hmax, jac in settings:
+        res = subprocess.run([str(exe), "bench", str(method), repr(hmax), str(jac)],
+                             capture_output=True, text=True, check=True)
+        lines.append(f"{label:<26s} {res.stdout.strip()}")
+    return lines
 
 
 def _fmt_row(label: str, run: Run, err: dict[str, float]) -> str:
     us = run.seconds / run.n_steps * 1e6
     rtf = (run.t[-1] - run.t[0]) / run.seconds
     ok = all(err[k] <= BAR[k] for k in BAR)
-    return (f"{label:<24s} {us:8.1f} {rtf:8.1f} {err['dq']:10.2e} {100 * err['du1_rel']:8.3f} "
+    return (f"{label:<26s} {us:8.1f} {rtf:8.1f} {err['dq']:10.2e} {100 * err['du1_rel']:8.3f} "
             f"{100 * err['dutip_rel']:8.3f} {1e6 * err['dC']:8.3f}  {'meets bar' if ok else '-'}")
 
 
@@ -140,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
               "1 s in 1 ms doSteps, one core")
         print(f"accuracy bar: |dq| <= {BAR['dq']:.0e} rad, |du1|,|du_tip| <= "
               f"{100 * BAR['du1_rel']:.0f} % of peak, |dC| <= {1e6 * BAR['dC']:.0f} um\n")
-        hdr = (f"{'setting':<24s} {'us/step':>8s} {'RTF':>8s} {'max|dq|':>10s} {'du1 %':>8s} "
+        hdr = (f"{'setting':<26s} {'us/step':>8s} {'RTF':>8s} {'max|dq|':>10s} {'du1 %':>8s} "
                f"{'dutip %':>8s} {'dC um':>8s}")
         print(hdr)
         print("-" * len(hdr))
@@ -157,9 +191,17 @@ def main(argv: list[str] | None = None) -> int:
             assert best is not None
             err = compare(ref, best.q, best.u1, best.utip, best.C)
             print(_fmt_row(label, best, err), flush=True)
-        # cost of the FMI layer alone, for context
         print("\nRTF = simulated time / wall time of the master loop (setReal, doStep, getReal "
               "of 6 outputs per step, through fmpy/ctypes).")
+        print("\nThe FMU alone (C master, no Python; best of 5 runs of 1 s in 1 ms steps):")
+        for line in c_harness_timing(settings):
+            print("  " + line)
+        try:
+            load = pathlib.Path("/proc/loadavg").read_text().split()[:3]
+            print(f"\nload average during the benchmark: {' '.join(load)} "
+                  f"(on {os.cpu_count()} cores; other work on the machine slows every number)")
+        except OSError:
+            pass
     finally:
         runner.close()
     return 0
