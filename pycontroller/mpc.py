@@ -109,10 +109,10 @@ class MpcSettings:
 
     def validate(self, m: int, nz: int) -> None:
         """Raise ``ValueError`` with a clear message for inconsistent settings."""
-        if not isinstance(self.Hp, int) or self.Hp < 1:
-            raise ValueError(f"Hp must be an integer >= 1, got {self.Hp!r}")
-        if not isinstance(self.Hc, int) or self.Hc < 1:
-            raise ValueError(f"Hc must be an integer >= 1, got {self.Hc!r}")
+        for name in ("Hp", "Hc"):
+            h = getattr(self, name)
+            if isinstance(h, bool) or not isinstance(h, int | np.integer) or h < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {h!r}")
         if self.Hc > self.Hp:
             raise ValueError(f"Hc ({self.Hc}) must not exceed Hp ({self.Hp})")
         for name, size in (("w_tau", m), ("w_dtau", m), ("scale_tau", m), ("tau_min", m),
@@ -233,7 +233,7 @@ class CondensedMpc:
         m, nz = model.B.shape[1], model.C.shape[0]
         s.validate(m, nz)
         self.settings = s
-        self.m, self.nz, self.Hp, self.Hc = m, nz, s.Hp, s.Hc
+        self.m, self.nz, self.Hp, self.Hc = m, nz, int(s.Hp), int(s.Hc)
         self.na = model.n_aug
         self.nd = s.Hc * m
         Qd, Rd, Rw = s.quadratic_weights()
