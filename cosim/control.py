@@ -3,7 +3,8 @@
 The controller is ``pycontroller.Controller`` (observer + MPC) with its nominal model; the
 schedule decides which linear design it uses at each step:
 
-- ``fixed``: one design at the home pose (or ``design_q1, design_q2``): the paper.
+- ``fixed``: one design at the home pose (or offset by ``design_dq1_deg, design_dq2_deg``):
+  the paper.
 - ``grid``: designs precomputed on a q1 x q2 grid (spacing ``schedule_step_deg``) covering the
   reference's range; the one nearest to the current pose is used.
 - ``path``: designs at poses along the reference, spaced ``schedule_step_deg`` apart (joint-space
@@ -74,15 +75,10 @@ def design_at(q: Array, csettings):  # -> pycontroller.Design
 
 
 def design_pose(s: Settings) -> Array:
-    """Linearization pose of the fixed design: ``(design_q1, design_q2)`` or home [rad]."""
+    """Linearization pose of the fixed design [rad]: home + (design_dq1_deg, design_dq2_deg)."""
     from fmu_build.plant import home_q
 
-    q = home_q()
-    if not math.isnan(s.design_q1):
-        q[0] = s.design_q1
-    if not math.isnan(s.design_q2):
-        q[1] = s.design_q2
-    return q
+    return home_q() + np.deg2rad([s.design_dq1_deg, s.design_dq2_deg])
 
 
 class DesignSchedule(Protocol):

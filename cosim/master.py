@@ -220,7 +220,8 @@ def run(settings: Settings, progress: bool = False,
                     if new is not None:
                         ctrl.use_design(new)
                         if designs is not None:
-                            design_index = designs.index(new)
+                            design_index = next(
+                                (i for i, dd in enumerate(designs) if dd is new), -1)
                     try:
                         tau, info = ctrl.step(y_m, setpoints[k:k + win], tau_prev)
                     except Exception as exc:

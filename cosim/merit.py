@@ -88,10 +88,21 @@ def latency(d: dict[str, Array], Ts: float) -> dict[str, float]:
             "latency_cpu_p999": float(np.nanpercentile(d["t_controller_cpu"], 99.9))}
 
 
+EARLY = 0.1
+"""Length [s] of the early window of the observer figures (mechanism still near its start)."""
+
+
 def estimation(d: dict[str, Array], n_u: int = 18) -> dict[str, float]:
     """Observer accuracy: max |q - q_hat| [rad], max |u8 - u8_hat| relative to max |u8|, and
-    the largest relative max error over all elastic displacements u1..u_n."""
+    the largest relative max error over all elastic displacements u1..u_n; the same for u8 and
+    q over the first :data:`EARLY` s (suffix ``_early``)."""
+    early = d["t"] <= EARLY + 1e-9
+    u8e = d["true_u8"][early]
     out: dict[str, float] = {
+        "est_q_error_max_early": max(_max(np.abs(d["true_q1"] - d["est_q1"])[early]),
+                                     _max(np.abs(d["true_q2"] - d["est_q2"])[early])),
+        "est_u8_error_rel_early": _max(np.abs(u8e - d["est_u8"][early]))
+        / max(_max(np.abs(u8e)), 1e-30),
         "est_q1_error_max": _max(np.abs(d["true_q1"] - d["est_q1"])),
         "est_q2_error_max": _max(np.abs(d["true_q2"] - d["est_q2"])),
     }

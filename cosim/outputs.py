@@ -118,7 +118,9 @@ def summary_text(res: RunResult) -> str:
     lines.append(f"   observer: max|q1-q1^| {_fmt(m.get('est_q1_error_max'), 1e6, 'urad', 2)}"
                  f"  max|q2-q2^| {_fmt(m.get('est_q2_error_max'), 1e6, 'urad', 2)}  u8 error "
                  f"{_fmt(m.get('est_u8_error_rel'), 100, '%', 2)} of its peak; worst u_i "
-                 f"{_fmt(m.get('est_u_error_rel_worst'), 100, '%', 2)}")
+                 f"{_fmt(m.get('est_u_error_rel_worst'), 100, '%', 2)}; first 0.1 s: u8 "
+                 f"{_fmt(m.get('est_u8_error_rel_early'), 100, '%', 2)}, q "
+                 f"{_fmt(m.get('est_q_error_max_early'), 1e6, 'urad', 2)}")
     lines.append(f"   controller latency: median {_fmt(m.get('latency_median'), 1e6, 'us', 1)}"
                  f"  p99.9 {_fmt(m.get('latency_p999'), 1e6, 'us', 1)}  max "
                  f"{_fmt(m.get('latency_max'), 1e6, 'us', 1)}  steps over Ts: "
@@ -134,7 +136,8 @@ def summary_text(res: RunResult) -> str:
     lines.append(rt)
     rho = meta.get("frozen_rho_end")
     if isinstance(rho, float):
-        where = "home" if math.isnan(s.design_q1) else "design_q"
+        where = ("home" if s.design_dq1_deg == s.design_dq2_deg == 0 else
+                 f"home + ({s.design_dq1_deg:g}, {s.design_dq2_deg:g}) deg")
         lines.append(f"   frozen loop (design at {where}"
                      f", plant at the final set-point): spectral radius {rho:.6f}"
                      f"{'  > 1: UNSTABLE' if rho > 1 else ''}")

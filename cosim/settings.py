@@ -84,8 +84,10 @@ class Settings:
     T_ref: float = _f(0.0, "reference-trajectory time constant, paper Eq. 10 [s]; 0 = set-point")
     tau_max: float = _f(INF, "torque bound |tau| <= tau_max [N m] (inf: none)")
     dtau_max: float = _f(INF, "torque increment bound per sample [N m] (inf: none)")
-    design_q1: float = _f(math.nan, "linearization pose q1 of the fixed design [rad]; nan: home")
-    design_q2: float = _f(math.nan, "linearization pose q2 of the fixed design [rad]; nan: home")
+    design_dq1_deg: float = _f(0.0, "linearization pose of the fixed design: q1 = home + this "
+                                    "[deg]")
+    design_dq2_deg: float = _f(0.0, "linearization pose of the fixed design: q2 = home + this "
+                                    "[deg]")
     schedule: str = _f("fixed", "controller design: 'fixed' (one design, the paper), 'grid' "
                                 "(designs on a q1 x q2 grid over the reference's range), 'path' "
                                 "(designs along the reference); nearest one is used")

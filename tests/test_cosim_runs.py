@@ -1,0 +1,204 @@
+"""Closed-loop co-simulations on the FMU: figure-of-merit bounds, broken controller and plant,
+failures, outputs. Bounds and their reasons: docs/cosim.md ("Test bounds")."""
+
+from __future__ import annotations
+
+import json
+import math
+import pathlib
+import time
+from typing import Any
+
+import numpy as np
+import pytest
+
+from cosim.master import RunResult, run
+from cosim.outputs import read_csv, write_run
+from cosim.recorder import column_groups
+from cosim.settings import DEFAULT_FMU, make_settings
+
+#: Bounds of the closed-loop tests with the paper's tuning (docs/cosim.md, "Test bounds").
+#: Measured (nominal plant, 1 ms): joint k1 7.3, k2 0.93 mrad, peak |u1| 12.4, |u18| 11.3 mrad,
+#: residual RMS 3.2 / 4.0 mrad, end effector 3.9 mm; cartesian 0.60 mm, path 0.48 mm, k1 0.77
+#: mrad, peaks 1.4 / 2.4 mrad, residual 0.59 / 0.19 mrad.
+JOINT_BOUNDS = {"k1": 10e-3, "k2": 2e-3, "peak_u1": 20e-3, "peak_u18": 20e-3,
+                "residual_rms_u1": 6e-3, "residual_rms_u18": 6e-3, "ee_error_max": 6e-3}
+CARTESIAN_BOUNDS = {"ee_error_max": 1.0e-3, "path_error_max": 0.8e-3, "k1": 1.5e-3,
+                    "peak_u1": 4e-3, "peak_u18": 4e-3, "residual_rms_u1": 1e-3,
+                    "residual_rms_u18": 1e-3}
+#: Observer at home after the impulses: q within 0.5 mrad over 1 s; in the first 0.1 s (the
+#: mechanism still near the linearization pose) q within 50 urad and u8 within 15 % of its peak.
+OBSERVER_BOUNDS = {"est_q1_error_max": 0.5e-3, "est_q2_error_max": 0.5e-3,
+                   "est_q_error_max_early": 50e-6, "est_u8_error_rel_early": 0.15}
+
+
+def violations(res: RunResult, bounds: dict[str, float]) -> list[str]:
+    """Bounds missed by ``res`` (a failed run misses all of them)."""
+    if not res.ok:
+        return [f"run failed: {res.message}"]
+    out = []
+    for k, b in bounds.items():
+        v = res.merit[k]
+        if not (math.isfinite(v) and v <= b):
+            out.append(f"{k} = {v:.4g} > {b:.4g}")
+    return out
+
+
+@pytest.fixture(scope="module")
+def fmu() -> str:
+    """The FMU in dist/ (built here if missing, ~1 min)."""
+    if not DEFAULT_FMU.is_file():
+        from fmu_build.__main__ import build
+
+        build((1, 2, 2, 1), DEFAULT_FMU.parent, DEFAULT_FMU.parent.parent / "build")
+    return str(DEFAULT_FMU)
+
+
+_CACHE: dict[str, RunResult] = {}
+
+
+def _run(fmu: str, **values: Any) -> RunResult:
+    key = json.dumps(values, sort_keys=True)
+    if key not in _CACHE:
+        _CACHE[key] = run(make_settings({**values, "fmu": fmu, "frozen_check": False}))
+    return _CACHE[key]
+
+
+def test_joint_meets_bounds(fmu: str) -> None:
+    res = _run(fmu, scenario="joint")
+    assert violations(res, JOINT_BOUNDS) == []
+    assert res.data.shape[0] == 1001 and res.merit["latency_median"] < 1e-3
+
+
+def test_lookahead_lowers_k1(fmu: str) -> None:
+    """Paper 5.1, Fig. 10: without lookahead the response lags (k1 grows; measured 12.5 vs 7.3
+    mrad); the margin 1.3x is well above run-to-run noise (deterministic runs)."""
+    with_la = _run(fmu, scenario="joint")
+    without = _run(fmu, scenario="joint", lookahead=False)
+    assert without.ok
+    assert without.merit["k1"] > 1.3 * with_la.merit["k1"]
+
+
+def test_cartesian_meets_bounds(fmu: str) -> None:
+    res = _run(fmu, scenario="cartesian")
+    assert violations(res, CARTESIAN_BOUNDS) == []
+    assert res.data.shape[0] == 1201
+
+
+def test_observer_tracks_the_fmu(fmu: str) -> None:
+    res = _run(fmu, scenario="observer")
+    assert violations(res, OBSERVER_BOUNDS) == []
+    # open loop: the torques are the impulses, whatever the MPC would do
+    d = res.signals()
+    assert np.all(d["tau1"][:10] == 0.5) and np.all(d["tau1"][10:] == 0)
+
+
+def test_broken_observer_misses_bounds(fmu: str) -> None:
+    """Observer built at a pose 30 deg away from the plant's: its model is wrong."""
+    res = _run(fmu, scenario="observer", design_dq1_deg=30.0)
+    assert violations(res, OBSERVER_BOUNDS) != []
+
+
+@pytest.mark.parametrize(("scenario", "broken"), [
+    ("joint", {"w_q1": 0.0, "w_q2": 0.0}),             # controller ignores the joints
+    ("joint", {"w_u1": 0.0, "w_u18": 0.0}),            # controller ignores the vibration
+    ("joint", {"plant_E_scale": 0.5}),                 # plant twice as compliant
+    ("cartesian", {"w_q1": 0.0, "w_q2": 0.0}),
+    ("cartesian", {"plant_E_scale": 0.5}),
+])
+def test_broken_controller_or_plant_misses_bounds(fmu: str, scenario: str,
+                                                  broken: dict[str, float]) -> None:
+    bounds = JOINT_BOUNDS if scenario == "joint" else CARTESIAN_BOUNDS
+    res = _run(fmu, scenario=scenario, **broken)
+    assert violations(res, bounds) != []
+
+
+def test_plant_parameters_reach_the_fmu(fmu: str) -> None:
+    """E and m +20 % on the FMU instance (controller nominal): the run changes, stays stable
+    (paper 5.4) and the JSON says what was set."""
+    nominal = _run(fmu, scenario="joint")
+    res = _run(fmu, scenario="joint", plant_E_scale=1.2, plant_m_scale=1.2)
+    assert res.ok
+    assert res.meta["plant_parameters"] == pytest.approx({"E": 240e9, "m": 0.282 * 1.2})
+    assert abs(res.merit["k2"] - nominal.merit["k2"]) > 0.1 * nominal.merit["k2"]
+
+
+def test_divergence_stops_with_message_and_partial_record(fmu: str,
+                                                          tmp_path: pathlib.Path) -> None:
+    """A move beyond the fixed design's stable range (home + (70, 50) deg; frozen-loop spectral
+    radius 1.014) diverges: the run stops with a clear message, the record is kept."""
+    res = run(make_settings({"scenario": "joint", "dq1_deg": 70, "dq2_deg": 50,
+                             "fmu": fmu, "frozen_check": False}))
+    assert res.status == "failed" and res.failure == "diverged"
+    assert "diverged at t =" in res.message
+    rows = res.data.shape[0]
+    assert 100 < rows < 1001
+    files = write_run(res, tmp_path, plots=True)
+    doc = json.loads(files["json"].read_text())
+    assert doc["status"] == "failed" and "diverged" in doc["message"]
+    d = read_csv(files["csv"])
+    assert d["t"].size == rows and d["t"][-1] == pytest.approx((rows - 1) * 1e-3)
+
+
+def test_scheduled_design_keeps_the_wide_move_stable(fmu: str) -> None:
+    """Designs along the path (nearest to the estimated pose) stabilize the same move."""
+    res = run(make_settings({"scenario": "joint", "dq1_deg": 70, "dq2_deg": 50,
+                             "schedule": "path", "fmu": fmu, "frozen_check": False}))
+    assert res.ok, res.message
+    assert res.meta["design_swaps"] >= 10
+    assert res.merit["k2"] < 2e-3
+
+
+def test_fmu_discard_stops_the_run(fmu: str) -> None:
+    """A torque 2e4 times the test's makes the FMU's integrator give up (fmi2Discard)."""
+    res = run(make_settings({"scenario": "observer", "impulse": 1e4, "duration": 0.05,
+                             "elastic_bound": 1e9, "observer_bound": 1e9, "fmu": fmu}))
+    assert res.status == "failed" and res.failure == "fmu"
+    assert "fmi2Discard" in res.message or "fmi2Error" in res.message
+    assert res.data.shape[0] >= 1
+
+
+def test_outputs_hold_every_signal(fmu: str, tmp_path: pathlib.Path) -> None:
+    res = _run(fmu, scenario="cartesian")
+    files = write_run(res, tmp_path, "cart")
+    d = read_csv(files["csv"])
+    header = files["csv"].read_text().splitlines()[0].split(",")
+    assert header[0] == "t"
+    expected = [c for g in column_groups().values() for c in g]
+    assert header == expected
+    assert d["t"].size == 1201
+    for g in ("reference", "measured", "end_effector", "torque", "true_state", "estimate"):
+        for c in column_groups()[g]:
+            assert np.all(np.isfinite(d[c])), c
+    # the CSV round-trips the recorded values and the true state matches the FMU outputs
+    assert np.allclose(d["true_q1"], res.signals()["true_q1"], rtol=1e-9, atol=1e-12)
+    assert np.allclose(d["meas_u1"], d["true_u1"])  # no measurement noise by default
+    doc = json.loads(files["json"].read_text())
+    assert doc["status"] == "ok" and doc["settings"]["scenario"] == "cartesian"
+    assert doc["figures_of_merit"]["ee_error_max"] == pytest.approx(res.merit["ee_error_max"])
+    for k in ("numpy", "fmpy", "osqp", "python"):
+        assert k in doc["meta"]["versions"]
+    assert len(doc["meta"]["fmu"]["sha256"]) == 64
+    pngs = [f for f in files.values() if f.suffix == ".png"]
+    assert len(pngs) == 4 and all(p.stat().st_size > 10_000 for p in pngs)
+
+
+def test_measurement_noise_and_torque_noise_are_applied(fmu: str) -> None:
+    res = _run(fmu, scenario="joint", duration=0.3, meas_noise_std=1e-4, torque_noise=True,
+               seed=5)
+    d = res.signals()
+    dm = d["meas_q1"] - d["true_q1"]
+    assert np.std(dm) == pytest.approx(1e-4, rel=0.2)  # 300 samples: rel. s.e. ~4 %
+    dt = d["tau1_applied"] - d["tau1"]
+    assert np.std(dt) == pytest.approx(math.sqrt(1e-4 / 1e-3), rel=0.2)
+
+
+def test_realtime_mode_paces_the_loop(fmu: str) -> None:
+    s = make_settings({"scenario": "joint", "duration": 0.2, "realtime": True, "fmu": fmu,
+                       "frozen_check": False})
+    t0 = time.perf_counter()
+    res = run(s)
+    assert res.ok
+    assert res.meta["loop_seconds"] >= 0.2 * 0.999  # never faster than the wall clock
+    assert time.perf_counter() - t0 >= 0.2
+    assert 0 <= res.meta["deadline_misses"] <= 200
