@@ -88,6 +88,8 @@ class StepInfo:
             ``"fallback:..."``). ok: False on fallback.
         iterations: osqp iterations. slack: (ns,) soft-constraint slacks.
         t_observer, t_mpc, t_total: compute times of this step [s].
+        innovation: (p,) observer innovation ``y(k) - y_hat(k|k-1)`` [rad]; a master can
+            flag a diverging observer when it grows far beyond the measurement noise.
     """
 
     status: str
@@ -97,6 +99,7 @@ class StepInfo:
     t_observer: float
     t_mpc: float
     t_total: float
+    innovation: Array
 
 
 class Controller:
@@ -187,5 +190,5 @@ class Controller:
         self._tau_prev = tau
         t2 = time.perf_counter()
         info = StepInfo(res.status, not res.status.startswith("fallback"), res.iterations,
-                        res.slack, t1 - t0, t2 - t1, t2 - t0)
+                        res.slack, t1 - t0, t2 - t1, t2 - t0, self.observer.kf.y[:, 0].copy())
         return tau, info

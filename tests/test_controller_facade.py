@@ -66,8 +66,10 @@ def test_facade_first_step_and_none_torque(home: LinearModel) -> None:
     tau0, info0 = ctrl.step(y, y, None)        # first step: no predict, at rest on target
     np.testing.assert_allclose(tau0, 0.0, atol=1e-9)
     assert info0.ok and info0.t_total >= info0.t_mpc > 0
+    np.testing.assert_allclose(info0.innovation, 0.0, atol=1e-15)  # estimate started exact
     target = y + np.array([0.0, 0.0, 0.01, 0.0])
-    tau1, _ = ctrl.step(y, target, tau0)
+    tau1, info1 = ctrl.step(y, target, tau0)
+    np.testing.assert_allclose(info1.innovation, 0.0, atol=1e-12)  # zero torque, at rest
     x_a = ctrl.x_hat.copy()
     # None later means "the torque I commanded": same as passing it explicitly
     twin = Controller(home, ControllerSettings())
