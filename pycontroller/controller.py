@@ -173,7 +173,7 @@ class Controller:
             :class:`StepInfo`.
         """
         t0 = time.perf_counter()
-        if tau_applied_prev is None and self.observer._started:
+        if tau_applied_prev is None and self.observer.started:
             tau_applied_prev = self._tau_prev
         xa = self.observer.step(y_meas, tau_applied_prev)
         t1 = time.perf_counter()

@@ -157,6 +157,11 @@ class KalmanObserver:
         """The augmented model in use."""
         return self._model
 
+    @property
+    def started(self) -> bool:
+        """True once :meth:`step` ran since construction or the last reset."""
+        return self._started
+
     def reset(self, x0: Array | None = None, disturbances: Array | None = None,
               P0: Array | None = None) -> None:
         """Set the estimate: ``x0`` (n,) absolute plant state, ``disturbances`` (na - n,),
