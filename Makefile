@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 FMU    := dist/FlexibleFiveBar.fmu
 JOBS   ?= 2
 
-.PHONY: demo test bench fmu lint clean venv
+.PHONY: demo test bench fmu pymodel lint clean venv
 
 venv: $(STAMP)
 
@@ -20,10 +20,15 @@ $(STAMP): pyproject.toml constraints.txt
 fmu: $(STAMP)
 	$(PY) -m fmu_build
 
+# The model functions compiled for fast numeric Python (reference solutions in the tests);
+# built once here so parallel test workers do not race to build it.
+pymodel: $(STAMP)
+	$(PY) -c "from fmu_build.compiled import library; print('[pymodel]', library())"
+
 demo: $(STAMP) fmu
 	$(PY) -m cosim demo --out results
 
-test: $(STAMP) fmu
+test: $(STAMP) fmu pymodel
 	$(PY) -m ruff check .
 	$(PY) -m pytest -n $(JOBS) -q tests
 
