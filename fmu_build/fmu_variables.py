@@ -17,12 +17,16 @@ METHODS: dict[int, tuple[str, str]] = {
     1: ("SHAMP4", "Rosenbrock, order 4, 4 stages with 3 evaluations (Shampine 1982), A-stable"),
     2: ("RODAS4", "Rosenbrock, order 4, 6 stages, stiffly accurate, L-stable (Hairer & Wanner)"),
     3: ("RODAS5P", "Rosenbrock, order 5, 8 stages, stiffly accurate (Steinebach 2023)"),
+    4: ("RODAS4-DAE", "RODAS4 with the stages solved as the index-1 DAE in (z, dz/dt, d2z/dt2)"),
+    5: ("RODAS5P-DAE", "RODAS5P with the stages solved as the index-1 DAE"),
 }
 
 #: Default integrator settings (chosen by measurement, see docs/fmu.md and fmu_build/bench.py).
-DEFAULT_METHOD = 3
+DEFAULT_METHOD = 5
 DEFAULT_HMAX = 2e-4
 DEFAULT_JAC_INTERVAL = 0
+DEFAULT_RESTART_LEVELS = 2
+DEFAULT_RESTART_DTAU = 0.1
 
 FORMULATIONS = ("erls", "consistent")
 
@@ -33,8 +37,9 @@ VR_Q1, VR_Q2, VR_U1, VR_UTIP, VR_XC, VR_YC = 40, 41, 42, 43, 44, 45
 VR_QD1, VR_QD2 = 50, 51
 VR_ENERGY = 60
 VR_HMAX = 70
+VR_RESTART_DTAU = 71
 VR_U_BASE, VR_UD_BASE = 1000, 2000
-VRI_FORMULATION, VRI_METHOD, VRI_JAC_INTERVAL = 0, 1, 2
+VRI_FORMULATION, VRI_METHOD, VRI_JAC_INTERVAL, VRI_RESTART_LEVELS = 0, 1, 2, 3
 
 
 @dataclass
@@ -94,6 +99,13 @@ def variables(info: dict[str, Any]) -> list[Variable]:
         Variable("integrator_hmax", VR_HMAX, "Real", "parameter", "fixed",
                  "maximal internal step: each communication step H is split into ceil(H/hmax) "
                  "equal substeps", "exact", DEFAULT_HMAX, "s", {"min": 0.0}),
+        Variable("integrator_restart_levels", VRI_RESTART_LEVELS, "Integer", "parameter",
+                 "fixed", "graded start after an input jump larger than integrator_restart_dtau: "
+                 "the first substep is replaced by substeps down to h/2^L (0 = off)", "exact",
+                 DEFAULT_RESTART_LEVELS, None, {"min": 0, "max": 20}),
+        Variable("integrator_restart_dtau", VR_RESTART_DTAU, "Real", "parameter", "fixed",
+                 "input jump that triggers the graded start (max over tau1, tau2)", "exact",
+                 DEFAULT_RESTART_DTAU, "N.m", {"min": 0.0}),
         Variable("tau1", VR_TAU1, "Real", "input", "continuous",
                  "motor torque on crank 1 (q1), held constant over a communication step", None,
                  0.0, "N.m"),

@@ -16,7 +16,7 @@ import pathlib
 import subprocess
 
 import pytest
-from fmu_support import ROOT, fmu_path
+from fmu_support import ROOT, fmu_dir, fmu_path
 
 SAN = ["-fsanitize=address,undefined", "-fno-omit-frame-pointer", "-fno-sanitize-recover=all"]
 
@@ -32,23 +32,25 @@ def _compile(cc: str, src: pathlib.Path, obj: pathlib.Path, flags: list[str]) ->
 
 
 @pytest.fixture(scope="module")
-def sanitized_harness(fmu_path: pathlib.Path) -> pathlib.Path:
+def sanitized_harness(fmu_dir: pathlib.Path) -> pathlib.Path:
     import fmpy
 
     from fmu_build.__main__ import C_DIR, RUNTIME_SOURCES, find_compiler
 
     cc = find_compiler()
-    gen = ROOT / "build" / "gen" / "FlexibleFiveBar"
-    out = ROOT / "build" / "asan"
+    # compile from the FMU's own sources/ (what an importer gets; stable while other pytest
+    # workers rebuild build/gen)
+    gen = fmu_dir / "sources"
+    out = ROOT / "build" / "asan" / os.environ.get("PYTEST_XDIST_WORKER", "main")
     out.mkdir(parents=True, exist_ok=True)
     fmi = pathlib.Path(fmpy.__file__).parent / "c-code"
     inc = ["-I", str(gen), "-I", str(C_DIR), "-I", str(fmi)]
     jobs = []
-    for src in sorted(gen.glob("ffb_*.c")):
+    for src in sorted(p for p in gen.glob("ffb_*.c") if p.name not in RUNTIME_SOURCES):
         # generated code: instrumented, -O0 keeps the compile of the large Jacobians short
         jobs.append((src, out / (src.stem + ".o"), [*SAN, "-O0", "-w", *inc]))
     for name in (*RUNTIME_SOURCES, "harness/ffb_harness.c"):
-        src = C_DIR / name
+        src = gen / name if name in RUNTIME_SOURCES else C_DIR / name
         jobs.append((src, out / (pathlib.Path(name).stem + ".o"),
                      [*SAN, "-O1", "-g", "-std=c99", "-D_POSIX_C_SOURCE=199309L", "-Wall",
                       "-Wextra", "-Werror", *inc]))

@@ -112,6 +112,8 @@ const char *ffb_method_name(int method)
     case FFB_METHOD_SHAMP4: return "SHAMP4";
     case FFB_METHOD_RODAS4: return "RODAS4";
     case FFB_METHOD_RODAS5P: return "RODAS5P";
+    case FFB_METHOD_RODAS4_DAE: return "RODAS4-DAE";
+    case FFB_METHOD_RODAS5P_DAE: return "RODAS5P-DAE";
     default: return NULL;
     }
 }
@@ -185,10 +187,12 @@ static int ffb_tableau_init(ffb_tableau *t, int method)
         t->order = 4;
         break;
     case FFB_METHOD_RODAS4:
+    case FFB_METHOD_RODAS4_DAE:
         ffb_tableau_copy(t, 6, rodas4_gamma, &rodas4_a[0][0], &rodas4_c[0][0], rodas4_m);
         t->order = 4;
         break;
-    case FFB_METHOD_RODAS5P: {
+    case FFB_METHOD_RODAS5P:
+    case FFB_METHOD_RODAS5P_DAE: {
         double m[8];
         int k;
         for (k = 0; k < 5; k++) m[k] = rodas5p_a6[k];
@@ -201,6 +205,7 @@ static int ffb_tableau_init(ffb_tableau *t, int method)
         return -1;
     }
     t->name = ffb_method_name(method);
+    t->dae = (method == FFB_METHOD_RODAS4_DAE || method == FFB_METHOD_RODAS5P_DAE);
     for (i = 1; i < t->stages; i++) {
         int same = 1;
         for (j = 0; j < t->stages; j++) {
@@ -216,12 +221,17 @@ static int ffb_tableau_init(ffb_tableau *t, int method)
 
 /* ---------------------------------------------------------------- state */
 
-void ffb_integ_state_init(ffb_integ_state *st, int method, double hmax, int jac_interval)
+void ffb_integ_state_init(ffb_integ_state *st, int method, double hmax, int jac_interval,
+                          int restart_levels, double restart_dtau)
 {
     memset(st, 0, sizeof(*st));
     st->method = method;
     st->hmax = hmax;
     st->jac_interval = jac_interval;
+    st->restart_levels = restart_levels;
+    st->restart_dtau = restart_dtau;
+    st->tau_prev[0] = 0.0; /* the start is at rest: an equilibrium for zero torque */
+    st->tau_prev[1] = 0.0;
     st->jac_valid = 0;
     st->w_valid = 0;
 }
@@ -357,6 +367,100 @@ static int ffb_substep(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_wor
     return FFB_INTEG_OK;
 }
 
+/* One substep in the DAE form. Unknowns y = (z, v, a) with a = M^-1 f consistent at x (taken
+ * from sc->F0, which the caller guarantees). Stage equation (transformed, B = diag(I, I, 0)):
+ *   (B/(hg) - G_y) U_i = G(Y_i) + B sum_j (c_ij/h) U_j,   G = (v, a, f - M a),
+ * reduced with the same W = M0 + hg C0 + hg^2 K0:
+ *   W U_a = R_a - hg K0 R_z - hg (C0 + hg K0) R_v,  U_v = hg (R_v + U_a),  U_z = hg (R_z + U_v). */
+static int ffb_substep_dae(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work *mw,
+                           int form, const double *p, const double *tau, const double *x,
+                           double h)
+{
+    const ffb_tableau *t = &sc->tab;
+    const int nz = FFB_NZ;
+    const double hg = h * t->gamma;
+    const double inv_h = 1.0 / h;
+    double y0[3 * FFB_NZ];
+    int i, j, k;
+
+    /* y0 = (z, v, a) */
+    memcpy(y0, x + nz, sizeof(double) * nz);
+    memcpy(y0 + nz, x, sizeof(double) * nz);
+    memcpy(y0 + 2 * nz, sc->F0, sizeof(double) * nz);
+    sc->f0_valid = 0;
+    for (k = 0; k < nz * nz; k++) sc->P[k] = st->C0[k] + hg * st->K0[k];
+
+    for (i = 0; i < t->stages; i++) {
+        double *Ui = sc->Ud[i];
+        double Rz[FFB_NZ], Rv[FFB_NZ];
+        /* stage argument Y_i = y0 + sum a_ij U_j */
+        memcpy(sc->Yd, y0, sizeof(y0));
+        for (j = 0; j < i; j++) {
+            const double aij = t->a[i][j];
+            if (aij != 0.0) {
+                for (k = 0; k < 3 * nz; k++) sc->Yd[k] += aij * sc->Ud[j][k];
+            }
+        }
+        /* residual of the algebraic equation: ra = f(Y) - M(Y) a_Y; the state layout of the
+         * generated functions is x = [v; z] */
+        if (i == 0) {
+            /* consistent start: f - M a = 0 up to round-off, by construction of a */
+            for (k = 0; k < nz; k++) sc->ra[k] = 0.0;
+        } else if (!t->reuse_prev[i]) {
+            double xs[FFB_NX];
+            memcpy(xs, sc->Yd + nz, sizeof(double) * nz);
+            memcpy(xs + nz, sc->Yd, sizeof(double) * nz);
+            if (ffb_eval_mass(mw, form, xs, p, sc->Ms) != 0) return FFB_INTEG_MODEL;
+            if (ffb_eval_force(mw, form, xs, tau, p, sc->fd) != 0) return FFB_INTEG_MODEL;
+            ffb_matvec(sc->Ms, nz, sc->Yd + 2 * nz, sc->ra);
+            for (k = 0; k < nz; k++) sc->ra[k] = sc->fd[k] - sc->ra[k];
+            if (!ffb_all_finite(sc->ra, FFB_NZ)) return FFB_INTEG_NONFINITE;
+            st->n_feval += 1.0;
+        }
+        /* differential rows: R_z = v_Y + sum c_ij/h U_z,j ; R_v = a_Y + sum c_ij/h U_v,j */
+        for (k = 0; k < nz; k++) {
+            Rz[k] = sc->Yd[nz + k];
+            Rv[k] = sc->Yd[2 * nz + k];
+        }
+        for (j = 0; j < i; j++) {
+            const double cij = t->c[i][j] * inv_h;
+            if (cij != 0.0) {
+                for (k = 0; k < nz; k++) {
+                    Rz[k] += cij * sc->Ud[j][k];
+                    Rv[k] += cij * sc->Ud[j][nz + k];
+                }
+            }
+        }
+        memcpy(sc->rhs, sc->ra, sizeof(double) * nz);
+        ffb_matvec_add(st->K0, nz, -hg, Rz, sc->rhs);
+        ffb_matvec_add(sc->P, nz, -hg, Rv, sc->rhs);
+        ffb_lu_solve(st->W, st->piv, nz, sc->rhs);
+        for (k = 0; k < nz; k++) {
+            const double ua = sc->rhs[k];
+            const double uv = hg * (Rv[k] + ua);
+            Ui[2 * nz + k] = ua;
+            Ui[nz + k] = uv;
+            Ui[k] = hg * (Rz[k] + uv);
+        }
+    }
+    /* x_new = [v; z] of y0 + sum m_i U_i (the new a is recomputed consistently next time) */
+    for (k = 0; k < nz; k++) {
+        double zk = y0[k], vk = y0[nz + k];
+        for (i = 0; i < t->stages; i++) {
+            zk += t->m[i] * sc->Ud[i][k];
+            vk += t->m[i] * sc->Ud[i][nz + k];
+        }
+        sc->xnew[nz + k] = zk;
+        sc->xnew[k] = vk;
+    }
+    if (!ffb_all_finite(sc->xnew, FFB_NX)) return FFB_INTEG_NONFINITE;
+    for (k = 0; k < FFB_NU; k++) {
+        if (fabs(sc->xnew[FFB_NZ + k]) > FFB_U_LIMIT) return FFB_INTEG_OUT_OF_RANGE;
+    }
+    st->n_steps += 1.0;
+    return FFB_INTEG_OK;
+}
+
 static const char *ffb_integ_reason(int rc)
 {
     switch (rc) {
@@ -372,19 +476,53 @@ static const char *ffb_integ_reason(int rc)
     }
 }
 
+/* One substep of size h from x (Jacobian refresh and W factorization as configured); on
+ * success x is advanced. */
+static int ffb_one_substep(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work *mw,
+                           int form, const double *p, const double *tau, double *x, double h)
+{
+    int rc;
+    if (st->jac_interval == 0) {
+        rc = ffb_refresh_jacobian(st, sc, mw, form, p, tau, x);
+        if (rc != FFB_INTEG_OK) return rc;
+    }
+    if (!st->w_valid || st->w_h != h) {
+        rc = ffb_factor_w(st, h * sc->tab.gamma, h);
+        if (rc != FFB_INTEG_OK) return rc;
+    }
+    if (sc->tab.dae) {
+        if (!sc->f0_valid) {
+            /* consistent accelerations at the substep start */
+            rc = ffb_accelerations(mw, form, x, tau, p, sc->Ms, sc->F0);
+            if (rc != FFB_INTEG_OK) return rc;
+            st->n_feval += 1.0;
+        }
+        rc = ffb_substep_dae(st, sc, mw, form, p, tau, x, h);
+    } else {
+        rc = ffb_substep(st, sc, mw, form, p, tau, x, h);
+    }
+    if (rc != FFB_INTEG_OK) return rc;
+    memcpy(x, sc->xnew, sizeof(double) * FFB_NX);
+    return FFB_INTEG_OK;
+}
+
 int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work *mw, int form,
                       const double *p, const double *tau, double *x, double H, double *t_done,
                       char *msg, size_t msg_len)
 {
     long n, k;
-    double h;
-    int rc = FFB_INTEG_OK;
+    double h, hk = 0.0, done = 0.0;
+    int rc = FFB_INTEG_OK, restart, lev, nsub = 0;
 
     *t_done = 0.0;
     if (msg_len > 0) msg[0] = '\0';
-    if (!(H > 0.0) || !isfinite(H) || !(st->hmax > 0.0) || st->jac_interval < 0) {
-        snprintf(msg, msg_len, "%s (H = %g, hmax = %g, jacobian_interval = %d)",
-                 ffb_integ_reason(FFB_INTEG_BAD_SETTINGS), H, st->hmax, st->jac_interval);
+    if (!(H > 0.0) || !isfinite(H) || !(st->hmax > 0.0) || st->jac_interval < 0 ||
+        st->restart_levels < 0 || st->restart_levels > 20 || !(st->restart_dtau >= 0.0)) {
+        snprintf(msg, msg_len,
+                 "%s (H = %g, hmax = %g, jacobian_interval = %d, restart_levels = %d, "
+                 "restart_dtau = %g)",
+                 ffb_integ_reason(FFB_INTEG_BAD_SETTINGS), H, st->hmax, st->jac_interval,
+                 st->restart_levels, st->restart_dtau);
         return FFB_INTEG_BAD_SETTINGS;
     }
     if (sc->tab_method != st->method) {
@@ -407,30 +545,50 @@ int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work
         }
         h = H / (double)n;
     }
+    /* A jump of the input excites the fast (1-8 kHz) modes; a transient that the regular
+     * substep does not resolve leaves a rigid-body rate error behind. After a jump larger than
+     * restart_dtau, the first regular substep is replaced by graded ones:
+     * h/2^L, h/2^L, h/2^(L-1), ..., h/2 (same total). */
+    restart = st->restart_levels > 0 &&
+              (fabs(tau[0] - st->tau_prev[0]) > st->restart_dtau ||
+               fabs(tau[1] - st->tau_prev[1]) > st->restart_dtau);
     sc->f0_valid = 0;
     if (st->jac_interval >= 1 && (!st->jac_valid || st->jac_age >= st->jac_interval)) {
         rc = ffb_refresh_jacobian(st, sc, mw, form, p, tau, x);
     }
     for (k = 0; k < n && rc == FFB_INTEG_OK; k++) {
-        if (st->jac_interval == 0) {
-            rc = ffb_refresh_jacobian(st, sc, mw, form, p, tau, x);
-            if (rc != FFB_INTEG_OK) break;
+        if (k == 0 && restart) {
+            for (lev = st->restart_levels; lev >= 1 && rc == FFB_INTEG_OK; lev--) {
+                const int reps = (lev == st->restart_levels) ? 2 : 1;
+                int r;
+                hk = ldexp(h, -lev);
+                for (r = 0; r < reps && rc == FFB_INTEG_OK; r++) {
+                    rc = ffb_one_substep(st, sc, mw, form, p, tau, x, hk);
+                    if (rc == FFB_INTEG_OK) {
+                        done += hk;
+                        nsub++;
+                    }
+                }
+            }
+            st->n_restarts += 1.0;
+        } else {
+            hk = h;
+            rc = ffb_one_substep(st, sc, mw, form, p, tau, x, h);
+            if (rc == FFB_INTEG_OK) {
+                done = (double)(k + 1) * h;
+                nsub++;
+            }
         }
-        if (!st->w_valid || st->w_h != h) {
-            rc = ffb_factor_w(st, h * sc->tab.gamma, h);
-            if (rc != FFB_INTEG_OK) break;
-        }
-        rc = ffb_substep(st, sc, mw, form, p, tau, x, h);
-        if (rc != FFB_INTEG_OK) break;
-        memcpy(x, sc->xnew, sizeof(double) * FFB_NX);
-        *t_done = (double)(k + 1) * h;
+        *t_done = done;
     }
     if (rc != FFB_INTEG_OK) {
         ffb_integ_invalidate(st);
-        snprintf(msg, msg_len, "%s in substep %ld of %ld (h = %g)", ffb_integ_reason(rc), k + 1,
-                 n, h);
+        snprintf(msg, msg_len, "%s in substep %d (h = %g) of the step H = %g",
+                 ffb_integ_reason(rc), nsub + 1, hk, H);
         return rc;
     }
+    st->tau_prev[0] = tau[0];
+    st->tau_prev[1] = tau[1];
     st->jac_age += 1;
     *t_done = H;
     return FFB_INTEG_OK;

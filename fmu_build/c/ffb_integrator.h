@@ -31,7 +31,12 @@ enum {
     FFB_METHOD_SHAMP4 = 1,   /* Rosenbrock, order 4, 4 stages / 3 F-evaluations (Shampine 1982) */
     FFB_METHOD_RODAS4 = 2,   /* Rosenbrock, order 4, 6 stages, stiffly accurate, L-stable */
     FFB_METHOD_RODAS5P = 3,  /* Rosenbrock, order 5, 8 stages, stiffly accurate (Steinebach) */
-    FFB_N_METHODS = 4
+    /* the same two methods with the stages solved as the index-1 DAE
+     *   z' = v, v' = a, 0 = f(z, v, tau) - M(z) a
+     * (no Cholesky per stage: the residual needs only M a) */
+    FFB_METHOD_RODAS4_DAE = 4,
+    FFB_METHOD_RODAS5P_DAE = 5,
+    FFB_N_METHODS = 6
 };
 
 enum {
@@ -59,6 +64,7 @@ typedef struct {
     double c[FFB_MAX_STAGES][FFB_MAX_STAGES];
     double m[FFB_MAX_STAGES];
     int reuse_prev[FFB_MAX_STAGES]; /* stage argument equals the previous one: reuse F */
+    int dae;                        /* stages solved in the DAE form */
     const char *name;
 } ffb_tableau;
 
@@ -68,6 +74,9 @@ typedef struct {
     int method;
     int jac_interval;  /* 0: refresh J every substep; k >= 1: every k communication steps */
     double hmax;       /* maximal internal step [s] */
+    int restart_levels; /* graded substeps after an input jump: 0 = off, L = down to h/2^L */
+    double restart_dtau; /* input jump [N.m] above which the graded start is used */
+    double tau_prev[2];  /* input of the previous communication step */
     int jac_valid;
     int jac_age;       /* communication steps since the last refresh */
     int w_valid;
@@ -78,7 +87,7 @@ typedef struct {
     double W[FFB_NZ * FFB_NZ];
     int piv[FFB_NZ];
     /* statistics */
-    double n_steps, n_feval, n_jac, n_lu;
+    double n_steps, n_feval, n_jac, n_lu, n_restarts;
 } ffb_integ_state;
 
 /* Scratch memory (not part of the state). */
@@ -95,6 +104,12 @@ typedef struct {
     double acc[FFB_NZ];
     double xnew[FFB_NX];
     double F0[FFB_NX]; /* F at the point of the last Jacobian refresh */
+    /* DAE form: stage increments of (z, v, a) and work vectors */
+    double Ud[FFB_MAX_STAGES][3 * FFB_NZ];
+    double Yd[3 * FFB_NZ];
+    double fd[FFB_NZ];
+    double ra[FFB_NZ];
+    double P[FFB_NZ * FFB_NZ]; /* C0 + hg K0 for the current W */
     int f0_valid;
 } ffb_integ_scratch;
 
@@ -102,7 +117,8 @@ typedef struct {
 const char *ffb_method_name(int method);
 
 /* Resets the state part to the given settings (Jacobian invalid, statistics zero). */
-void ffb_integ_state_init(ffb_integ_state *st, int method, double hmax, int jac_interval);
+void ffb_integ_state_init(ffb_integ_state *st, int method, double hmax, int jac_interval,
+                          int restart_levels, double restart_dtau);
 
 /* Marks the frozen Jacobian stale (e.g. after a parameter or formulation change). */
 void ffb_integ_invalidate(ffb_integ_state *st);

@@ -24,6 +24,7 @@
 #define FFB_VR_QD2 51
 #define FFB_VR_ENERGY 60
 #define FFB_VR_HMAX 70
+#define FFB_VR_RESTART_DTAU 71
 #define FFB_VR_U_BASE 1000  /* u[i] is FFB_VR_U_BASE + i - 1, i = 1..NU */
 #define FFB_VR_UD_BASE 2000 /* ud[i] is FFB_VR_UD_BASE + i - 1 */
 
@@ -31,5 +32,6 @@
 #define FFB_VR_FORMULATION 0
 #define FFB_VR_METHOD 1
 #define FFB_VR_JAC_INTERVAL 2
+#define FFB_VR_RESTART_LEVELS 3
 
 #endif /* FFB_VR_H */

@@ -199,7 +199,8 @@ static void ffb_set_defaults(ffb_sim *s)
     s->start[3] = 0.0;
     s->formulation = FFB_DEFAULT_FORMULATION;
     ffb_integ_state_init(&s->integ, FFB_DEFAULT_METHOD, FFB_DEFAULT_HMAX,
-                         FFB_DEFAULT_JAC_INTERVAL);
+                         FFB_DEFAULT_JAC_INTERVAL, FFB_DEFAULT_RESTART_LEVELS,
+                         FFB_DEFAULT_RESTART_DTAU);
 }
 
 static void ffb_state_from_starts(ffb_sim *s)
@@ -253,6 +254,14 @@ static fmi2Status ffb_validate(ffb_instance *in, const char *fn)
     if (s->integ.jac_interval < 0) {
         return ffb_fail(in, fn, "jacobian_interval = %d must be >= 0", s->integ.jac_interval);
     }
+    if (s->integ.restart_levels < 0 || s->integ.restart_levels > 20) {
+        return ffb_fail(in, fn, "integrator_restart_levels = %d must be in 0..20",
+                        s->integ.restart_levels);
+    }
+    if (!(s->integ.restart_dtau >= 0.0)) {
+        return ffb_fail(in, fn, "integrator_restart_dtau = %g must be >= 0",
+                        s->integ.restart_dtau);
+    }
     if (ffb_eval_assembly(&in->mw, s->start, s->p, chk) != 0 || !ffb_all_finite(chk, 3)) {
         return ffb_fail(in, fn, "assembly check failed for q_start = (%g, %g)", s->start[0],
                         s->start[1]);
@@ -285,7 +294,7 @@ static fmi2Status ffb_validate(ffb_instance *in, const char *fn)
 static int ffb_is_param_real(fmi2ValueReference vr)
 {
     return vr < FFB_NP || (vr >= FFB_VR_Q1_START && vr <= FFB_VR_QD2_START) ||
-           vr == FFB_VR_HMAX;
+           vr == FFB_VR_HMAX || vr == FFB_VR_RESTART_DTAU;
 }
 
 /* Reads one Real. Returns 0 on success, -1 unknown VR, -2 evaluation failure. */
@@ -315,6 +324,7 @@ static int ffb_get_real1(ffb_instance *in, fmi2ValueReference vr, double *v)
     case FFB_VR_QD1: *v = s->x[FFB_NU]; return 0;
     case FFB_VR_QD2: *v = s->x[FFB_NU + 1]; return 0;
     case FFB_VR_HMAX: *v = s->integ.hmax; return 0;
+    case FFB_VR_RESTART_DTAU: *v = s->integ.restart_dtau; return 0;
     case FFB_VR_XC:
     case FFB_VR_YC: {
         double xy[2];
@@ -537,6 +547,7 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
         case FFB_VR_FORMULATION: value[i] = in->s.formulation; break;
         case FFB_VR_METHOD: value[i] = in->s.integ.method; break;
         case FFB_VR_JAC_INTERVAL: value[i] = in->s.integ.jac_interval; break;
+        case FFB_VR_RESTART_LEVELS: value[i] = in->s.integ.restart_levels; break;
         default: return ffb_fail(in, fn, "unknown Integer value reference %u", vr[i]);
         }
     }
@@ -609,6 +620,8 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
             in->s.start[r - FFB_VR_Q1_START] = value[i];
         } else if (r == FFB_VR_HMAX) {
             in->s.integ.hmax = value[i];
+        } else if (r == FFB_VR_RESTART_DTAU) {
+            in->s.integ.restart_dtau = value[i];
         } else if (r == FFB_VR_TAU1) {
             in->s.tau[0] = value[i];
         } else if (r == FFB_VR_TAU2) {
@@ -629,7 +642,8 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     if (!ffb_nonnull(in, fn, nvr, vr, value)) return fmi2Error;
     for (i = 0; i < nvr; i++) {
         const fmi2ValueReference r = vr[i];
-        if (r != FFB_VR_FORMULATION && r != FFB_VR_METHOD && r != FFB_VR_JAC_INTERVAL) {
+        if (r != FFB_VR_FORMULATION && r != FFB_VR_METHOD && r != FFB_VR_JAC_INTERVAL &&
+            r != FFB_VR_RESTART_LEVELS) {
             return ffb_fail(in, fn, "unknown Integer value reference %u", r);
         }
         if (in->s.phase == PH_STEP) {
@@ -649,11 +663,16 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
         if (r == FFB_VR_JAC_INTERVAL && value[i] < 0) {
             return ffb_fail(in, fn, "jacobian_interval = %d must be >= 0", value[i]);
         }
+        if (r == FFB_VR_RESTART_LEVELS && (value[i] < 0 || value[i] > 20)) {
+            return ffb_fail(in, fn, "integrator_restart_levels = %d must be in 0..20",
+                            value[i]);
+        }
     }
     for (i = 0; i < nvr; i++) {
         switch (vr[i]) {
         case FFB_VR_FORMULATION: in->s.formulation = value[i]; break;
         case FFB_VR_METHOD: in->s.integ.method = value[i]; break;
+        case FFB_VR_RESTART_LEVELS: in->s.integ.restart_levels = value[i]; break;
         default: in->s.integ.jac_interval = value[i]; break;
         }
         ffb_integ_invalidate(&in->s.integ);
