@@ -171,17 +171,25 @@ class Controller:
         Returns:
             ``(tau, info)``: (m,) torque to apply over [k, k+1] [N m], never NaN; and a
             :class:`StepInfo`.
+
+        Raises:
+            ValueError: non-finite ``y_meas`` or ``tau_applied_prev`` (nothing is updated).
         """
         t0 = time.perf_counter()
+        y_arr = np.asarray(y_meas, dtype=float)
+        if not np.all(np.isfinite(y_arr)):
+            raise ValueError(f"non-finite measurement y = {y_arr}; the estimate is left as it was")
+        if tau_applied_prev is not None and not np.all(np.isfinite(tau_applied_prev)):
+            raise ValueError(f"non-finite applied torque {tau_applied_prev}")
         if tau_applied_prev is None and self.observer.started:
             tau_applied_prev = self._tau_prev
-        xa = self.observer.step(y_meas, tau_applied_prev)
+        xa = self.observer.step(y_arr, tau_applied_prev)
         t1 = time.perf_counter()
         base = self.observer.model.base
         if tau_applied_prev is not None:
             self._tau_prev = np.asarray(tau_applied_prev, dtype=float)
-        z_now = (np.asarray(y_meas, dtype=float) if self.settings.mpc.reference_from
-                 == "measurement" else self.observer.z_estimate())
+        z_now = (y_arr if self.settings.mpc.reference_from == "measurement"
+                 else self.observer.z_estimate())
         r = self.shaper(reference, z_now)
         T_dev = r - base.y_e
         w_prev_dev = self._tau_prev - base.tau_e

@@ -481,6 +481,8 @@ class CondensedMpc:
         v[na:na + m] = w_prev_dev
         v[na + m:] = T_dev.ravel()
         xw = v[:na + m]
+        if not np.all(np.isfinite(v)):  # a diverged estimate or a bad reference
+            return self._fallback(w_prev_dev, "fallback:non-finite input", 0)
         if s.unconstrained_shortcut and not force_qp:
             dW = self._Lunc @ v
             if self._feasible(dW, w_prev_dev, xw):
@@ -506,8 +508,12 @@ class CondensedMpc:
             d0 = np.clip(w_prev_dev + d0, self._tau_min_dev, self._tau_max_dev) - w_prev_dev
             tag = {1: "solved", 2: "solved_inaccurate", 7: "suboptimal"}[code]
             return MoveResult(d0, dW, tag, iters, np.array(x[nd:]))
+        return self._fallback(w_prev_dev, f"fallback:{status}", iters)
+
+    def _fallback(self, w_prev_dev: Array, status: str, iters: int) -> MoveResult:
+        """The safe move: previous torque clipped to the torque bounds."""
         self._last_was_osqp = False
         d0 = np.clip(w_prev_dev, self._tau_min_dev, self._tau_max_dev) - w_prev_dev
-        dW = np.zeros(nd)
-        dW[:m] = d0
-        return MoveResult(d0, dW, f"fallback:{status}", iters, np.zeros(self.ns))
+        dW = np.zeros(self.nd)
+        dW[:self.m] = d0
+        return MoveResult(d0, dW, status, iters, np.zeros(self.ns))

@@ -88,3 +88,19 @@ def test_bench_runs_and_meets_the_constraints(home: LinearModel) -> None:
     assert 0 < r.median <= r.p999 <= r.worst
     assert r.qp_steps > 0           # the bounds really become active
     assert r.k1 < 0.05              # tracking the 45/30 deg ramps within 50 mrad
+
+
+def test_non_finite_inputs_never_give_nan(home: LinearModel) -> None:
+    ctrl = Controller(home, ControllerSettings(mpc=MpcSettings(tau_min=(-1.0, -1.0),
+                                                               tau_max=(1.0, 1.0))))
+    y = np.array([0.0, 0.0, *home.q_e])
+    tau, _ = ctrl.step(y, y, None)
+    x_before = ctrl.x_hat.copy()
+    with pytest.raises(ValueError, match="non-finite"):
+        ctrl.step(np.array([np.nan, 0.0, *home.q_e]), y, tau)
+    np.testing.assert_array_equal(ctrl.x_hat, x_before)  # the estimate is untouched
+    bad_ref = y.copy()
+    bad_ref[2] = np.inf
+    tau2, info = ctrl.step(y, bad_ref, tau)
+    assert info.status.startswith("fallback") and not info.ok
+    assert np.all(np.isfinite(tau2))
