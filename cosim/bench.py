@@ -58,7 +58,7 @@ def loop_bench(repeat: int = 3) -> dict[str, float]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the three benchmarks; returns 0 if every part ran (their own targets are printed)."""
+    """Run the three benchmarks; 0 if every part ran and met its own target, else 1."""
     ap = argparse.ArgumentParser(prog="python -m cosim.bench", description=__doc__)
     ap.add_argument("--quick", action="store_true", help="shorter FMU and controller benches")
     ap.add_argument("--skip-parts", action="store_true",
@@ -69,14 +69,18 @@ def main(argv: list[str] | None = None) -> int:
         from fmu_build.bench import main as fmu_bench
         from pycontroller.bench import main as ctrl_bench
 
-        print("=" * 30, "1/3 FMU (fmu_build.bench)", "=" * 30, flush=True)
-        t0 = time.perf_counter()
-        codes.append(fmu_bench(["--quick"] if args.quick else []))
-        print(f"(FMU bench: {time.perf_counter() - t0:.1f} s)")
-        print("=" * 30, "2/3 controller (pycontroller.bench)", "=" * 30, flush=True)
-        t0 = time.perf_counter()
-        codes.append(ctrl_bench(["--steps", "2000"] if args.quick else []))
-        print(f"(controller bench: {time.perf_counter() - t0:.1f} s)")
+        parts = (("1/3 FMU (fmu_build.bench)", fmu_bench, ["--quick"] if args.quick else []),
+                 ("2/3 controller (pycontroller.bench)", ctrl_bench,
+                  ["--steps", "2000"] if args.quick else []))
+        for title, fn, argv_part in parts:
+            print("=" * 30, title, "=" * 30, flush=True)
+            t0 = time.perf_counter()
+            try:
+                codes.append(int(fn(argv_part) or 0))
+            except Exception as exc:  # a part's failure must not hide the other figures
+                print(f"!! {title} failed: {exc!r}")
+                codes.append(1)
+            print(f"({title}: {time.perf_counter() - t0:.1f} s, exit code {codes[-1]})")
     print("=" * 30, "3/3 closed loop (cosim, joint scenario, 1 s)", "=" * 30, flush=True)
     print(f"load average: {' '.join(f'{v:.2f}' for v in os.getloadavg())} on {os.cpu_count()}"
           " CPUs (wall-clock tails include preemption by other processes)")
@@ -95,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"paced at 1 kHz: {r['paced_loop_seconds']:.3f} s wall, deadline misses "
           f"{int(r['paced_misses'])} ({r['paced_miss_fraction']:.1%} of steps)")
     codes.append(0 if r["status"] == "ok" else 1)
-    return 0 if all(c == 0 for c in codes[-1:]) else 1
+    return 0 if all(c == 0 for c in codes) else 1
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ from cosim.trajectories import (
     impulse_torques,
     joint_ramps,
     joint_references_from_path,
+    rigid_forward_kinematics,
     straight_line,
 )
 
@@ -64,7 +65,7 @@ def default_duration(s: Settings) -> float:
 
 def build(s: Settings) -> Scenario:
     """Sample the scenario of ``s`` (Hp extra rows for the lookahead window)."""
-    from fmu_build.plant import forward_kinematics, home_q
+    from fmu_build.plant import forward_kinematics, home_q  # (one point: their checks)
 
     duration = default_duration(s)
     N = int(round(duration / s.Ts))
@@ -76,7 +77,7 @@ def build(s: Settings) -> Scenario:
         dq = np.deg2rad([s.dq1_deg, s.dq2_deg])
         q_D, qd_D = joint_ramps(t_all, q0, dq, s.ramp_time)
         qdd_D = np.zeros_like(q_D)  # impulses at the ramp ends (velocity steps)
-        C_D = np.array([forward_kinematics(q) for q in q_D[:N + 1]])
+        C_D = rigid_forward_kinematics(q_D[:N + 1])
         return Scenario("joint", t, q0, q_D, qd_D, qdd_D, C_D, None, s.ramp_time, None)
     if s.scenario == "cartesian":
         C0 = np.array([s.C0_x, s.C0_y])

@@ -74,12 +74,34 @@ def straight_line(t: Array, C0: Array, Cf: Array, T: float,
             sdd[:, None] * d[None, :])
 
 
+def rigid_forward_kinematics(q: Array, L: tuple[float, ...] = (0.3, 0.6, 0.6, 0.3, 0.3)
+                             ) -> Array:
+    """End effector C (N, 2) [m] of the rigid five-bar at crank angles ``q`` (N, 2) [rad].
+
+    Vectorized closed form (circle intersection of B + L2 and D + L3), the elbow-out branch with
+    C on the left of B->D (above the ground line); agrees with ``fmu_build.plant.
+    forward_kinematics`` (tests/test_cosim_trajectories.py) and is ~1000x faster per point.
+    """
+    L1, L2, L3, L4, L5 = L
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    B = np.column_stack([L1 * np.cos(q[:, 0]), L1 * np.sin(q[:, 0])])
+    D = np.column_stack([L5 + L4 * np.cos(q[:, 1]), L4 * np.sin(q[:, 1])])
+    BD = D - B
+    d = np.linalg.norm(BD, axis=1)
+    a = (L2**2 - L3**2 + d**2) / (2 * d)
+    h = np.sqrt(np.maximum(L2**2 - a**2, 0.0))
+    u = BD / d[:, None]
+    perp = np.column_stack([-u[:, 1], u[:, 0]])
+    return B + a[:, None] * u + h[:, None] * perp
+
+
 def joint_references_from_path(C: Array, Cd: Array, Cdd: Array) -> tuple[Array, Array, Array]:
     """Joint positions, velocities and accelerations from a Cartesian path (elbow-out IK).
 
-    Velocities and accelerations use the rigid Jacobian ``J = dC/dq``, computed by central
-    differences of the forward kinematics: ``qd = J^-1 Cd``, ``qdd = J^-1 (Cdd - Jdot qd)``
-    with ``Jdot qd`` from the second directional difference.
+    Positions by ``fmu_build.plant.inverse_kinematics`` (elbow-out); velocities and
+    accelerations use the rigid Jacobian ``J = dC/dq`` by central differences of
+    :func:`rigid_forward_kinematics`: ``qd = J^-1 Cd``, ``qdd = J^-1 (Cdd - Jdot qd)`` with
+    ``Jdot qd`` from the second directional difference along ``qd``.
 
     Args:
         C, Cd, Cdd: (N, 2) position [m], velocity [m/s], acceleration [m/s^2].
@@ -87,36 +109,32 @@ def joint_references_from_path(C: Array, Cd: Array, Cdd: Array) -> tuple[Array, 
     Returns:
         ``(q, qd, qdd)``: (N, 2) each [rad, rad/s, rad/s^2].
     """
-    from fmu_build.plant import forward_kinematics, inverse_kinematics
+    from fmu_build.plant import inverse_kinematics
 
     N = C.shape[0]
     q = np.empty((N, 2))
-    qd = np.empty((N, 2))
-    qdd = np.empty((N, 2))
-    h = 1e-6
     cache: dict[tuple[float, float], Array] = {}
     for i in range(N):
         key = (float(C[i, 0]), float(C[i, 1]))
         if key not in cache:
             cache[key] = inverse_kinematics(C[i])
         q[i] = cache[key]
-    for i in range(N):
-        qi = q[i]
-        J = np.empty((2, 2))
-        for j in range(2):
-            e = np.zeros(2)
-            e[j] = h
-            J[:, j] = (forward_kinematics(qi + e) - forward_kinematics(qi - e)) / (2 * h)
-        qd[i] = np.linalg.solve(J, Cd[i])
-        v = qd[i]
-        if np.any(v != 0.0):
-            hv = 1e-4 / max(float(np.linalg.norm(v)), 1e-12)
-            # d^2 C / ds^2 along v: C(q + hv v) - 2 C(q) + C(q - hv v), divided by hv^2
-            quad = (forward_kinematics(qi + hv * v) - 2 * forward_kinematics(qi)
-                    + forward_kinematics(qi - hv * v)) / hv**2
-        else:
-            quad = np.zeros(2)
-        qdd[i] = np.linalg.solve(J, Cdd[i] - quad)
+    fk = rigid_forward_kinematics
+    h = 1e-6
+    J = np.empty((N, 2, 2))
+    for j in range(2):
+        e = np.zeros(2)
+        e[j] = h
+        J[:, :, j] = (fk(q + e) - fk(q - e)) / (2 * h)
+    qd = np.linalg.solve(J, Cd[:, :, None])[:, :, 0]
+    speed = np.linalg.norm(qd, axis=1)
+    hv = np.where(speed > 0, 1e-4 / np.maximum(speed, 1e-12), 0.0)[:, None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        quad = np.where(speed[:, None] > 0,
+                        (fk(q + hv * qd) - 2 * fk(q) + fk(q - hv * qd)) / np.where(hv > 0, hv,
+                                                                                  1.0) ** 2,
+                        0.0)
+    qdd = np.linalg.solve(J, (Cdd - quad)[:, :, None])[:, :, 0]
     return q, qd, qdd
 
 

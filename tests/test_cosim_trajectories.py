@@ -8,7 +8,12 @@ import pytest
 from cosim.master import noise_sequences
 from cosim.scenarios import build
 from cosim.settings import make_settings
-from cosim.trajectories import impulse_torques, joint_ramps, poly_time_law
+from cosim.trajectories import (
+    impulse_torques,
+    joint_ramps,
+    poly_time_law,
+    rigid_forward_kinematics,
+)
 
 
 @pytest.mark.parametrize("order", [3, 5, 7])
@@ -62,6 +67,22 @@ def test_cartesian_reference_follows_the_paper() -> None:
     assert np.max(np.abs(num_v[1:-1] - sc.qd_D[1:1000])) < 1e-4 * np.max(np.abs(sc.qd_D))
     num_a = np.gradient(sc.qd_D[:1001], h, axis=0)
     assert np.max(np.abs(num_a[2:-2] - sc.qdd_D[2:999])) < 2e-2 * np.max(np.abs(sc.qdd_D))
+
+
+def test_rigid_forward_kinematics_matches_the_model() -> None:
+    from fmu_build.plant import forward_kinematics, home_q
+
+    rng = np.random.default_rng(0)
+    q = home_q()[None, :] + rng.uniform(-0.7, 0.7, size=(50, 2))
+    ok = []
+    for qi in q:
+        try:
+            ok.append((qi, forward_kinematics(qi)))
+        except Exception:  # outside the elbow-out working mode: not a reference pose
+            continue
+    assert len(ok) > 25
+    mine = rigid_forward_kinematics(np.array([a for a, _ in ok]))
+    assert np.allclose(mine, np.array([b for _, b in ok]), atol=1e-12)
 
 
 def test_observer_impulses() -> None:
