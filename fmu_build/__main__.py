@@ -34,7 +34,7 @@ C_DIR = pathlib.Path(__file__).resolve().parent / "c"
 #: Hand-written runtime sources (compiled with warnings as errors).
 RUNTIME_SOURCES = ("fmi2_ffb.c", "ffb_integrator.c", "ffb_linalg.c", "ffb_model_glue.c")
 RUNTIME_HEADERS = ("ffb_integrator.h", "ffb_linalg.h", "ffb_model_glue.h", "ffb_vr.h")
-CFLAGS_RUNTIME = ("-std=c99", "-O2", "-fPIC", "-fvisibility=hidden", "-Wall", "-Wextra",
+CFLAGS_RUNTIME = ("-std=c99", "-O3", "-fPIC", "-fvisibility=hidden", "-Wall", "-Wextra",
                   "-Werror", "-pedantic")
 #: Generated code: -O2, except very large files where gcc -O2 takes minutes for no gain in
 #: what matters (the Jacobian of the consistent formulation, evaluated once per step).

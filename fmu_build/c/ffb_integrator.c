@@ -18,6 +18,48 @@
 
 #include "ffb_linalg.h"
 
+/* Fixed-size (NZ known at compile time) kernels for the hot loops of the stage solve: with
+ * constant trip counts the compiler unrolls and vectorizes them. Same arithmetic, in the same
+ * order, as the generic versions in ffb_linalg.c. */
+static void nz_matvec_add(const double *A, double alpha, const double *x, double *y)
+{
+    int i, j;
+    for (j = 0; j < FFB_NZ; j++) {
+        const double xj = alpha * x[j];
+        const double *a = A + (size_t)FFB_NZ * j;
+        for (i = 0; i < FFB_NZ; i++) y[i] += a[i] * xj;
+    }
+}
+
+static void nz_matvec(const double *A, const double *x, double *y)
+{
+    int i;
+    for (i = 0; i < FFB_NZ; i++) y[i] = 0.0;
+    nz_matvec_add(A, 1.0, x, y);
+}
+
+static void nz_lu_solve(const double *LU, const int *piv, double *b)
+{
+    int i, k;
+    for (k = 0; k < FFB_NZ; k++) {
+        const int p = piv[k];
+        const double t = b[k];
+        b[k] = b[p];
+        b[p] = t;
+    }
+    for (k = 0; k < FFB_NZ; k++) {
+        const double bk = b[k];
+        const double *c = LU + (size_t)FFB_NZ * k;
+        for (i = k + 1; i < FFB_NZ; i++) b[i] -= c[i] * bk;
+    }
+    for (k = FFB_NZ - 1; k >= 0; k--) {
+        const double *c = LU + (size_t)FFB_NZ * k;
+        const double xk = b[k] / c[k];
+        b[k] = xk;
+        for (i = 0; i < k; i++) b[i] -= c[i] * xk;
+    }
+}
+
 /* ---------------------------------------------------------------- coefficient tables */
 
 static const double ros34pw2_gamma = 4.3586652150845900e-01;
@@ -345,10 +387,10 @@ static int ffb_substep(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_wor
             }
         }
         /* reduced solve: W U_v = hg (M0 R_v - hg K0 R_z), U_z = hg (R_z + U_v) */
-        ffb_matvec(st->M0, FFB_NZ, Rv, sc->rhs);
-        ffb_matvec_add(st->K0, FFB_NZ, -hg, Rz, sc->rhs);
+        nz_matvec(st->M0, Rv, sc->rhs);
+        nz_matvec_add(st->K0, -hg, Rz, sc->rhs);
         for (k = 0; k < FFB_NZ; k++) sc->rhs[k] *= hg;
-        ffb_lu_solve(st->W, st->piv, FFB_NZ, sc->rhs);
+        nz_lu_solve(st->W, st->piv, sc->rhs);
         for (k = 0; k < FFB_NZ; k++) {
             Ui[k] = sc->rhs[k];
             Ui[FFB_NZ + k] = hg * (Rz[k] + sc->rhs[k]);
@@ -412,7 +454,7 @@ static int ffb_substep_dae(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model
             memcpy(xs + nz, sc->Yd, sizeof(double) * nz);
             if (ffb_eval_mass(mw, form, xs, p, sc->Ms) != 0) return FFB_INTEG_MODEL;
             if (ffb_eval_force(mw, form, xs, tau, p, sc->fd) != 0) return FFB_INTEG_MODEL;
-            ffb_matvec(sc->Ms, nz, sc->Yd + 2 * nz, sc->ra);
+            nz_matvec(sc->Ms, sc->Yd + 2 * nz, sc->ra);
             for (k = 0; k < nz; k++) sc->ra[k] = sc->fd[k] - sc->ra[k];
             if (!ffb_all_finite(sc->ra, FFB_NZ)) return FFB_INTEG_NONFINITE;
             st->n_feval += 1.0;
@@ -432,9 +474,9 @@ static int ffb_substep_dae(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model
             }
         }
         memcpy(sc->rhs, sc->ra, sizeof(double) * nz);
-        ffb_matvec_add(st->K0, nz, -hg, Rz, sc->rhs);
-        ffb_matvec_add(sc->P, nz, -hg, Rv, sc->rhs);
-        ffb_lu_solve(st->W, st->piv, nz, sc->rhs);
+        nz_matvec_add(st->K0, -hg, Rz, sc->rhs);
+        nz_matvec_add(sc->P, -hg, Rv, sc->rhs);
+        nz_lu_solve(st->W, st->piv, sc->rhs);
         for (k = 0; k < nz; k++) {
             const double ua = sc->rhs[k];
             const double uv = hg * (Rv[k] + ua);
