@@ -57,6 +57,9 @@ def parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="run joint (with and without lookahead) and cartesian")
     d.add_argument("--out", default="results")
     sub.add_parser("settings", help="list the settings and their defaults")
+    from cosim.studies.cli import add_parsers as _study_parsers  # study, report (issue 6)
+
+    _study_parsers(sub)
     return ap
 
 
@@ -127,6 +130,10 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if args.cmd == "run":
             return cmd_run(args)
+        if args.cmd in ("study", "report"):
+            from cosim.studies.cli import main as _study_main
+
+            return _study_main(args)
         return cmd_demo(args)
     except SettingsError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -1,8 +1,8 @@
 /*
  * ffb_integrator.c - see ffb_integrator.h for the method and the reduced stage solve.
  *
- * Coefficient sources (checked against the Rosenbrock order conditions up to order 4 in
- * tests/test_fmu_integrator_tables.py via the same numbers re-typed in Python):
+ * Coefficient sources (tests/test_fmu_integrator_tables.py reads the tables below from this
+ * file and checks the Rosenbrock order conditions up to order 4):
  *   ROS34PW2: J. Rang, L. Angermann, BIT 45 (2005) 761-787, Table (alpha, gamma, b).
  *   SHAMP4:   L. F. Shampine, ACM TOMS 8 (1982), transformed form as in Hairer & Wanner ROS4.
  *   RODAS4:   Hairer & Wanner, Solving ODEs II, sec. VI.4 (code RODAS), transformed form.

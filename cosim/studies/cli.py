@@ -1,0 +1,50 @@
+"""``python -m cosim study NAME`` and ``python -m cosim report`` (wired into ``cosim.cli``)."""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+from cosim.studies import STUDIES
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    """Add the ``study`` and ``report`` subcommands to the cosim CLI's subparsers."""
+    st = sub.add_parser("study", help="run one study of the paper (cached, parallel): "
+                                      + ", ".join(STUDIES))
+    st.add_argument("name", choices=list(STUDIES))
+    _common(st)
+    st.add_argument("--fig-dir", default=None, help="figure directory (default docs/figures)")
+    rp = sub.add_parser("report", help="run every study and write docs/results.md")
+    _common(rp)
+    rp.add_argument("--out", default=None, help="Markdown file (default docs/results.md)")
+    rp.add_argument("--fig-dir", default=None, help="figure directory (default docs/figures)")
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--reduced", action="store_true", help="few points per study (tests)")
+    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: cores)")
+    p.add_argument("--cache", default=None, help="cache dir (default build/study-cache)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def main(args: argparse.Namespace) -> int:
+    """Dispatch ``study``/``report``; prints the table (study) or the wall time (report)."""
+    from cosim.studies import report
+
+    size = "reduced" if args.reduced else "full"
+    cache = pathlib.Path(args.cache) if args.cache else None
+    fig_dir = pathlib.Path(args.fig_dir) if args.fig_dir else report.FIG_DIR
+    if args.cmd == "study":
+        res, recs, stats = report.run_study(args.name, size, fig_dir, cache, args.jobs,
+                                            not args.quiet)
+        print(f"# {res.title}\n\n{res.table}\n\nPaper: {res.paper}\n\nOurs: {res.ours}\n")
+        print(f"figure: {res.figure}; {stats.computed} runs computed, {stats.cached} cached, "
+              f"{stats.wall:.1f} s")
+        return 0
+    md = pathlib.Path(args.out) if args.out else report.DOCS / "results.md"
+    out = report.run_report(size, md, fig_dir, cache, args.jobs, not args.quiet)
+    st = out["stats"]
+    print(f"{md} written; {st.computed} runs computed, {st.cached} cached; wall "
+          f"{out['wall']:.1f} s")
+    return 0

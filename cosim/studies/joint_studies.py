@@ -1,0 +1,455 @@
+"""Joint-space studies (paper section 5): lookahead, control horizon, prediction horizon,
+horizon map, robustness. All use the ``joint`` scenario (q1 +45 deg, q2 +30 deg in 0.5 s,
+1 s test); k1, k2 as in the paper's Eq. 30 (rad); u1, u18 in rad."""
+
+from __future__ import annotations
+
+import math
+import pathlib
+
+import numpy as np
+
+from cosim.studies.common import (
+    CONFIGS,
+    Study,
+    StudyResult,
+    by_tag,
+    configs_for,
+    figure,
+    joint_error,
+    markdown_table,
+    num,
+    one,
+    plot_signal,
+    save,
+    settings,
+    status_cell,
+)
+from cosim.studies.runner import RunRecord, RunSpec
+
+MRAD = 1e3  # rad -> mrad
+
+
+def _diverged_note(records: list[RunRecord]) -> str:
+    bad = [r for r in records if not r.ok]
+    if not bad:
+        return "every run completed"
+    return (f"{len(bad)} of {len(records)} runs diverged (" +
+            ", ".join(sorted({f"{r.spec.label} @ {r.t_end:.2f} s" for r in bad})[:6]) +
+            (", ..." if len(bad) > 6 else "") + ")")
+
+
+# --------------------------------------------------------------------------------- lookahead
+def lookahead_specs(size: str) -> list[RunSpec]:
+    """With and without lookahead, each configuration."""
+    return [RunSpec(f"{c}/lookahead={la}", settings(c, scenario="joint", lookahead=la),
+                    {"config": c, "lookahead": la})
+            for c in configs_for(size) for la in (True, False)]
+
+
+def lookahead_render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyResult:
+    """Fig. 10 analogue: q1 and q2 errors with/without lookahead; table of k1, k2, peaks."""
+    cfgs = sorted({r.spec.tags["config"] for r in records}, key=list(CONFIGS).index)
+    fig, ax = figure(len(cfgs), 2, h=2.8)
+    rows, data = [], []
+    for i, c in enumerate(cfgs):
+        for la in (True, False):
+            r = one(records, config=c, lookahead=la)
+            s = r.signals
+            for j, q in enumerate(("q1", "q2")):
+                plot_signal(ax[i, j], r, MRAD * (s[f"{q}D"] - s[f"true_{q}"]),
+                            "lookahead" if la else "no lookahead")
+            rows.append([c, "yes" if la else "no", status_cell(r), num(r.merit.get("k1", math.nan),
+                         MRAD), num(r.value("k2"), MRAD), num(r.value("q1_error_max"), MRAD),
+                         num(r.value("q2_error_max"), MRAD), num(r.value("peak_u1"), MRAD),
+                         num(r.value("peak_u18"), MRAD)])
+            data.append({"config": c, "lookahead": la, "ok": r.ok, "k1": r.value("k1"),
+                         "k2": r.value("k2")})
+        for j, q in enumerate(("q1", "q2")):
+            ax[i, j].set_title(f"{q}D - {q} [mrad], {c} design")
+            ax[i, j].set_xlabel("t [s]")
+            ax[i, j].grid(alpha=0.3)
+            ax[i, j].legend(fontsize=8)
+    path = save(fig, fig_dir / "study_lookahead.png")
+    table = markdown_table(["config", "lookahead", "status", "k1 [mrad]", "k2 [mrad]",
+                            "max|e_q1| [mrad]", "max|e_q2| [mrad]", "peak|u1| [mrad]",
+                            "peak|u18| [mrad]"], rows)
+    parts = []
+    for c in cfgs:
+        on = next(d for d in data if d["config"] == c and d["lookahead"])
+        off = next(d for d in data if d["config"] == c and not d["lookahead"])
+        if math.isfinite(on["k1"]) and math.isfinite(off["k1"]):
+            verdict = "lower: agrees" if on["k1"] < off["k1"] else "not lower: differs"
+            parts.append(f"{c}: k1 {off['k1'] * MRAD:.2f} -> {on['k1'] * MRAD:.2f} mrad with "
+                         f"lookahead ({verdict})")
+        else:
+            parts.append(f"{c}: a run diverged (see table)")
+    ours = ("We find " + "; ".join(parts) + ". Lookahead lets the MPC start each ramp before "
+            "the set-point moves, so the lag of the constant-speed ramp disappears; the "
+            "remaining error is the transient at the ramp's velocity steps.")
+    return StudyResult(
+        "lookahead", "Reference lookahead (paper 5.1, Fig. 10)", path, table, data,
+        "The paper finds that reference lookahead removes most of the response delay on both "
+        "joints (Fig. 10), q2 tracking being less accurate than q1 because of the linearization "
+        "at home.", ours,
+        [f"Figure: rows = configuration ({', '.join(cfgs)}); joint errors of the joint test."])
+
+
+# ---------------------------------------------------------------------------- control horizon
+def control_horizon_specs(size: str) -> list[RunSpec]:
+    """Hp = 10, Hc = 1..5 (reduced: 1 and 5)."""
+    hcs = range(1, 6) if size == "full" else (1, 5)
+    return [RunSpec(f"{c}/Hc={hc}", settings(c, scenario="joint", Hp=10, Hc=hc),
+                    {"config": c, "Hc": hc}) for c in configs_for(size) for hc in hcs]
+
+
+def _horizon_figure(records: list[RunRecord], key: str, fig_path: pathlib.Path,
+                    fixed_text: str) -> tuple[pathlib.Path, list[str]]:
+    import matplotlib.cm as cm
+
+    cfgs = sorted({r.spec.tags["config"] for r in records}, key=list(CONFIGS).index)
+    fig, ax = figure(len(cfgs), 3, w=13.0, h=2.8)
+    for i, c in enumerate(cfgs):
+        rs = sorted(by_tag(records, config=c), key=lambda r: r.spec.tags[key])
+        vals = [r.spec.tags[key] for r in rs]
+        for r in rs:
+            v = r.spec.tags[key]
+            col = cm.viridis((v - min(vals)) / max(1, max(vals) - min(vals)))
+            s = r.signals
+            plot_signal(ax[i, 0], r, MRAD * joint_error(r), f"{key}={v}", color=col, lw=1)
+            plot_signal(ax[i, 1], r, MRAD * s["true_u1"], f"{key}={v}", color=col, lw=1)
+            plot_signal(ax[i, 2], r, MRAD * s["true_u18"], f"{key}={v}", color=col, lw=1)
+        for j, name in enumerate(("||qD - q|| [mrad]", "u1 [mrad]", "u18 [mrad]")):
+            ax[i, j].set_title(f"{name}, {c} design, {fixed_text}", fontsize=9)
+            ax[i, j].grid(alpha=0.3)
+            ax[i, j].set_xlabel("t [s]")
+        ax[i, 0].legend(fontsize=6, ncol=2)
+    return save(fig, fig_path), cfgs
+
+
+def _horizon_table(records: list[RunRecord], key: str) -> tuple[str, list[dict]]:
+    rows, data = [], []
+    for r in sorted(records, key=lambda r: (list(CONFIGS).index(r.spec.tags["config"]),
+                                            r.spec.tags[key])):
+        m = r.merit
+        rows.append([r.spec.tags["config"], str(r.spec.tags[key]), status_cell(r),
+                     num(m.get("k1", math.nan) if r.ok else math.nan, MRAD),
+                     num(r.value("k2"), MRAD), num(r.value("peak_u1"), MRAD),
+                     num(r.value("peak_u18"), MRAD), num(r.value("residual_rms_u1"), 1e6),
+                     num(r.value("residual_rms_u18"), 1e6),
+                     num(r.info.get("frozen_rho_end", math.nan), 1.0, 6)])
+        data.append({"config": r.spec.tags["config"], key: r.spec.tags[key], "ok": r.ok,
+                     **{k: r.value(k) for k in ("k1", "k2", "peak_u1", "peak_u18",
+                                                "residual_rms_u1", "residual_rms_u18")}})
+    table = markdown_table(["config", key, "status", "k1 [mrad]", "k2 [mrad]",
+                            "peak|u1| [mrad]", "peak|u18| [mrad]", "resid. RMS u1 [µrad]",
+                            "resid. RMS u18 [µrad]", "frozen ρ at end pose"], rows)
+    return table, data
+
+
+def _trend(data: list[dict], key: str, metric: str, config: str) -> tuple[float, float, int]:
+    """(metric at the smallest, at the largest ``key``, number of failed runs) of a config."""
+    d = sorted((x for x in data if x["config"] == config), key=lambda x: x[key])
+    return d[0][metric], d[-1][metric], sum(not x["ok"] for x in d)
+
+
+def _describe_trend(data: list[dict], key: str, cfgs: list[str]) -> str:
+    parts = []
+    for c in cfgs:
+        d = sorted((x for x in data if x["config"] == c), key=lambda x: x[key])
+        lo, hi = d[0], d[-1]
+        nfail = sum(not x["ok"] for x in d)
+        txt = (f"{c}: from {key}={lo[key]} to {key}={hi[key]}, k1 {num(lo['k1'], MRAD)} -> "
+               f"{num(hi['k1'], MRAD)} mrad, peak|u1| {num(lo['peak_u1'], MRAD)} -> "
+               f"{num(hi['peak_u1'], MRAD)} mrad, residual RMS u1 "
+               f"{num(lo['residual_rms_u1'], 1e6)} -> {num(hi['residual_rms_u1'], 1e6)} µrad")
+        if nfail:
+            txt += (f" ({nfail} diverged: " + ", ".join(f"{key}={x[key]}" for x in d
+                                                         if not x["ok"]) + ")")
+        parts.append(txt)
+    return "; ".join(parts)
+
+
+def control_horizon_render(records: list[RunRecord], fig_dir: pathlib.Path,
+                           size: str) -> StudyResult:
+    """Fig. 11-12 analogue: joint error, u1, u18 for Hc = 1..5 at Hp = 10."""
+    path, cfgs = _horizon_figure(records, "Hc", fig_dir / "study_control_horizon.png", "Hp=10")
+    table, data = _horizon_table(records, "Hc")
+    k1_lo, k1_hi, _ = _trend(data, "Hc", "k1", cfgs[-1])
+    spread = (abs(k1_hi - k1_lo) / max(k1_lo, k1_hi)) if math.isfinite(k1_lo + k1_hi) else \
+        math.nan
+    ours = ("We find " + _describe_trend(data, "Hc", cfgs) + ". The tracking change over Hc is "
+            f"{num(100 * spread, 1, 2)} % of k1 ({cfgs[-1]}): "
+            + ("a limited effect, as in the paper" if spread < 0.3 else
+               "larger than the paper's 'limited effect'")
+            + "; where a fixed-design run diverges, the cause is the home linearization "
+            "losing stability near the end pose (frozen ρ > 1 in the table), not the horizon "
+            "itself.")
+    return StudyResult(
+        "control-horizon", "Control horizon Hc at Hp = 10 (paper 5.2, Fig. 11-12)", path,
+        table, data,
+        "The paper finds that Hc has a limited effect on joint tracking (slightly less accurate "
+        "for low Hc) and mainly acts on vibration: higher Hc gives a higher vibration peak but "
+        "faster damping, with little change beyond Hc = 5.", ours,
+        [f"Figure: rows = configuration ({', '.join(cfgs)}); colour = Hc."])
+
+
+# ------------------------------------------------------------------------- prediction horizon
+def prediction_horizon_specs(size: str) -> list[RunSpec]:
+    """Hc = 5, Hp = 5..20 (reduced: 5 and 15)."""
+    hps = range(5, 21) if size == "full" else (5, 15)
+    return [RunSpec(f"{c}/Hp={hp}", settings(c, scenario="joint", Hp=hp, Hc=5),
+                    {"config": c, "Hp": hp}) for c in configs_for(size) for hp in hps]
+
+
+def prediction_horizon_render(records: list[RunRecord], fig_dir: pathlib.Path,
+                              size: str) -> StudyResult:
+    """Fig. 13-14 analogue: joint error, u1, u18 for Hp = 5..20 at Hc = 5."""
+    path, cfgs = _horizon_figure(records, "Hp", fig_dir / "study_prediction_horizon.png",
+                                 "Hc=5")
+    table, data = _horizon_table(records, "Hp")
+    c = cfgs[-1]
+    lo_k1, hi_k1, _ = _trend(data, "Hp", "k1", c)
+    lo_r, hi_r, _ = _trend(data, "Hp", "residual_rms_u1", c)
+    agree_track = math.isfinite(lo_k1 + hi_k1) and hi_k1 < lo_k1
+    agree_damp = math.isfinite(lo_r + hi_r) and hi_r < lo_r
+    ours = ("We find " + _describe_trend(data, "Hp", cfgs) + f". For the {c} design, a longer "
+            f"Hp {'lowers' if agree_track else 'does not lower'} k1 and "
+            f"{'lowers' if agree_damp else 'does not lower'} the residual vibration "
+            f"({'agrees' if agree_track and agree_damp else 'partly differs from'} the paper)"
+            "; fixed-design runs that diverge do so near the end pose where the home "
+            "linearization is no longer a stabilizing model.")
+    return StudyResult(
+        "prediction-horizon", "Prediction horizon Hp at Hc = 5 (paper 5.3, Fig. 13-14)", path,
+        table, data,
+        "The paper finds that Hp mainly sets the damping: with a shorter Hp the vibration of "
+        "u1, u18 takes longer to decay, and joint tracking is more accurate with a longer Hp, "
+        "with little gain beyond Hp = 20.", ours,
+        [f"Figure: rows = configuration ({', '.join(cfgs)}); colour = Hp."])
+
+
+# ------------------------------------------------------------------------------- horizon map
+#: Hc values of the scheduled map (a subset: the full 207-cell grid of both configurations does
+#: not fit the report's time budget; the paper's configuration keeps the full grid).
+SCHEDULED_HC = (1, 2, 3, 4, 5, 7, 10, 14, 20)
+
+
+def horizon_map_cells(size: str, config: str) -> list[tuple[int, int]]:
+    """(Hp, Hc) cells of the map for ``config`` at ``size``."""
+    if size != "full":
+        return [(3, 1), (6, 3)] if config == "fixed" else []
+    cells = []
+    for hp in range(3, 21):
+        for hc in range(1, hp + 1):
+            if config == "fixed" or hc in SCHEDULED_HC or hc == hp:
+                cells.append((hp, hc))
+    return cells
+
+
+def horizon_map_specs(size: str) -> list[RunSpec]:
+    """Hp = 3..20, Hc = 1..Hp (paper configuration: every cell; scheduled: a subset)."""
+    return [RunSpec(f"{c}/Hp={hp},Hc={hc}", settings(c, scenario="joint", Hp=hp, Hc=hc),
+                    {"config": c, "Hp": hp, "Hc": hc})
+            for c in configs_for(size) for hp, hc in horizon_map_cells(size, c)]
+
+
+def _argmin(cells: dict[tuple[int, int], float]) -> tuple[tuple[int, int] | None, float]:
+    fin = {k: v for k, v in cells.items() if math.isfinite(v)}
+    if not fin:
+        return None, math.nan
+    k = min(fin, key=fin.get)
+    return k, fin[k]
+
+
+def horizon_map_render(records: list[RunRecord], fig_dir: pathlib.Path,
+                       size: str) -> StudyResult:
+    """Fig. 15 analogue: k1 and k2 maps (NaN = diverged, hatched), per configuration."""
+    import matplotlib.colors as mcolors
+
+    cfgs = sorted({r.spec.tags["config"] for r in records}, key=list(CONFIGS).index)
+    fig, ax = figure(len(cfgs), 2, w=12.0, h=4.2)
+    rows, data = [], []
+    hps = sorted({r.spec.tags["Hp"] for r in records})
+    for i, c in enumerate(cfgs):
+        rs = by_tag(records, config=c)
+        for j, metric in enumerate(("k1", "k2")):
+            cells = {(r.spec.tags["Hp"], r.spec.tags["Hc"]): r.value(metric) for r in rs}
+            hp_ax = np.arange(min(hps), max(hps) + 1)
+            hc_ax = np.arange(1, max(hps) + 1)
+            Z = np.full((hc_ax.size, hp_ax.size), np.nan)
+            done = np.zeros_like(Z, dtype=bool)
+            for (hp, hc), v in cells.items():
+                Z[hc - 1, hp - hp_ax[0]] = v * MRAD
+                done[hc - 1, hp - hp_ax[0]] = True
+            a = ax[i, j]
+            fin = Z[np.isfinite(Z)]
+            norm = mcolors.LogNorm(vmin=fin.min(), vmax=fin.max()) if fin.size and \
+                fin.min() > 0 else None
+            im = a.pcolormesh(hp_ax, hc_ax, np.ma.masked_invalid(Z), shading="nearest",
+                              cmap="viridis", norm=norm)
+            for hc in hc_ax:
+                for hp in hp_ax:
+                    if done[hc - 1, hp - hp_ax[0]] and not np.isfinite(Z[hc - 1, hp - hp_ax[0]]):
+                        a.add_patch(__import__("matplotlib.patches").patches.Rectangle(
+                            (hp - 0.5, hc - 0.5), 1, 1, fill=False, hatch="xxx", color="red",
+                            lw=0))
+            best, val = _argmin(cells)
+            if best:
+                a.plot(best[0], best[1], "r*", ms=12)
+            fig.colorbar(im, ax=a, label=f"{metric} [mrad]")
+            a.set_xlabel("Hp")
+            a.set_ylabel("Hc")
+            a.set_title(f"{metric}, {c} design (hatched: diverged, *: min)", fontsize=9)
+            n_div = sum(1 for r in rs if not r.ok)
+            rows.append([c, metric, str(len(rs)), str(n_div),
+                         f"Hp={best[0]}, Hc={best[1]}" if best else "—", num(val, MRAD),
+                         "Hp=14, Hc>4" if metric == "k1" else "Hp=7"])
+            data.append({"config": c, "metric": metric, "cells": len(rs), "diverged": n_div,
+                         "argmin": best, "min": val})
+    path = save(fig, fig_dir / "study_horizon_map.png")
+    table = markdown_table(["config", "index", "cells run", "diverged", "smallest at",
+                            "smallest [mrad]", "paper's smallest"], rows)
+    parts = []
+    for d in data:
+        if d["argmin"] is None:
+            parts.append(f"{d['config']} {d['metric']}: no cell completed")
+            continue
+        hp, hc = d["argmin"]
+        if d["metric"] == "k1":
+            agree = abs(hp - 14) <= 2 and hc > 4
+        else:
+            agree = abs(hp - 7) <= 1
+        parts.append(f"{d['config']} {d['metric']} smallest at Hp={hp}, Hc={hc} "
+                     f"({num(d['min'], MRAD)} mrad; {'near' if agree else 'not near'} the "
+                     f"paper's; {d['diverged']}/{d['cells']} cells diverged)")
+    ours = ("We find " + "; ".join(parts) + ". Our map is shaped by stability more than by "
+            "accuracy: with the home design, horizon pairs whose frozen loop at the end pose "
+            "has ρ > 1 diverge before or after the k2 window, and with the scheduled design "
+            "k1 keeps falling as Hp grows (more preview of the ramp's corners), so the optimum "
+            "moves to the edge of the grid instead of the paper's interior point.")
+    notes = [f"Figure: rows = configuration ({', '.join(cfgs)}); columns = k1, k2 (log colour "
+             "scale)."]
+    if size == "full" and "scheduled" in cfgs:
+        notes.append(f"Grid sizing: the paper's configuration runs every cell (Hp = 3..20, Hc = "
+                     f"1..Hp, 207 runs); the scheduled one runs Hc in {SCHEDULED_HC} plus Hc = "
+                     "Hp (120 cells), because its runs cost about 2.5x (one design per pose) "
+                     "and the full grid of both would not fit the 15-minute budget.")
+    return StudyResult("horizon-map", "Horizon map: k1, k2 over Hp, Hc (paper 5.3, Fig. 15)",
+                       path, table, data,
+                       "The paper finds k1 smallest for Hp = 14 with Hc > 4, k1 highly "
+                       "sensitive to Hp while Hc/Hp is large enough, and k2 smallest for "
+                       "Hp = 7, Hc mattering less than Hp.", ours, notes)
+
+
+# -------------------------------------------------------------------------------- robustness
+PLANTS: dict[str, tuple[float, bool]] = {
+    "nominal": (1.0, False),
+    "nominal+noise": (1.0, True),
+    "-20%": (0.8, False),
+    "-20%+noise": (0.8, True),
+    "+20%": (1.2, False),
+    "+20%+noise": (1.2, True),
+}
+
+
+def robustness_specs(size: str) -> list[RunSpec]:
+    """Plants (E and m scaled together, optional torque noise PSD 1e-4), noise seeds 0..3."""
+    seeds = range(4) if size == "full" else (0,)
+    plants = list(PLANTS) if size == "full" else ["nominal", "-20%+noise"]
+    out = []
+    # reduced: the scheduled loop (the paper's fixed design can diverge on the noisy plant)
+    for c in (configs_for(size) if size == "full" else ["scheduled"]):
+        for p in plants:
+            scale, noise = PLANTS[p]
+            for seed in (seeds if noise else (0,)):
+                out.append(RunSpec(f"{c}/{p}/seed={seed}", settings(
+                    c, scenario="joint", plant_E_scale=scale, plant_m_scale=scale,
+                    torque_noise=noise, torque_psd=1e-4, seed=seed),
+                    {"config": c, "plant": p, "seed": seed}))
+    return out
+
+
+def _spread(vals: list[float], scale: float) -> str:
+    v = np.array([x for x in vals if math.isfinite(x)])
+    if v.size == 0:
+        return "—"
+    if v.size == 1:
+        return num(v[0], scale)
+    return f"{np.mean(v) * scale:.3g} [{v.min() * scale:.3g}, {v.max() * scale:.3g}]"
+
+
+def robustness_render(records: list[RunRecord], fig_dir: pathlib.Path,
+                      size: str) -> StudyResult:
+    """Fig. 16 analogue: u1, u18 of nominal vs perturbed noisy plants (seed 0); spread table."""
+    cfgs = sorted({r.spec.tags["config"] for r in records}, key=list(CONFIGS).index)
+    fig, ax = figure(len(cfgs), 2, h=2.8)
+    rows, data = [], []
+    for i, c in enumerate(cfgs):
+        for p in PLANTS:
+            rs = by_tag(records, config=c, plant=p)
+            if not rs:
+                continue
+            r0 = one(rs, seed=0)
+            if p in ("nominal", "-20%+noise", "+20%+noise"):
+                for j, u in enumerate(("u1", "u18")):
+                    plot_signal(ax[i, j], r0, MRAD * r0.signals[f"true_{u}"], p, lw=0.8)
+            ok = [r for r in rs if r.ok]
+            rows.append([c, p, str(len(rs)), f"{len(ok)}/{len(rs)}",
+                         _spread([r.value("k1") for r in rs], MRAD),
+                         _spread([r.value("k2") for r in rs], MRAD),
+                         _spread([r.value("peak_u1") for r in rs], MRAD),
+                         _spread([r.value("peak_u18") for r in rs], MRAD),
+                         _spread([r.value("residual_rms_u1") for r in rs], 1e6),
+                         _spread([r.value("residual_rms_u18") for r in rs], 1e6)])
+            data.append({"config": c, "plant": p, "runs": len(rs), "ok": len(ok),
+                         **{k: float(np.nanmean([r.value(k) for r in rs])) if ok else math.nan
+                            for k in ("k1", "k2", "peak_u1", "residual_rms_u1")}})
+        for j, u in enumerate(("u1", "u18")):
+            ax[i, j].set_title(f"{u} [mrad], {c} design (noise seed 0)", fontsize=9)
+            ax[i, j].set_xlabel("t [s]")
+            ax[i, j].grid(alpha=0.3)
+            ax[i, j].legend(fontsize=7)
+    path = save(fig, fig_dir / "study_robustness.png")
+    table = markdown_table(["config", "plant", "runs", "completed", "k1 [mrad]", "k2 [mrad]",
+                            "peak|u1| [mrad]", "peak|u18| [mrad]", "resid. RMS u1 [µrad]",
+                            "resid. RMS u18 [µrad]"], rows)
+    parts = []
+    for c in cfgs:
+        d = {x["plant"]: x for x in data if x["config"] == c}
+        nom = d.get("nominal")
+        noisy = [x for p, x in d.items() if "noise" in p]
+        if nom is None or not noisy:
+            continue
+        fails = sum(x["runs"] - x["ok"] for x in d.values())
+        k1_worst = max((x["k1"] for x in noisy if math.isfinite(x["k1"])), default=math.nan)
+        r_worst = max((x["residual_rms_u1"] for x in noisy
+                       if math.isfinite(x["residual_rms_u1"])), default=math.nan)
+        parts.append(f"{c}: {fails} diverged runs; k1 nominal {num(nom['k1'], MRAD)} vs worst "
+                     f"noisy {num(k1_worst, MRAD)} mrad; residual RMS u1 "
+                     f"{num(nom['residual_rms_u1'], 1e6)} -> up to {num(r_worst, 1e6)} µrad")
+    ours = ("We find " + "; ".join(parts) + ". Scaling E and m together leaves the natural "
+            "frequencies (∝ sqrt(EJ/m)) unchanged and only changes the inertia by ±20 %, which "
+            "the torque-offset estimate absorbs, so, as in the paper, the extra vibration comes "
+            "from the torque noise (σ = 0.316 N·m per sample); the table ranges are "
+            "mean [min, max] over the seeds.")
+    return StudyResult(
+        "robustness", "Robustness to plant mismatch and torque noise (paper 5.4, Fig. 16)",
+        path, table, data,
+        "The paper finds the loop robust: with E and m both -20 % or +20 % and torque noise of "
+        "PSD 1e-4 on each motor, stability is kept, joint tracking degrades imperceptibly and "
+        "the extra vibration comes from the noise.", ours,
+        [f"Figure: rows = configuration ({', '.join(cfgs)}); joint test; plants drawn with "
+         "noise seed 0. Noisy plants: 4 seeds (0-3) in the report, 1 in the reduced run."])
+
+
+STUDIES: list[Study] = [
+    Study("lookahead", "Reference lookahead", "5.1", lookahead_specs, lookahead_render),
+    Study("control-horizon", "Control horizon", "5.2", control_horizon_specs,
+          control_horizon_render),
+    Study("prediction-horizon", "Prediction horizon", "5.3", prediction_horizon_specs,
+          prediction_horizon_render),
+    Study("horizon-map", "Horizon map", "5.3", horizon_map_specs, horizon_map_render),
+    Study("robustness", "Robustness", "5.4", robustness_specs, robustness_render),
+]
+
+__all__ = ["STUDIES"]
