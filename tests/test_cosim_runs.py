@@ -202,3 +202,23 @@ def test_realtime_mode_paces_the_loop(fmu: str) -> None:
     assert res.meta["loop_seconds"] >= 0.2 * 0.999  # never faster than the wall clock
     assert time.perf_counter() - t0 >= 0.2
     assert 0 <= res.meta["deadline_misses"] <= 200
+
+
+def test_schedule_hook_swaps_designs_where_expected(fmu: str) -> None:
+    """A custom schedule through ``run(..., schedule=)``: two designs (start and end pose),
+    chosen by the set-point; the swap happens where q_D passes the midpoint (t = 0.25 s)."""
+    from cosim.control import NearestSchedule, controller_settings
+    from fmu_build.plant import home_q
+
+    s = make_settings({"scenario": "joint", "duration": 0.6, "fmu": fmu,
+                       "frozen_check": False})
+    q0 = home_q()
+    q1 = q0 + np.deg2rad([45.0, 30.0])
+    sched = NearestSchedule(np.array([q0, q1]), controller_settings(s), source="reference")
+    res = run(s, schedule=sched)
+    assert res.ok and sched.swaps == 2  # the initial pick and one swap
+    d = res.signals()
+    idx = d["design_index"]
+    k_swap = int(np.argmax(idx == 1))
+    assert np.all(idx[:k_swap] == 0) and np.all(idx[k_swap:] == 1)
+    assert d["t"][k_swap] == pytest.approx(0.25, abs=1.5e-3)
