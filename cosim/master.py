@@ -99,6 +99,10 @@ def versions() -> dict[str, str]:
 
         out["git"] = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
                                     capture_output=True, text=True, timeout=5).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "cosim", "pycontroller",
+                                "fmu_build"], cwd=ROOT, capture_output=True, text=True,
+                               timeout=5).stdout.strip()
+        out["git_dirty"] = "yes" if dirty else "no"  # uncommitted changes in the packages
     except Exception:  # pragma: no cover
         out["git"] = "unknown"
     return out

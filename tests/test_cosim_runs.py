@@ -222,3 +222,44 @@ def test_schedule_hook_swaps_designs_where_expected(fmu: str) -> None:
     k_swap = int(np.argmax(idx == 1))
     assert np.all(idx[:k_swap] == 0) and np.all(idx[k_swap:] == 1)
     assert d["t"][k_swap] == pytest.approx(0.25, abs=1.5e-3)
+
+
+def test_observer_divergence_is_reported(fmu: str) -> None:
+    """E x 0.5: the loop oscillates at the sampling rate; the estimate leaves the measurement
+    by more than ``observer_bound`` within a few ms and the run says so."""
+    res = _run(fmu, scenario="joint", plant_E_scale=0.5)
+    assert res.failure == "observer" and "observer diverged at t =" in res.message
+    assert res.data.shape[0] < 50
+
+
+def test_controller_exception_and_solver_failures_stop_the_run(
+        fmu: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Fault injection in the controller facade: an exception, then persistent fallbacks."""
+    import pycontroller
+
+    s = make_settings({"scenario": "joint", "duration": 0.2, "fmu": fmu,
+                       "frozen_check": False})
+    real_step = pycontroller.Controller.step
+    calls = {"n": 0}
+
+    def raising(self, y, ref, tau_prev):
+        calls["n"] += 1
+        if calls["n"] > 30:
+            raise np.linalg.LinAlgError("injected")
+        return real_step(self, y, ref, tau_prev)
+
+    monkeypatch.setattr(pycontroller.Controller, "step", raising)
+    res = run(s)
+    assert res.failure == "controller" and "injected" in res.message
+    assert res.data.shape[0] == 31  # the failing row is recorded (torques NaN there)
+    assert np.isnan(res.signals()["tau1"][-1]) and np.isfinite(res.signals()["tau1"][-2])
+
+    def failing(self, y, ref, tau_prev):
+        tau, info = real_step(self, y, ref, tau_prev)
+        info.status, info.ok = "fallback:injected", False
+        return tau, info
+
+    monkeypatch.setattr(pycontroller.Controller, "step", failing)
+    res = run(s)
+    assert res.failure == "solver" and "10 steps in a row" in res.message
+    assert res.data.shape[0] == 10
