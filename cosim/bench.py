@@ -46,8 +46,10 @@ def loop_bench(repeat: int = 3) -> dict[str, float]:
         "controller_median": float(np.median(ctrl)),
         "controller_p999": float(np.percentile(ctrl, 99.9)),
         "controller_cpu_p999": float(np.nanpercentile(d["t_controller_cpu"], 99.9)),
-        "other_per_step": best.meta["loop_seconds"] / best.meta["n_steps"]
-        - float(np.median(fmu)) - float(np.median(ctrl)),
+        "other_per_step": (best.meta["loop_seconds"] - float(fmu.sum()) - float(ctrl.sum()))
+        / best.meta["n_steps"],
+        "fmu_mean": float(fmu.mean()),
+        "controller_mean": float(ctrl.mean()),
         "paced_loop_seconds": paced.meta["loop_seconds"],
         "paced_misses": float(paced.meta["deadline_misses"]),
         "paced_miss_fraction": paced.meta["deadline_misses"] / paced.meta["n_steps"],
@@ -91,8 +93,10 @@ def main(argv: list[str] | None = None) -> int:
           f"factor {r['real_time_factor']:.2f}")
     print(f"  per step: FMU doStep median {r['fmu_median'] * 1e6:.1f} us "
           f"({r['fmu_median'] / Ts:.0%} of Ts), controller median "
-          f"{r['controller_median'] * 1e6:.1f} us ({r['controller_median'] / Ts:.0%} of Ts), "
-          f"master overhead (I/O, recording) ~{r['other_per_step'] * 1e6:.1f} us")
+          f"{r['controller_median'] * 1e6:.1f} us ({r['controller_median'] / Ts:.0%} of Ts)")
+    print(f"  per step, means: FMU {r['fmu_mean'] * 1e6:.1f} us, controller "
+          f"{r['controller_mean'] * 1e6:.1f} us, master (reading 46 variables, checks, "
+          f"recording) {r['other_per_step'] * 1e6:.1f} us")
     print(f"  controller p99.9: wall {r['controller_p999'] * 1e6:.1f} us, CPU "
           f"{r['controller_cpu_p999'] * 1e6:.1f} us; ratio FMU / controller (medians) "
           f"{r['fmu_median'] / r['controller_median']:.1f}")
