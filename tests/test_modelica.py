@@ -1,0 +1,278 @@
+# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
+"""The generated Modelica model (modelica/FlexibleFiveBar.mo), checked by an independent compiler.
+
+rumoca (PyPI, a Rust Modelica compiler with its own parser, flattener and ODE solvers) compiles
+the committed model and simulates the impulse scenario of the FMU tests; q1, q2, u1, u18, xC, yC
+are compared with
+
+- the Python reference (scipy Radau, rtol 1e-10, on the same generated equations; cached under
+  build/ by ``fmu_build.fmu_reference``), which measures rumoca's integration error, and
+- the FMU itself (built fresh by the ``fmu_path`` fixture of tests/fmu_support.py), end to end.
+
+Tolerances (over the 1 s test, 1 ms output grid):
+
+- rumoca runs BDF with rtol 1e-8, atol 1e-10. Its local error per step is then about
+  rtol * |q| = 3e-8 rad on the crank angles (|q| ~ 3 rad) and below 1e-10 on u (|u| < 7e-3 rad);
+  the Radau reference is 100 times tighter (rtol 1e-10, atol 1e-10/1e-13). We allow a global error
+  of a few local tolerances: 1e-7 rad on q1, q2, u1, u18 and 1e-7 m on C (C moves by L * dq,
+  L < 1 m). Measured (rumoca 0.10.2): 3.8e-9 rad on q, 1.4e-9 rad on u.
+- FMU vs rumoca: the FMU's accuracy bar against the same reference is 1e-6 rad on q and
+  2 um on C (issue 3, tests/test_fmu_accuracy.py); its u error measures 1.4e-8 rad at the default
+  RODAS5P setting and we allow 1e-6 rad (6000 times below the u1 peak of 6.4e-3 rad). The
+  bounds are those plus rumoca's 1e-7.
+- The response is large compared with every bound (q swings by 0.25 rad, u1 peaks at 6.4e-3 rad),
+  so a wrong coefficient anywhere in the printed expression graph could not pass.
+
+Horizon: the full 1 s of the FMU test. rumoca's compile of the 35 kline model takes about 15 s
+and the simulation about 40 s (most of it a per-call setup, roughly independent of the horizon:
+1 ms takes 20 s), so a shorter horizon would not make the test much faster.
+"""
+
+from __future__ import annotations
+
+import math
+import pathlib
+import re
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+import pytest
+import rumoca
+from fmu_support import fmu_dir, fmu_path, initialize, make_slave, model_description, run_impulse
+
+from fmu_build import modelica_gen
+from fmu_build.fmu_reference import Reference, cached_reference
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+MODEL_FILE = ROOT / "modelica" / "FlexibleFiveBar.mo"
+N_U = 18
+#: Indices into the reference state x = [ud; qd; u; q] of the compared outputs.
+COLUMNS = {"q1": 2 * N_U + 2, "q2": 2 * N_U + 3, "u1": N_U + 2, "u18": 2 * N_U + 1}
+
+RUMOCA_RTOL, RUMOCA_ATOL = 1e-8, 1e-10
+T_END, DT = 1.0, 1e-3
+#: rumoca against the Radau reference (see the module docstring).
+BOUND_REF = {"q1": 1e-7, "q2": 1e-7, "u1": 1e-7, "u18": 1e-7, "C": 1e-7}
+#: rumoca against the FMU: the FMU's accuracy (bar or allowance) plus rumoca's bound.
+BOUND_FMU = {"q1": 1e-6 + 1e-7, "q2": 1e-6 + 1e-7, "u1": 1e-6 + 1e-7, "u18": 1e-6 + 1e-7,
+             "C": 2e-6 + 1e-7}
+
+@dataclass
+class RumocaRun:
+    """The impulse scenario simulated by rumoca, on the 1 ms grid."""
+
+    t: np.ndarray
+    y: dict[str, np.ndarray]
+    compile_seconds: float
+    simulate_seconds: float
+
+
+def _on_grid(t: np.ndarray, dt: float) -> np.ndarray:
+    """Indices of the first occurrence of each grid time (events repeat a time point)."""
+    k = np.rint(t / dt)
+    assert np.all(np.abs(t - k * dt) < 1e-9), "rumoca returned points off the output grid"
+    _, first = np.unique(k, return_index=True)
+    return first
+
+
+@pytest.fixture(scope="module")
+def rumoca_run() -> RumocaRun:
+    """Compile the committed model with rumoca and simulate ImpulseTest over 1 s."""
+    t0 = time.perf_counter()
+    model = rumoca.Session().load(str(MODEL_FILE), model="FlexibleFiveBar.ImpulseTest")
+    t1 = time.perf_counter()
+    res = model.simulate((0.0, T_END), dt=DT,
+                         config=rumoca.SimConfig(solver="bdf", rtol=RUMOCA_RTOL,
+                                                 atol=RUMOCA_ATOL))
+    t2 = time.perf_counter()
+    t = np.asarray(res.time, dtype=float)
+    idx = _on_grid(t, DT)
+    y = {name: np.asarray(res[f"plant.{name}"], dtype=float)[idx]
+         for name in ("q1", "q2", "u1", "u18", "xC", "yC", "energy")}
+    return RumocaRun(t[idx], y, t1 - t0, t2 - t1)
+
+
+@pytest.fixture(scope="module")
+def radau() -> Reference:
+    """The Radau reference of the impulse test (ERLS formulation, default mesh)."""
+    return cached_reference()
+
+
+def _errors(run: RumocaRun, other: dict[str, np.ndarray]) -> dict[str, float]:
+    err = {k: float(np.max(np.abs(run.y[k] - other[k]))) for k in COLUMNS}
+    err["C"] = float(np.max(np.hypot(run.y["xC"] - other["xC"], run.y["yC"] - other["yC"])))
+    return err
+
+
+# ------------------------------------------------------------------------------------------
+# generation
+
+
+def test_committed_model_is_up_to_date() -> None:
+    """The committed file is exactly what the generator prints from the current model."""
+    text = modelica_gen.generate_text()
+    assert MODEL_FILE.read_text() == text, (
+        "modelica/FlexibleFiveBar.mo is stale: run "
+        "`python -m fmu_build.modelica_gen --out modelica/FlexibleFiveBar.mo`")
+
+
+def test_every_printed_function_is_a_casadi_function_of_the_model() -> None:
+    """The plant's physics comes only from printed CasADi graphs: each generated function is
+    one of the model's functions (or a part of one), the solve, or the formulation switch."""
+    text = MODEL_FILE.read_text()
+    names = re.findall(r"^\s*function (\w+)", text, flags=re.MULTILINE)
+    base = {re.sub(r"_c\d+$", "", n) for n in names}
+    assert base == {"erls_mass", "erls_force", "erls_energy", "consistent_mass",
+                    "consistent_force", "consistent_energy", "outputs", "solve_spd",
+                    "accelerations", "energy"}
+    # the number of printed assignments equals the number of CasADi instructions
+    sm = modelica_gen.build_model()
+    n_instr = sum(modelica_gen._cse(sm[n]).n_instructions()  # noqa: SLF001
+                  for n in ("erls_mass", "erls_force", "erls_energy", "consistent_mass",
+                            "consistent_force", "consistent_energy", "outputs"))
+    # one assignment per instruction: to the work vector, to an output part, or (in the
+    # unsplit outputs function) straight to C
+    n_stmt = len(re.findall(r"^\s*(?:r|w|o)\[\d+\] := ", text, flags=re.MULTILINE))
+    n_stmt += len(re.findall(r"^\s*C\[\d+\] := w\[", text, flags=re.MULTILINE))
+    assert n_stmt == n_instr
+
+
+def _op_check_function() -> ca.Function:
+    """An SX function using every operation the printer translates."""
+    x = ca.SX.sym("x", 3)
+    p = ca.SX.sym("p", 2)
+    a, b, c = x[0], x[1], x[2]  # a in (0, 1), b > 1, c < 0
+    outs = [
+        a + b, a - b, a * b, a / b, -a, ca.exp(a), ca.log(b), b ** p[0], ca.sqrt(b), a ** 2,
+        2 * a, ca.sin(a), ca.cos(a), ca.tan(a), ca.asin(a), ca.acos(a), ca.atan(c), ca.sinh(a),
+        ca.cosh(a), ca.tanh(c), ca.fabs(c), ca.sign(c), ca.floor(b), ca.ceil(b), 1 / c,
+        ca.atan2(c, a), ca.fmin(a, c), ca.fmax(a, c), ca.fmod(c * 7, b), ca.hypot(a, c),
+        ca.copysign(a, c), ca.lt(a, b), ca.le(b, a), ca.eq(p[1], c + 0.4), ca.ne(a, b),
+        ca.logic_and(ca.lt(a, b), ca.lt(c, a)), ca.logic_or(ca.lt(b, a), ca.lt(c, a)),
+        ca.logic_not(ca.lt(a, b)), ca.if_else(ca.lt(c, p[1]), a, b), ca.log1p(a),
+        ca.expm1(a), b ** 3.5,
+    ]
+    return ca.Function("opcheck", [x, p], [ca.vertcat(*outs)], ["x", "p"], ["y"])
+
+
+def test_operation_printer_agrees_with_casadi_in_rumoca(tmp_path: pathlib.Path) -> None:
+    """Each operation's Modelica translation, evaluated by rumoca, equals CasADi's value.
+
+    The function is printed twice, whole and split into 3-instruction parts (the chunking used
+    for the big functions); the model integrates der(y) = f(x, p) with a constant right-hand
+    side from y(0) = 0, so y(1) = f(x, p) up to rounding.
+    """
+    fn = _op_check_function()
+    used = {fn.instruction_id(k) for k in range(fn.n_instructions())}
+    missing = (set(modelica_gen._UNARY) | set(modelica_gen._BINARY)) - used  # noqa: SLF001
+    # OP_ASSIGN is never emitted by SX graphs; everything else must be exercised
+    assert missing <= {ca.OP_ASSIGN}, missing
+    xv, pv = [0.3, 1.7, -0.4], [2.5, 0.0]
+    expect = np.asarray(fn(xv, pv), dtype=float).ravel()
+    n = expect.size
+    ports_in = [modelica_gen.Port("x", 3, "x"), modelica_gen.Port("p", 2, "p")]
+    ports_out = [modelica_gen.Port("y", n, "y")]
+    lines = ["model OpCheck"]
+    lines += modelica_gen.casadi_function(fn, "whole", "unsplit", ports_in, ports_out,
+                                          chunk=10_000)
+    lines += modelica_gen.casadi_function(fn, "split", "split", ports_in, ports_out, chunk=3)
+    xs = "{" + ", ".join(modelica_gen.real_literal(v) for v in xv) + "}"
+    ps = "{" + ", ".join(modelica_gen.real_literal(v) for v in pv) + "}"
+    lines += [
+        f"  Real y[{n}](each start=0.0, each fixed=true);",
+        f"  Real z[{n}](each start=0.0, each fixed=true);",
+        "equation",
+        f"  der(y) = whole({xs}, {ps});",
+        f"  der(z) = split({xs}, {ps});",
+        "end OpCheck;",
+    ]
+    d = tmp_path / "opcheck"
+    d.mkdir()
+    (d / "OpCheck.mo").write_text("\n".join(lines) + "\n")
+    model = rumoca.Session().load(str(d / "OpCheck.mo"), model="OpCheck")
+    res = model.simulate((0.0, 1.0), dt=0.5,
+                         config=rumoca.SimConfig(solver="bdf", rtol=1e-10, atol=1e-12))
+    got_y = np.array([np.asarray(res[f"y[{i + 1}]"])[-1] for i in range(n)])
+    got_z = np.array([np.asarray(res[f"z[{i + 1}]"])[-1] for i in range(n)])
+    tol = 1e-9 * np.maximum(1.0, np.abs(expect))
+    assert np.all(np.abs(got_y - expect) <= tol), np.c_[expect, got_y]
+    assert np.all(np.abs(got_z - expect) <= tol), np.c_[expect, got_z]
+
+
+def test_real_literals_round_trip() -> None:
+    for v in (0.0, 1.0, -2.5, 1e-300, 2.1e-05, 200e9, math.pi, -1 / 3):
+        text = modelica_gen.real_literal(v)
+        assert float(text.strip("()")) == v
+        assert "." in text or "e" in text
+    with pytest.raises(ValueError):
+        modelica_gen.real_literal(float("nan"))
+
+
+def test_cholesky_statements_solve_a_linear_system() -> None:
+    """The unrolled Cholesky statements, executed as Python, solve an SPD system."""
+    n = 6
+    rng = np.random.default_rng(3)
+    A = rng.standard_normal((n, n))
+    M = A @ A.T + n * np.eye(n)
+    f = rng.standard_normal(n)
+    env: dict[str, Any] = {"M": [0.0] + list(M.ravel(order="F")), "f": [0.0] + list(f),
+                           "L": [0.0] * (n * n + 1), "y": [0.0] * (n + 1),
+                           "a": [0.0] * (n + 1), "sqrt": math.sqrt}
+    for s in modelica_gen.cholesky_solve_statements(n):
+        exec(s.replace(":=", "=").rstrip(";"), env)  # noqa: S102 - generated arithmetic only
+    assert np.allclose(np.array(env["a"][1:]), np.linalg.solve(M, f), rtol=1e-12, atol=1e-12)
+
+
+# ------------------------------------------------------------------------------------------
+# simulation with rumoca
+
+
+def test_rumoca_matches_the_radau_reference(rumoca_run: RumocaRun, radau: Reference) -> None:
+    ref = {k: np.interp(rumoca_run.t, radau.t, radau.x[:, c]) for k, c in COLUMNS.items()}
+    ref["xC"] = np.interp(rumoca_run.t, radau.t, radau.C[:, 0])
+    ref["yC"] = np.interp(rumoca_run.t, radau.t, radau.C[:, 1])
+    assert rumoca_run.t[0] == 0.0 and abs(rumoca_run.t[-1] - T_END) < 1e-12
+    assert rumoca_run.t.size == radau.t.size
+    err = _errors(rumoca_run, ref)
+    print("rumoca vs Radau:", err, f"compile {rumoca_run.compile_seconds:.1f} s, "
+          f"simulate {rumoca_run.simulate_seconds:.1f} s")
+    for k, bound in BOUND_REF.items():
+        assert err[k] <= bound, (k, err[k], bound)
+    # the comparison is far from trivial: the response dwarfs the bounds
+    assert np.ptp(ref["q1"]) > 0.1 and np.max(np.abs(ref["u1"])) > 5e-3
+    assert np.max(np.abs(ref["u18"])) > 5e-3
+
+
+def test_rumoca_matches_the_fmu(rumoca_run: RumocaRun, fmu_dir: pathlib.Path,
+                                model_description: Any) -> None:
+    vr = {v.name: v.valueReference for v in model_description.modelVariables}
+    s = make_slave(fmu_dir, model_description)
+    initialize(s)
+    names = ("q1", "q2", "u1", "u18", "xC", "yC")
+    first = s.getReal([vr[k] for k in names])
+    out = np.vstack([first, run_impulse(s, vr, int(round(T_END / DT)), names=names)])
+    s.terminate()
+    s.freeInstance()
+    fmu = {k: out[:, i] for i, k in enumerate(names)}
+    err = _errors(rumoca_run, fmu)
+    print("rumoca vs FMU:", err)
+    for k, bound in BOUND_FMU.items():
+        assert err[k] <= bound, (k, err[k], bound)
+
+
+def test_rumoca_starts_at_home_and_energy_is_consistent(rumoca_run: RumocaRun,
+                                                        radau: Reference) -> None:
+    """Outputs at t = 0 are the home pose; the printed energy function agrees with Python's."""
+    from fmu_build.plant import Plant
+
+    assert abs(rumoca_run.y["xC"][0] - 0.15) < 1e-9 and abs(rumoca_run.y["yC"][0] - 0.46) < 1e-9
+    plant = Plant()
+    k = np.arange(0, radau.t.size, 100)
+    e_ref = np.array([plant.energy(radau.x[i]) for i in k])
+    e_mo = rumoca_run.y["energy"][k]
+    assert np.max(e_ref) > 1e-4
+    # the energy is quadratic in the velocities: relative error ~ 2 x relative state error
+    assert np.max(np.abs(e_mo - e_ref)) <= 1e-5 * np.max(e_ref), np.c_[e_ref, e_mo]
