@@ -145,7 +145,9 @@ class FmuPlant:
         shutil.rmtree(self._dir, ignore_errors=True)
 
     def info(self) -> dict[str, Any]:
-        """GUID, generation date and content hash of the FMU."""
+        """GUID, generation date, content hash of the FMU and the unit of each u[i]."""
+        units = {v.name: v.unit for v in self.md.modelVariables}
         return {"path": str(self.path), "guid": self.md.guid,
                 "generated": self.md.generationDateAndTime,
-                "sha256": fmu_sha256(str(self.path))}
+                "sha256": fmu_sha256(str(self.path)),
+                "dof_units": [units.get(f"u[{i + 1}]") or "" for i in range(self.n_u)]}

@@ -45,9 +45,11 @@ def plot_observer(res: RunResult, out: pathlib.Path, name: str) -> dict[str, pat
     ax.grid(alpha=0.3)
     files["png_torques"] = _save(fig, out / f"{name}_torques.png")
     fig, axs = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
+    units = res.meta.get("fmu", {}).get("dof_units") or []
+    u8_unit = "mrad" if len(units) >= 8 and units[7] == "rad" else "mm"
     for i, (col, label, scale, unit) in enumerate((("q1", "q1", DEG, "deg"),
                                                    ("q2", "q2", DEG, "deg"),
-                                                   ("u8", "u8", 1e3, "mm"))):
+                                                   ("u8", "u8", 1e3, u8_unit))):
         tr, es = d[f"true_{col}"], d[f"est_{col}"]
         axs[i, 0].plot(t, tr * scale, label="true (FMU)")
         axs[i, 0].plot(t, es * scale, "--", label="estimated")
@@ -61,6 +63,25 @@ def plot_observer(res: RunResult, out: pathlib.Path, name: str) -> dict[str, pat
     axs[2, 1].set_xlabel("t [s]")
     fig.suptitle("Observer: true vs estimated (paper Figs. 3-5)\n" + _title(res), fontsize=9)
     files["png_states"] = _save(fig, out / f"{name}_states.png")
+    # "the likeness holds also for all the other nodal displacements" (paper 3.2): every u_i
+    early = t <= 0.1 + 1e-9
+    rel_all, rel_early = [], []
+    n_u = sum(1 for c in d if c.startswith("true_u") and c[6:].isdigit())
+    for i in range(1, n_u + 1):
+        tr, es = d[f"true_u{i}"], d[f"est_u{i}"]
+        rel_all.append(np.max(np.abs(tr - es)) / max(np.max(np.abs(tr)), 1e-30))
+        rel_early.append(np.max(np.abs(tr - es)[early]) / max(np.max(np.abs(tr[early])), 1e-30))
+    fig, ax = plt.subplots(figsize=(9, 3.5))
+    x = np.arange(1, n_u + 1)
+    ax.bar(x - 0.2, np.array(rel_early) * 100, width=0.4, label="first 0.1 s")
+    ax.bar(x + 0.2, np.array(rel_all) * 100, width=0.4, label=f"whole run ({t[-1]:.1f} s)")
+    ax.set_xticks(x)
+    ax.set(xlabel="elastic DOF i (numbering: docs/model.md)",
+           ylabel="max |u_i - u_i^| / max |u_i| [%]",
+           title="Observer error of every nodal displacement, relative to its peak")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, axis="y")
+    files["png_all_dofs"] = _save(fig, out / f"{name}_all_dofs.png")
     return files
 
 
