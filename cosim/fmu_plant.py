@@ -64,9 +64,6 @@ class FmuPlant:
         except Exception as exc:  # fmpy raises plain exceptions for bad archives
             raise FmuError(f"cannot read {p}: {exc}") from exc
         self.vr: dict[str, int] = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.start_values: dict[str, float] = {
-            v.name: float(v.start) for v in self.md.modelVariables
-            if v.start is not None and v.type == "Real"}
         for name in (*MEASURED, "tau1", "tau2", "xC", "yC", "qd1", "qd2"):
             if name not in self.vr:
                 raise FmuError(f"{p} has no variable {name!r}: not the FlexibleFiveBar FMU?")

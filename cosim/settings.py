@@ -33,7 +33,7 @@ SCENARIOS: dict[str, str] = {
                  "time law of order 3/5/7 (paper Fig. 17-24)",
 }
 
-SCHEDULES = ("fixed", "grid", "path")
+SCHEDULES = ("fixed", "grid", "path", "ltv")
 WEIGHT_CONVENTIONS = ("matlab", "unsquared")
 FORMULATIONS = ("erls", "consistent")
 SCHEDULE_SOURCES = ("estimate", "reference")
@@ -90,10 +90,17 @@ class Settings:
                                     "[deg]")
     schedule: str = _f("fixed", "controller design: 'fixed' (one design, the paper), 'grid' "
                                 "(designs on a q1 x q2 grid over the reference's range), 'path' "
-                                "(designs along the reference); nearest one is used")
+                                "(designs along the reference); nearest one is used; 'ltv' "
+                                "(time-varying prediction along the reference over the "
+                                "horizon, path designs, pycontroller.scheduling)")
     schedule_step_deg: float = _f(5.0, "grid/path spacing of the design poses [deg]")
     schedule_from: str = _f("estimate", "pose that selects the design: 'estimate' or "
                                         "'reference'")
+    schedule_interpolate: bool = _f(False, "grid/path: blend the models and MPC laws of the "
+                                           "neighbouring design poses instead of the nearest "
+                                           "(pycontroller.scheduling)")
+    obs_meas_std: float = _f(1e-5, "observer's measurement-noise std on u1, u18, q1, q2 [rad] "
+                                   "(Kalman tuning; 1e-6 makes the fixed design diverge)")
     # plant (FMU instance) mismatch and integrator
     plant_E_scale: float = _f(1.0, "plant Young's modulus / nominal (controller keeps nominal)")
     plant_m_scale: float = _f(1.0, "plant mass per length / nominal")
@@ -116,9 +123,10 @@ class Settings:
     fmu: str = _f(str(DEFAULT_FMU), "path of the FMU (built by python -m fmu_build)")
 
     def replace(self, **changes: Any) -> Settings:
-        """A copy with ``changes`` applied and validated (see :func:`validate`)."""
+        """A copy with ``changes`` applied and validated (see :func:`validate`; the FMU's
+        existence is checked when a run starts)."""
         s = dataclasses.replace(self, **changes)
-        validate(s)
+        validate(s, check_fmu=False)
         return s
 
 
@@ -193,6 +201,7 @@ def validate(s: Settings, check_fmu: bool = True) -> None:
         raise SettingsError(f"control horizon Hc ({s.Hc}) must not exceed the prediction "
                             f"horizon Hp ({s.Hp})")
     for name in ("Ts", "T", "ramp_time", "torque_psd", "observer_bound", "elastic_bound",
+                 "obs_meas_std",
                  "joint_error_bound", "schedule_step_deg", "tau_max", "dtau_max"):
         v = getattr(s, name)
         if not (v > 0) or math.isnan(v):
