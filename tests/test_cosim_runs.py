@@ -150,12 +150,13 @@ def test_scheduled_design_keeps_the_wide_move_stable(fmu: str) -> None:
 
 
 def test_fmu_discard_stops_the_run(fmu: str) -> None:
-    """A torque 2e4 times the test's makes the FMU's integrator give up (fmi2Discard)."""
+    """A torque 2e4 times the test's makes the FMU's integrator give up (fmi2Discard; an FMU
+    that returned non-finite outputs instead would be caught as well)."""
     res = run(make_settings({"scenario": "observer", "impulse": 1e4, "duration": 0.05,
                              "elastic_bound": 1e9, "observer_bound": 1e9, "fmu": fmu}))
     assert res.status == "failed" and res.failure == "fmu"
-    assert "fmi2Discard" in res.message or "fmi2Error" in res.message
-    assert res.data.shape[0] >= 1
+    assert any(m in res.message for m in ("fmi2Discard", "fmi2Error", "not finite"))
+    assert 1 <= res.data.shape[0] < 51
 
 
 def test_outputs_hold_every_signal(fmu: str, tmp_path: pathlib.Path) -> None:
