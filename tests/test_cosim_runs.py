@@ -264,3 +264,20 @@ def test_controller_exception_and_solver_failures_stop_the_run(
     res = run(s)
     assert res.failure == "solver" and "10 steps in a row" in res.message
     assert res.data.shape[0] == 10
+
+
+def test_cli_run_writes_files_and_prints_the_summary(fmu: str, tmp_path: pathlib.Path,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    from cosim.cli import main
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('duration = 0.05\n[controller]\nHp = 12\nHc = 4\n')
+    code = main(["run", "joint", "--config", str(cfg), "--set", "Hc=3", "--set", f"fmu={fmu}",
+                 "--out", str(tmp_path / "o"), "--quiet"])
+    assert code == 0
+    out = capsys.readouterr().out
+    assert "== joint  [ok]" in out and "k1 =" in out and "real-time factor" in out
+    doc = json.loads((tmp_path / "o" / "joint.json").read_text())
+    assert (doc["settings"]["Hp"], doc["settings"]["Hc"]) == (12, 3)  # --set after --config
+    assert read_csv(tmp_path / "o" / "joint.csv")["t"].size == 51
+    assert (tmp_path / "o" / "joint_positions.png").is_file()
