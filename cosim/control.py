@@ -20,17 +20,20 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 from functools import lru_cache
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from cosim.settings import Settings
 from cosim.trajectories import Array
 
+if TYPE_CHECKING:  # pycontroller is imported lazily at run time (fast CLI start, --help)
+    from pycontroller import Controller, ControllerSettings, Design, LinearModel
 
-def controller_settings(s: Settings):  # -> pycontroller.ControllerSettings
+
+def controller_settings(s: Settings) -> ControllerSettings:
     """The pycontroller settings for ``s`` (Table IV tuning by default)."""
-    from pycontroller import ControllerSettings, MpcSettings
+    from pycontroller import ControllerSettings, MpcSettings, NoiseSettings
 
     inf = math.inf
     mpc = MpcSettings(
@@ -40,20 +43,21 @@ def controller_settings(s: Settings):  # -> pycontroller.ControllerSettings
         tau_max=(s.tau_max, s.tau_max),
         dtau_min=(-s.dtau_max, -s.dtau_max) if s.dtau_max < inf else (-inf, -inf),
         dtau_max=(s.dtau_max, s.dtau_max), T_ref=s.T_ref, lookahead=s.lookahead)
-    return ControllerSettings(Ts=s.Ts, mpc=mpc)
+    return ControllerSettings(Ts=s.Ts, mpc=mpc,
+                              noise=NoiseSettings(measurement_std=(s.obs_meas_std,) * 4))
 
 
 @lru_cache(maxsize=512)
-def _linear(q1: float, q2: float):  # -> pycontroller.LinearModel
+def _linear(q1: float, q2: float) -> LinearModel:
     from pycontroller.linear_model import plant_model
 
     return plant_model(np.array([q1, q2]))
 
 
-_DESIGNS: dict[tuple[float, float, str], object] = {}
+_DESIGNS: dict[tuple[float, float, str], Design] = {}
 
 
-def _design(q1: float, q2: float, csettings):  # -> pycontroller.Design
+def _design(q1: float, q2: float, csettings: ControllerSettings) -> Design:
     from pycontroller import Design
 
     key = (q1, q2, repr(csettings))  # (the settings hold a dict: not hashable themselves)
@@ -64,12 +68,12 @@ def _design(q1: float, q2: float, csettings):  # -> pycontroller.Design
     return _DESIGNS[key]
 
 
-def linear_model_at(q: Array):  # -> pycontroller.LinearModel
+def linear_model_at(q: Array) -> LinearModel:
     """Nominal linearization at pose ``q`` (2,) [rad] (cached per process)."""
     return _linear(float(q[0]), float(q[1]))
 
 
-def design_at(q: Array, csettings):  # -> pycontroller.Design
+def design_at(q: Array, csettings: ControllerSettings) -> Design:
     """Nominal design (ZOH, augmentation, Kalman gain) at ``q`` (cached per process)."""
     return _design(float(q[0]), float(q[1]), csettings)
 
@@ -84,10 +88,10 @@ def design_pose(s: Settings) -> Array:
 class DesignSchedule(Protocol):
     """Chooses the controller's design each step (the hook of issue 9)."""
 
-    def prepare(self, ctrl) -> None:  # ctrl: pycontroller.Controller
+    def prepare(self, ctrl: Controller) -> None:
         """Called once before the loop (e.g. to bind precomputed designs to ``ctrl``)."""
 
-    def select(self, k: int, t: float, q_hat: Array, q_ref: Array):  # -> Design | None
+    def select(self, k: int, t: float, q_hat: Array, q_ref: Array) -> Design | None:
         """Design to use from step ``k`` on, or None to keep the current one.
 
         Args:
@@ -99,7 +103,7 @@ class DesignSchedule(Protocol):
 class FixedSchedule:
     """One design for the whole run (the paper)."""
 
-    def prepare(self, ctrl) -> None:
+    def prepare(self, ctrl: Controller) -> None:
         """Nothing to prepare."""
 
     def select(self, k: int, t: float, q_hat: Array, q_ref: Array) -> None:
@@ -115,15 +119,16 @@ class NearestSchedule:
         source: ``"estimate"`` or ``"reference"``.
     """
 
-    def __init__(self, poses: Array, csettings, source: str = "estimate") -> None:
+    def __init__(self, poses: Array, csettings: ControllerSettings,
+                 source: str = "estimate") -> None:
         self.poses = np.asarray(poses, dtype=float).reshape(-1, 2)
         self.csettings = csettings
         self.source = source
-        self.designs: list = []
+        self.designs: list[Design] = []
         self.current = -1
         self.swaps = 0
 
-    def prepare(self, ctrl) -> None:
+    def prepare(self, ctrl: Controller) -> None:
         """Build (cached) designs and bind their QP data to ``ctrl``'s MPC."""
         self.designs = []
         for q in self.poses:
@@ -131,7 +136,7 @@ class NearestSchedule:
             self.designs.append(replace(d, mpc_prepared=ctrl.mpc.prepare(d.model)))
         self.current = -1
 
-    def select(self, k: int, t: float, q_hat: Array, q_ref: Array):
+    def select(self, k: int, t: float, q_hat: Array, q_ref: Array) -> Design | None:
         """Nearest design to ``q_hat`` (or ``q_ref``); None if it is already in use."""
         q = q_hat if self.source == "estimate" else q_ref
         i = int(np.argmin(np.sum((self.poses - q[None, :]) ** 2, axis=1)))
@@ -171,10 +176,19 @@ def build_schedule(s: Settings, q_ref: Array) -> DesignSchedule:
         return FixedSchedule()
     step = math.radians(s.schedule_step_deg)
     poses = grid_poses(q_ref, step) if s.schedule == "grid" else path_poses(q_ref, step)
+    if s.schedule == "ltv" or s.schedule_interpolate:  # issue 9: pycontroller.scheduling
+        from pycontroller.scheduling import ModelScheduler, PoseTable
+
+        axes = (np.unique(poses[:, 0]), np.unique(poses[:, 1])) if s.schedule == "grid" \
+            else None
+        table = PoseTable.build(poses, lambda q: design_at(q, cs),
+                                "grid" if s.schedule == "grid" else "path", axes)
+        mode = "ltv" if s.schedule == "ltv" else "interpolated"
+        return ModelScheduler(table, mode, s.schedule_from, q_ref=q_ref)
     return NearestSchedule(poses, cs, s.schedule_from)
 
 
-def build_controller(s: Settings, q_start: Array):  # -> pycontroller.Controller
+def build_controller(s: Settings, q_start: Array) -> Controller:
     """Controller with the fixed design of ``s``, estimate started at rest at ``q_start``."""
     from pycontroller import Controller
 
