@@ -23,7 +23,7 @@ def _settings_table() -> str:
     for name, default, help_ in field_help():
         wrapped = textwrap.wrap(help_, 60) or [""]
         rows.append(f"  {name:<20s} {default:<24s} {wrapped[0]}")
-        rows += [" " * 47 + w for w in wrapped[1:]]
+        rows += [" " * 48 + w for w in wrapped[1:]]
     return "\n".join(rows)
 
 
