@@ -107,6 +107,7 @@ def write_config_header(path: pathlib.Path, info: dict[str, Any], guid: str) -> 
         f"#define FFB_DEFAULT_JAC_INTERVAL {fv.DEFAULT_JAC_INTERVAL}",
         f"#define FFB_DEFAULT_RESTART_LEVELS {fv.DEFAULT_RESTART_LEVELS}",
         f"#define FFB_DEFAULT_RESTART_DTAU {fv.DEFAULT_RESTART_DTAU!r}",
+        f"#define FFB_DEFAULT_TOL {fv.DEFAULT_TOL!r}",
         "#endif",
         "",
     ]

@@ -66,7 +66,8 @@ class FmuRunner:
 
     def run(self, method: int = fv.DEFAULT_METHOD, hmax: float = fv.DEFAULT_HMAX,
             jac_interval: int = fv.DEFAULT_JAC_INTERVAL,
-            restart_levels: int = fv.DEFAULT_RESTART_LEVELS, formulation: int = 0,
+            restart_levels: int = fv.DEFAULT_RESTART_LEVELS, tol: float = fv.DEFAULT_TOL,
+            formulation: int = 0,
             t_end: float = 1.0, dt: float = 1e-3,
             torque: Callable[[float], tuple[float, float]] = impulse_torque) -> Run:
         """Run 0..t_end in doSteps of dt with the torques ``torque(t)`` held over each step."""
@@ -77,7 +78,7 @@ class FmuRunner:
             s.setInteger([vr["integrator_method"], vr["jacobian_interval"], vr["formulation"],
                           vr["integrator_restart_levels"]],
                          [method, jac_interval, formulation, restart_levels])
-            s.setReal([vr["integrator_hmax"]], [hmax])
+            s.setReal([vr["integrator_hmax"], vr["integrator_tol"]], [hmax, tol])
             s.setupExperiment(startTime=0.0)
             s.enterInitializationMode()
             s.exitInitializationMode()
@@ -101,28 +102,34 @@ class FmuRunner:
 
 
 #: Settings compared by the benchmark: (label, method, hmax, jacobian_interval).
-SETTINGS: tuple[tuple[str, int, float, int, int], ...] = (
-    ("ROS34PW2 h=1ms J/step", 0, 1e-3, 1, 0),
-    ("ROS34PW2 h=0.25ms J/step", 0, 2.5e-4, 1, 0),
-    ("ROS34PW2 h=0.25ms J/5steps", 0, 2.5e-4, 5, 0),
-    ("ROS34PW2 h=62.5us J/step", 0, 6.25e-5, 1, 0),
-    ("SHAMP4 h=0.1ms J/sub", 1, 1e-4, 0, 0),
-    ("RODAS4 h=0.5ms J/step", 2, 5e-4, 1, 0),
-    ("RODAS4 h=1/7ms J/sub", 2, 1e-3 / 7, 0, 0),
-    ("RODAS4-DAE h=1/7ms J/sub", 4, 1e-3 / 7, 0, 0),
-    ("RODAS5P h=1ms J/sub", 3, 1e-3, 0, 0),
-    ("RODAS5P h=0.5ms J/sub", 3, 5e-4, 0, 0),
-    ("RODAS5P h=0.25ms J/sub", 3, 2.5e-4, 0, 0),
-    ("RODAS5P h=0.2ms J/step", 3, 2e-4, 1, 0),
-    ("RODAS5P h=0.2ms J/sub", 3, 2e-4, 0, 0),
-    ("RODAS5P-DAE h=0.2ms J/sub", 5, 2e-4, 0, 0),
-    ("RODAS5P-DAE h=0.25ms +R2", 5, 2.5e-4, 0, 2),
-    ("RODAS5P-DAE h=1/3ms +R2", 5, 1e-3 / 3, 0, 2),
-    ("RODAS5P h=0.125ms J/sub", 3, 1.25e-4, 0, 0),
+SETTINGS: tuple[tuple[str, int, float, int, int, float], ...] = (
+    ("ROS34PW2 h=1ms J/step", 0, 1e-3, 1, 0, 0.0),
+    ("ROS34PW2 h=0.25ms J/step", 0, 2.5e-4, 1, 0, 0.0),
+    ("ROS34PW2 h=0.25ms J/5steps", 0, 2.5e-4, 5, 0, 0.0),
+    ("ROS34PW2 h=62.5us J/step", 0, 6.25e-5, 1, 0, 0.0),
+    ("SHAMP4 h=0.1ms J/sub", 1, 1e-4, 0, 0, 0.0),
+    ("RODAS4 h=0.5ms J/step", 2, 5e-4, 1, 0, 0.0),
+    ("RODAS4 h=1/7ms J/sub", 2, 1e-3 / 7, 0, 0, 0.0),
+    ("RODAS4-DAE h=1/7ms J/sub", 4, 1e-3 / 7, 0, 0, 0.0),
+    ("RODAS5P h=1ms J/sub", 3, 1e-3, 0, 0, 0.0),
+    ("RODAS5P h=0.5ms J/sub", 3, 5e-4, 0, 0, 0.0),
+    ("RODAS5P h=0.25ms J/sub", 3, 2.5e-4, 0, 0, 0.0),
+    ("RODAS5P h=0.2ms J/step", 3, 2e-4, 1, 0, 0.0),
+    ("RODAS5P h=0.2ms J/sub", 3, 2e-4, 0, 0, 0.0),
+    ("RODAS5P-DAE h=0.2ms J/sub", 5, 2e-4, 0, 0, 0.0),
+    ("RODAS5P-DAE h=0.2ms +R2", 5, 2e-4, 0, 2, 0.0),
+    ("RODAS5P-DAE h=0.25ms +R2", 5, 2.5e-4, 0, 2, 0.0),
+    ("RODAS5P-DAE h=1/3ms +R2", 5, 1e-3 / 3, 0, 2, 0.0),
+    ("RODAS5P-DAE tol=1e-7", 5, 1e-3, 0, 2, 1e-7),
+    ("RODAS5P-DAE tol=3e-8", 5, 1e-3, 0, 2, 3e-8),
+    ("RODAS5P-DAE tol=1e-8", 5, 1e-3, 0, 2, 1e-8),
+    ("RODAS5P-DAE tol=1e-9", 5, 1e-3, 0, 2, 1e-9),
+    ("RODAS5P tol=2e-8", 3, 1e-3, 0, 2, 2e-8),
+    ("RODAS5P h=0.125ms J/sub", 3, 1.25e-4, 0, 0, 0.0),
 )
 
 
-def c_harness_timing(settings: list[tuple[str, int, float, int, int]],
+def c_harness_timing(settings: list[tuple[str, int, float, int, int, float]],
                      model: str = "FlexibleFiveBar") -> list[str]:
     """Cost of the FMU alone: the C master fmu_build/c/harness/ffb_harness.c linked with the
     objects of the last build (no Python in the loop). Returns its report lines."""
@@ -145,8 +152,9 @@ def c_harness_timing(settings: list[tuple[str, int, float, int, int]],
                     str(C_DIR / "harness" / "ffb_harness.c"), *objs, "-lm", "-o", str(exe)],
                    check=True, capture_output=True)
     lines = []
-    for label, method, hmax, jac, lev in settings:
-        res = subprocess.run([str(exe), "bench", str(method), repr(hmax), str(jac), str(lev)],
+    for label, method, hmax, jac, lev, tol in settings:
+        res = subprocess.run([str(exe), "bench", str(method), repr(hmax), str(jac), str(lev),
+                              repr(tol)],
                              capture_output=True, text=True, check=True)
         lines.append(f"{label:<26s} {res.stdout.strip()}")
     return lines
@@ -184,14 +192,15 @@ def main(argv: list[str] | None = None) -> int:
         print(hdr)
         print("-" * len(hdr))
         settings = list(SETTINGS)
-        default = (f"DEFAULT ({fv.METHODS[fv.DEFAULT_METHOD][0]} +R{fv.DEFAULT_RESTART_LEVELS})",
+        default = (f"DEFAULT ({fv.METHODS[fv.DEFAULT_METHOD][0]} tol={fv.DEFAULT_TOL:g})",
                    fv.DEFAULT_METHOD, fv.DEFAULT_HMAX, fv.DEFAULT_JAC_INTERVAL,
-                   fv.DEFAULT_RESTART_LEVELS)
+                   fv.DEFAULT_RESTART_LEVELS, fv.DEFAULT_TOL)
         settings = [default] if args.quick else [default, *settings]
-        for label, method, hmax, jac, lev in settings:
+        for label, method, hmax, jac, lev, tol in settings:
             best: Run | None = None
             for _ in range(max(1, args.repeat)):
-                r = runner.run(method=method, hmax=hmax, jac_interval=jac, restart_levels=lev)
+                r = runner.run(method=method, hmax=hmax, jac_interval=jac, restart_levels=lev,
+                               tol=tol)
                 if best is None or r.seconds < best.seconds:
                     best = r
             assert best is not None

@@ -23,10 +23,11 @@ METHODS: dict[int, tuple[str, str]] = {
 
 #: Default integrator settings (chosen by measurement, see docs/fmu.md and fmu_build/bench.py).
 DEFAULT_METHOD = 5
-DEFAULT_HMAX = 2e-4
+DEFAULT_HMAX = 1e-3
 DEFAULT_JAC_INTERVAL = 0
 DEFAULT_RESTART_LEVELS = 2
 DEFAULT_RESTART_DTAU = 0.1
+DEFAULT_TOL = 2e-8
 
 FORMULATIONS = ("erls", "consistent")
 
@@ -38,6 +39,7 @@ VR_QD1, VR_QD2 = 50, 51
 VR_ENERGY = 60
 VR_HMAX = 70
 VR_RESTART_DTAU = 71
+VR_TOL = 72
 VR_U_BASE, VR_UD_BASE = 1000, 2000
 VRI_FORMULATION, VRI_METHOD, VRI_JAC_INTERVAL, VRI_RESTART_LEVELS = 0, 1, 2, 3
 
@@ -106,6 +108,10 @@ def variables(info: dict[str, Any]) -> list[Variable]:
         Variable("integrator_restart_dtau", VR_RESTART_DTAU, "Real", "parameter", "fixed",
                  "input jump that triggers the graded start (max over tau1, tau2)", "exact",
                  DEFAULT_RESTART_DTAU, "N.m", {"min": 0.0}),
+        Variable("integrator_tol", VR_TOL, "Real", "parameter", "fixed",
+                 "error control of the substeps (RODAS methods): local error tolerance on "
+                 "positions (rates weighted by 1000 rad/s), substeps up to integrator_hmax; "
+                 "0 = fixed substeps", "exact", DEFAULT_TOL, None, {"min": 0.0}),
         Variable("tau1", VR_TAU1, "Real", "input", "continuous",
                  "motor torque on crank 1 (q1), held constant over a communication step", None,
                  0.0, "N.m"),

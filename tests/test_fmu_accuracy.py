@@ -50,7 +50,7 @@ def test_a_coarse_integrator_setting_fails_the_bar(fmu_dir, model_description, v
     """One 3rd-order step per 1 ms: the comparison is sensitive enough to reject it."""
     out = _run(fmu_dir, model_description, vr,
                ints={vr["integrator_method"]: 0, vr["jacobian_interval"]: 1},
-               reals={vr["integrator_hmax"]: 1e-3})
+               reals={vr["integrator_hmax"]: 1e-3, vr["integrator_tol"]: 0.0})
     err = compare(reference, out[:, 0:2], out[:, 2], out[:, 3], out[:, 4:6])
     assert err["dq"] > BAR["dq"] and err["du1_rel"] > BAR["du1_rel"]
 
@@ -63,7 +63,7 @@ def test_w_method_is_insensitive_to_jacobian_freezing(fmu_dir, model_description
     for jac in (1, 5):
         out = _run(fmu_dir, model_description, vr,
                    ints={vr["integrator_method"]: 0, vr["jacobian_interval"]: jac},
-                   reals={vr["integrator_hmax"]: 2.5e-4})
+                   reals={vr["integrator_hmax"]: 2.5e-4, vr["integrator_tol"]: 0.0})
         errs.append(compare(reference, out[:, 0:2], out[:, 2], out[:, 3], out[:, 4:6]))
     assert errs[1]["du1_rel"] < 1.5 * errs[0]["du1_rel"]
     assert errs[1]["dq"] < 1.5 * errs[0]["dq"]
@@ -94,3 +94,15 @@ def test_consistent_formulation_conserves_energy(fmu_dir, model_description, vr)
     e = np.array(e)
     assert e[0] > 1e-3
     assert np.max(np.abs(e - e[0])) < 1e-6 * e[0]
+
+
+def test_error_control_converges_with_the_tolerance(fmu_dir, model_description, vr,
+                                                    reference) -> None:
+    """Tightening integrator_tol by 20x reduces the error at least 5x (fifth-order method,
+    error ~ tol^(5/5) .. tol^(4/5)), so the default's accuracy comes from the controller."""
+    errs = []
+    for tol in (2e-8, 1e-9):
+        out = _run(fmu_dir, model_description, vr, reals={vr["integrator_tol"]: tol})
+        errs.append(compare(reference, out[:, 0:2], out[:, 2], out[:, 3], out[:, 4:6]))
+    assert errs[1]["dq"] < errs[0]["dq"] / 5
+    assert errs[1]["du1_rel"] < errs[0]["du1_rel"] / 5

@@ -117,6 +117,15 @@ def test_bad_integer_settings(slave, vr) -> None:
             "integrator_method")
 
 
+def test_error_control_needs_a_rodas_method(slave, vr) -> None:
+    s, log = slave
+    s.setInteger([vr["integrator_method"]], [0])
+    s.setReal([vr["integrator_tol"]], [1e-8])
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    _expect(s.exitInitializationMode, ERROR, log, "integrator_tol")
+
+
 def test_wrong_guid_is_refused(fmu_dir, model_description) -> None:
     log = LogCapture()
     with pytest.raises(Exception, match="instantiate"):

@@ -548,6 +548,85 @@ static int ffb_one_substep(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model
     return FFB_INTEG_OK;
 }
 
+/* Weighted RMS norm of the embedded error estimate of a stiffly accurate method (the last
+ * stage increment), positions against tol, velocities against tol * FFB_ERR_OMEGA. */
+static double ffb_err_norm(const ffb_integ_scratch *sc, double tol)
+{
+    const int s = sc->tab.stages - 1;
+    double acc = 0.0, ez, ev;
+    int k;
+    for (k = 0; k < FFB_NZ; k++) {
+        if (sc->tab.dae) {
+            ez = sc->Ud[s][k];
+            ev = sc->Ud[s][FFB_NZ + k];
+        } else {
+            ev = sc->U[s][k];
+            ez = sc->U[s][FFB_NZ + k];
+        }
+        ez /= tol;
+        ev /= tol * FFB_ERR_OMEGA;
+        acc += ez * ez + ev * ev;
+    }
+    return sqrt(acc / (2.0 * FFB_NZ));
+}
+
+/* Error-controlled substeps over H (RODAS methods, stiffly accurate: err = last stage). */
+static int ffb_advance_adaptive(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work *mw,
+                                int form, const double *p, const double *tau, double *x,
+                                double H, int restart, double *t_done, char *msg,
+                                size_t msg_len)
+{
+    const double expo = 1.0 / (double)sc->tab.order; /* embedded order + 1 */
+    double t = 0.0, h, hprop;
+    int rc = FFB_INTEG_OK, nrej = 0;
+    double xsave[FFB_NX];
+    h = (st->h_next > 0.0) ? st->h_next : st->hmax;
+    if (restart) h = ldexp(st->hmax, -st->restart_levels);
+    if (h > st->hmax) h = st->hmax;
+    while (t < H) {
+        double hk = h, err;
+        int last = 0;
+        if (t + hk >= H * (1.0 - 1e-12)) {
+            hk = H - t;
+            last = 1;
+        } else if (t + 1.5 * hk > H) {
+            hk = 0.5 * (H - t); /* avoid a sliver at the end */
+        }
+        memcpy(xsave, x, sizeof(xsave));
+        rc = ffb_one_substep(st, sc, mw, form, p, tau, x, hk);
+        if (rc != FFB_INTEG_OK) {
+            memcpy(x, xsave, sizeof(xsave));
+            break;
+        }
+        err = ffb_err_norm(sc, st->tol);
+        if (!(err <= 1.0)) {
+            /* reject: restore and shrink */
+            memcpy(x, xsave, sizeof(xsave));
+            st->n_rejected += 1.0;
+            if (!isfinite(err)) err = 1e6;
+            h = hk * fmax(0.2, 0.9 * pow(err, -expo));
+            if (++nrej > 50 || h < 1e-12 * H) {
+                snprintf(msg, msg_len, "error control failed: step size %g too small at t + %g",
+                         h, t);
+                *t_done = t;
+                return FFB_INTEG_NONFINITE;
+            }
+            continue;
+        }
+        t = last ? H : t + hk;
+        *t_done = t;
+        hprop = hk * fmin(4.0, fmax(0.2, 0.9 * pow(fmax(err, 1e-10), -expo)));
+        if (!last || hprop < h) h = hprop;
+        if (h > st->hmax) h = st->hmax;
+    }
+    if (rc != FFB_INTEG_OK) {
+        snprintf(msg, msg_len, "%s at t + %g (h = %g)", ffb_integ_reason(rc), t, h);
+        return rc;
+    }
+    st->h_next = h;
+    return FFB_INTEG_OK;
+}
+
 int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work *mw, int form,
                       const double *p, const double *tau, double *x, double H, double *t_done,
                       char *msg, size_t msg_len)
@@ -559,7 +638,8 @@ int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work
     *t_done = 0.0;
     if (msg_len > 0) msg[0] = '\0';
     if (!(H > 0.0) || !isfinite(H) || !(st->hmax > 0.0) || st->jac_interval < 0 ||
-        st->restart_levels < 0 || st->restart_levels > 20 || !(st->restart_dtau >= 0.0)) {
+        st->restart_levels < 0 || st->restart_levels > 20 || !(st->restart_dtau >= 0.0) ||
+        !(st->tol >= 0.0)) {
         snprintf(msg, msg_len,
                  "%s (H = %g, hmax = %g, jacobian_interval = %d, restart_levels = %d, "
                  "restart_dtau = %g)",
@@ -597,6 +677,25 @@ int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work
     sc->f0_valid = 0;
     if (st->jac_interval >= 1 && (!st->jac_valid || st->jac_age >= st->jac_interval)) {
         rc = ffb_refresh_jacobian(st, sc, mw, form, p, tau, x);
+    }
+    if (st->tol > 0.0 && rc == FFB_INTEG_OK) {
+        if (sc->tab.method != FFB_METHOD_RODAS4 && sc->tab.method != FFB_METHOD_RODAS5P &&
+            sc->tab.method != FFB_METHOD_RODAS4_DAE && sc->tab.method != FFB_METHOD_RODAS5P_DAE) {
+            snprintf(msg, msg_len, "error control (integrator_tol > 0) needs a RODAS method");
+            return FFB_INTEG_BAD_SETTINGS;
+        }
+        if (restart) st->n_restarts += 1.0;
+        rc = ffb_advance_adaptive(st, sc, mw, form, p, tau, x, H, restart, t_done, msg,
+                                  msg_len);
+        if (rc != FFB_INTEG_OK) {
+            ffb_integ_invalidate(st);
+            return rc;
+        }
+        st->tau_prev[0] = tau[0];
+        st->tau_prev[1] = tau[1];
+        st->jac_age += 1;
+        *t_done = H;
+        return FFB_INTEG_OK;
     }
     for (k = 0; k < n && rc == FFB_INTEG_OK; k++) {
         if (k == 0 && restart) {

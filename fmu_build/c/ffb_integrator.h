@@ -49,6 +49,10 @@ enum {
     FFB_INTEG_OUT_OF_RANGE = 6  /* elastic displacement beyond the model's validity */
 };
 
+/* Error control: velocities are weighted against positions with this frequency [rad/s]
+ * (about the 170-190 Hz modes that dominate the error). */
+#define FFB_ERR_OMEGA 1000.0
+
 /* Elastic DOFs (global-frame displacements [m] and rotations [rad]) beyond this magnitude mean
  * the small-deformation finite-element model no longer applies (links are 0.3..0.6 m long):
  * the integration is treated as divergent rather than returning absurd finite values. */
@@ -77,6 +81,8 @@ typedef struct {
     int restart_levels; /* graded substeps after an input jump: 0 = off, L = down to h/2^L */
     double restart_dtau; /* input jump [N.m] above which the graded start is used */
     double tau_prev[2];  /* input of the previous communication step */
+    double tol;          /* > 0: error-controlled substeps (RODAS methods), 0: fixed substeps */
+    double h_next;       /* error control: proposed next substep (0 = none yet) */
     int jac_valid;
     int jac_age;       /* communication steps since the last refresh */
     int w_valid;
@@ -87,7 +93,7 @@ typedef struct {
     double W[FFB_NZ * FFB_NZ];
     int piv[FFB_NZ];
     /* statistics */
-    double n_steps, n_feval, n_jac, n_lu, n_restarts;
+    double n_steps, n_feval, n_jac, n_lu, n_restarts, n_rejected;
 } ffb_integ_state;
 
 /* Scratch memory (not part of the state). */

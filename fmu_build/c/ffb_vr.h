@@ -25,6 +25,7 @@
 #define FFB_VR_ENERGY 60
 #define FFB_VR_HMAX 70
 #define FFB_VR_RESTART_DTAU 71
+#define FFB_VR_TOL 72
 #define FFB_VR_U_BASE 1000  /* u[i] is FFB_VR_U_BASE + i - 1, i = 1..NU */
 #define FFB_VR_UD_BASE 2000 /* ud[i] is FFB_VR_UD_BASE + i - 1 */
 

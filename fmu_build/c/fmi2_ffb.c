@@ -201,6 +201,7 @@ static void ffb_set_defaults(ffb_sim *s)
     ffb_integ_state_init(&s->integ, FFB_DEFAULT_METHOD, FFB_DEFAULT_HMAX,
                          FFB_DEFAULT_JAC_INTERVAL, FFB_DEFAULT_RESTART_LEVELS,
                          FFB_DEFAULT_RESTART_DTAU);
+    s->integ.tol = FFB_DEFAULT_TOL;
 }
 
 static void ffb_state_from_starts(ffb_sim *s)
@@ -258,6 +259,14 @@ static fmi2Status ffb_validate(ffb_instance *in, const char *fn)
         return ffb_fail(in, fn, "integrator_restart_levels = %d must be in 0..20",
                         s->integ.restart_levels);
     }
+    if (!(s->integ.tol >= 0.0)) {
+        return ffb_fail(in, fn, "integrator_tol = %g must be >= 0", s->integ.tol);
+    }
+    if (s->integ.tol > 0.0 && s->integ.method != FFB_METHOD_RODAS4 &&
+        s->integ.method != FFB_METHOD_RODAS5P && s->integ.method != FFB_METHOD_RODAS4_DAE &&
+        s->integ.method != FFB_METHOD_RODAS5P_DAE) {
+        return ffb_fail(in, fn, "integrator_tol > 0 (error control) needs a RODAS method (2..5)");
+    }
     if (!(s->integ.restart_dtau >= 0.0)) {
         return ffb_fail(in, fn, "integrator_restart_dtau = %g must be >= 0",
                         s->integ.restart_dtau);
@@ -294,7 +303,7 @@ static fmi2Status ffb_validate(ffb_instance *in, const char *fn)
 static int ffb_is_param_real(fmi2ValueReference vr)
 {
     return vr < FFB_NP || (vr >= FFB_VR_Q1_START && vr <= FFB_VR_QD2_START) ||
-           vr == FFB_VR_HMAX || vr == FFB_VR_RESTART_DTAU;
+           vr == FFB_VR_HMAX || vr == FFB_VR_RESTART_DTAU || vr == FFB_VR_TOL;
 }
 
 /* Reads one Real. Returns 0 on success, -1 unknown VR, -2 evaluation failure. */
@@ -325,6 +334,7 @@ static int ffb_get_real1(ffb_instance *in, fmi2ValueReference vr, double *v)
     case FFB_VR_QD2: *v = s->x[FFB_NU + 1]; return 0;
     case FFB_VR_HMAX: *v = s->integ.hmax; return 0;
     case FFB_VR_RESTART_DTAU: *v = s->integ.restart_dtau; return 0;
+    case FFB_VR_TOL: *v = s->integ.tol; return 0;
     case FFB_VR_XC:
     case FFB_VR_YC: {
         double xy[2];
@@ -622,6 +632,8 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
             in->s.integ.hmax = value[i];
         } else if (r == FFB_VR_RESTART_DTAU) {
             in->s.integ.restart_dtau = value[i];
+        } else if (r == FFB_VR_TOL) {
+            in->s.integ.tol = value[i];
         } else if (r == FFB_VR_TAU1) {
             in->s.tau[0] = value[i];
         } else if (r == FFB_VR_TAU2) {

@@ -1,7 +1,7 @@
 /*
  * ffb_harness.c - a minimal FMI 2.0 co-simulation master in C, linked statically with the FMU
  * sources. Two uses:
- *   ffb_harness bench [method hmax jac lev]        time 1 s of the impulse test in 1 ms steps
+ *   ffb_harness bench [method hmax jac lev tol [reps]]  time 1 s of the impulse test, 1 ms steps
  *   ffb_harness full                               one full 1 s run with the defaults
  *   ffb_harness check                              run, reset, FMU state get/set and
  *                                                  (de)serialization round trips, misuse
@@ -64,7 +64,8 @@ static void impulse(double t, double *tau)
     tau[1] = (t >= 0.020 - 1e-12 && t < 0.030 - 1e-12) ? -0.5 : 0.0;
 }
 
-static fmi2Component new_instance(const char *name, int method, double hmax, int jac, int lev)
+static fmi2Component new_instance(const char *name, int method, double hmax, int jac, int lev,
+                                  double tol)
 {
     fmi2Component c = fmi2Instantiate(name, fmi2CoSimulation, FFB_GUID, "", &callbacks,
                                       fmi2False, fmi2False);
@@ -73,10 +74,10 @@ static fmi2Component new_instance(const char *name, int method, double hmax, int
         const fmi2ValueReference ivr[3] = {FFB_VR_METHOD, FFB_VR_JAC_INTERVAL,
                                            FFB_VR_RESTART_LEVELS};
         const fmi2Integer iv[3] = {method, jac, lev};
-        const fmi2ValueReference rvr[1] = {FFB_VR_HMAX};
-        const fmi2Real rv[1] = {hmax};
+        const fmi2ValueReference rvr[2] = {FFB_VR_HMAX, FFB_VR_TOL};
+        const fmi2Real rv[2] = {hmax, tol};
         fmi2SetInteger(c, ivr, 3, iv);
-        fmi2SetReal(c, rvr, 1, rv);
+        fmi2SetReal(c, rvr, 2, rv);
     }
     return c;
 }
@@ -108,13 +109,13 @@ static int run_steps(fmi2Component c, int k0, int k1, double dt, double *out)
     return 0;
 }
 
-static int bench(int method, double hmax, int jac, int lev)
+static int bench(int method, double hmax, int jac, int lev, double tol, int reps)
 {
     const int n = 1000;
     double best = 1e30, q[6];
     int r;
-    for (r = 0; r < 5; r++) {
-        fmi2Component c = new_instance("bench", method, hmax, jac, lev);
+    for (r = 0; r < reps; r++) {
+        fmi2Component c = new_instance("bench", method, hmax, jac, lev, tol);
         double t0, el;
         if (!c || init(c) != 0) return 1;
         t0 = now();
@@ -124,9 +125,9 @@ static int bench(int method, double hmax, int jac, int lev)
         fmi2GetReal(c, out_vr, 6, q);
         fmi2FreeInstance(c);
     }
-    printf("method %d hmax %g jac %d restart %d: %.2f us/doStep, real-time factor %.1f, "
+    printf("method %d hmax %g jac %d restart %d tol %g: %.2f us/doStep, real-time factor %.1f, "
            "q = (%.9f, %.9f)\n",
-           method, hmax, jac, lev, best / n * 1e6, 1.0 / best, q[0], q[1]);
+           method, hmax, jac, lev, tol, best / n * 1e6, 1.0 / best, q[0], q[1]);
     return 0;
 }
 
@@ -150,7 +151,7 @@ static int check(void)
     double v;
 
     /* full run, reference trajectory */
-    c = new_instance("check", -1, 0, 0, 0);
+    c = new_instance("check", -1, 0, 0, 0, 0);
     EXPECT(c != NULL, "instantiate");
     EXPECT(init(c) == 0, "initialize");
     EXPECT(run_steps(c, 0, n, 1e-3, ref) == 0, "full run");
@@ -173,7 +174,7 @@ static int check(void)
     EXPECT(fmi2SerializedFMUstateSize(c, s, &sz) == fmi2OK && sz > 0, "serialized size");
     buf = (fmi2Byte *)malloc(sz);
     EXPECT(fmi2SerializeFMUstate(c, s, buf, sz) == fmi2OK, "serialize");
-    d = new_instance("check2", -1, 0, 0, 0);
+    d = new_instance("check2", -1, 0, 0, 0, 0);
     EXPECT(d != NULL, "second instance");
     EXPECT(fmi2DeSerializeFMUstate(d, buf, sz, &s2) == fmi2OK, "deserialize");
     EXPECT(fmi2SetFMUstate(d, s2) == fmi2OK, "set deserialized state");
@@ -246,6 +247,10 @@ static int check(void)
     /* the consistent formulation and the other integrators run too */
     {
         const fmi2ValueReference ivr[2] = {FFB_VR_FORMULATION, FFB_VR_METHOD};
+        const fmi2ValueReference tolvr[1] = {FFB_VR_TOL};
+        const fmi2ValueReference fixvr[2] = {FFB_VR_TOL, FFB_VR_HMAX};
+        const fmi2Real fixv[2] = {0.0, 2e-4};
+        const fmi2Real tolv[1] = {1e-8};
         fmi2Integer iv[2];
         int m;
         for (m = 0; m < 6; m++) {
@@ -253,10 +258,17 @@ static int check(void)
             iv[1] = m;
             fmi2Reset(c);
             EXPECT(fmi2SetInteger(c, ivr, 2, iv) == fmi2OK, "set formulation and method");
+            EXPECT(fmi2SetReal(c, fixvr, 2, fixv) == fmi2OK, "fixed substeps");
             EXPECT(init(c) == 0, "init");
             EXPECT(run_steps(c, 0, 30, 1e-3, tmp) == 0, "run with another formulation/method");
             EXPECT(fabs(tmp[6 * 29] - ref[6 * 29]) < 1e-3, "plausible result");
         }
+        /* error control */
+        fmi2Reset(c);
+        EXPECT(fmi2SetReal(c, tolvr, 1, tolv) == fmi2OK, "set integrator_tol");
+        EXPECT(init(c) == 0, "init");
+        EXPECT(run_steps(c, 0, 30, 1e-3, tmp) == 0, "error-controlled run");
+        EXPECT(fabs(tmp[6 * 29] - ref[6 * 29]) < 1e-5, "error-controlled result");
     }
     fmi2FreeInstance(c);
     fmi2FreeInstance(d);
@@ -270,15 +282,17 @@ static int check(void)
 int main(int argc, char **argv)
 {
     if (argc >= 2 && strcmp(argv[1], "bench") == 0) {
-        if (argc >= 6) {
-            return bench(atoi(argv[2]), atof(argv[3]), atoi(argv[4]), atoi(argv[5]));
+        const int reps = (argc >= 8) ? atoi(argv[7]) : 5;
+        if (argc >= 7) {
+            return bench(atoi(argv[2]), atof(argv[3]), atoi(argv[4]), atoi(argv[5]),
+                         atof(argv[6]), reps);
         }
         return bench(FFB_DEFAULT_METHOD, FFB_DEFAULT_HMAX, FFB_DEFAULT_JAC_INTERVAL,
-                     FFB_DEFAULT_RESTART_LEVELS);
+                     FFB_DEFAULT_RESTART_LEVELS, FFB_DEFAULT_TOL, reps);
     }
     if (argc >= 2 && strcmp(argv[1], "full") == 0) {
         /* one full 1 s impulse run with the default settings */
-        fmi2Component c = new_instance("full", -1, 0, 0, 0);
+        fmi2Component c = new_instance("full", -1, 0, 0, 0, 0);
         double *out = (double *)calloc(6 * 1000, sizeof(double));
         int rc = (c && init(c) == 0 && run_steps(c, 0, 1000, 1e-3, out) == 0) ? 0 : 1;
         if (rc == 0 && !isfinite(out[6 * 999])) rc = 1;
@@ -294,6 +308,6 @@ int main(int argc, char **argv)
         verbose = argc >= 3;
         return check();
     }
-    fprintf(stderr, "usage: %s bench [method hmax jac lev] | full | check [-v]\n", argv[0]);
+    fprintf(stderr, "usage: %s bench [method hmax jac lev tol [reps]] | full | check [-v]\n", argv[0]);
     return 2;
 }
