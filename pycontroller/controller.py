@@ -142,6 +142,17 @@ class Controller:
             self.mpc.set_model(design.model)
         self.design = design
 
+    def set_observer_model(self, A: Array, B: Array, K: Array) -> None:
+        """Observer model of another pose, in the current frame (issue 9; ~µs): augmented
+        ``A`` (na, na), ``B`` (na, m) and gain ``K`` (na, p). The estimate is untouched."""
+        self.observer.set_matrices(A, B, K)
+
+    def set_prediction(self, A_seq: Array, B_seq: Array) -> None:
+        """Time-varying prediction over the horizon (LTV MPC, issue 9): step ``k+i`` uses
+        ``A_seq[i]`` (Hp, na, na), ``B_seq[i]`` (Hp, na, m). Holds until the next call or
+        :meth:`use_design`. See :meth:`CondensedMpc.set_prediction`."""
+        self.mpc.set_prediction(A_seq, B_seq)
+
     def reset(self, x0: Array | None = None) -> None:
         """Restart the observer at ``x0`` (n,) absolute, zero disturbances."""
         self.observer.reset(x0)

@@ -26,7 +26,9 @@ and soft output bounds ``z_min - s_z eps <= z <= z_max + s_z eps``, ``eps >= 0``
 bounded channel), with cost ``rho_q eps^2 + rho_l eps``.
 
 The QP is built once with a fixed sparsity pattern; per step only ``q, l, u`` change; a model
-swap (:meth:`CondensedMpc.set_model`) rewrites the values of ``P`` and ``Aq`` in place.
+swap (:meth:`CondensedMpc.set_model`) rewrites the values of ``P`` and ``Aq`` in place. A
+time-varying prediction (LTV MPC, :meth:`CondensedMpc.set_prediction`: one model per step of
+the horizon) keeps the same pattern too, so osqp only receives new values.
 """
 
 from __future__ import annotations
@@ -184,6 +186,32 @@ def condense(model: AugmentedModel, Hp: int, Hc: int) -> Prediction:
     return Prediction(Psi=Psi, Upsilon=Upsilon, Theta=Theta)
 
 
+def condense_ltv(A_seq: Array, B_seq: Array, C: Array, Lam: Array, Hp: int) -> Prediction:
+    """``Psi, Upsilon, Theta`` of Eq. (20) for a time-varying prediction model (LTV MPC).
+
+    ``x(k+i+1) = A_i x(k+i) + B_i w(k+i)``, ``z(k+i) = C x(k+i)``; the coefficients of
+    ``[xa; w(k-1); dW]`` in ``x(k+i)`` follow ``X_{i+1} = A_i X_i + B_i [0, I, Lambda_i]``.
+
+    Args:
+        A_seq: (Hp, na, na) models at the steps ``k .. k+Hp-1`` (augmented, one frame).
+        B_seq: (Hp, na, m). C: (nz, na). Lam: (Hp m, Hc m), ``w(k+j) - w(k-1) = Lam_j dW``.
+        Hp: prediction horizon.
+    """
+    na, m = A_seq.shape[1], B_seq.shape[2]
+    nz, nd = C.shape[0], Lam.shape[1]
+    X = np.zeros((na, na + m + nd))
+    X[:, :na] = np.eye(na)
+    rows = np.empty((Hp, nz, na + m + nd))
+    sel = np.zeros((m, na + m + nd))
+    sel[:, na:na + m] = np.eye(m)
+    for i in range(Hp):
+        sel[:, na + m:] = Lam[i * m:(i + 1) * m]
+        X = A_seq[i] @ X + B_seq[i] @ sel
+        rows[i] = C @ X
+    R = rows.reshape(Hp * nz, na + m + nd)
+    return Prediction(Psi=R[:, :na], Upsilon=R[:, na:na + m], Theta=R[:, na + m:])
+
+
 def _csc_with_pattern(mask: Array) -> tuple[spa.csc_matrix, Array, Array]:
     """CSC matrix whose structure is exactly ``mask`` (explicit zeros kept); returns it with
     the (row, col) index arrays in data order."""
@@ -197,6 +225,46 @@ def _csc_with_pattern(mask: Array) -> tuple[spa.csc_matrix, Array, Array]:
     indptr = np.concatenate([[0], np.cumsum([r.size for r in rows_list])]).astype(np.int64)
     mat = spa.csc_matrix((np.zeros(rows.size), rows, indptr), shape=mask.shape)
     return mat, rows, cols
+
+
+@dataclass(frozen=True)
+class Law:
+    """The model-dependent part of the condensed MPC that a step uses (issue 9).
+
+    Attributes:
+        Pdw: (Hc m, Hc m) Hessian over dW. Lunc: (Hc m, na + m + Hp nz) unconstrained law
+            ``dW = Lunc [xa; w(k-1); T]`` (Eq. 29); the QP's linear term is ``-Pdw Lunc v``.
+        Kf: (Hp ns, na + m) free response of the softly bounded outputs, Th_soft: (Hp ns,
+            Hc m) their forced response; None without soft bounds.
+    """
+
+    Pdw: Array
+    Lunc: Array
+    Kf: Array | None = None
+    Th_soft: Array | None = None
+
+
+def blend_laws(laws: list[Law], weights: Array) -> Law:
+    """Weighted sum of laws (weights >= 0 summing to 1): gain interpolation between designs.
+
+    The blended Hessian stays positive definite (convex combination)."""
+    w = [float(x) for x in weights]
+    if len(w) != len(laws):
+        raise ValueError("one weight per law")
+    Pdw = w[0] * laws[0].Pdw
+    Lunc = w[0] * laws[0].Lunc
+    soft = laws[0].Kf is not None
+    Kf = w[0] * laws[0].Kf if soft else None
+    Th = w[0] * laws[0].Th_soft if soft else None
+    for wi, law in zip(w[1:], laws[1:], strict=True):
+        if wi == 0.0:
+            continue
+        Pdw = Pdw + wi * law.Pdw
+        Lunc = Lunc + wi * law.Lunc
+        if soft:
+            Kf = Kf + wi * law.Kf
+            Th = Th + wi * law.Th_soft
+    return Law(Pdw, Lunc, Kf, Th)
 
 
 @dataclass
@@ -248,6 +316,9 @@ class CondensedMpc:
         self._Lam = Lam
         self._LamRw = Lam.T * self._Rwbar            # (nd, Hp m)
         self._ones_w = np.tile(np.eye(m), (s.Hp, 1))  # (Hp m, m)
+        self._P_const = 2.0 * (np.diag(self._Rdbar) + self._LamRw @ self._Lam)
+        self._Kw_const = 2.0 * self._LamRw @ self._ones_w
+        self._matrices_stale = False
         # soft output bounds
         zmin, zmax = np.asarray(s.z_min, float), np.asarray(s.z_max, float)
         self._soft_ch = np.nonzero(np.isfinite(zmin) | np.isfinite(zmax))[0]
@@ -403,10 +474,89 @@ class CondensedMpc:
         else:
             self._solver.update_matrices(Pdata, Adata)
         self._last_was_osqp = False
+        self._matrices_stale = False
 
     def set_model(self, model: AugmentedModel) -> None:
         """Switch the prediction model: :meth:`apply` of :meth:`prepare`."""
         self.apply(self.prepare(model))
+
+    def law_for(self, A_seq: Array, B_seq: Array) -> Law:
+        """The condensed law of a time-varying prediction (LTV MPC, issue 9), pure: step
+        ``k+i`` of the horizon predicts with ``A_seq[i], B_seq[i]``, augmented, in the frame of
+        the current model (same ``x_e``, ``tau_e``, ``y_e``; on the five-bar the discrete model
+        does not depend on the frame since nothing depends on q itself); ``C`` stays the
+        current model's.
+
+        Args:
+            A_seq: (Hp, na, na). B_seq: (Hp, na, m).
+
+        Cost: ~0.3 ms at Hp = 10, ~1 ms at Hp = 20 on this machine (numpy-call bound), so a
+        law along a known reference is best computed before the run.
+        """
+        Hp, na, m = self.Hp, self.na, self.m
+        if A_seq.shape != (Hp, na, na) or B_seq.shape != (Hp, na, m):
+            raise ValueError(f"A_seq must be ({Hp}, {na}, {na}) and B_seq ({Hp}, {na}, {m}), "
+                             f"got {A_seq.shape} and {B_seq.shape}")
+        pred = condense_ltv(A_seq, B_seq, self.model.C, self._Lam, Hp)
+        Th = pred.Theta
+        ThQ = Th.T * self._Qbar
+        Pdw = 2.0 * (ThQ @ Th) + self._P_const
+        Kq = np.empty((self.nd, self._v.size))
+        Kq[:, :na] = 2.0 * ThQ @ pred.Psi
+        Kq[:, na:na + m] = 2.0 * (ThQ @ pred.Upsilon) + self._Kw_const
+        Kq[:, na + m:] = -2.0 * ThQ
+        Lunc = -np.linalg.solve(Pdw, Kq)
+        Kf = Th_soft = None
+        if self.ns:
+            sel = self._z_sel
+            Kf = np.hstack([pred.Psi[sel], pred.Upsilon[sel]])
+            Th_soft = Th[sel]
+        return Law(Pdw=Pdw, Lunc=Lunc, Kf=Kf, Th_soft=Th_soft)
+
+    def law(self) -> Law:
+        """The law in use (a copy)."""
+        return Law(self._Pdw.copy(), self._Lunc.copy(),
+                   None if not self.ns else self._Kf.copy(),
+                   None if not self.ns else self._Th_soft.copy())
+
+    def set_law(self, law: Law) -> None:
+        """Install a condensed law (from :meth:`law_for`, or a blend of laws, see
+        :func:`blend_laws`); ~µs. The new values of ``P`` (and ``Aq`` with soft bounds) go to
+        osqp, in the fixed sparsity pattern, only when a step actually needs osqp."""
+        if law.Pdw.shape != (self.nd, self.nd) or law.Lunc.shape != (self.nd, self._v.size):
+            raise ValueError("law dimensions differ from this MPC's")
+        if self.ns and (law.Kf is None or law.Th_soft is None):
+            raise ValueError("this MPC has soft output bounds: the law needs Kf and Th_soft")
+        self._Pdw, self._Lunc = law.Pdw, law.Lunc
+        self._Lunc_first = law.Lunc[:self.m]
+        if self.ns:
+            self._Kf, self._Th_soft = law.Kf, law.Th_soft
+        self._matrices_stale = True
+
+    def set_prediction(self, A_seq: Array, B_seq: Array) -> None:
+        """:meth:`set_law` of :meth:`law_for` ``(A_seq, B_seq)``."""
+        self.set_law(self.law_for(A_seq, B_seq))
+
+    def _push_matrices(self) -> None:
+        """Bring the QP data of the installed law to osqp (values only, same pattern)."""
+        nd = self.nd
+        self._Kq = -self._Pdw @ self._Lunc
+        self._Kq_eta = self._Tw.T @ self._Kq
+        Pfull = np.zeros((self.nv, self.nv))
+        Pfull[:nd, :nd] = self._Tw.T @ self._Pdw @ self._Tw
+        Pfull[nd:, nd:] = 2.0 * self.settings.slack_quadratic * np.eye(self.ns)
+        self._Pdata = Pfull[self._P_rows, self._P_cols]
+        if self.ns:
+            r0, hs = 2 * nd, self.Hp * self.ns
+            ThT = self._Th_soft @ self._Tw
+            Afull = np.zeros((self.n_rows, self.nv))
+            Afull[self._A_rows, self._A_cols] = self._Adata
+            Afull[r0:r0 + hs, :nd] = ThT
+            Afull[r0 + hs:r0 + 2 * hs, :nd] = ThT
+            self._Adata = Afull[self._A_rows, self._A_cols]
+        assert self._solver is not None
+        self._solver.update_matrices(self._Pdata, self._Adata)
+        self._matrices_stale = False
 
     def _setup_solver(self) -> None:
         s = self.settings
@@ -433,6 +583,8 @@ class CondensedMpc:
     def linear_term(self, xa: Array, w_prev_dev: Array, T_dev: Array) -> Array:
         """QP linear term over dW, (nd,), for ``xa`` (na,), ``w_prev_dev`` (m,), ``T_dev``
         (Hp, nz) reference deviations."""
+        if self._matrices_stale:
+            self._push_matrices()
         v = self._v
         na, m = self.na, self.m
         v[:na] = xa
@@ -490,6 +642,8 @@ class CondensedMpc:
                 return MoveResult(dW[:m].copy(), dW, "unconstrained", 0, np.zeros(self.ns))
         solver = self._solver
         assert solver is not None
+        if self._matrices_stale:
+            self._push_matrices()
         self._q[:nd] = self._Kq_eta @ v
         self._fill_bounds(w_prev_dev, xw)
         solver.update_vectors(self._q, self._l, self._u)

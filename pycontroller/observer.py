@@ -87,6 +87,31 @@ def noise_covariances(model: AugmentedModel, noise: NoiseSettings) -> tuple[Arra
     return Q, R
 
 
+def _filter_dare(A: Array, C: Array, Q: Array, R: Array) -> Array:
+    """A-priori filter Riccati solution ``P = A P A' - A P C' (C P C' + R)^-1 C P A' + Q``.
+
+    scipy's QZ reordering occasionally refuses the pencil as too ill-conditioned (measured:
+    one pose of 13 along the joint test with a 1e-6 rad measurement std). The fallback solves
+    the same equation in diagonally balanced state coordinates ``x = D x~`` (powers of two
+    from ``scipy.linalg.matrix_balance``, so exact) and maps ``P = D P~ D``; a residual check
+    guards the result.
+    """
+    try:
+        return sla.solve_discrete_are(A.T, C.T, Q, R)
+    except (ValueError, np.linalg.LinAlgError):
+        _, (d, _) = sla.matrix_balance(A, permute=False, separate=True)
+        At = A * (1.0 / d)[:, None] * d[None, :]
+        Pt = sla.solve_discrete_are(At.T, (C * d[None, :]).T,
+                                    Q * (1.0 / d)[:, None] * (1.0 / d)[None, :], R)
+        P = Pt * d[:, None] * d[None, :]
+        S = C @ P @ C.T + R
+        res = A @ P @ A.T - A @ P @ C.T @ np.linalg.solve(S, C @ P @ A.T) + Q - P
+        if not np.abs(res).max() <= 1e-6 * np.abs(P).max():
+            raise ValueError("filter Riccati equation: no accurate solution (balanced "
+                             "fallback residual too large)") from None
+        return P
+
+
 def steady_state_gain(model: AugmentedModel, noise: NoiseSettings) -> tuple[Array, Array]:
     """Steady-state Kalman gain of the current-estimate form.
 
@@ -101,7 +126,7 @@ def steady_state_gain(model: AugmentedModel, noise: NoiseSettings) -> tuple[Arra
     """
     Q, R = noise_covariances(model, noise)
     A, C = model.A, model.C
-    P = sla.solve_discrete_are(A.T, C.T, Q, R)
+    P = _filter_dare(A, C, Q, R)
     P = 0.5 * (P + P.T)
     S = C @ P @ C.T + R
     K = np.linalg.solve(S, C @ P).T
@@ -218,6 +243,30 @@ class KalmanObserver:
     def z_estimate(self) -> Array:
         """(p,) estimated outputs ``y_e + C xa`` (absolute, including output disturbances)."""
         return self._y_e[:, 0] + self._model.C @ self.kf.x[:, 0]
+
+    def set_matrices(self, A: Array, B: Array, K: Array) -> None:
+        """Swap the transition, input and gain matrices in the current frame (issue 9).
+
+        The estimate is not touched at all (same ``x_e``, ``tau_e``, ``y_e``, same state
+        vector), so there is no jump by construction. Meant for models of the same plant at
+        another pose, blended or not (on the five-bar the discrete model does not depend on
+        the frame: nothing depends on q itself). In time-varying mode the process noise is
+        rebuilt from the new ``B``; ``P`` is kept.
+
+        Args:
+            A: (na, na) augmented transition. B: (na, m). K: (na, p) gain.
+        """
+        na, p, m = self._model.n_aug, self._model.C.shape[0], self._model.B.shape[1]
+        if A.shape != (na, na) or B.shape != (na, m) or K.shape != (na, p):
+            raise ValueError(f"expected A ({na}, {na}), B ({na}, {m}), K ({na}, {p}); got "
+                             f"{A.shape}, {B.shape}, {K.shape}")
+        kf = self.kf
+        kf.F, kf.B, kf.K = A, B, K
+        if self.time_varying:
+            n = self._model.n_plant
+            Bp = B[:n]
+            tv = np.asarray(self.noise.torque_var, dtype=float)
+            kf.Q[:n, :n] = Bp @ np.diag(tv) @ Bp.T + self.noise.state_var * np.eye(n)
 
     def set_model(self, model: AugmentedModel, gain: tuple[Array, Array] | None = None) -> None:
         """Swap the model (and gain) keeping the absolute estimate unchanged.
