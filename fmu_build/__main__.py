@@ -108,6 +108,7 @@ def write_config_header(path: pathlib.Path, info: dict[str, Any], guid: str) -> 
         f"#define FFB_DEFAULT_RESTART_LEVELS {fv.DEFAULT_RESTART_LEVELS}",
         f"#define FFB_DEFAULT_RESTART_DTAU {fv.DEFAULT_RESTART_DTAU!r}",
         f"#define FFB_DEFAULT_TOL {fv.DEFAULT_TOL!r}",
+        f"#define FFB_DEFAULT_HMIN {fv.DEFAULT_HMIN!r}",
         "#endif",
         "",
     ]

@@ -28,6 +28,7 @@ DEFAULT_JAC_INTERVAL = 0
 DEFAULT_RESTART_LEVELS = 2
 DEFAULT_RESTART_DTAU = 0.1
 DEFAULT_TOL = 2e-8
+DEFAULT_HMIN = 1e-4
 
 FORMULATIONS = ("erls", "consistent")
 
@@ -40,6 +41,8 @@ VR_ENERGY = 60
 VR_HMAX = 70
 VR_RESTART_DTAU = 71
 VR_TOL = 72
+VR_HMIN = 73
+VR_N_SUBSTEPS, VR_N_REJECTED, VR_N_JACOBIANS = 80, 81, 82
 VR_U_BASE, VR_UD_BASE = 1000, 2000
 VRI_FORMULATION, VRI_METHOD, VRI_JAC_INTERVAL, VRI_RESTART_LEVELS = 0, 1, 2, 3
 
@@ -112,6 +115,10 @@ def variables(info: dict[str, Any]) -> list[Variable]:
                  "error control of the substeps (RODAS methods): local error tolerance on "
                  "positions (rates weighted by 1000 rad/s), substeps up to integrator_hmax; "
                  "0 = fixed substeps", "exact", DEFAULT_TOL, None, {"min": 0.0}),
+        Variable("integrator_hmin", VR_HMIN, "Real", "parameter", "fixed",
+                 "error control: smallest substep, a substep of this size is accepted whatever "
+                 "its error estimate (bounds the cost after input jumps); 0 = no floor",
+                 "exact", DEFAULT_HMIN, "s", {"min": 0.0}),
         Variable("tau1", VR_TAU1, "Real", "input", "continuous",
                  "motor torque on crank 1 (q1), held constant over a communication step", None,
                  0.0, "N.m"),
@@ -145,6 +152,13 @@ def variables(info: dict[str, Any]) -> list[Variable]:
                  "rad/s"),
         Variable("qd2", VR_QD2, "Real", "local", "continuous", "crank rate dq2/dt", None, None,
                  "rad/s"),
+        Variable("integrator_substeps", VR_N_SUBSTEPS, "Real", "local", "discrete",
+                 "statistics: accepted internal substeps since initialization", None, None,
+                 None),
+        Variable("integrator_rejected", VR_N_REJECTED, "Real", "local", "discrete",
+                 "statistics: substeps rejected by the error control", None, None, None),
+        Variable("integrator_jacobians", VR_N_JACOBIANS, "Real", "local", "discrete",
+                 "statistics: Jacobian evaluations", None, None, None),
         Variable("energy", VR_ENERGY, "Real", "local", "continuous",
                  "mechanical energy (kinetic + elastic + gravity) of the selected formulation",
                  None, None, "J"),

@@ -106,3 +106,30 @@ def test_error_control_converges_with_the_tolerance(fmu_dir, model_description, 
         errs.append(compare(reference, out[:, 0:2], out[:, 2], out[:, 3], out[:, 4:6]))
     assert errs[1]["dq"] < errs[0]["dq"] / 5
     assert errs[1]["du1_rel"] < errs[0]["du1_rel"] / 5
+
+
+def test_noisy_input_accuracy_and_bounded_cost(fmu_dir, model_description, vr) -> None:
+    """Torque noise of the conventions (sigma 0.316 N.m, a jump at every step): the default
+    stays within 1e-6 rad of a much tighter run (tol 1e-10), while fixed 0.2 ms substeps are off
+    by more (the jumps excite fast transients every step); integrator_hmin bounds the cost."""
+    rng = np.random.default_rng(3)
+    tau = 0.316 * rng.standard_normal((300, 2))
+
+    def run(reals):
+        s = make_slave(fmu_dir, model_description)
+        initialize(s, reals=reals)
+        for k in range(300):
+            s.setReal([vr["tau1"], vr["tau2"]], list(tau[k]))
+            s.doStep(k * 1e-3, (k + 1) * 1e-3 - k * 1e-3)
+        q = np.array(s.getReal([vr["q1"], vr["q2"]]))
+        n_sub = s.getReal([vr["integrator_substeps"]])[0]
+        s.freeInstance()
+        return q, n_sub
+
+    q_ref, n_ref = run({vr["integrator_tol"]: 1e-10, vr["integrator_hmin"]: 0.0})
+    q_def, n_def = run({})
+    q_fix, _ = run({vr["integrator_tol"]: 0.0, vr["integrator_hmax"]: 2e-4})
+    assert np.max(np.abs(q_def - q_ref)) < 1e-6
+    assert np.max(np.abs(q_fix - q_ref)) > np.max(np.abs(q_def - q_ref))
+    # hmin = 0.1 ms: about H/hmin substeps per step at most (plus the end-of-step splits)
+    assert n_def <= 300 * 20 and n_def < 0.5 * n_ref

@@ -583,6 +583,7 @@ static int ffb_advance_adaptive(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_
     h = (st->h_next > 0.0) ? st->h_next : st->hmax;
     if (restart) h = ldexp(st->hmax, -st->restart_levels);
     if (h > st->hmax) h = st->hmax;
+    if (h < st->hmin) h = st->hmin;
     while (t < H) {
         double hk = h, err;
         int last = 0;
@@ -599,12 +600,16 @@ static int ffb_advance_adaptive(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_
             break;
         }
         err = ffb_err_norm(sc, st->tol);
+        if (!(err <= 1.0) && isfinite(err) && hk <= st->hmin * (1.0 + 1e-12)) {
+            err = 1.0; /* at the floor: accept (bounded cost after input jumps) */
+        }
         if (!(err <= 1.0)) {
             /* reject: restore and shrink */
             memcpy(x, xsave, sizeof(xsave));
             st->n_rejected += 1.0;
             if (!isfinite(err)) err = 1e6;
             h = hk * fmax(0.2, 0.9 * pow(err, -expo));
+            if (h < st->hmin) h = st->hmin;
             if (++nrej > 50 || h < 1e-12 * H) {
                 snprintf(msg, msg_len, "error control failed: step size %g too small at t + %g",
                          h, t);

@@ -83,6 +83,7 @@ typedef struct {
     double tau_prev[2];  /* input of the previous communication step */
     double tol;          /* > 0: error-controlled substeps (RODAS methods), 0: fixed substeps */
     double h_next;       /* error control: proposed next substep (0 = none yet) */
+    double hmin;         /* error control: smallest substep; a step at hmin is accepted */
     int jac_valid;
     int jac_age;       /* communication steps since the last refresh */
     int w_valid;

@@ -26,6 +26,10 @@
 #define FFB_VR_HMAX 70
 #define FFB_VR_RESTART_DTAU 71
 #define FFB_VR_TOL 72
+#define FFB_VR_HMIN 73
+#define FFB_VR_N_SUBSTEPS 80 /* statistics (locals): accepted substeps, rejected, Jacobians */
+#define FFB_VR_N_REJECTED 81
+#define FFB_VR_N_JACOBIANS 82
 #define FFB_VR_U_BASE 1000  /* u[i] is FFB_VR_U_BASE + i - 1, i = 1..NU */
 #define FFB_VR_UD_BASE 2000 /* ud[i] is FFB_VR_UD_BASE + i - 1 */
 

@@ -202,6 +202,7 @@ static void ffb_set_defaults(ffb_sim *s)
                          FFB_DEFAULT_JAC_INTERVAL, FFB_DEFAULT_RESTART_LEVELS,
                          FFB_DEFAULT_RESTART_DTAU);
     s->integ.tol = FFB_DEFAULT_TOL;
+    s->integ.hmin = FFB_DEFAULT_HMIN;
 }
 
 static void ffb_state_from_starts(ffb_sim *s)
@@ -262,6 +263,10 @@ static fmi2Status ffb_validate(ffb_instance *in, const char *fn)
     if (!(s->integ.tol >= 0.0)) {
         return ffb_fail(in, fn, "integrator_tol = %g must be >= 0", s->integ.tol);
     }
+    if (!(s->integ.hmin >= 0.0) || s->integ.hmin > s->integ.hmax) {
+        return ffb_fail(in, fn, "integrator_hmin = %g must be in [0, integrator_hmax = %g]",
+                        s->integ.hmin, s->integ.hmax);
+    }
     if (s->integ.tol > 0.0 && s->integ.method != FFB_METHOD_RODAS4 &&
         s->integ.method != FFB_METHOD_RODAS5P && s->integ.method != FFB_METHOD_RODAS4_DAE &&
         s->integ.method != FFB_METHOD_RODAS5P_DAE) {
@@ -303,7 +308,8 @@ static fmi2Status ffb_validate(ffb_instance *in, const char *fn)
 static int ffb_is_param_real(fmi2ValueReference vr)
 {
     return vr < FFB_NP || (vr >= FFB_VR_Q1_START && vr <= FFB_VR_QD2_START) ||
-           vr == FFB_VR_HMAX || vr == FFB_VR_RESTART_DTAU || vr == FFB_VR_TOL;
+           vr == FFB_VR_HMAX || vr == FFB_VR_RESTART_DTAU || vr == FFB_VR_TOL ||
+           vr == FFB_VR_HMIN;
 }
 
 /* Reads one Real. Returns 0 on success, -1 unknown VR, -2 evaluation failure. */
@@ -335,6 +341,10 @@ static int ffb_get_real1(ffb_instance *in, fmi2ValueReference vr, double *v)
     case FFB_VR_HMAX: *v = s->integ.hmax; return 0;
     case FFB_VR_RESTART_DTAU: *v = s->integ.restart_dtau; return 0;
     case FFB_VR_TOL: *v = s->integ.tol; return 0;
+    case FFB_VR_HMIN: *v = s->integ.hmin; return 0;
+    case FFB_VR_N_SUBSTEPS: *v = s->integ.n_steps; return 0;
+    case FFB_VR_N_REJECTED: *v = s->integ.n_rejected; return 0;
+    case FFB_VR_N_JACOBIANS: *v = s->integ.n_jac; return 0;
     case FFB_VR_XC:
     case FFB_VR_YC: {
         double xy[2];
@@ -634,6 +644,8 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
             in->s.integ.restart_dtau = value[i];
         } else if (r == FFB_VR_TOL) {
             in->s.integ.tol = value[i];
+        } else if (r == FFB_VR_HMIN) {
+            in->s.integ.hmin = value[i];
         } else if (r == FFB_VR_TAU1) {
             in->s.tau[0] = value[i];
         } else if (r == FFB_VR_TAU2) {
