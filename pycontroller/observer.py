@@ -91,25 +91,63 @@ def _filter_dare(A: Array, C: Array, Q: Array, R: Array) -> Array:
     """A-priori filter Riccati solution ``P = A P A' - A P C' (C P C' + R)^-1 C P A' + Q``.
 
     scipy's QZ reordering occasionally refuses the pencil as too ill-conditioned (measured:
-    one pose of 13 along the joint test with a 1e-6 rad measurement std). The fallback solves
-    the same equation in diagonally balanced state coordinates ``x = D x~`` (powers of two
-    from ``scipy.linalg.matrix_balance``, so exact) and maps ``P = D P~ D``; a residual check
-    guards the result.
+    one pose of 13 along the joint test and some on the q1 x q2 grid with a 1e-6 rad
+    measurement std). Fallbacks, in order: the same equation in diagonally balanced state
+    coordinates ``x = D x~`` (powers of two from ``scipy.linalg.matrix_balance``, so exact),
+    mapped back by ``P = D P~ D``; then the doubling algorithm. A relative residual of at most
+    1e-6 guards the result.
     """
     try:
         return sla.solve_discrete_are(A.T, C.T, Q, R)
     except (ValueError, np.linalg.LinAlgError):
-        _, (d, _) = sla.matrix_balance(A, permute=False, separate=True)
+        pass
+    _, (d, _) = sla.matrix_balance(A, permute=False, separate=True)
+    try:
         At = A * (1.0 / d)[:, None] * d[None, :]
         Pt = sla.solve_discrete_are(At.T, (C * d[None, :]).T,
                                     Q * (1.0 / d)[:, None] * (1.0 / d)[None, :], R)
         P = Pt * d[:, None] * d[None, :]
-        S = C @ P @ C.T + R
-        res = A @ P @ A.T - A @ P @ C.T @ np.linalg.solve(S, C @ P @ A.T) + Q - P
-        if not np.abs(res).max() <= 1e-6 * np.abs(P).max():
-            raise ValueError("filter Riccati equation: no accurate solution (balanced "
-                             "fallback residual too large)") from None
-        return P
+    except (ValueError, np.linalg.LinAlgError):
+        P = _filter_dare_doubling(A, C, Q, R)
+    if _dare_residual(A, C, Q, R, P) > 1e-6:
+        P = _filter_dare_doubling(A, C, Q, R)
+    if not _dare_residual(A, C, Q, R, P) <= 1e-6:
+        raise ValueError("filter Riccati equation: no accurate solution (fallback residual "
+                         "too large)")
+    return P
+
+
+def _dare_residual(A: Array, C: Array, Q: Array, R: Array, P: Array) -> float:
+    """Relative residual max|A P A' - A P C' (C P C' + R)^-1 C P A' + Q - P| / max|P|."""
+    S = C @ P @ C.T + R
+    res = A @ P @ A.T - A @ P @ C.T @ np.linalg.solve(S, C @ P @ A.T) + Q - P
+    return float(np.abs(res).max() / max(np.abs(P).max(), 1e-300))
+
+
+def _filter_dare_doubling(A: Array, C: Array, Q: Array, R: Array,
+                          max_iter: int = 60) -> Array:
+    """Structure-preserving doubling algorithm (Chu, Fan, Lin 2005) for the filter DARE, i.e.
+    the control-form DARE with ``(a, b) = (A', C')``; no QZ. Converges quadratically, as
+    ``rho(A - K C A)^(2^k)``: ~17 iterations at rho = 0.99934."""
+    n = A.shape[0]
+    Ak = A.T.copy()
+    Gk = C.T @ np.linalg.solve(R, C)
+    Hk = Q.copy()
+    eye = np.eye(n)
+    for _ in range(max_iter):
+        W = eye + Gk @ Hk
+        WA = np.linalg.solve(W, Ak)               # (I + G H)^-1 A
+        WG = np.linalg.solve(W, Gk)               # (I + G H)^-1 G
+        H_new = Hk + Ak.T @ Hk @ WA
+        Gk = Gk + Ak @ WG @ Ak.T
+        Ak = Ak @ WA
+        Gk = 0.5 * (Gk + Gk.T)
+        H_new = 0.5 * (H_new + H_new.T)
+        done = np.abs(H_new - Hk).max() <= 1e-15 * np.abs(H_new).max()
+        Hk = H_new
+        if done:
+            break
+    return Hk
 
 
 def steady_state_gain(model: AugmentedModel, noise: NoiseSettings) -> tuple[Array, Array]:

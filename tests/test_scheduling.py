@@ -238,6 +238,20 @@ def test_riccati_fallback_on_an_ill_conditioned_pencil(settings: ControllerSetti
     assert np.max(np.abs(np.linalg.eigvals(A - K @ C @ A))) < 1.0
 
 
+def test_doubling_fallback_agrees_with_scipy() -> None:
+    """The doubling algorithm (last fallback) gives scipy's Riccati solution where scipy
+    works (home, default noise): 1e-8 relative (both have residuals ~1e-10 or below)."""
+    from pycontroller.disturbance import augment
+    from pycontroller.observer import _filter_dare_doubling
+
+    s = ControllerSettings()
+    model = augment(discretize(plant_model(), s.Ts), s.disturbance)
+    Q, R = noise_covariances(model, s.noise)
+    P_ref = _filter_dare(model.A, model.C, Q, R)
+    P = _filter_dare_doubling(model.A, model.C, Q, R)
+    assert np.abs(P - P_ref).max() <= 1e-8 * np.abs(P_ref).max()
+
+
 # ------------------------------------------------------------------ on the FMU
 
 
