@@ -14,8 +14,9 @@ from __future__ import annotations
 from cosim.studies.cartesian_studies import STUDIES as _CARTESIAN
 from cosim.studies.common import Study
 from cosim.studies.joint_studies import STUDIES as _JOINT
+from cosim.studies.scheduling import STUDIES as _SCHEDULING  # issue 9
 
 #: Every study by name, in report order.
-STUDIES: dict[str, Study] = {s.name: s for s in _JOINT + _CARTESIAN}
+STUDIES: dict[str, Study] = {s.name: s for s in _JOINT + _CARTESIAN + _SCHEDULING}
 
 __all__ = ["STUDIES", "Study"]

@@ -29,6 +29,7 @@ MERIT_KEYS: tuple[str, ...] = (
     "k1", "k2", "ee_error_max", "ee_error_rms", "ee_error_t_max", "path_error_max",
     "q1_error_max", "q2_error_max", "peak_u1", "peak_u18", "residual_rms_u1",
     "residual_rms_u18", "peak_tau1", "peak_tau2", "latency_median", "latency_p99",
+    "latency_cpu_median", "latency_cpu_p999",
 )
 
 
