@@ -44,7 +44,7 @@ import rumoca
 from fmu_support import fmu_dir, fmu_path, initialize, make_slave, model_description, run_impulse
 
 from fmu_build import modelica_gen
-from fmu_build.fmu_reference import Reference, cached_reference
+from fmu_build.fmu_reference import Reference, cached_reference, compute_reference
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 MODEL_FILE = ROOT / "modelica" / "FlexibleFiveBar.mo"
@@ -79,20 +79,34 @@ def _on_grid(t: np.ndarray, dt: float) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def rumoca_run() -> RumocaRun:
-    """Compile the committed model with rumoca and simulate ImpulseTest over 1 s."""
+def rumoca_model() -> tuple[Any, float]:
+    """The committed model's ImpulseTest compiled by rumoca, and the compile time [s]."""
     t0 = time.perf_counter()
     model = rumoca.Session().load(str(MODEL_FILE), model="FlexibleFiveBar.ImpulseTest")
-    t1 = time.perf_counter()
-    res = model.simulate((0.0, T_END), dt=DT,
+    return model, time.perf_counter() - t0
+
+
+def _simulate(model: Any, t_end: float, params: dict[str, float] | None = None
+              ) -> tuple[np.ndarray, dict[str, np.ndarray], float]:
+    """Simulate with rumoca's BDF; (grid times, outputs, seconds)."""
+    t0 = time.perf_counter()
+    res = model.simulate((0.0, t_end), dt=DT, params=params,
                          config=rumoca.SimConfig(solver="bdf", rtol=RUMOCA_RTOL,
                                                  atol=RUMOCA_ATOL))
-    t2 = time.perf_counter()
+    secs = time.perf_counter() - t0
     t = np.asarray(res.time, dtype=float)
     idx = _on_grid(t, DT)
     y = {name: np.asarray(res[f"plant.{name}"], dtype=float)[idx]
          for name in ("q1", "q2", "u1", "u18", "xC", "yC", "energy")}
-    return RumocaRun(t[idx], y, t1 - t0, t2 - t1)
+    return t[idx], y, secs
+
+
+@pytest.fixture(scope="module")
+def rumoca_run(rumoca_model: tuple[Any, float]) -> RumocaRun:
+    """ImpulseTest (ERLS formulation, the default) simulated by rumoca over 1 s."""
+    model, compile_seconds = rumoca_model
+    t, y, secs = _simulate(model, T_END)
+    return RumocaRun(t, y, compile_seconds, secs)
 
 
 @pytest.fixture(scope="module")
@@ -101,10 +115,19 @@ def radau() -> Reference:
     return cached_reference()
 
 
-def _errors(run: RumocaRun, other: dict[str, np.ndarray]) -> dict[str, float]:
-    err = {k: float(np.max(np.abs(run.y[k] - other[k]))) for k in COLUMNS}
-    err["C"] = float(np.max(np.hypot(run.y["xC"] - other["xC"], run.y["yC"] - other["yC"])))
+def _errors(y: dict[str, np.ndarray], other: dict[str, np.ndarray]) -> dict[str, float]:
+    """Max differences of q1, q2, u1, u18 and of the end-effector position C."""
+    n = min(y["q1"].size, other["q1"].size)
+    err = {k: float(np.max(np.abs(y[k][:n] - other[k][:n]))) for k in COLUMNS}
+    err["C"] = float(np.max(np.hypot(y["xC"][:n] - other["xC"][:n],
+                                     y["yC"][:n] - other["yC"][:n])))
     return err
+
+
+def _reference_outputs(ref: Reference) -> dict[str, np.ndarray]:
+    out = {k: ref.x[:, c] for k, c in COLUMNS.items()}
+    out["xC"], out["yC"] = ref.C[:, 0], ref.C[:, 1]
+    return out
 
 
 # ------------------------------------------------------------------------------------------
@@ -231,12 +254,10 @@ def test_cholesky_statements_solve_a_linear_system() -> None:
 
 
 def test_rumoca_matches_the_radau_reference(rumoca_run: RumocaRun, radau: Reference) -> None:
-    ref = {k: np.interp(rumoca_run.t, radau.t, radau.x[:, c]) for k, c in COLUMNS.items()}
-    ref["xC"] = np.interp(rumoca_run.t, radau.t, radau.C[:, 0])
-    ref["yC"] = np.interp(rumoca_run.t, radau.t, radau.C[:, 1])
-    assert rumoca_run.t[0] == 0.0 and abs(rumoca_run.t[-1] - T_END) < 1e-12
+    ref = _reference_outputs(radau)
     assert rumoca_run.t.size == radau.t.size
-    err = _errors(rumoca_run, ref)
+    assert np.allclose(rumoca_run.t, radau.t, rtol=0, atol=1e-12)
+    err = _errors(rumoca_run.y, ref)
     print("rumoca vs Radau:", err, f"compile {rumoca_run.compile_seconds:.1f} s, "
           f"simulate {rumoca_run.simulate_seconds:.1f} s")
     for k, bound in BOUND_REF.items():
@@ -257,7 +278,7 @@ def test_rumoca_matches_the_fmu(rumoca_run: RumocaRun, fmu_dir: pathlib.Path,
     s.terminate()
     s.freeInstance()
     fmu = {k: out[:, i] for i, k in enumerate(names)}
-    err = _errors(rumoca_run, fmu)
+    err = _errors(rumoca_run.y, fmu)
     print("rumoca vs FMU:", err)
     for k, bound in BOUND_FMU.items():
         assert err[k] <= bound, (k, err[k], bound)
@@ -273,6 +294,26 @@ def test_rumoca_starts_at_home_and_energy_is_consistent(rumoca_run: RumocaRun,
     k = np.arange(0, radau.t.size, 100)
     e_ref = np.array([plant.energy(radau.x[i]) for i in k])
     e_mo = rumoca_run.y["energy"][k]
+    print("energy: max rel diff", np.max(np.abs(e_mo - e_ref)) / np.max(e_ref))
     assert np.max(e_ref) > 1e-4
     # the energy is quadratic in the velocities: relative error ~ 2 x relative state error
     assert np.max(np.abs(e_mo - e_ref)) <= 1e-5 * np.max(e_ref), np.c_[e_ref, e_mo]
+
+
+def test_rumoca_consistent_formulation_matches_radau(rumoca_model: tuple[Any, float],
+                                                     radau: Reference) -> None:
+    """Formulation 1 (energy-consistent), switched by the Integer parameter at run time, over
+    the first 50 ms (rumoca's per-call setup dominates; the two formulations already differ
+    by 4e-5 there, 400 times the bound): same bounds as for the ERLS run."""
+    t_end = 0.05
+    ref = compute_reference(formulation="consistent", t_end=t_end)
+    t, y, secs = _simulate(rumoca_model[0], t_end, params={"plant.formulation": 1})
+    assert np.allclose(t, ref.t, rtol=0, atol=1e-12)
+    err = _errors(y, _reference_outputs(ref))
+    print(f"rumoca (consistent) vs Radau: {err}, simulate {secs:.1f} s")
+    for k, bound in BOUND_REF.items():
+        assert err[k] <= bound, (k, err[k], bound)
+    # the switch really selects the other equations: far from the ERLS solution
+    far = _errors(y, _reference_outputs(radau))
+    for k in COLUMNS:
+        assert far[k] > 100 * BOUND_REF[k], (k, far[k])
