@@ -381,6 +381,11 @@ def _build_locked(elements: tuple[int, int, int, int], out_dir: pathlib.Path,
     if bad:
         raise BuildError(f"{so.name} exports non-FMI symbols: {', '.join(bad[:10])}")
     _log(f"linked {so.relative_to(build_dir)} ({len(syms)} exported fmi2 symbols)")
+    from fmu_build import win64  # binaries/win64 (mingw-w64); FFB_NO_WIN64=1 skips it
+
+    if win64.enabled():
+        win64.compile_dll(gen_dir, build_dir / "obj-win64" / mid, gen_c,
+                          stage / "binaries" / "win64" / f"{mid}.dll")
     # sources/
     src_dir = stage / "sources"
     src_dir.mkdir(parents=True)
@@ -417,7 +422,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="output directory of the .fmu (default dist/)")
     ap.add_argument("--build-dir", type=pathlib.Path, default=ROOT / "build",
                     help="directory for generated code and objects (default build/)")
+    ap.add_argument("--no-win64", action="store_true",
+                    help="skip the mingw-w64 cross-build of binaries/win64 (or FFB_NO_WIN64=1)")
     args = ap.parse_args(argv)
+    if args.no_win64:
+        os.environ["FFB_NO_WIN64"] = "1"
     from fmu_build import codegen
 
     try:
