@@ -59,6 +59,11 @@ def real_literal(v: float) -> str:
     return f"({text})" if text.startswith("-") else text
 
 
+def mo_string(text: str) -> str:
+    """A Modelica string literal (description strings)."""
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
 def _bool01(cond: str) -> str:
     return f"(if {cond} then 1.0 else 0.0)"
 
@@ -236,9 +241,10 @@ def modelica_function(name: str, description: str, inputs: Sequence[Port],
                       body: Sequence[str]) -> list[str]:
     """Lines of a Modelica function (indented one level, for a package)."""
     i1, i2 = INDENT, 2 * INDENT
-    lines = [f"{i1}function {name} \"{description}\""]
-    lines += [f"{i2}input Real {p.name}[{p.size}] \"{p.description}\";" for p in inputs]
-    lines += [f"{i2}output Real {p.name}[{p.size}] \"{p.description}\";" for p in outputs]
+    lines = [f"{i1}function {name} {mo_string(description)}"]
+    lines += [f"{i2}input Real {p.name}[{p.size}] {mo_string(p.description)};" for p in inputs]
+    lines += [f"{i2}output Real {p.name}[{p.size}] {mo_string(p.description)};"
+              for p in outputs]
     if protected:
         lines.append(f"{i1}protected")
         lines += [f"{i2}{decl}" for decl in protected]
@@ -398,7 +404,7 @@ def generate_text(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> str:
     for name, unit, desc, val in zip(PARAM_NAMES, PARAM_UNITS, PARAM_DESCRIPTIONS, pvec,
                                      strict=True):
         plant.append(f"{i2}parameter Real {name}(unit=\"{unit}\") = {real_literal(val)} "
-                     f"\"{desc}\";")
+                     f"{mo_string(desc)};")
     plant += [
         f"{i2}parameter Real q1_start(unit=\"rad\") = {real_literal(q_home[0])} "
         "\"initial crank angle q1 (default: home pose, C = (0.15, 0.46) m)\";",
@@ -410,8 +416,8 @@ def generate_text(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> str:
         f"{i2}parameter Integer formulation(min=0, max=1) = 0 "
         "\"equations of motion: 0 = erls (published ERLS model), 1 = consistent "
         "(energy-consistent Lagrangian model)\";",
-        f"{i2}input Real tau1(unit=\"N.m\") \"motor torque on crank 1 (q1)\";",
-        f"{i2}input Real tau2(unit=\"N.m\") \"motor torque on crank 4 (q2)\";",
+        f"{i2}input Real tau1(unit=\"N.m\", start=0.0) \"motor torque on crank 1 (q1)\";",
+        f"{i2}input Real tau2(unit=\"N.m\", start=0.0) \"motor torque on crank 4 (q2)\";",
         f"{i2}output Real q1(unit=\"rad\", start=q1_start, fixed=true) "
         "\"crank angle q1 (link 1, A-B)\";",
         f"{i2}output Real q2(unit=\"rad\", start=q2_start, fixed=true) "
@@ -434,8 +440,8 @@ def generate_text(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> str:
     labels = mesh.labels
     plant += [
         f"{i2}Real u[{n_u}](each start=0.0, each fixed=true) "
-        "\"elastic DOFs, global frame: " + ", ".join(
-            f"{i + 1} {lab} ({_dof_unit(lab)})" for i, lab in enumerate(labels)) + "\";",
+        + mo_string("elastic DOFs, global frame: " + ", ".join(
+            f"{i + 1} {lab} ({_dof_unit(lab)})" for i, lab in enumerate(labels))) + ";",
         f"{i2}Real ud[{n_u}](each start=0.0, each fixed=true) \"rates of the elastic DOFs\";",
         f"{i2}Real energy(unit=\"J\") "
         "\"mechanical energy (kinetic + elastic + gravity) of the selected formulation\";",

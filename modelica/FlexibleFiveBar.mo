@@ -35123,8 +35123,8 @@ package FlexibleFiveBar "Flexible five-bar mechanism, ERLS finite-element model 
     parameter Real qd1_start(unit="rad/s") = 0.0 "initial crank rate dq1/dt (elastic DOFs start at rest, undeformed)";
     parameter Real qd2_start(unit="rad/s") = 0.0 "initial crank rate dq2/dt";
     parameter Integer formulation(min=0, max=1) = 0 "equations of motion: 0 = erls (published ERLS model), 1 = consistent (energy-consistent Lagrangian model)";
-    input Real tau1(unit="N.m") "motor torque on crank 1 (q1)";
-    input Real tau2(unit="N.m") "motor torque on crank 4 (q2)";
+    input Real tau1(unit="N.m", start=0.0) "motor torque on crank 1 (q1)";
+    input Real tau2(unit="N.m", start=0.0) "motor torque on crank 4 (q2)";
     output Real q1(unit="rad", start=q1_start, fixed=true) "crank angle q1 (link 1, A-B)";
     output Real q2(unit="rad", start=q2_start, fixed=true) "crank angle q2 (link 4, E-D)";
     output Real u1(unit="rad") "elastic rotation at the tip (B end) of link 1 (strain gauge 1, = u[1])";

@@ -163,6 +163,65 @@ def test_every_printed_function_is_a_casadi_function_of_the_model() -> None:
     assert n_stmt == n_instr
 
 
+_DECL = re.compile(r"^\s*(?:(parameter|input|output) )?(Real|Integer) (\w+)(?:\[(\d+)\])?"
+                   r"(?:\((.*?)\))?(?: = ([^\s\"]+))? \"")
+
+
+def _plant_declarations(text: str) -> dict[str, dict[str, Any]]:
+    """Public declarations of FlexibleFiveBar.Plant: name -> prefix, type, size, attrs, value."""
+    body = text[text.index("  model Plant "):text.index("  end Plant;")]
+    public = body[:body.index("\n  protected\n")]
+    out: dict[str, dict[str, Any]] = {}
+    for line in public.splitlines()[1:]:
+        m = _DECL.match(line)
+        assert m, f"unparsed declaration: {line!r}"
+        prefix, typ, name, size, attrs, value = m.groups()
+        amap = dict(re.findall(r"(\w+)=(\"[^\"]*\"|[^,]+)", attrs or ""))
+        out[name] = {"prefix": prefix or "local", "type": typ, "size": int(size or 0),
+                     "unit": amap.get("unit", "").strip('"') or None, "value": value}
+    return out
+
+
+def test_plant_has_the_fmus_variables(model_description: Any) -> None:
+    """Every FMU variable except the FMU integrator's own settings and counters is declared in
+    Plant with the same causality, type, unit and (parameters) default."""
+    decl = _plant_declarations(MODEL_FILE.read_text())
+    seen = set()
+    for v in model_description.modelVariables:
+        if v.name.startswith("integrator_") or v.name == "jacobian_interval":
+            continue
+        m = re.fullmatch(r"(\w+)\[(\d+)\]", v.name)
+        if m:  # u[i], ud[i]: arrays in Modelica
+            d = decl[m.group(1)]
+            assert 1 <= int(m.group(2)) <= d["size"], v.name
+            assert d["prefix"] == v.causality == "local", v.name
+            seen.add(m.group(1))
+            continue
+        assert v.name in decl, f"{v.name} is not declared in FlexibleFiveBar.Plant"
+        d = decl[v.name]
+        seen.add(v.name)
+        assert d["prefix"] == v.causality, (v.name, d["prefix"], v.causality)
+        assert d["type"] == v.type, (v.name, d["type"], v.type)
+        if v.unit is not None and not d["size"]:
+            assert d["unit"] == v.unit, (v.name, d["unit"], v.unit)
+        if v.causality == "parameter":
+            assert float(d["value"]) == float(v.start), (v.name, d["value"], v.start)
+    assert seen == set(decl), set(decl) - seen
+
+
+def test_rumoca_sees_the_parameters_with_their_defaults(rumoca_model: tuple[Any, float],
+                                                        model_description: Any) -> None:
+    """rumoca's flattened model has the FMU's parameters with the FMU's start values."""
+    params = rumoca_model[0].parameters
+    for v in model_description.modelVariables:
+        if v.causality != "parameter" or v.name.startswith("integrator_") or \
+                v.name == "jacobian_interval":
+            continue
+        name = f"plant.{v.name}"
+        assert name in params, name
+        assert params[name].value == pytest.approx(float(v.start), rel=1e-15, abs=0.0), name
+
+
 def _op_check_function() -> ca.Function:
     """An SX function using every operation the printer translates."""
     x = ca.SX.sym("x", 3)
