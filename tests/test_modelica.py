@@ -284,6 +284,27 @@ def test_operation_printer_agrees_with_casadi_in_rumoca(tmp_path: pathlib.Path) 
     assert np.all(np.abs(got_z - expect) <= tol), np.c_[expect, got_z]
 
 
+def test_unsupported_operation_is_refused() -> None:
+    """An operation without a translation stops the generator instead of printing nonsense."""
+    x = ca.SX.sym("x")
+    fn = ca.Function("f", [x], [ca.erf(x)])
+    with pytest.raises(NotImplementedError, match="OP_ERF"):
+        modelica_gen.casadi_function(fn, "f", "erf", [modelica_gen.Port("x", 1, "x")],
+                                     [modelica_gen.Port("y", 1, "y")])
+
+
+def test_other_meshes_generate() -> None:
+    """A different mesh gives a consistent model (sizes, the u18 alias of the last DOF)."""
+    text = modelica_gen.generate_text((1, 1, 1, 1))
+    n_u = modelica_gen.build_model((1, 1, 1, 1)).mesh.n_u
+    assert n_u != N_U
+    decl = _plant_declarations(text)
+    assert decl["u"]["size"] == decl["ud"]["size"] == n_u
+    assert f"u{n_u}" in decl and "u18" in decl and decl["u18"]["prefix"] == "output"
+    assert f"    u18 = u[{n_u}];" in text
+    assert "function accelerations" in text and f"Real zdd[{n_u + 2}]" in text
+
+
 def test_real_literals_round_trip() -> None:
     for v in (0.0, 1.0, -2.5, 1e-300, 2.1e-05, 200e9, math.pi, -1 / 3):
         text = modelica_gen.real_literal(v)
