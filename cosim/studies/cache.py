@@ -1,6 +1,7 @@
 """Cache of finished study runs, keyed by everything that can change a run's numbers.
 
-Key = SHA-256 of (``settings_hash(s)``, the FMU's SHA-256, the code version). The code version
+Key = SHA-256 of (``settings_hash(s)``, the FMU's SHA-256, the code version, :data:`SCHEMA`).
+The code version
 is the SHA-256 of the Python sources a run executes (``cosim/*.py`` except the CLI, plots,
 outputs and bench modules, ``pycontroller/*.py`` and ``fmu_build/plant.py``/``params.py``/
 ``kinematics.py`` used for the references), so editing the controller or the master
@@ -33,6 +34,9 @@ SIGNALS: tuple[str, ...] = (
     "true_qd2", "true_u1", "true_u18", "ee_error", "path_error", "tau1", "tau2",
 )
 
+#: Version of the cached record's layout (bump when the runner stores something new).
+SCHEMA = 2
+
 _EXCLUDED = {"cli.py", "plots.py", "outputs.py", "bench.py", "batch.py", "__main__.py"}
 
 
@@ -63,7 +67,7 @@ def fmu_sha(path: str) -> str:
 
 def run_key(s: Settings) -> str:
     """Cache key (24 hex) of a run: settings hash + FMU content + code version."""
-    blob = f"{settings_hash(s)}|{fmu_sha(s.fmu)}|{code_version()}".encode()
+    blob = f"{settings_hash(s)}|{fmu_sha(s.fmu)}|{code_version()}|{SCHEMA}".encode()
     return hashlib.sha256(blob).hexdigest()[:24]
 
 

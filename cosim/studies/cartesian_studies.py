@@ -154,18 +154,29 @@ def weights_render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -
     path = save(fig, fig_dir / "study_deformation_weights.png")
     table = markdown_table(["config", "weight factor", "status"] + HEADER, rows)
     parts = []
+    acc_all, peak_all = True, True
     for c in cfgs:
         d = sorted((x for x in data if x["config"] == c), key=lambda x: x["factor"])
         lo, hi = d[0], d[-1]
-        agree = (math.isfinite(lo["ee_error_max"] + hi["ee_error_max"]) and
-                 hi["ee_error_max"] > lo["ee_error_max"] and hi["peak_u1"] < lo["peak_u1"])
+        acc = _monotone([x["ee_error_max"] for x in d], increasing=True)
+        peak = hi["peak_u1"] < lo["peak_u1"]
+        acc_all &= acc
+        peak_all &= peak
         parts.append(f"{c}: x{lo['factor']:g} -> x{hi['factor']:g} moves max e "
-                     f"{num(lo['ee_error_max'], MM)} -> {num(hi['ee_error_max'], MM)} mm and "
-                     f"peak|u1| {num(lo['peak_u1'], MRAD)} -> {num(hi['peak_u1'], MRAD)} mrad "
-                     f"({'agrees' if agree else 'differs'})")
-    ours = ("We find " + "; ".join(parts) + ". With MATLAB's convention the weights enter "
-            "squared, so x10 is x100 in the cost: the MPC trades path accuracy for smaller "
-            "strain, the trade-off the paper warns about.")
+                     f"{num(lo['ee_error_max'], MM)} -> {num(hi['ee_error_max'], MM)} mm "
+                     f"({'rising at every step' if acc else 'not monotone'}), k1 "
+                     f"{num(lo['k1'], MRAD)} -> {num(hi['k1'], MRAD)} mrad and peak|u1| "
+                     f"{num(lo['peak_u1'], MRAD)} -> {num(hi['peak_u1'], MRAD)} mrad")
+    verdict = ("The accuracy loss agrees with the paper" if acc_all else
+               "The accuracy trend differs from the paper")
+    peak_txt = ("and the vibration peak falls" if peak_all else
+                "but the peak |u1| does not fall: in this test u1 is mostly the quasi-static "
+                "bending under the crank's inertial load, which follows the path's "
+                "acceleration; heavier strain weights remove the superposed oscillation (see "
+                "the u1 traces during 0-0.4 s) by slowing the cranks, which then lag (k1) and "
+                "decelerate harder near T, where the peak occurs")
+    ours = ("We find " + "; ".join(parts) + f". {verdict} ({'x10 is x100 in the cost with '}"
+            f"MATLAB's squared weights), {peak_txt}.")
     return StudyResult(
         "deformation-weights", "Deformation weights w_u1, w_u18 (paper 6, Fig. 22)", path,
         table, data,
@@ -223,19 +234,25 @@ def order_render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> 
     parts = []
     for c in cfgs:
         d = sorted((x for x in data if x["config"] == c), key=lambda x: x["order"])
-        e = [x["ee_error_max"] for x in d]
-        worse = _monotone(e, increasing=True)
-        parts.append(f"{c}: max e " + ", ".join(f"{num(x['ee_error_max'], MM)} mm (order "
-                                                 f"{x['order']})" for x in d)
-                     + (" (grows with the order: agrees)" if worse else
-                        " (does not grow with the order: differs)"))
+        worse = _monotone([x["ee_error_max"] for x in d], increasing=True)
+        rms_worse = _monotone([x["ee_error_rms"] for x in d], increasing=True)
+        parts.append(f"{c}: max e " + ", ".join(f"{num(x['ee_error_max'], MM)}" for x in d)
+                     + " mm, RMS e " + ", ".join(f"{num(x['ee_error_rms'], MM)}" for x in d)
+                     + " mm, residual RMS u1 " + ", ".join(f"{num(x['residual_rms_u1'], 1e6)}"
+                                                          for x in d)
+                     + " µrad for orders " + "/".join(str(x["order"]) for x in d)
+                     + (" (max e grows with the order: agrees)" if worse else
+                        " (max e does not grow with the order: differs"
+                        + ("; the RMS error does grow: agrees" if rms_worse else "") + ")"))
     d0 = sorted((x for x in data if x["config"] == cfgs[0]), key=lambda x: x["order"])
+    smooth_wins = d0[0]["ee_error_max"] > min(x["ee_error_max"] for x in d0[1:])
     ours = ("We find " + "; ".join(parts) + f". The peak reference velocity rises from "
             f"{num(d0[0]['peak_qd_ref'])} to {num(d0[-1]['peak_qd_ref'])} rad/s and the peak "
             f"acceleration from {num(d0[0]['peak_qdd_ref'])} to {num(d0[-1]['peak_qdd_ref'])} "
-            "rad/s² (the paper's explanation), while the smoother start removes the "
-            "acceleration step that the 3rd-order law applies at t = 0 and T, which excites "
-            "the links.")
+            "rad/s² (the paper's explanation: a larger average lag)" + (
+                ", but the 3rd-order law also steps its acceleration at t = 0 and T, and the "
+                "vibration this excites dominates its maximum error and residual vibration on "
+                "our plant, so the smoother laws win on those." if smooth_wins else "."))
     return StudyResult(
         "interpolation-order", "Time-law order 3/5/7 (paper 6, Fig. 23-24)", path, table, data,
         "The paper finds that raising the order of the interpolating polynomial worsens the "

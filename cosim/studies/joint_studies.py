@@ -137,13 +137,17 @@ def _horizon_table(records: list[RunRecord], key: str) -> tuple[str, list[dict]]
                      num(r.value("k2"), MRAD), num(r.value("peak_u1"), MRAD),
                      num(r.value("peak_u18"), MRAD), num(r.value("residual_rms_u1"), 1e6),
                      num(r.value("residual_rms_u18"), 1e6),
-                     num(r.info.get("frozen_rho_end", math.nan), 1.0, 6)])
+                     num(r.info.get("frozen_rho_end", math.nan), 1.0, 6),
+                     num(r.info.get("rho_matched_end", math.nan), 1.0, 6)])
         data.append({"config": r.spec.tags["config"], key: r.spec.tags[key], "ok": r.ok,
+                     "t_end": r.t_end, "rho_home_end": r.info.get("frozen_rho_end", math.nan),
+                     "rho_matched_end": r.info.get("rho_matched_end", math.nan),
                      **{k: r.value(k) for k in ("k1", "k2", "peak_u1", "peak_u18",
                                                 "residual_rms_u1", "residual_rms_u18")}})
     table = markdown_table(["config", key, "status", "k1 [mrad]", "k2 [mrad]",
                             "peak|u1| [mrad]", "peak|u18| [mrad]", "resid. RMS u1 [µrad]",
-                            "resid. RMS u18 [µrad]", "frozen ρ at end pose"], rows)
+                            "resid. RMS u18 [µrad]", "ρ home design @ end",
+                            "ρ matched design @ end"], rows)
     return table, data
 
 
@@ -151,6 +155,35 @@ def _trend(data: list[dict], key: str, metric: str, config: str) -> tuple[float,
     """(metric at the smallest, at the largest ``key``, number of failed runs) of a config."""
     d = sorted((x for x in data if x["config"] == config), key=lambda x: x[key])
     return d[0][metric], d[-1][metric], sum(not x["ok"] for x in d)
+
+
+def _divergence_reason(data: list[dict]) -> str:
+    """Why the failed runs of ``data`` diverged, from their frozen-loop spectral radii."""
+    bad = [x for x in data if not x["ok"]]
+    if not bad:
+        return "no run diverged"
+    own = [x for x in bad if x["rho_matched_end"] > 1.0]
+    home = [x for x in bad if x["config"] == "fixed" and x["rho_matched_end"] <= 1.0
+            and x["rho_home_end"] > 1.0]
+    parts = []
+    if own:
+        parts.append(f"{len(own)} of the {len(bad)} diverged runs have a tuning that is unstable "
+                     "at the end pose even with the design taken there (ρ matched "
+                     f"{min(x['rho_matched_end'] for x in own):.4f}-"
+                     f"{max(x['rho_matched_end'] for x in own):.4f} > 1), so no schedule "
+                     "can save them: the unconstrained move-blocked MPC with MATLAB-squared "
+                     "weights has no stability guarantee for short horizons")
+    if home:
+        parts.append(f"{len(home)} are fixed-design runs whose tuning is stable at the end pose "
+                     "but not with the home design there (ρ home design "
+                     f"{min(x['rho_home_end'] for x in home):.4f}-"
+                     f"{max(x['rho_home_end'] for x in home):.4f}), the linearization effect of "
+                     "conventions.md")
+    rest = len(bad) - len(own) - len(home)
+    if rest:
+        parts.append(f"{rest} diverged although both frozen loops are stable at the end pose "
+                     "(an intermediate pose, or the nonlinear/constrained loop)")
+    return "; ".join(parts)
 
 
 def _describe_trend(data: list[dict], key: str, cfgs: list[str]) -> str:
@@ -164,8 +197,8 @@ def _describe_trend(data: list[dict], key: str, cfgs: list[str]) -> str:
                f"{num(hi['peak_u1'], MRAD)} mrad, residual RMS u1 "
                f"{num(lo['residual_rms_u1'], 1e6)} -> {num(hi['residual_rms_u1'], 1e6)} µrad")
         if nfail:
-            txt += (f" ({nfail} diverged: " + ", ".join(f"{key}={x[key]}" for x in d
-                                                         if not x["ok"]) + ")")
+            txt += (f" ({nfail} diverged: " + ", ".join(
+                f"{key}={x[key]} at {x['t_end']:.2f} s" for x in d if not x["ok"]) + ")")
         parts.append(txt)
     return "; ".join(parts)
 
@@ -178,13 +211,11 @@ def control_horizon_render(records: list[RunRecord], fig_dir: pathlib.Path,
     k1_lo, k1_hi, _ = _trend(data, "Hc", "k1", cfgs[-1])
     spread = (abs(k1_hi - k1_lo) / max(k1_lo, k1_hi)) if math.isfinite(k1_lo + k1_hi) else \
         math.nan
-    ours = ("We find " + _describe_trend(data, "Hc", cfgs) + ". The tracking change over Hc is "
-            f"{num(100 * spread, 1, 2)} % of k1 ({cfgs[-1]}): "
+    ours = ("We find " + _describe_trend(data, "Hc", cfgs) + ". The change of k1 over Hc is "
+            f"{num(100 * spread, 1, 2)} % ({cfgs[-1]}): "
             + ("a limited effect, as in the paper" if spread < 0.3 else
                "larger than the paper's 'limited effect'")
-            + "; where a fixed-design run diverges, the cause is the home linearization "
-            "losing stability near the end pose (frozen ρ > 1 in the table), not the horizon "
-            "itself.")
+            + "; " + _divergence_reason(data) + ".")
     return StudyResult(
         "control-horizon", "Control horizon Hc at Hp = 10 (paper 5.2, Fig. 11-12)", path,
         table, data,
@@ -196,8 +227,8 @@ def control_horizon_render(records: list[RunRecord], fig_dir: pathlib.Path,
 
 # ------------------------------------------------------------------------- prediction horizon
 def prediction_horizon_specs(size: str) -> list[RunSpec]:
-    """Hc = 5, Hp = 5..20 (reduced: 5 and 15)."""
-    hps = range(5, 21) if size == "full" else (5, 15)
+    """Hc = 5, Hp = 5..20 (reduced: 8 and 15)."""
+    hps = range(5, 21) if size == "full" else (8, 15)
     return [RunSpec(f"{c}/Hp={hp}", settings(c, scenario="joint", Hp=hp, Hc=5),
                     {"config": c, "Hp": hp}) for c in configs_for(size) for hp in hps]
 
@@ -216,9 +247,8 @@ def prediction_horizon_render(records: list[RunRecord], fig_dir: pathlib.Path,
     ours = ("We find " + _describe_trend(data, "Hp", cfgs) + f". For the {c} design, a longer "
             f"Hp {'lowers' if agree_track else 'does not lower'} k1 and "
             f"{'lowers' if agree_damp else 'does not lower'} the residual vibration "
-            f"({'agrees' if agree_track and agree_damp else 'partly differs from'} the paper)"
-            "; fixed-design runs that diverge do so near the end pose where the home "
-            "linearization is no longer a stabilizing model.")
+            f"({'agrees with' if agree_track and agree_damp else 'partly differs from'} the "
+            "paper); " + _divergence_reason(data) + ".")
     return StudyResult(
         "prediction-horizon", "Prediction horizon Hp at Hc = 5 (paper 5.3, Fig. 13-14)", path,
         table, data,
@@ -229,25 +259,15 @@ def prediction_horizon_render(records: list[RunRecord], fig_dir: pathlib.Path,
 
 
 # ------------------------------------------------------------------------------- horizon map
-#: Hc values of the scheduled map (a subset: the full 207-cell grid of both configurations does
-#: not fit the report's time budget; the paper's configuration keeps the full grid).
-SCHEDULED_HC = (1, 2, 3, 4, 5, 7, 10, 14, 20)
-
-
 def horizon_map_cells(size: str, config: str) -> list[tuple[int, int]]:
-    """(Hp, Hc) cells of the map for ``config`` at ``size``."""
+    """(Hp, Hc) cells of the map for ``config`` at ``size`` (full: Hp = 3..20, Hc = 1..Hp)."""
     if size != "full":
         return [(3, 1), (6, 3)] if config == "fixed" else []
-    cells = []
-    for hp in range(3, 21):
-        for hc in range(1, hp + 1):
-            if config == "fixed" or hc in SCHEDULED_HC or hc == hp:
-                cells.append((hp, hc))
-    return cells
+    return [(hp, hc) for hp in range(3, 21) for hc in range(1, hp + 1)]
 
 
 def horizon_map_specs(size: str) -> list[RunSpec]:
-    """Hp = 3..20, Hc = 1..Hp (paper configuration: every cell; scheduled: a subset)."""
+    """Hp = 3..20, Hc = 1..Hp for each configuration (207 cells each)."""
     return [RunSpec(f"{c}/Hp={hp},Hc={hc}", settings(c, scenario="joint", Hp=hp, Hc=hc),
                     {"config": c, "Hp": hp, "Hc": hc})
             for c in configs_for(size) for hp, hc in horizon_map_cells(size, c)]
@@ -257,55 +277,72 @@ def _argmin(cells: dict[tuple[int, int], float]) -> tuple[tuple[int, int] | None
     fin = {k: v for k, v in cells.items() if math.isfinite(v)}
     if not fin:
         return None, math.nan
-    k = min(fin, key=fin.get)
+    k = min(fin, key=lambda c: fin[c])
     return k, fin[k]
+
+
+def _map_panel(fig: object, a: object, cells: dict[tuple[int, int], float], done: set,
+               title: str, label: str, log: bool, mark_min: bool) -> None:
+    """One Hp x Hc map; cells run but NaN (diverged) are hatched red."""
+    import matplotlib.colors as mcolors
+    from matplotlib.patches import Rectangle
+
+    hps = sorted({hp for hp, _ in done})
+    hp_ax = np.arange(min(hps), max(hps) + 1)
+    hc_ax = np.arange(1, max(hps) + 1)
+    Z = np.full((hc_ax.size, hp_ax.size), np.nan)
+    for (hp, hc), v in cells.items():
+        Z[hc - 1, hp - hp_ax[0]] = v
+    fin = Z[np.isfinite(Z)]
+    norm = (mcolors.LogNorm(vmin=fin.min(), vmax=fin.max()) if log and fin.size and
+            fin.min() > 0 else None)
+    im = a.pcolormesh(hp_ax, hc_ax, np.ma.masked_invalid(Z), shading="nearest",
+                      cmap="viridis", norm=norm)
+    for hp, hc in done:
+        if not math.isfinite(cells.get((hp, hc), math.nan)):
+            a.add_patch(Rectangle((hp - 0.5, hc - 0.5), 1, 1, fill=False, hatch="xxx",
+                                  edgecolor="red", lw=0))
+    if mark_min:
+        best, _ = _argmin(cells)
+        if best:
+            a.plot(best[0], best[1], "r*", ms=12)
+    fig.colorbar(im, ax=a, label=label)
+    a.set_xlabel("Hp")
+    a.set_ylabel("Hc")
+    a.set_title(title, fontsize=9)
 
 
 def horizon_map_render(records: list[RunRecord], fig_dir: pathlib.Path,
                        size: str) -> StudyResult:
-    """Fig. 15 analogue: k1 and k2 maps (NaN = diverged, hatched), per configuration."""
-    import matplotlib.colors as mcolors
-
+    """Fig. 15 analogue: k1 and k2 maps (diverged = hatched) and the end-pose frozen ρ."""
     cfgs = sorted({r.spec.tags["config"] for r in records}, key=list(CONFIGS).index)
-    fig, ax = figure(len(cfgs), 2, w=12.0, h=4.2)
+    fig, ax = figure(len(cfgs), 3, w=16.0, h=4.2)
     rows, data = [], []
-    hps = sorted({r.spec.tags["Hp"] for r in records})
     for i, c in enumerate(cfgs):
         rs = by_tag(records, config=c)
+        done = {(r.spec.tags["Hp"], r.spec.tags["Hc"]) for r in rs}
         for j, metric in enumerate(("k1", "k2")):
-            cells = {(r.spec.tags["Hp"], r.spec.tags["Hc"]): r.value(metric) for r in rs}
-            hp_ax = np.arange(min(hps), max(hps) + 1)
-            hc_ax = np.arange(1, max(hps) + 1)
-            Z = np.full((hc_ax.size, hp_ax.size), np.nan)
-            done = np.zeros_like(Z, dtype=bool)
-            for (hp, hc), v in cells.items():
-                Z[hc - 1, hp - hp_ax[0]] = v * MRAD
-                done[hc - 1, hp - hp_ax[0]] = True
-            a = ax[i, j]
-            fin = Z[np.isfinite(Z)]
-            norm = mcolors.LogNorm(vmin=fin.min(), vmax=fin.max()) if fin.size and \
-                fin.min() > 0 else None
-            im = a.pcolormesh(hp_ax, hc_ax, np.ma.masked_invalid(Z), shading="nearest",
-                              cmap="viridis", norm=norm)
-            for hc in hc_ax:
-                for hp in hp_ax:
-                    if done[hc - 1, hp - hp_ax[0]] and not np.isfinite(Z[hc - 1, hp - hp_ax[0]]):
-                        a.add_patch(__import__("matplotlib.patches").patches.Rectangle(
-                            (hp - 0.5, hc - 0.5), 1, 1, fill=False, hatch="xxx", color="red",
-                            lw=0))
+            cells = {(r.spec.tags["Hp"], r.spec.tags["Hc"]): r.value(metric) * MRAD for r in rs}
+            _map_panel(fig, ax[i, j], cells, done, f"{metric}, {c} design (hatched: diverged, "
+                       "*: smallest)", f"{metric} [mrad]", True, True)
             best, val = _argmin(cells)
-            if best:
-                a.plot(best[0], best[1], "r*", ms=12)
-            fig.colorbar(im, ax=a, label=f"{metric} [mrad]")
-            a.set_xlabel("Hp")
-            a.set_ylabel("Hc")
-            a.set_title(f"{metric}, {c} design (hatched: diverged, *: min)", fontsize=9)
             n_div = sum(1 for r in rs if not r.ok)
             rows.append([c, metric, str(len(rs)), str(n_div),
-                         f"Hp={best[0]}, Hc={best[1]}" if best else "—", num(val, MRAD),
+                         f"Hp={best[0]}, Hc={best[1]}" if best else "—", num(val),
                          "Hp=14, Hc>4" if metric == "k1" else "Hp=7"])
             data.append({"config": c, "metric": metric, "cells": len(rs), "diverged": n_div,
-                         "argmin": best, "min": val})
+                         "argmin": best, "min": val / MRAD if best else math.nan})
+        key = "frozen_rho_end" if c == "fixed" else "rho_matched_end"
+        rho = {(r.spec.tags["Hp"], r.spec.tags["Hc"]): r.info.get(key, math.nan) for r in rs}
+        _map_panel(fig, ax[i, 2], rho, done, f"frozen ρ at the end pose, {c} design "
+                   f"({'home' if c == 'fixed' else 'end-pose'} design; > 1 unstable)", "ρ",
+                   False, False)
+        unstable = [r for r in rs if rho[(r.spec.tags["Hp"], r.spec.tags["Hc"])] > 1.0]
+        data[-1]["rho_unstable"] = len(unstable)
+        data[-1]["rho_unstable_diverged"] = sum(not r.ok for r in unstable)
+        data[-1]["diverged_rho_stable"] = sum(
+            not r.ok for r in rs if rho[(r.spec.tags["Hp"], r.spec.tags["Hc"])] <= 1.0)
+        data[-1]["diverged_small_hp"] = sum(not r.ok for r in rs if r.spec.tags["Hp"] <= 8)
     path = save(fig, fig_dir / "study_horizon_map.png")
     table = markdown_table(["config", "index", "cells run", "diverged", "smallest at",
                             "smallest [mrad]", "paper's smallest"], rows)
@@ -316,24 +353,42 @@ def horizon_map_render(records: list[RunRecord], fig_dir: pathlib.Path,
             continue
         hp, hc = d["argmin"]
         if d["metric"] == "k1":
-            agree = abs(hp - 14) <= 2 and hc > 4
+            rel = (f"paper Hp = 14, Hc > 4: {'same Hp' if hp == 14 else f'Hp off by {hp - 14:+d}'}"
+                   f", Hc {'inside' if hc > 4 else 'just below' if hc == 4 else 'outside'} "
+                   "its range")
         else:
-            agree = abs(hp - 7) <= 1
-        parts.append(f"{d['config']} {d['metric']} smallest at Hp={hp}, Hc={hc} "
-                     f"({num(d['min'], MRAD)} mrad; {'near' if agree else 'not near'} the "
-                     f"paper's; {d['diverged']}/{d['cells']} cells diverged)")
-    ours = ("We find " + "; ".join(parts) + ". Our map is shaped by stability more than by "
-            "accuracy: with the home design, horizon pairs whose frozen loop at the end pose "
-            "has ρ > 1 diverge before or after the k2 window, and with the scheduled design "
-            "k1 keeps falling as Hp grows (more preview of the ramp's corners), so the optimum "
-            "moves to the edge of the grid instead of the paper's interior point.")
+            rel = f"paper Hp = 7: {'agrees' if abs(hp - 7) <= 1 else f'Hp off by {hp - 7:+d}'}"
+        parts.append(f"{d['config']} {d['metric']} is smallest at Hp = {hp}, Hc = {hc} "
+                     f"({num(d['min'], MRAD)} mrad; {rel})")
+    stab = []
+    for d in data:
+        if "rho_unstable" not in d:
+            continue
+        stab.append(f"{d['config']}: {d['diverged']}/{d['cells']} cells diverged, "
+                    f"{d['diverged_small_hp']} of them with Hp <= 8; the end-pose frozen loop "
+                    f"is unstable (ρ > 1) in {d['rho_unstable']} cells, of which "
+                    f"{d['rho_unstable_diverged']} diverged within the 1 s test, and "
+                    f"{d['diverged_rho_stable']} diverged cells have ρ <= 1 there")
+    k1_hp = [d["argmin"][0] for d in data if d["metric"] == "k1" and d["argmin"]]
+    k2_hp = [d["argmin"][0] for d in data if d["metric"] == "k2" and d["argmin"]]
+    k1_txt = ("k1, set during the ramps near home, reproduces the paper's Hp = 14 optimum"
+              if k1_hp and all(abs(h - 14) <= 2 for h in k1_hp) else
+              "k1's optimum differs from the paper's too")
+    k2_txt = ("our k2 optimum sits at a longer Hp than the paper's Hp = 7 (with a short Hp our "
+              "loop still rings at 0.9-1 s: the residual vibration is large, see the "
+              "prediction-horizon table)" if k2_hp and all(h > 8 for h in k2_hp) else
+              "our k2 optimum is near the paper's" if k2_hp and all(abs(h - 7) <= 1
+                                                                   for h in k2_hp) else
+              "our k2 optimum differs from the paper's")
+    ours = ("We find " + "; ".join(parts) + ". Stability shapes our map more than accuracy (" +
+            "; ".join(stab) + "): a slightly unstable loop (ρ - 1 ~ 1e-3, e-folding over ~1 s) "
+            f"survives the test but inflates k2; {k2_txt}, while {k1_txt}.")
     notes = [f"Figure: rows = configuration ({', '.join(cfgs)}); columns = k1, k2 (log colour "
-             "scale)."]
-    if size == "full" and "scheduled" in cfgs:
-        notes.append(f"Grid sizing: the paper's configuration runs every cell (Hp = 3..20, Hc = "
-                     f"1..Hp, 207 runs); the scheduled one runs Hc in {SCHEDULED_HC} plus Hc = "
-                     "Hp (120 cells), because its runs cost about 2.5x (one design per pose) "
-                     "and the full grid of both would not fit the 15-minute budget.")
+             "scale), and the frozen-loop spectral radius at the end pose (fixed: home design; "
+             "scheduled: the design at the end pose)."]
+    if size == "full":
+        notes.append("Grid: the paper's full grid, Hp = 3..20 and Hc = 1..Hp (207 cells) for "
+                     "each configuration.")
     return StudyResult("horizon-map", "Horizon map: k1, k2 over Hp, Hc (paper 5.3, Fig. 15)",
                        path, table, data,
                        "The paper finds k1 smallest for Hp = 14 with Hc > 4, k1 highly "
@@ -342,28 +397,36 @@ def horizon_map_render(records: list[RunRecord], fig_dir: pathlib.Path,
 
 
 # -------------------------------------------------------------------------------- robustness
-PLANTS: dict[str, tuple[float, bool]] = {
-    "nominal": (1.0, False),
-    "nominal+noise": (1.0, True),
-    "-20%": (0.8, False),
-    "-20%+noise": (0.8, True),
-    "+20%": (1.2, False),
-    "+20%+noise": (1.2, True),
+PLANTS: dict[str, tuple[float, float, bool]] = {
+    # name: (E scale, mass-per-length scale, torque noise)
+    "nominal": (1.0, 1.0, False),
+    "nominal+noise": (1.0, 1.0, True),
+    "-20%": (0.8, 0.8, False),
+    "-20%+noise": (0.8, 0.8, True),
+    "-10%": (0.9, 0.9, False),
+    "-10%+noise": (0.9, 0.9, True),
+    "+20%": (1.2, 1.2, False),
+    "+20%+noise": (1.2, 1.2, True),
+    "E-20% only": (0.8, 1.0, False),
+    "m-20% only": (1.0, 0.8, False),
 }
 
 
 def robustness_specs(size: str) -> list[RunSpec]:
-    """Plants (E and m scaled together, optional torque noise PSD 1e-4), noise seeds 0..3."""
+    """Plants (E and m scaled together, optional torque noise PSD 1e-4), noise seeds 0..3.
+
+    The paper's plants are nominal, -20 % + noise and +20 % + noise; the noiseless mismatched
+    plants and the nominal plant with noise separate the two effects, and -10 % brackets the
+    stability margin of the lighter plant."""
     seeds = range(4) if size == "full" else (0,)
-    plants = list(PLANTS) if size == "full" else ["nominal", "-20%+noise"]
+    plants = list(PLANTS) if size == "full" else ["nominal", "+20%+noise"]
     out = []
-    # reduced: the scheduled loop (the paper's fixed design can diverge on the noisy plant)
-    for c in (configs_for(size) if size == "full" else ["scheduled"]):
+    for c in configs_for(size):
         for p in plants:
-            scale, noise = PLANTS[p]
+            e_scale, m_scale, noise = PLANTS[p]
             for seed in (seeds if noise else (0,)):
                 out.append(RunSpec(f"{c}/{p}/seed={seed}", settings(
-                    c, scenario="joint", plant_E_scale=scale, plant_m_scale=scale,
+                    c, scenario="joint", plant_E_scale=e_scale, plant_m_scale=m_scale,
                     torque_noise=noise, torque_psd=1e-4, seed=seed),
                     {"config": c, "plant": p, "seed": seed}))
     return out
@@ -394,14 +457,17 @@ def robustness_render(records: list[RunRecord], fig_dir: pathlib.Path,
                 for j, u in enumerate(("u1", "u18")):
                     plot_signal(ax[i, j], r0, MRAD * r0.signals[f"true_{u}"], p, lw=0.8)
             ok = [r for r in rs if r.ok]
-            rows.append([c, p, str(len(rs)), f"{len(ok)}/{len(rs)}",
+            rho0 = r0.info.get("rho_start_plant", math.nan)
+            rows.append([c, p, str(len(rs)), f"{len(ok)}/{len(rs)}", num(rho0, 1.0, 5),
+                         (f"{np.mean([r.t_end for r in rs if not r.ok]):.3f}"
+                          if len(ok) < len(rs) else "—"),
                          _spread([r.value("k1") for r in rs], MRAD),
                          _spread([r.value("k2") for r in rs], MRAD),
                          _spread([r.value("peak_u1") for r in rs], MRAD),
                          _spread([r.value("peak_u18") for r in rs], MRAD),
                          _spread([r.value("residual_rms_u1") for r in rs], 1e6),
                          _spread([r.value("residual_rms_u18") for r in rs], 1e6)])
-            data.append({"config": c, "plant": p, "runs": len(rs), "ok": len(ok),
+            data.append({"config": c, "plant": p, "runs": len(rs), "ok": len(ok), "rho0": rho0,
                          **{k: float(np.nanmean([r.value(k) for r in rs])) if ok else math.nan
                             for k in ("k1", "k2", "peak_u1", "residual_rms_u1")}})
         for j, u in enumerate(("u1", "u18")):
@@ -410,28 +476,46 @@ def robustness_render(records: list[RunRecord], fig_dir: pathlib.Path,
             ax[i, j].grid(alpha=0.3)
             ax[i, j].legend(fontsize=7)
     path = save(fig, fig_dir / "study_robustness.png")
-    table = markdown_table(["config", "plant", "runs", "completed", "k1 [mrad]", "k2 [mrad]",
+    table = markdown_table(["config", "plant", "runs", "completed", "ρ at home (plant)",
+                            "mean stop [s]", "k1 [mrad]", "k2 [mrad]",
                             "peak|u1| [mrad]", "peak|u18| [mrad]", "resid. RMS u1 [µrad]",
                             "resid. RMS u18 [µrad]"], rows)
     parts = []
     for c in cfgs:
         d = {x["plant"]: x for x in data if x["config"] == c}
         nom = d.get("nominal")
-        noisy = [x for p, x in d.items() if "noise" in p]
-        if nom is None or not noisy:
+        if nom is None:
             continue
-        fails = sum(x["runs"] - x["ok"] for x in d.values())
-        k1_worst = max((x["k1"] for x in noisy if math.isfinite(x["k1"])), default=math.nan)
-        r_worst = max((x["residual_rms_u1"] for x in noisy
-                       if math.isfinite(x["residual_rms_u1"])), default=math.nan)
-        parts.append(f"{c}: {fails} diverged runs; k1 nominal {num(nom['k1'], MRAD)} vs worst "
-                     f"noisy {num(k1_worst, MRAD)} mrad; residual RMS u1 "
-                     f"{num(nom['residual_rms_u1'], 1e6)} -> up to {num(r_worst, 1e6)} µrad")
-    ours = ("We find " + "; ".join(parts) + ". Scaling E and m together leaves the natural "
-            "frequencies (∝ sqrt(EJ/m)) unchanged and only changes the inertia by ±20 %, which "
-            "the torque-offset estimate absorbs, so, as in the paper, the extra vibration comes "
-            "from the torque noise (σ = 0.316 N·m per sample); the table ranges are "
-            "mean [min, max] over the seeds.")
+        failed = [p for p, x in d.items() if x["ok"] < x["runs"]]
+        ok_noisy = [x for p, x in d.items() if "noise" in p and x["ok"] == x["runs"]]
+        k1_worst = max((x["k1"] for x in ok_noisy), default=math.nan)
+        r_worst = max((x["residual_rms_u1"] for x in ok_noisy), default=math.nan)
+        txt = (f"{c}: k1 {num(nom['k1'], MRAD)} mrad nominal vs up to {num(k1_worst, MRAD)} "
+               f"mrad on the noisy plants that stay stable, residual RMS u1 "
+               f"{num(nom['residual_rms_u1'], 1e6)} -> up to {num(r_worst, 1e6)} µrad")
+        if failed:
+            txt += ("; diverged: " + ", ".join(
+                f"{p} ({d[p]['runs'] - d[p]['ok']}/{d[p]['runs']}, frozen ρ at home with that "
+                f"plant {num(d[p]['rho0'], 1.0, 4)})" for p in failed))
+        parts.append(txt)
+    def rho_of(p: str) -> float:
+        v = [x["rho0"] for x in data if x["plant"] == p]
+        return v[0] if v else math.nan
+
+    light_unstable = rho_of("-20%") > 1.0
+    reason = ("The lighter plant (-20 % E and m) is unstable with the nominal controller from "
+              f"the start in both configurations (frozen ρ at home {num(rho_of('-20%'), 1, 4)}"
+              f", vs {num(rho_of('-10%'), 1, 4)} at -10 % and {num(rho_of('+20%'), 1, 4)} at "
+              f"+20 %; E alone -20 %: {num(rho_of('E-20% only'), 1, 4)}, m alone -20 %: "
+              f"{num(rho_of('m-20% only'), 1, 4)}): a softer or lighter plant than the model "
+              "is beyond the margin of our high-gain loop (MATLAB-squared weights, torque-"
+              "offset disturbance model, observer tuned on the nominal model), while a stiffer "
+              "and heavier one is not; the paper reports both perturbed plants stable, so its "
+              "loop had more margin (its observer tuning and disturbance model are not fully "
+              "specified). " if light_unstable else "")
+    ours = ("We find " + "; ".join(parts) + ". " + reason + "Where the loop is stable, the "
+            "heavier plant and the noise (σ = 0.316 N·m per sample) raise k1 and the vibration "
+            "only moderately, as in the paper (ranges: mean [min, max] over 4 noise seeds).")
     return StudyResult(
         "robustness", "Robustness to plant mismatch and torque noise (paper 5.4, Fig. 16)",
         path, table, data,

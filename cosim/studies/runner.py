@@ -87,6 +87,41 @@ class RunStats:
     wall: float = 0.0
 
 
+def loop_diagnostics(s: Settings) -> dict[str, float]:
+    """Frozen-loop spectral radii (unconstrained observer + MPC on the linearized plant).
+
+    - ``rho_matched_end``: design and nominal plant both at the test's final pose (what a
+      schedule reaches at the end; > 1: this tuning is unstable there whatever the design).
+    - ``rho_start_plant``: the run's design at the start pose against the plant *with the run's
+      parameter scaling* at the start pose (plant mismatch; > 1: unstable from the start).
+    """
+    from dataclasses import replace
+
+    from cosim import control
+    from cosim.master import plant_parameters
+    from cosim.scenarios import build
+    from fmu_build.params import DEFAULT_PARAMS
+    from pycontroller import Controller
+    from pycontroller.closed_loop import closed_loop_matrix, spectral_radius
+    from pycontroller.linear_model import plant_model
+    from pycontroller.prediction import discretize
+
+    sc = build(s)
+    q0, qe = sc.q_start, sc.q_D[sc.n_steps]
+    cs = control.controller_settings(s)
+
+    def rho(q_design: np.ndarray, plant: Any) -> float:
+        ctrl = Controller(control.design_at(q_design, cs), cs)
+        return float(spectral_radius(closed_loop_matrix(ctrl, discretize(plant, s.Ts))))
+
+    out = {"rho_matched_end": rho(qe, control.linear_model_at(qe))}
+    pp = plant_parameters(s)
+    q_d = control.design_pose(s) if s.schedule == "fixed" else q0
+    out["rho_start_plant"] = rho(q_d, plant_model(q0, replace(DEFAULT_PARAMS, **pp)) if pp
+                                 else control.linear_model_at(q0))
+    return out
+
+
 def _compute(settings: dict[str, Any], key: str, cache_dir: str) -> dict[str, Any]:
     """Worker: run, store in the cache, return the ``info`` part."""
     from cosim.master import run
@@ -109,8 +144,13 @@ def _compute(settings: dict[str, Any], key: str, cache_dir: str) -> dict[str, An
         "merit": {k: float(res.merit[k]) for k in MERIT_KEYS if k in res.merit},
         "frozen_rho_end": float(rho) if isinstance(rho, (int, float)) else math.nan,
         "design_swaps": int(res.meta.get("design_swaps", 0)),
-        "wall": time.perf_counter() - t0,
     }
+    if s.scenario != "observer":
+        try:
+            info.update(loop_diagnostics(s))
+        except Exception as exc:  # diagnostic only
+            info["diagnostics_error"] = repr(exc)
+    info["wall"] = time.perf_counter() - t0
     cache.store(pathlib.Path(cache_dir), key, info, sig)
     return info
 
