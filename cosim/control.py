@@ -172,19 +172,27 @@ def path_poses(q_ref: Array, step: float) -> Array:
 def build_schedule(s: Settings, q_ref: Array) -> DesignSchedule:
     """The schedule of ``s`` for the reference poses ``q_ref`` (N, 2)."""
     cs = controller_settings(s)
-    if s.schedule == "fixed":
+    if s.schedule == "fixed" and not s.deformation_ff:
         return FixedSchedule()
     step = math.radians(s.schedule_step_deg)
     poses = grid_poses(q_ref, step) if s.schedule == "grid" else path_poses(q_ref, step)
-    if s.schedule == "ltv" or s.schedule_interpolate:  # issue 9: pycontroller.scheduling
-        from pycontroller.scheduling import ModelScheduler, PoseTable
+    if s.schedule == "fixed":
+        poses = design_pose(s)[None, :]
+    if s.schedule in ("fixed", "ltv") or s.schedule_interpolate or s.deformation_ff:
+        from pycontroller.scheduling import ModelScheduler, PoseTable  # issue 9
 
         axes = (np.unique(poses[:, 0]), np.unique(poses[:, 1])) if s.schedule == "grid" \
             else None
         table = PoseTable.build(poses, lambda q: design_at(q, cs),
                                 "grid" if s.schedule == "grid" else "path", axes)
-        mode = "ltv" if s.schedule == "ltv" else "interpolated"
-        return ModelScheduler(table, mode, s.schedule_from, q_ref=q_ref)
+        mode = "ltv" if s.schedule == "ltv" else (
+            "interpolated" if s.schedule_interpolate and s.schedule != "fixed" else "nearest")
+        qdd = None
+        if s.deformation_ff:
+            from cosim.scenarios import build
+
+            qdd = build(s).qdd_D[:q_ref.shape[0]]
+        return ModelScheduler(table, mode, s.schedule_from, q_ref=q_ref, qdd_ref=qdd)
     return NearestSchedule(poses, cs, s.schedule_from)
 
 

@@ -101,6 +101,9 @@ class Settings:
                                            "(pycontroller.scheduling)")
     obs_meas_std: float = _f(1e-5, "observer's measurement-noise std on u1, u18, q1, q2 [rad] "
                                    "(Kalman tuning; 1e-6 makes the fixed design diverge)")
+    deformation_ff: bool = _f(False, "references of u1, u18 = quasi-static strain of the "
+                                     "reference acceleration at the pose instead of 0 "
+                                     "(pycontroller.scheduling; beyond the paper)")
     # plant (FMU instance) mismatch and integrator
     plant_E_scale: float = _f(1.0, "plant Young's modulus / nominal (controller keeps nominal)")
     plant_m_scale: float = _f(1.0, "plant mass per length / nominal")

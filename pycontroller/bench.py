@@ -7,7 +7,8 @@ encoder/strain-gauge noise (1e-5 rad), torque bounds |tau| <= 1.5 N m and increm
 paper's torque noise of PSD 1e-4 (sigma 0.316 N m per sample, constraints active nearly every
 step); nominal with osqp forced on every step (no unconstrained shortcut). Prints the median and
 99.9th percentile of the compute time per step (wall clock and thread CPU time) and the
-deadline misses at 1 kHz (steps whose compute time exceeds Ts).
+deadline misses at 1 kHz (steps whose compute time exceeds Ts). Two more runs with the
+models following the pose (issue 9): nearest design along the path, and LTV prediction.
 
 Run: ``python -m pycontroller.bench [--steps 10000] [--Hp 20] [--Hc 10]``.
 """
@@ -126,6 +127,75 @@ def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: st
                        int(np.sum(lat > settings.Ts)), qp, fb, k1)
 
 
+def run_scheduled(settings: ControllerSettings, steps: int, label: str, mode: str,
+                  step_deg: float = 5.0, seed: int = 0, disable_gc: bool = True) -> BenchResult:
+    """The same loop with the models following the pose (issue 9, ``pycontroller.scheduling``).
+
+    Designs every ``step_deg`` along the back-and-forth path; ``mode`` as in
+    :class:`~pycontroller.scheduling.ModelScheduler` (selection by the estimated pose). The
+    plant is piecewise linear: at each step it uses the design model nearest to its true pose.
+    The timed span is the schedule's ``select`` (plus ``use_design`` on a swap) and
+    ``Controller.step``.
+    """
+    from pycontroller.linear_model import plant_model
+    from pycontroller.scheduling import ModelScheduler, PoseTable
+
+    home = plant_model()
+    sp = back_and_forth(home.y_e, settings.Ts)
+    period = int(round(2.0 / settings.Ts))
+    L = settings.mpc.Hp + 1
+    table_sp = np.array([sp(k) for k in range(steps + L)])
+    q_path = table_sp[:period, 2:]
+    n = max(1, int(np.ceil(np.degrees(np.abs(q_path[period // 4] - q_path[0]).max())
+                           / step_deg)))
+    poses = q_path[0][None, :] + np.linspace(0.0, 1.0, n + 1)[:, None] * (
+        np.deg2rad([45.0, 30.0])[None, :])
+    table = PoseTable.for_settings(poses, settings)
+    ctrl = Controller(table.designs[0], settings)
+    sched = ModelScheduler(table, mode, "estimate", q_ref=q_path, periodic=True)
+    sched.prepare(ctrl)
+    base = table.designs[0].model.base
+    n_x = base.n_states
+    x = base.x_e.copy()
+    rng = np.random.default_rng(seed)
+    meas_std = np.array(settings.noise.measurement_std)
+    lat = np.empty(steps)
+    cpu = np.empty(steps)
+    qp = fb = 0
+    k1 = 0.0
+    tau_prev = None
+    if disable_gc:
+        gc.collect()
+        gc.disable()
+    try:
+        for k in range(steps):
+            y = base.C @ x + meas_std * rng.standard_normal(4)
+            win = table_sp[k:k + L]
+            c0 = time.thread_time()
+            t0 = time.perf_counter()
+            new = sched.select(k, k * settings.Ts, ctrl.x_hat[-2:], win[0, 2:])
+            if new is not None:
+                ctrl.use_design(new)
+            tau, info = ctrl.step(y, win, tau_prev)
+            lat[k] = time.perf_counter() - t0
+            cpu[k] = time.thread_time() - c0
+            if info.status != "unconstrained":
+                qp += 1
+            if not info.ok:
+                fb += 1
+            k1 = max(k1, float(np.linalg.norm(x[-2:] - win[0, 2:])))
+            i = table.nearest(x[-2:])
+            x = table.A[i][:n_x, :n_x] @ x + table.B[i][:n_x] @ tau
+            tau_prev = tau
+    finally:
+        if disable_gc:
+            gc.enable()
+    return BenchResult(label, steps, float(np.median(cpu)), float(np.percentile(cpu, 99.9)),
+                       float(np.median(lat)), float(np.percentile(lat, 99.0)),
+                       float(np.percentile(lat, 99.9)), float(lat.max()),
+                       int(np.sum(lat > settings.Ts)), qp, fb, k1)
+
+
 def bench_settings(Hp: int = 20, Hc: int = 10) -> ControllerSettings:
     """Benchmark settings: Table IV weights, the horizons given, realistic bounds."""
     mpc = MpcSettings(Hp=Hp, Hc=Hc, tau_min=(-1.5, -1.5), tau_max=(1.5, 1.5),
@@ -170,6 +240,9 @@ def main(argv: list[str] | None = None) -> int:
             disable_gc=gc_off),
         run(linear, s, args.steps, "nominal, osqp every step", force_qp=True,
             disable_gc=gc_off),
+        run_scheduled(s, args.steps, "scheduled: nearest (path 5)", "nearest",
+                      disable_gc=gc_off),
+        run_scheduled(s, args.steps, "scheduled: LTV (path 5)", "ltv", disable_gc=gc_off),
     ]
     print("wall clock per step (time.perf_counter):")
     for r in results:
@@ -182,6 +255,10 @@ def main(argv: list[str] | None = None) -> int:
     ok_cpu = results[0].cpu_p999 <= TARGET_P999
     print(f"target p99.9 <= {TARGET_P999 * 1e3:.1f} ms, nominal run: wall clock "
           f"{'met' if ok else 'NOT met'}, CPU time {'met' if ok_cpu else 'NOT met'}")
+    for r in results[3:]:
+        print(f"  {r.label}: CPU time p99.9 {r.cpu_p999 * 1e6:.0f} us "
+              f"({'met' if r.cpu_p999 <= TARGET_P999 else 'NOT met'}), wall clock p99.9 "
+              f"{r.p999 * 1e6:.0f} us")
     return 0 if ok or not args.strict else 1
 
 

@@ -123,6 +123,7 @@ class Controller:
         self.shaper = ReferenceShaper(s.mpc.Hp, design.model.C.shape[0],
                                       approach_factor(s.Ts, s.mpc.T_ref), s.mpc.lookahead)
         self._tau_prev = design.model.base.tau_e.copy()
+        self._ref_offset: Array | None = None
 
     def design_for(self, linear: LinearModel) -> Design:
         """Build a :class:`Design` for another linearization with this controller's settings,
@@ -152,6 +153,14 @@ class Controller:
         ``A_seq[i]`` (Hp, na, na), ``B_seq[i]`` (Hp, na, m). Holds until the next call or
         :meth:`use_design`. See :meth:`CondensedMpc.set_prediction`."""
         self.mpc.set_prediction(A_seq, B_seq)
+
+    def set_reference_offset(self, offset: Array | None) -> None:
+        """Offsets (L, nz) added to the rows of every following ``step``'s reference window
+        (row i to s(k+i); rows past the offset's end get its last row), or None to stop.
+        Used by :class:`pycontroller.scheduling.ModelScheduler` for the deformation
+        feedforward (references of u1, u18 = the quasi-static strain of the reference
+        motion); the caller keeps it current every step."""
+        self._ref_offset = None if offset is None else np.asarray(offset, dtype=float)
 
     def reset(self, x0: Array | None = None) -> None:
         """Restart the observer at ``x0`` (n,) absolute, zero disturbances."""
@@ -201,6 +210,8 @@ class Controller:
             self._tau_prev = np.asarray(tau_applied_prev, dtype=float)
         z_now = (y_arr if self.settings.mpc.reference_from == "measurement"
                  else self.observer.z_estimate())
+        if self._ref_offset is not None:
+            reference = _with_offset(np.asarray(reference, dtype=float), self._ref_offset)
         r = self.shaper(reference, z_now)
         T_dev = r - base.y_e
         w_prev_dev = self._tau_prev - base.tau_e
@@ -211,3 +222,13 @@ class Controller:
         info = StepInfo(res.status, not res.status.startswith("fallback"), res.iterations,
                         res.slack, t1 - t0, t2 - t1, t2 - t0, self.observer.kf.y[:, 0].copy())
         return tau, info
+
+
+def _with_offset(reference: Array, offset: Array) -> Array:
+    """``reference`` (nz,) or (L, nz) plus ``offset`` (Lo, nz) row by row (the last offset row
+    repeats); a (nz,) reference gets ``offset[0]``."""
+    if reference.ndim == 1:
+        return reference + offset[0]
+    L = reference.shape[0]
+    idx = np.minimum(np.arange(L), offset.shape[0] - 1)
+    return reference + offset[idx]

@@ -39,7 +39,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from pycontroller.controller import Controller, ControllerSettings, Design
-from pycontroller.linear_model import Array
+from pycontroller.linear_model import Array, LinearModel
 from pycontroller.mpc import Law, blend_laws
 
 MODES = ("nearest", "interpolated", "ltv")
@@ -166,6 +166,24 @@ class PoseTable:
         return A, B
 
 
+def quasi_static_outputs(linear: LinearModel, qdd: Array) -> Array:
+    """Outputs ``y - y_e`` (p,) of the quasi-static deformation for joint accelerations
+    ``qdd`` (2,) [rad/s^2] at the model's pose: the elastic coordinates ``u`` and torques
+    that give ``udd = 0``, ``qdd`` at rest (``0 = F_acc,u u + G_acc tau`` on the elastic rows,
+    ``qdd`` on the rigid ones; velocities and damping neglected). Entries 0, 1 are u1, u18
+    [rad]; the q entries are 0."""
+    n = linear.n_states
+    nz = n // 2                      # second-order coordinates [u (nz - 2); q (2)]
+    nu = nz - 2
+    M = np.hstack([linear.F[:nz, nz:nz + nu], linear.G[:nz]])
+    rhs = np.zeros(nz)
+    rhs[nu:] = qdd
+    sol = np.linalg.solve(M, rhs)
+    x = np.zeros(n)
+    x[nz:nz + nu] = sol[:nu]
+    return linear.H @ x
+
+
 def _wsum(stack: Array, idx: Array, w: Array) -> Array:
     """``sum_i w[i] stack[idx[i]]`` (a few terms; plain numpy is fastest at this size)."""
     out = w[0] * stack[idx[0]]
@@ -197,6 +215,10 @@ class ModelScheduler:
             end repeat the last one.
         periodic: the reference repeats with period N (step k uses row k mod N; the horizon
             wraps around), e.g. for the benchmark's back-and-forth moves.
+        qdd_ref: (N, 2) reference joint accelerations [rad/s^2]; with it the references of
+            u1 and u18 become the quasi-static strain of the reference motion at the pose
+            (:func:`quasi_static_outputs`, nearest design to ``q_ref``) instead of 0: the
+            deformation feedforward (goes beyond the paper; measured in docs/scheduling.md).
         observer_blend: in the ``"interpolated"`` and ``"ltv"`` modes, blend the observer's
             ``A, B, K`` too (True) or give the observer the consistent triple of the nearest
             design (False, default). Measured on the FMU with a 1e-6 rad measurement std
@@ -208,7 +230,7 @@ class ModelScheduler:
 
     def __init__(self, table: PoseTable, mode: str = "ltv", source: str = "estimate",
                  q_ref: Array | None = None, periodic: bool = False,
-                 observer_blend: bool = False) -> None:
+                 observer_blend: bool = False, qdd_ref: Array | None = None) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         if source not in SOURCES:
@@ -225,6 +247,10 @@ class ModelScheduler:
         self.swaps = 0
         self._ctrl: Controller | None = None
         self.periodic = bool(periodic)
+        if qdd_ref is not None and q_ref is None:
+            raise ValueError("the deformation feedforward (qdd_ref) needs q_ref")
+        self.qdd_ref = None if qdd_ref is None else np.asarray(qdd_ref, float).reshape(-1, 2)
+        self._ff: Array | None = None
         self.observer_blend = bool(observer_blend)
         self._laws: list[Law] = []
 
@@ -237,6 +263,18 @@ class ModelScheduler:
         self.current = -1
         self.swaps = 0
         mpc = ctrl.mpc
+        if self.qdd_ref is not None:
+            assert self.q_ref is not None
+            L = ctrl.settings.mpc.Hp + 1
+            N = self.q_ref.shape[0]
+            p = ctrl.observer.model.C.shape[0]
+            ff = np.zeros((N + L, p))
+            for k in range(N):
+                lin = self.table.designs[self.table.nearest(self.q_ref[k])].linear
+                ff[k] = quasi_static_outputs(lin, self.qdd_ref[min(k, len(self.qdd_ref) - 1)])
+            ff[:, 2:] = 0.0          # only the deformation channels get a feedforward
+            ff[N:] = ff[:L] if self.periodic else ff[N - 1]
+            self._ff = ff
         if self.mode == "nearest":
             self.designs = [replace(d, mpc_prepared=mpc.prepare(d.model))
                             for d in self.table.designs]
@@ -268,6 +306,10 @@ class ModelScheduler:
         if ctrl is None:
             raise RuntimeError("call prepare(ctrl) first")
         q = q_hat if self.source == "estimate" else q_ref
+        if self._ff is not None:
+            N = self._ff.shape[0] - ctrl.settings.mpc.Hp - 1
+            j = int(k) % N if self.periodic else min(max(int(k), 0), N - 1)
+            ctrl.set_reference_offset(self._ff[j:j + ctrl.settings.mpc.Hp + 1])
         if self.mode == "nearest":
             i = self.table.nearest(q)
             if i == self.current:

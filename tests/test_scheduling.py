@@ -281,3 +281,49 @@ def test_scheduled_controller_holds_the_joint_test_the_fixed_one_loses(fmu: str)
     assert not fixed.ok and fixed.failure == "diverged", fixed.message
     assert sched.ok, sched.message
     assert sched.merit["k2"] < 0.5e-3
+
+
+def test_quasi_static_strain_matches_the_mass_and_stiffness_route() -> None:
+    """The deformation feedforward's u from the state-space model (F, G) equals the direct
+    quasi-static balance ``K_uu u = -M_uq qdd`` from the plant's M and K (1e-9 relative)."""
+    from fmu_build.plant import Plant
+    from pycontroller.scheduling import quasi_static_outputs
+
+    q = HOME + np.deg2rad([-20.0, -30.0])
+    qdd = np.array([-3.8, -9.6])        # the straight line's start acceleration [rad/s^2]
+    y = quasi_static_outputs(plant_model(q), qdd)
+    lm = Plant().linearize(q)
+    n = 18
+    u = -np.linalg.solve(lm.K[:n, :n], lm.M[:n, n:] @ qdd)
+    assert np.abs(y[:2] - u[[0, n - 1]]).max() <= 1e-9 * np.abs(u).max()
+    assert np.all(y[2:] == 0.0)
+
+
+def test_reference_offset_is_a_shifted_window(settings: ControllerSettings) -> None:
+    """A reference offset gives exactly the move of the window with the offset added."""
+    lin = plant_model()
+    a, b = Controller(lin, settings), Controller(lin, settings)
+    win = np.tile(np.array([0.0, 0.0, *HOME]), (11, 1))
+    win[:, 2] += np.linspace(0, 0.01, 11)
+    off = np.zeros((11, 4))
+    off[:, 0] = 1e-3 * np.linspace(0, 1, 11)
+    off[:, 1] = -5e-4
+    a.set_reference_offset(off)
+    y = np.array([0.0, 0.0, *HOME])
+    ta, _ = a.step(y, win, None)
+    tb, _ = b.step(y, win + off, None)
+    assert np.array_equal(ta, tb)
+
+
+def test_deformation_feedforward_lowers_the_line_error(fmu: str) -> None:
+    """Straight line at T = 1 s on the FMU: with the strain feedforward the scheduled
+    controller's max end-effector error is below 0.55 mm (measured 0.505; without it 0.571,
+    the paper's fixed design 0.602) and k2 below 0.3 mrad (measured 0.19; without 0.79)."""
+    from cosim.master import run
+    from cosim.settings import make_settings
+
+    r = run(make_settings({"scenario": "cartesian", "schedule": "path", "deformation_ff": True,
+                           "fmu": fmu, "frozen_check": False}))
+    assert r.ok, r.message
+    assert r.merit["ee_error_max"] < 0.55e-3
+    assert r.merit["k2"] < 0.3e-3

@@ -38,7 +38,8 @@ MRAD = 1e3
 MM = 1e3
 US = 1e6
 
-#: name -> (settings, description). ``path5`` is the chosen scheduled configuration.
+#: name -> (settings, description). ``path5`` is the chosen scheduling, ``path5-ff`` adds the
+#: deformation feedforward (the joint test has no reference acceleration: same as path5).
 VARIANTS: dict[str, tuple[dict[str, Any], str]] = {
     "fixed": ({"schedule": "fixed"}, "one design at home (the paper)"),
     "path5": ({"schedule": "path"},
@@ -52,6 +53,11 @@ VARIANTS: dict[str, tuple[dict[str, Any], str]] = {
     "ltv": ({"schedule": "ltv"},
             "LTV MPC: model at q_D(k+i) for each step of the horizon (path designs, blended); "
             "observer of the nearest design"),
+    "fixed-ff": ({"schedule": "fixed", "deformation_ff": True},
+                 "fixed design with the deformation feedforward (u1, u18 references = "
+                 "quasi-static strain of the reference acceleration, home model)"),
+    "path5-ff": ({"schedule": "path", "deformation_ff": True},
+                 "path5 with the deformation feedforward at the scheduled pose (recommended)"),
     "grid5": ({"schedule": "grid"},
               "nearest of the designs on a 5 deg q1 x q2 grid over the reference's range"),
     "grid5-interp": ({"schedule": "grid", "schedule_interpolate": True},
@@ -60,9 +66,10 @@ VARIANTS: dict[str, tuple[dict[str, Any], str]] = {
 
 #: Variants run on each scenario (the q1 x q2 grid over the straight line's 79 x 79 deg
 #: would need 289 designs per run: joint test only).
-PER_SCENARIO = {"joint": ["fixed", "path5", "path5-ref", "path5-interp", "ltv", "grid5",
-                          "grid5-interp"],
-                "cartesian": ["fixed", "path5", "path5-ref", "path5-interp", "ltv"]}
+PER_SCENARIO = {"joint": ["fixed", "path5", "path5-ref", "path5-interp", "ltv", "path5-ff",
+                          "grid5", "grid5-interp"],
+                "cartesian": ["fixed", "path5", "path5-ref", "path5-interp", "ltv", "fixed-ff",
+                              "path5-ff"]}
 OBS_STD = (1e-5, 1e-6)
 
 
@@ -79,7 +86,7 @@ def specs(size: str) -> list[RunSpec]:
                 out.append(RunSpec(f"{sc}/{v}/std={std:g}", s,
                                    {"scenario": sc, "variant": v, "std": std, "wide": False}))
     if size == "full":
-        for v in ("fixed", "path5", "ltv"):
+        for v in ("fixed", "path5", "ltv", "path5-ff"):
             s = make_settings({"scenario": "joint", "dq1_deg": 70.0, "dq2_deg": 50.0,
                                **VARIANTS[v][0]})
             out.append(RunSpec(f"joint-wide/{v}", s, {"scenario": "joint", "variant": v,
@@ -126,7 +133,7 @@ def render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyR
               ("cartesian", 1e-6, 3, "e = ||C - C_D|| [mm], straight line, 1e-6 rad")]
     for sc, std, k, title in panels:
         a = ax[k // 2, k % 2]
-        for v in ("fixed", "path5", "ltv"):
+        for v in ("fixed", "path5", "ltv") + (("path5-ff",) if sc == "cartesian" else ()):
             rs = by_tag(records, scenario=sc, variant=v, std=std, wide=False)
             if not rs:
                 continue
@@ -160,8 +167,8 @@ def render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyR
                                                 "latency_cpu_p999")},
                      "ee_peak_t": t_pk, "ee_peak": e_pk, "ee_peak_rigid": rig})
     ours = _ours(rows)
-    notes = ["Figure: fixed (paper), path5 (chosen) and LTV; x marks where a run diverged "
-             "and was stopped.",
+    notes = ["Figure: fixed (paper), path5 (chosen), LTV and (straight line) path5-ff; x marks "
+             "where a run diverged and was stopped.",
              "Variants: " + "; ".join(f"**{k}** {v[1]}" for k, v in VARIANTS.items()) + ".",
              "Latency: CPU time per step of schedule selection + observer + MPC inside the "
              "co-simulation at Hp = 10 (the master's `t_controller_cpu`); the benchmark at "
@@ -203,6 +210,16 @@ def _ours(rows: list[dict]) -> str:
                          f"mm; its peak is at t = {p['ee_peak_t']:.3f} s, of which "
                          f"{p['ee_peak_rigid'] * MM:.3f} mm from the joint errors and the rest "
                          "from the links' elastic deflection.")
+    for std in OBS_STD:
+        f = _get(rows, scenario="cartesian", variant="fixed", std=std)
+        p = _get(rows, scenario="cartesian", variant="path5-ff", std=std)
+        ff = _get(rows, scenario="cartesian", variant="fixed-ff", std=std)
+        if f and p and ff and p["ok"]:
+            parts.append(f"With the deformation feedforward (obs. std {std:g} rad): max "
+                         f"end-effector error {p['ee_error_max'] * MM:.3f} mm scheduled, "
+                         f"{ff['ee_error_max'] * MM:.3f} mm with the fixed design; k2 "
+                         f"{p['k2'] * MRAD:.3g} mrad scheduled (peak at t = "
+                         f"{p['ee_peak_t']:.3f} s).")
     lt = [r for r in rows if r["variant"] in ("ltv", "path5-interp") and r["ok"]]
     if lt:
         parts.append("Blending the MPC law or predicting with the models along the reference "
