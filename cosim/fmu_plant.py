@@ -84,8 +84,11 @@ class FmuPlant:
         self._vr_all = self._vr_y + self._vr_C + self._vr_x
         self.t = 0.0
         self._alive = False
+        # Keep the FMU's own log messages (warnings, errors) so a failure can say why.
+        self.log: list[str] = []
+        self._callbacks = self._make_callbacks()
         try:
-            self.slave.instantiate(loggingOn=False)
+            self.slave.instantiate(loggingOn=False, callbacks=self._callbacks)
             self._alive = True
             self.slave.setupExperiment(startTime=0.0)
             self.slave.enterInitializationMode()
@@ -106,6 +109,28 @@ class FmuPlant:
             self.close()
             raise FmuError(f"FMU initialization failed: {exc}") from exc
 
+    def _make_callbacks(self):  # -> fmpy.fmi2.fmi2CallbackFunctions
+        """FMI callbacks whose logger records the FMU's messages in :attr:`log` (last 50)."""
+        from fmpy import calloc, free
+        from fmpy.fmi2 import (
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
+
+        def logger(env, instance, status, category, message) -> None:  # noqa: ANN001
+            text = (message or b"").decode("utf-8", "replace")
+            cat = (category or b"").decode("utf-8", "replace")
+            self.log.append(f"[{cat}] {text}")
+            del self.log[:-50]
+
+        cb = fmi2CallbackFunctions()
+        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        return cb
+
     def read(self) -> tuple[Array, Array, Array]:
         """Current ``(y, C, x)``: y (4,) = [u1, u18, q1, q2] [rad]; C (2,) = (xC, yC) [m];
         x (2 n_u + 4,) full state in the paper's order."""
@@ -124,7 +149,9 @@ class FmuPlant:
         except Exception as exc:
             status = getattr(exc, "status", None)
             label = {2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal"}.get(status, "failure")
-            raise FmuError(f"FMU doStep at t = {self.t:.4f} s returned {label}: {exc}") from exc
+            why = f" FMU log: {self.log[-1]}" if self.log else ""
+            raise FmuError(f"FMU doStep at t = {self.t:.4f} s returned {label}: {exc}.{why}"
+                           ) from exc
         self.t += self.Ts
 
     def close(self) -> None:

@@ -129,13 +129,16 @@ def test_divergence_stops_with_message_and_partial_record(fmu: str,
     radius 1.014) diverges: the run stops with a clear message, the record is kept."""
     res = run(make_settings({"scenario": "joint", "dq1_deg": 70, "dq2_deg": 50,
                              "fmu": fmu, "frozen_check": False}))
-    assert res.status == "failed" and res.failure == "diverged"
-    assert "diverged at t =" in res.message
+    # Either the master's divergence bound trips first, or the FMU refuses the step because the
+    # deformation left the model's range of validity (fmi2Discard): both are a divergence.
+    assert res.status == "failed" and res.failure in ("diverged", "fmu"), res.failure
+    marker = "diverged at t =" if res.failure == "diverged" else "outside the model's validity"
+    assert marker in res.message, res.message
     rows = res.data.shape[0]
     assert 100 < rows < 1001
     files = write_run(res, tmp_path, plots=True)
     doc = json.loads(files["json"].read_text())
-    assert doc["status"] == "failed" and "diverged" in doc["message"]
+    assert doc["status"] == "failed" and marker in doc["message"]
     d = read_csv(files["csv"])
     assert d["t"].size == rows and d["t"][-1] == pytest.approx((rows - 1) * 1e-3)
 
