@@ -577,13 +577,14 @@ static int ffb_advance_adaptive(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_
                                 size_t msg_len)
 {
     const double expo = 1.0 / (double)sc->tab.order; /* embedded order + 1 */
+    const double hmin = fmin(st->hmin, st->hmax);
     double t = 0.0, h, hprop;
     int rc = FFB_INTEG_OK, nrej = 0;
     double xsave[FFB_NX];
     h = (st->h_next > 0.0) ? st->h_next : st->hmax;
     if (restart) h = ldexp(st->hmax, -st->restart_levels);
     if (h > st->hmax) h = st->hmax;
-    if (h < st->hmin) h = st->hmin;
+    if (h < hmin) h = hmin;
     while (t < H) {
         double hk = h, err;
         int last = 0;
@@ -600,7 +601,7 @@ static int ffb_advance_adaptive(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_
             break;
         }
         err = ffb_err_norm(sc, st->tol);
-        if (!(err <= 1.0) && isfinite(err) && hk <= st->hmin * (1.0 + 1e-12)) {
+        if (!(err <= 1.0) && isfinite(err) && hk <= hmin * (1.0 + 1e-12)) {
             err = 1.0; /* at the floor: accept (bounded cost after input jumps) */
         }
         if (!(err <= 1.0)) {
@@ -609,7 +610,7 @@ static int ffb_advance_adaptive(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_
             st->n_rejected += 1.0;
             if (!isfinite(err)) err = 1e6;
             h = hk * fmax(0.2, 0.9 * pow(err, -expo));
-            if (h < st->hmin) h = st->hmin;
+            if (h < hmin) h = hmin;
             if (++nrej > 50 || h < 1e-12 * H) {
                 snprintf(msg, msg_len, "error control failed: step size %g too small at t + %g",
                          h, t);

@@ -263,9 +263,8 @@ static fmi2Status ffb_validate(ffb_instance *in, const char *fn)
     if (!(s->integ.tol >= 0.0)) {
         return ffb_fail(in, fn, "integrator_tol = %g must be >= 0", s->integ.tol);
     }
-    if (!(s->integ.hmin >= 0.0) || s->integ.hmin > s->integ.hmax) {
-        return ffb_fail(in, fn, "integrator_hmin = %g must be in [0, integrator_hmax = %g]",
-                        s->integ.hmin, s->integ.hmax);
+    if (!(s->integ.hmin >= 0.0)) {
+        return ffb_fail(in, fn, "integrator_hmin = %g must be >= 0", s->integ.hmin);
     }
     if (s->integ.tol > 0.0 && s->integ.method != FFB_METHOD_RODAS4 &&
         s->integ.method != FFB_METHOD_RODAS5P && s->integ.method != FFB_METHOD_RODAS4_DAE &&
