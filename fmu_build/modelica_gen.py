@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from fmu_build.codegen import parse_elements
-from fmu_build.fmu_reference import IMPULSES
+from fmu_build.fmu_reference import DT, IMPULSES, T_END
 from fmu_build.kinematics import home_q
 from fmu_build.mesh import DEFAULT_ELEMENTS, Mesh
 from fmu_build.params import DEFAULT_PARAMS, PARAM_DESCRIPTIONS, PARAM_NAMES, PARAM_UNITS
@@ -493,6 +493,8 @@ def generate_text(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> str:
         f"{i1}equation",
         f"{i2}plant.tau1 = {pulse(0)};",
         f"{i2}plant.tau2 = {pulse(1)};",
+        f"{i2}annotation(experiment(StartTime=0, StopTime={real_literal(T_END)}, "
+        f"Interval={real_literal(DT)}, Tolerance=1e-08));",
         f"{i1}end ImpulseTest;",
         f"end {PACKAGE};",
         "",

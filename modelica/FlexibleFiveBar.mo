@@ -35197,5 +35197,6 @@ package FlexibleFiveBar "Flexible five-bar mechanism, ERLS finite-element model 
   equation
     plant.tau1 = (if time >= 0.0 and time < 0.01 then 0.5 else 0.0);
     plant.tau2 = (if time >= 0.02 and time < 0.03 then (-0.5) else 0.0);
+    annotation(experiment(StartTime=0, StopTime=1.0, Interval=0.001, Tolerance=1e-08));
   end ImpulseTest;
 end FlexibleFiveBar;
