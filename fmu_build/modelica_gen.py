@@ -139,8 +139,11 @@ class Port:
 
 #: Maximal number of CasADi instructions printed into one Modelica function. rumoca's
 #: translation time grows quadratically with the number of statements of a function (measured,
-#: 0.10.2: 1000 statements 0.9 s, 2000 3.5 s, 4000 16 s; 16 functions of 250 statements 1.5 s),
-#: so long functions are split into a chain of chunk functions called from a short driver.
+#: 0.10.2: 1000 statements 0.9 s, 2000 3.5 s, 4000 16 s; 16 functions of 250 statements 1.5 s;
+#: the unsplit plant took 313 s), so long functions are split into parts called from a short
+#: driver. The parts pass the whole work vector as one array (``r := s;``): copying only the
+#: live slots element by element made the file 3.5 times longer and slower to compile. Parts of
+#: 100, 250, 500 and 1000 instructions compiled in 18, 15-19, 28 and 58 s.
 CHUNK = 250
 
 

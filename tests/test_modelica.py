@@ -17,15 +17,17 @@ Tolerances (over the 1 s test, 1 ms output grid):
   of a few local tolerances: 1e-7 rad on q1, q2, u1, u18 and 1e-7 m on C (C moves by L * dq,
   L < 1 m). Measured (rumoca 0.10.2): 3.8e-9 rad on q, 1.4e-9 rad on u.
 - FMU vs rumoca: the FMU's accuracy bar against the same reference is 1e-6 rad on q and
-  2 um on C (issue 3, tests/test_fmu_accuracy.py); its u error measures 1.4e-8 rad at the default
-  RODAS5P setting and we allow 1e-6 rad (6000 times below the u1 peak of 6.4e-3 rad). The
-  bounds are those plus rumoca's 1e-7.
+  2 um on C (issue 3, tests/test_fmu_accuracy.py); its u error measures 1.4e-8 to 4.4e-8 rad at
+  its default settings (the runtime's integrator changed while this was written) and we allow
+  1e-6 rad (6000 times below the u1 peak of 6.4e-3 rad). The bounds are those plus rumoca's 1e-7.
 - The response is large compared with every bound (q swings by 0.25 rad, u1 peaks at 6.4e-3 rad),
   so a wrong coefficient anywhere in the printed expression graph could not pass.
 
-Horizon: the full 1 s of the FMU test. rumoca's compile of the 35 kline model takes about 15 s
-and the simulation about 40 s (most of it a per-call setup, roughly independent of the horizon:
-1 ms takes 20 s), so a shorter horizon would not make the test much faster.
+Horizon: the full 1 s of the FMU test for the ERLS formulation. rumoca's compile of the 35 kline
+model takes about 11 s of CPU and each simulation about 16 s of setup (roughly independent of
+the horizon: 1 ms costs nearly as much as 0.2 s) plus the integration (about 20 s for 1 s at
+rtol 1e-8), so a shorter horizon would save little; the consistent formulation is run over 50 ms.
+The whole file takes about 80 s of CPU (2-2.5 min wall on a loaded two-core machine).
 """
 
 from __future__ import annotations
