@@ -8,7 +8,8 @@ diverges on the joint test, conventions "Known behaviour"), for every way of sch
 stability, k1, k2, end-effector error, vibration and the control step's latency (CPU time of
 schedule + observer + MPC per step, measured in the run).
 
-Units: k1, k2, u1, u18 in mrad (residual RMS in µrad), end-effector error in mm, latency in µs.
+Units: k1, k2, u1, u18 and their residual RMS after the motion in mrad, end-effector error in
+mm, latency in µs.
 """
 
 from __future__ import annotations
@@ -118,7 +119,7 @@ def _row(r: RunRecord) -> list[str]:
             num(m.get("k1", math.nan), MRAD), num(r.value("k2"), MRAD),
             num(m.get("ee_error_max", math.nan) if r.ok else math.nan, MM),
             num(r.value("peak_u1"), MRAD), num(r.value("peak_u18"), MRAD),
-            num(r.value("residual_rms_u1"), 1e6), num(r.value("residual_rms_u18"), 1e6),
+            num(r.value("residual_rms_u1"), MRAD), num(r.value("residual_rms_u18"), MRAD),
             num(r.value("latency_cpu_median"), US), num(r.value("latency_cpu_p999"), US),
             str(int(r.info.get("design_swaps", 0)))]
 
@@ -154,8 +155,8 @@ def render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyR
                                           -r.spec.tags["std"], order[r.spec.tags["variant"]]))
     table = markdown_table(
         ["test", "move", "obs. std [rad]", "variant", "status", "k1 [mrad]", "k2 [mrad]",
-         "max e [mm]", "peak|u1| [mrad]", "peak|u18| [mrad]", "resid. RMS u1 [µrad]",
-         "resid. RMS u18 [µrad]", "latency median [µs]", "latency p99.9 [µs]", "swaps"],
+         "max e [mm]", "peak|u1| [mrad]", "peak|u18| [mrad]", "resid. RMS u1 [mrad]",
+         "resid. RMS u18 [mrad]", "latency median [µs]", "latency p99.9 [µs]", "swaps"],
         [_row(r) for r in recs])
     rows = []
     for r in recs:
