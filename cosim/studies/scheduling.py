@@ -227,6 +227,9 @@ def _ours(rows: list[dict]) -> str:
                      "(LTV) gives the same figures as the nearest design to within a few per "
                      "cent: over a 10 ms horizon the pose moves by less than 1.5 deg, a third of "
                      "the table's spacing.")
+    parts.append("Chosen: path5 (fewest designs, one swap about every 40 ms, no per-step "
+                 "work), with the deformation feedforward on references that accelerate; "
+                 "the reasons and the latency benchmark are in docs/scheduling.md.")
     return " ".join(parts)
 
 
