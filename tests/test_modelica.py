@@ -46,7 +46,8 @@ import rumoca
 from fmu_support import fmu_dir, fmu_path, initialize, make_slave, model_description, run_impulse
 
 from fmu_build import modelica_gen
-from fmu_build.fmu_reference import Reference, cached_reference, compute_reference
+from fmu_build.fmu_reference import Reference, cached_reference
+from fmu_build.params import DEFAULT_PARAMS, Params
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 MODEL_FILE = ROOT / "modelica" / "FlexibleFiveBar.mo"
@@ -382,20 +383,67 @@ def test_rumoca_starts_at_home_and_energy_is_consistent(rumoca_run: RumocaRun,
     assert np.max(np.abs(e_mo - e_ref)) <= 1e-5 * np.max(e_ref), np.c_[e_ref, e_mo]
 
 
-def test_rumoca_consistent_formulation_matches_radau(rumoca_model: tuple[Any, float],
-                                                     radau: Reference) -> None:
-    """Formulation 1 (energy-consistent), switched by the Integer parameter at run time, over
-    the first 50 ms (rumoca's per-call setup dominates; the two formulations already differ
-    by 4e-5 there, 400 times the bound): same bounds as for the ERLS run."""
+#: Non-default parameters and start values for the second run: every parameter differs from its
+#: default (gravity switched on), so a constant printed in place of a parameter would show.
+VARIANT = {"E": 1.8e11, "J": 1.2e-10, "a": 6.5e-3, "b": 5.5e-3, "m": 0.30, "L1": 0.31,
+           "L2": 0.61, "L3": 0.59, "L4": 0.29, "L5": 0.31, "alpha": 0.2, "beta": 3e-5,
+           "gx": 1.0, "gy": -9.81}
+VARIANT_START = {"q1_start": 2.90, "q2_start": 0.25, "qd1_start": 0.5, "qd2_start": -0.3}
+
+
+def _radau(formulation: str, params: Params, x0: np.ndarray, t_end: float
+           ) -> dict[str, np.ndarray]:
+    """scipy Radau (rtol 1e-10, as fmu_build.fmu_reference) of the impulse test from x0."""
+    from scipy.integrate import solve_ivp
+
+    from fmu_build.fmu_reference import impulse_torque
+    from fmu_build.plant import Plant
+
+    plant = Plant(formulation=formulation, compiled=True)
+    n = int(round(t_end / DT))
+    t_grid = np.arange(n + 1) * DT
+    breaks = sorted({0.0, t_end, *(t for t in (0.01, 0.02, 0.03) if t < t_end)})
+    atol = np.r_[np.full(plant.n_z, 1e-10), np.full(plant.n_z, 1e-13)]
+    xs = np.empty((n + 1, plant.n_x))
+    xs[0] = x = x0
+    for a, b in zip(breaks[:-1], breaks[1:], strict=True):
+        tau = np.array(impulse_torque(0.5 * (a + b)))
+        idx = np.nonzero((t_grid > a + 1e-12) & (t_grid <= b + 1e-12))[0]
+        sol = solve_ivp(lambda _t, y, tau=tau: plant.rhs(y, tau, params), (a, b), x,
+                        method="Radau", rtol=1e-10, atol=atol, t_eval=t_grid[idx],
+                        jac=lambda _t, y, tau=tau: plant.jacobian(y, tau, params))
+        assert sol.success, sol.message
+        xs[idx] = sol.y.T
+        x = sol.y[:, -1]
+    out = {k: xs[:, c] for k, c in COLUMNS.items()}
+    C = np.array([plant.end_effector(xi, params) for xi in xs])
+    out["xC"], out["yC"] = C[:, 0], C[:, 1]
+    return out
+
+
+def test_rumoca_consistent_formulation_with_other_parameters(
+        rumoca_model: tuple[Any, float]) -> None:
+    """Formulation 1 (energy-consistent, selected by the Integer parameter at run time), with
+    every physical parameter and start value changed (gravity on), over the first 50 ms
+    (rumoca's per-call setup dominates the cost): same bounds as for the ERLS run, against Radau
+    on the same formulation and parameters; and far from the ERLS solution with the same
+    parameters, so the switch really selects the other equations."""
+    from fmu_build.plant import Plant
+
     t_end = 0.05
-    ref = compute_reference(formulation="consistent", t_end=t_end)
-    t, y, secs = _simulate(rumoca_model[0], t_end, params={"plant.formulation": 1})
-    assert np.allclose(t, ref.t, rtol=0, atol=1e-12)
-    err = _errors(y, _reference_outputs(ref))
-    print(f"rumoca (consistent) vs Radau: {err}, simulate {secs:.1f} s")
+    params = DEFAULT_PARAMS.with_(**VARIANT)
+    plant = Plant(formulation="consistent")
+    x0 = plant.state(q=np.array([VARIANT_START["q1_start"], VARIANT_START["q2_start"]]),
+                     qd=np.array([VARIANT_START["qd1_start"], VARIANT_START["qd2_start"]]))
+    overrides = {f"plant.{k}": v for k, v in {**VARIANT, **VARIANT_START}.items()}
+    t, y, secs = _simulate(rumoca_model[0], t_end, params={**overrides, "plant.formulation": 1})
+    assert t.size == int(round(t_end / DT)) + 1
+    ref = _radau("consistent", params, x0, t_end)
+    err = _errors(y, ref)
+    print(f"rumoca (consistent, other parameters) vs Radau: {err}, simulate {secs:.1f} s")
     for k, bound in BOUND_REF.items():
         assert err[k] <= bound, (k, err[k], bound)
-    # the switch really selects the other equations: far from the ERLS solution
-    far = _errors(y, _reference_outputs(radau))
+    far = _errors(y, _radau("erls", params, x0, t_end))
+    print("distance to the ERLS solution:", far)
     for k in COLUMNS:
         assert far[k] > 100 * BOUND_REF[k], (k, far[k])
