@@ -318,12 +318,13 @@ class ModelScheduler:
             self.swaps += 1
             return self.designs[i]
         t_ = self.table
-        idx, w = t_.weights(q)
+        if self.mode == "interpolated" or self.observer_blend:
+            idx, w = t_.weights(q)
         if self.observer_blend:
             ctrl.set_observer_model(_wsum(t_.A, idx, w), _wsum(t_.B, idx, w),
                                     _wsum(t_.K, idx, w))
         else:
-            i = int(idx[int(np.argmax(w))])   # the nearer end of the segment / cell corner
+            i = int(idx[int(np.argmax(w))]) if self.mode == "interpolated" else t_.nearest(q)
             if i != self.current:
                 ctrl.set_observer_model(t_.A[i], t_.B[i], t_.K[i])
                 self.current = i
