@@ -21,7 +21,11 @@ Tolerances (over the 1 s test, 1 ms output grid):
   its default settings (the runtime's integrator changed while this was written) and we allow
   1e-6 rad (6000 times below the u1 peak of 6.4e-3 rad). The bounds are those plus rumoca's 1e-7.
 - The response is large compared with every bound (q swings by 0.25 rad, u1 peaks at 6.4e-3 rad),
-  so a wrong coefficient anywhere in the printed expression graph could not pass.
+  so a wrong coefficient in any term that the scenario excites would show.
+
+A second run uses the consistent formulation (Integer switch at run time) with every parameter
+and start value changed and gravity on, against Radau on the same parameters (so a default value
+printed in place of a parameter would show), with the same bounds.
 
 Horizon: the full 1 s of the FMU test for the ERLS formulation. rumoca's compile of the 35 kline
 model takes about 11 s of CPU and each simulation about 16 s of setup (roughly independent of
@@ -62,6 +66,7 @@ BOUND_REF = {"q1": 1e-7, "q2": 1e-7, "u1": 1e-7, "u18": 1e-7, "C": 1e-7}
 #: rumoca against the FMU: the FMU's accuracy (bar or allowance) plus rumoca's bound.
 BOUND_FMU = {"q1": 1e-6 + 1e-7, "q2": 1e-6 + 1e-7, "u1": 1e-6 + 1e-7, "u18": 1e-6 + 1e-7,
              "C": 2e-6 + 1e-7}
+
 
 @dataclass
 class RumocaRun:
