@@ -38,6 +38,67 @@ static void nz_matvec(const double *A, const double *x, double *y)
     nz_matvec_add(A, 1.0, x, y);
 }
 
+/* Fixed-size LU with partial pivoting and Cholesky: same operations, in the same order, as
+ * ffb_lu_factor / ffb_chol_factor (ffb_linalg.c), hence the same results bit for bit. */
+static int nz_lu_factor(double *A, int *piv)
+{
+    int i, j, k;
+    for (k = 0; k < FFB_NZ; k++) {
+        double *ck = A + (size_t)FFB_NZ * k;
+        int p = k;
+        double amax = fabs(ck[k]);
+        for (i = k + 1; i < FFB_NZ; i++) {
+            const double a = fabs(ck[i]);
+            if (a > amax) {
+                amax = a;
+                p = i;
+            }
+        }
+        piv[k] = p;
+        if (!(amax > 0.0) || !isfinite(amax)) return k + 1;
+        if (p != k) {
+            for (j = 0; j < FFB_NZ; j++) {
+                double *cj = A + (size_t)FFB_NZ * j;
+                const double t = cj[k];
+                cj[k] = cj[p];
+                cj[p] = t;
+            }
+        }
+        {
+            const double inv = 1.0 / ck[k];
+            for (i = k + 1; i < FFB_NZ; i++) ck[i] *= inv;
+        }
+        for (j = k + 1; j < FFB_NZ; j++) {
+            double *cj = A + (size_t)FFB_NZ * j;
+            const double akj = cj[k];
+            if (akj != 0.0) {
+                for (i = k + 1; i < FFB_NZ; i++) cj[i] -= ck[i] * akj;
+            }
+        }
+    }
+    return 0;
+}
+
+static int nz_chol_factor(double *A)
+{
+    int i, j, k;
+    for (j = 0; j < FFB_NZ; j++) {
+        double *cj = A + (size_t)FFB_NZ * j;
+        double d = cj[j], inv;
+        if (!(d > 0.0) || !isfinite(d)) return j + 1;
+        d = sqrt(d);
+        cj[j] = d;
+        inv = 1.0 / d;
+        for (i = j + 1; i < FFB_NZ; i++) cj[i] *= inv;
+        for (k = j + 1; k < FFB_NZ; k++) {
+            double *ck = A + (size_t)FFB_NZ * k;
+            const double lkj = cj[k];
+            for (i = k; i < FFB_NZ; i++) ck[i] -= cj[i] * lkj;
+        }
+    }
+    return 0;
+}
+
 static void nz_lu_solve(const double *LU, const int *piv, double *b)
 {
     int i, k;
@@ -290,7 +351,7 @@ int ffb_accelerations(ffb_model_work *mw, int form, const double *x, const doubl
     if (ffb_eval_mass(mw, form, x, p, Ms) != 0) return FFB_INTEG_MODEL;
     if (ffb_eval_force(mw, form, x, tau, p, zdd) != 0) return FFB_INTEG_MODEL;
     if (!ffb_all_finite(zdd, FFB_NZ)) return FFB_INTEG_NONFINITE;
-    if (ffb_chol_factor(Ms, FFB_NZ) != 0) return FFB_INTEG_MASS_NOT_SPD;
+    if (nz_chol_factor(Ms) != 0) return FFB_INTEG_MASS_NOT_SPD;
     ffb_chol_solve(Ms, FFB_NZ, zdd);
     if (!ffb_all_finite(zdd, FFB_NZ)) return FFB_INTEG_NONFINITE;
     return FFB_INTEG_OK;
@@ -314,7 +375,7 @@ static int ffb_refresh_jacobian(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_
     if (ffb_eval_force(mw, form, x, tau, p, sc->acc) != 0) return FFB_INTEG_MODEL;
     if (!ffb_all_finite(sc->acc, FFB_NZ)) return FFB_INTEG_NONFINITE;
     memcpy(sc->Ms, st->M0, sizeof(double) * FFB_NZ * FFB_NZ);
-    if (ffb_chol_factor(sc->Ms, FFB_NZ) != 0) return FFB_INTEG_MASS_NOT_SPD;
+    if (nz_chol_factor(sc->Ms) != 0) return FFB_INTEG_MASS_NOT_SPD;
     ffb_chol_solve(sc->Ms, FFB_NZ, sc->acc);
     if (!ffb_all_finite(sc->acc, FFB_NZ)) return FFB_INTEG_NONFINITE;
     /* F(x) is a by-product: the first stage of the next substep from x reuses it */
@@ -340,7 +401,7 @@ static int ffb_factor_w(ffb_integ_state *st, double hg, double h)
         st->W[k] = st->M0[k] + hg * st->C0[k] + hg2 * st->K0[k];
     }
     st->n_lu += 1.0;
-    if (ffb_lu_factor(st->W, FFB_NZ, st->piv) != 0) {
+    if (nz_lu_factor(st->W, st->piv) != 0) {
         st->w_valid = 0;
         return FFB_INTEG_SINGULAR;
     }
