@@ -227,13 +227,17 @@ two crank angles q1, q2 (40 states for the default mesh). Inputs are the two mot
 held constant over each communication step. FMI 2.0 co-simulation; the integrator runs inside
 the FMU.</p>
 <h2>Integrator</h2>
-<p>Linearly implicit Rosenbrock/W method with the stage matrix reduced to the second-order
-structure, M + h&gamma;C + (h&gamma;)<sup>2</sup>K, frozen Jacobian. Each communication step H is
-split into ceil(H/integrator_hmax) equal substeps. Methods (parameter integrator_method):</p>
+<p>Linearly implicit Rosenbrock methods with the stage matrix reduced to the second-order
+structure, M + h&gamma;C + (h&gamma;)<sup>2</sup>K (one 20&times;20 LU per substep), optionally
+with the stages solved as the index-1 DAE in (z, dz/dt, d<sup>2</sup>z/dt<sup>2</sup>) (no
+Cholesky per stage). Default: RODAS5P in the DAE form with error control (integrator_tol =
+{fv.DEFAULT_TOL:g}; substeps between integrator_hmin = {fv.DEFAULT_HMIN:g} s and
+integrator_hmax = {fv.DEFAULT_HMAX:g} s, landing exactly on the communication points), the
+Jacobian at every substep, and a graded start after input jumps larger than
+integrator_restart_dtau. With integrator_tol = 0 each communication step H is split into
+ceil(H/integrator_hmax) equal substeps. Methods (parameter integrator_method):</p>
 <ul>{methods}</ul>
-<p>Defaults: method {fv.DEFAULT_METHOD}, integrator_hmax = {fv.DEFAULT_HMAX} s,
-jacobian_interval = {fv.DEFAULT_JAC_INTERVAL}. See docs/fmu.md in the project for the
-measurements.</p>
+<p>See docs/fmu.md in the project for the measurements behind the defaults.</p>
 <h2>Errors</h2>
 <p>Bad parameters (non-positive E, J, a, b, m, lengths; an unassemblable start pose; a start pose
 outside the elbow-out working mode) are refused at fmi2ExitInitializationMode with fmi2Error and

@@ -13,8 +13,11 @@
  * so one LU of an NZ x NZ matrix serves every stage and substep while h and J stay unchanged.
  * F itself is always evaluated exactly (mass matrix + Cholesky per stage).
  *
- * Settings: method, maximal substep hmax (each communication step H is split into
- * ceil(H/hmax) equal substeps), and how often the Jacobian is refreshed.
+ * Settings: method; fixed substeps (tol = 0: each communication step H is split into
+ * ceil(H/hmax) equal substeps) or error control (tol > 0, RODAS methods: the last stage
+ * increment is the embedded error estimate; substeps between hmin and hmax); how often the
+ * Jacobian is refreshed; a graded start after input jumps; optionally the DAE stage form
+ * (residual f - M a per stage instead of M^-1 f, see ffb_integrator.c).
  * No global mutable state: everything lives in the structs below, owned by the caller.
  */
 #ifndef FFB_INTEGRATOR_H
