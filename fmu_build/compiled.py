@@ -67,8 +67,8 @@ def library(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> pathlib.Path:
 class CFunction:
     """Direct ctypes call of one generated function: ``fn(*inputs) -> output`` (dense arrays).
 
-    Same calling convention as a :class:`casadi.Function` with one output, at a few microseconds
-    per call. The output array has the function's dense output shape (column-major filled).
+    Same calling convention as a :class:`casadi.Function`, at a few microseconds per call: one
+    output array (or a tuple for several), in the function's dense output shapes.
     """
 
     def __init__(self, lib: ctypes.CDLL, name: str, reference: ca.Function) -> None:
@@ -81,9 +81,9 @@ class CFunction:
         n_arg, n_res, n_iw, n_w = (max(int(v.value), 1) for v in sz)
         self.name = name
         self._in_sizes = [reference.size_in(i) for i in range(reference.n_in())]
-        self._out_shape = reference.size_out(0)
+        self._out_shapes = [reference.size_out(i) for i in range(reference.n_out())]
         self._ins = [np.zeros(r * c) for r, c in self._in_sizes]
-        self._out = np.zeros(self._out_shape[0] * self._out_shape[1])
+        self._outs = [np.zeros(r * c) for r, c in self._out_shapes]
         self._iw = (ctypes.c_longlong * n_iw)()
         self._w = (ctypes.c_double * n_w)()
         dptr = ctypes.POINTER(ctypes.c_double)
@@ -91,15 +91,17 @@ class CFunction:
         for i, buf in enumerate(self._ins):
             self._arg[i] = buf.ctypes.data_as(dptr)
         self._res = (dptr * n_res)()
-        self._res[0] = self._out.ctypes.data_as(dptr)
+        for i, buf in enumerate(self._outs):
+            self._res[i] = buf.ctypes.data_as(dptr)
 
-    def __call__(self, *args: np.ndarray) -> np.ndarray:
+    def __call__(self, *args: np.ndarray) -> np.ndarray | tuple[np.ndarray, ...]:
         for buf, a in zip(self._ins, args, strict=True):
             buf[:] = np.asarray(a, dtype=float).reshape(-1, order="F")
         if self._f(self._arg, self._res, self._iw, self._w, 0) != 0:
             raise RuntimeError(f"{self.name} failed")
-        r, c = self._out_shape
-        return self._out.reshape((r, c), order="F").copy() if c > 1 else self._out.copy()
+        outs = tuple(buf.reshape((r, c), order="F").copy() if c > 1 else buf.copy()
+                     for buf, (r, c) in zip(self._outs, self._out_shapes, strict=True))
+        return outs[0] if len(outs) == 1 else outs
 
 
 def functions(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> dict[str, CFunction]:

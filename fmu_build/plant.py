@@ -90,6 +90,7 @@ class Plant:
             f = {**f, **compiled_functions(elements)}
         self._mass = f[f"{formulation}_mass"]
         self._force = f[f"{formulation}_force"]
+        self._massforce = f[f"{formulation}_massforce"]
         self._resjac = f[f"{formulation}_resjac"]
         self._energy = f[f"{formulation}_energy"]
         self._outputs = f["outputs"]
@@ -158,10 +159,8 @@ class Plant:
                       params: Params = DEFAULT_PARAMS) -> np.ndarray:
         """zdd = M^-1 f, shape (n_z,)."""
         x, tau = self._check(x, tau)
-        p = params._vec
-        M = np.asarray(self._mass(x, p))
-        f = np.asarray(self._force(x, tau, p)).reshape(-1)
-        return np.linalg.solve(M, f)
+        M, f = self._massforce(x, tau, params._vec)
+        return np.linalg.solve(np.asarray(M), np.asarray(f).reshape(-1))
 
     def rhs(self, x: np.ndarray, tau: np.ndarray, params: Params = DEFAULT_PARAMS) -> np.ndarray:
         """State derivative xdot = [zdd; zd], shape (n_x,)."""

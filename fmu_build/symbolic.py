@@ -54,7 +54,7 @@ class SymbolicModel:
 
 #: Generated functions. ``{F}`` is a formulation name.
 FUNCTION_NAMES: tuple[str, ...] = (
-    "{F}_mass", "{F}_force", "{F}_resjac", "{F}_energy", "outputs", "assembly",
+    "{F}_mass", "{F}_force", "{F}_massforce", "{F}_resjac", "{F}_energy", "outputs", "assembly",
 )
 
 
@@ -172,6 +172,9 @@ def build_model(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> SymbolicModel:
         fns[f"{name}_mass"] = ca.Function(f"{name}_mass", [x, p], [M], ["x", "p"], ["M"])
         fns[f"{name}_force"] = ca.Function(
             f"{name}_force", [x, tau, p], [ca.densify(f)], ["x", "tau", "p"], ["f"])
+        # Both at once: the kinematics and trigonometry they share are evaluated once.
+        fns[f"{name}_massforce"] = ca.Function(
+            f"{name}_massforce", [x, tau, p], [M, ca.densify(f)], ["x", "tau", "p"], ["M", "f"])
         fns[f"{name}_resjac"] = ca.Function(
             f"{name}_resjac", [x, tau, acc, p], [ca.densify(ca.jacobian(res, x))],
             ["x", "tau", "a", "p"], ["J"])
@@ -191,6 +194,7 @@ def build_model(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> SymbolicModel:
 
 #: Functions that go into the generated C.
 C_FUNCTIONS: tuple[str, ...] = tuple(
-    [f"{F}_{what}" for F in FORMULATIONS for what in ("mass", "force", "resjac", "energy")]
+    [f"{F}_{what}" for F in FORMULATIONS
+     for what in ("mass", "force", "massforce", "resjac", "energy")]
     + ["outputs", "assembly"]
 )
