@@ -251,6 +251,46 @@ the last good state.</p>
 """
 
 
+EXTRA_SOURCE = "ffb_fmu_extra.c"
+
+
+def write_extra_functions(gen_dir: pathlib.Path, elements: tuple[int, ...]) -> str:
+    """Generate ``ffb_fmu_extra.c/.h``: runtime-specific functions built from the same symbolic
+    model as the contract's functions (INTERFACE.md), for speed:
+
+    ``ffb_F_residual(x, tau, a, p) = f(x, tau) - M(x) a`` (F in erls, consistent), the
+    algebraic residual of the integrator's DAE stage form. One CasADi function with common
+    subexpression elimination shares the kinematics between M and f (about 1/3 fewer
+    operations than ``ffb_F_mass`` + ``ffb_F_force`` + a product in C).
+    Returns the source file name.
+    """
+    import os as _os
+
+    import casadi as ca
+
+    from fmu_build.symbolic import FORMULATIONS, build_model
+
+    sm = build_model(tuple(elements))
+    nx, nz = sm.mesh.n_x, sm.mesh.n_z
+    x = ca.SX.sym("x", nx)
+    tau = ca.SX.sym("tau", 2)
+    a = ca.SX.sym("a", nz)
+    p = ca.SX.sym("p", int(sm["erls_mass"].size1_in(1)))
+    gen = ca.CodeGenerator(EXTRA_SOURCE, {"with_header": True, "casadi_real": "double",
+                                          "casadi_int": "int", "verbose": False})
+    for F in FORMULATIONS:
+        r = sm[f"{F}_force"](x, tau, p) - ca.mtimes(sm[f"{F}_mass"](x, p), a)
+        gen.add(ca.Function(f"ffb_{F}_residual", [x, tau, a, p], [ca.densify(r)],
+                            ["x", "tau", "a", "p"], ["r"], {"cse": True}))
+    cwd = pathlib.Path.cwd()
+    try:
+        _os.chdir(gen_dir)
+        gen.generate()
+    finally:
+        _os.chdir(cwd)
+    return EXTRA_SOURCE
+
+
 def _compile(cc: str, src: pathlib.Path, obj: pathlib.Path, flags: list[str]) -> None:
     cmd = [cc, *flags, "-c", str(src), "-o", str(obj)]
     res = subprocess.run(cmd, capture_output=True, text=True, check=False)
@@ -337,6 +377,7 @@ def generate_sources(elements: tuple[int, int, int, int], build_dir: pathlib.Pat
     if gen_dir.exists():
         shutil.rmtree(gen_dir)
     info = codegen.generate(gen_dir, elements)
+    info["sources"] = list(info["sources"]) + [write_extra_functions(gen_dir, elements)]
     variables = fv.variables(info)
     files = [gen_dir / s for s in info["sources"]] + [gen_dir / "ffb_model_info.h"]
     files += [C_DIR / s for s in (*RUNTIME_SOURCES, *RUNTIME_HEADERS)]
@@ -379,17 +420,24 @@ def _build_locked(elements: tuple[int, int, int, int], out_dir: pathlib.Path,
     if stage.exists():
         shutil.rmtree(stage)
     so = stage / "binaries" / "linux64" / f"{mid}.so"
-    compile_shared_library(cc, gen_dir, build_dir / "obj" / mid, gen_c, so)
+    from fmu_build import win64  # binaries/win64 (mingw-w64); FFB_NO_WIN64=1 skips it
+
+    # cross-compiled in a background thread, overlapping the linux64 compile
+    dll_job = (win64.start_dll(gen_dir, build_dir / "obj-win64" / mid, gen_c,
+                               stage / "binaries" / "win64" / f"{mid}.dll")
+               if win64.enabled() else None)
+    try:
+        compile_shared_library(cc, gen_dir, build_dir / "obj" / mid, gen_c, so)
+    finally:  # on failure, wait: the thread writes into build_dir, which the lock protects
+        if dll_job is not None:
+            concurrent.futures.wait([dll_job])
     syms = exported_symbols(so)
     bad = [s for s in syms if not s.startswith("fmi2")]
     if bad:
         raise BuildError(f"{so.name} exports non-FMI symbols: {', '.join(bad[:10])}")
     _log(f"linked {so.relative_to(build_dir)} ({len(syms)} exported fmi2 symbols)")
-    from fmu_build import win64  # binaries/win64 (mingw-w64); FFB_NO_WIN64=1 skips it
-
-    if win64.enabled():
-        win64.compile_dll(gen_dir, build_dir / "obj-win64" / mid, gen_c,
-                          stage / "binaries" / "win64" / f"{mid}.dll")
+    if dll_job is not None:
+        dll_job.result()
     # sources/
     src_dir = stage / "sources"
     src_dir.mkdir(parents=True)

@@ -513,10 +513,9 @@ static int ffb_substep_dae(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model
             double xs[FFB_NX];
             memcpy(xs, sc->Yd + nz, sizeof(double) * nz);
             memcpy(xs + nz, sc->Yd, sizeof(double) * nz);
-            if (ffb_eval_mass(mw, form, xs, p, sc->Ms) != 0) return FFB_INTEG_MODEL;
-            if (ffb_eval_force(mw, form, xs, tau, p, sc->fd) != 0) return FFB_INTEG_MODEL;
-            nz_matvec(sc->Ms, sc->Yd + 2 * nz, sc->ra);
-            for (k = 0; k < nz; k++) sc->ra[k] = sc->fd[k] - sc->ra[k];
+            if (ffb_eval_residual(mw, form, xs, tau, sc->Yd + 2 * nz, p, sc->ra) != 0) {
+                return FFB_INTEG_MODEL;
+            }
             if (!ffb_all_finite(sc->ra, FFB_NZ)) return FFB_INTEG_NONFINITE;
             st->n_feval += 1.0;
         }

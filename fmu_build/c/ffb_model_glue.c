@@ -5,6 +5,7 @@
 
 #include "ffb_model_glue.h"
 #include "ffb_model.h"
+#include "ffb_fmu_extra.h"
 
 typedef int (*ffb_cas_fn)(const casadi_real **arg, casadi_real **res, casadi_int *iw,
                           casadi_real *w, int mem);
@@ -15,13 +16,15 @@ static const ffb_cas_work_fn ffb_work_fns[] = {
     ffb_erls_mass_work,       ffb_erls_force_work,       ffb_erls_resjac_work,
     ffb_erls_energy_work,     ffb_consistent_mass_work,  ffb_consistent_force_work,
     ffb_consistent_resjac_work, ffb_consistent_energy_work, ffb_outputs_work,
-    ffb_assembly_work,
+    ffb_assembly_work,        ffb_erls_residual_work,    ffb_consistent_residual_work,
 };
 
 static const ffb_cas_fn ffb_mass_fns[FFB_N_FORMS] = {ffb_erls_mass, ffb_consistent_mass};
 static const ffb_cas_fn ffb_force_fns[FFB_N_FORMS] = {ffb_erls_force, ffb_consistent_force};
 static const ffb_cas_fn ffb_resjac_fns[FFB_N_FORMS] = {ffb_erls_resjac, ffb_consistent_resjac};
 static const ffb_cas_fn ffb_energy_fns[FFB_N_FORMS] = {ffb_erls_energy, ffb_consistent_energy};
+static const ffb_cas_fn ffb_residual_fns[FFB_N_FORMS] = {ffb_erls_residual,
+                                                         ffb_consistent_residual};
 
 int ffb_model_work_init(ffb_model_work *mw, ffb_alloc_fn alloc_fn, ffb_free_fn free_fn)
 {
@@ -108,6 +111,18 @@ int ffb_eval_resjac(ffb_model_work *mw, int form, const double *x, const double 
     mw->arg[3] = p;
     mw->res[0] = J;
     return ffb_call(mw, ffb_resjac_fns[form]);
+}
+
+int ffb_eval_residual(ffb_model_work *mw, int form, const double *x, const double *tau,
+                      const double *a, const double *p, double *r)
+{
+    if (!ffb_form_ok(form)) return -1;
+    mw->arg[0] = x;
+    mw->arg[1] = tau;
+    mw->arg[2] = a;
+    mw->arg[3] = p;
+    mw->res[0] = r;
+    return ffb_call(mw, ffb_residual_fns[form]);
 }
 
 int ffb_eval_energy(ffb_model_work *mw, int form, const double *x, const double *p, double *E)
