@@ -185,6 +185,22 @@ def compile_dll(gen_dir: pathlib.Path, obj_dir: pathlib.Path, generated: list[st
     return dt
 
 
+def start_dll(gen_dir: pathlib.Path, obj_dir: pathlib.Path, generated: list[str],
+              out_dll: pathlib.Path) -> concurrent.futures.Future[float]:
+    """:func:`compile_dll` in a background thread, so that a fresh cross-compile overlaps the
+    linux64 compile (both start with their largest file; on two cores the pair of generated
+    Jacobians is the critical path either way). ``result()`` returns the seconds or raises.
+
+    The toolchain is checked (and installed) first, in the calling thread, so that apt-get
+    output is not interleaved with the compiler's.
+    """
+    ensure_toolchain()
+    ex = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="win64")
+    fut = ex.submit(compile_dll, gen_dir, obj_dir, generated, out_dll)
+    ex.shutdown(wait=False)
+    return fut
+
+
 def _objdump(dll: pathlib.Path) -> str:
     objdump = shutil.which(MINGW_OBJDUMP)
     if objdump is None:
