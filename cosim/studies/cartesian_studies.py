@@ -35,19 +35,21 @@ def _cfgs(records: list[RunRecord]) -> list[str]:
 
 def _row(r: RunRecord, key: str) -> list[str]:
     return [r.spec.tags["config"], str(r.spec.tags[key]), status_cell(r),
-            num(r.value("ee_error_max"), MM), num(r.value("ee_error_rms"), MM),
+            num(r.value("ee_error_max"), MM), num(r.value("ee_error_t_max"), 1.0, 3),
+            num(r.value("ee_error_rms"), MM),
             num(r.value("path_error_max"), MM), num(r.value("k1"), MRAD),
             num(r.value("peak_u1"), MRAD), num(r.value("peak_u18"), MRAD),
             num(r.value("residual_rms_u1"), 1e6)]
 
 
-HEADER = ["max e [mm]", "RMS e [mm]", "max path err. [mm]", "k1 [mrad]", "peak|u1| [mrad]",
-          "peak|u18| [mrad]", "resid. RMS u1 [µrad]"]
+HEADER = ["max e [mm]", "t of max e [s]", "RMS e [mm]", "max path err. [mm]", "k1 [mrad]",
+          "peak|u1| [mrad]", "peak|u18| [mrad]", "resid. RMS u1 [µrad]"]
 
 
 def _data(r: RunRecord, key: str) -> dict:
     return {"config": r.spec.tags["config"], key: r.spec.tags[key], "ok": r.ok,
-            **{k: r.value(k) for k in ("ee_error_max", "ee_error_rms", "path_error_max", "k1",
+            **{k: r.value(k) for k in ("ee_error_max", "ee_error_t_max", "ee_error_rms",
+                                       "path_error_max", "k1",
                                        "peak_u1", "peak_u18", "residual_rms_u1")}}
 
 
@@ -213,17 +215,22 @@ def order_render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> 
             col = ln.get_color()
             for j in (1, 2):
                 ls = "-" if j == 1 else "--"
-                ax[i, 1].plot(s["t"], s[f"qd{j}D"], ls, color=col, lw=0.8,
+                ax[i, 1].plot(s["t"], s[f"qd{j}D"], ls, color=col, lw=1.2,
                               label=f"q{j}D' order {o}")
-                ax[i, 2].plot(s["t"], s[f"qdd{j}D"], ls, color=col, lw=0.8,
+                ax[i, 1].plot(s["t"], s[f"true_qd{j}"], ls, color=col, lw=0.4, alpha=0.6)
+                ax[i, 2].plot(s["t"], s[f"qdd{j}D"], ls, color=col, lw=1.2,
                               label=f"q{j}D'' order {o}")
                 ax[i, 2].plot(s["t"], _accel(r, j), ls, color=col, lw=0.4, alpha=0.5)
             peak_v = float(np.nanmax(np.abs(np.c_[s["qd1D"], s["qd2D"]])))
             peak_a = float(np.nanmax(np.abs(np.c_[s["qdd1D"], s["qdd2D"]])))
             rows.append(_row(r, "order") + [num(peak_v), num(peak_a)])
             data.append({**_data(r, "order"), "peak_qd_ref": peak_v, "peak_qdd_ref": peak_a})
-        for j, name in enumerate(("e [mm]", "joint velocity refs [rad/s]",
-                                  "joint accel. refs (thick), actual (thin) [rad/s²]")):
+        lim = 2.0 * max(float(np.nanmax(np.abs(r.signals["qdd1D"]))) for r in
+                        by_tag(records, config=c))
+        ax[i, 2].set_ylim(-lim, lim)
+        for j, name in enumerate(("e [mm]", "joint velocities: ref. (thick), actual (thin) "
+                                  "[rad/s]", "joint accel.: ref. (thick), actual (thin, "
+                                  "clipped) [rad/s²]")):
             ax[i, j].set_title(f"{name}, {c} design", fontsize=9)
             ax[i, j].set_xlabel("t [s]")
             ax[i, j].legend(fontsize=6, ncol=2)
@@ -245,20 +252,26 @@ def order_render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> 
                         " (max e does not grow with the order: differs"
                         + ("; the RMS error does grow: agrees" if rms_worse else "") + ")"))
     d0 = sorted((x for x in data if x["config"] == cfgs[0]), key=lambda x: x["order"])
-    smooth_wins = d0[0]["ee_error_max"] > min(x["ee_error_max"] for x in d0[1:])
+    smooth_wins = d0[0]["ee_error_max"] > min(x["ee_error_max"] for x in d0[1:]) and \
+        d0[0]["ee_error_t_max"] < 0.1
     ours = ("We find " + "; ".join(parts) + f". The peak reference velocity rises from "
             f"{num(d0[0]['peak_qd_ref'])} to {num(d0[-1]['peak_qd_ref'])} rad/s and the peak "
             f"acceleration from {num(d0[0]['peak_qdd_ref'])} to {num(d0[-1]['peak_qdd_ref'])} "
             "rad/s² (the paper's explanation: a larger average lag)" + (
                 ", but the 3rd-order law also steps its acceleration at t = 0 and T, and the "
-                "vibration this excites dominates its maximum error and residual vibration on "
-                "our plant, so the smoother laws win on those." if smooth_wins else "."))
+                "vibration this excites dominates its maximum error (reached at t = "
+                f"{d0[0]['ee_error_t_max']:.3f} s, right after the start) and its residual "
+                "vibration on our plant, so the smoother laws win on those." if smooth_wins
+                else "."))
     return StudyResult(
         "interpolation-order", "Time-law order 3/5/7 (paper 6, Fig. 23-24)", path, table, data,
         "The paper finds that raising the order of the interpolating polynomial worsens the "
         "end-effector tracking, since the peak velocities and accelerations grow and require "
         "a heavier control action that delays the path.", ours,
-        [f"Figure: rows = configuration ({', '.join(cfgs)}); T = 1 s."])
+        [f"Figure: rows = configuration ({', '.join(cfgs)}); T = 1 s. Actual accelerations "
+         "are finite differences of the plant's crank velocities; the scheduled runs show a "
+         "high-frequency ripple in them (and in u1) that the fixed design does not, with "
+         "only ~24 design swaps per run."])
 
 
 STUDIES: list[Study] = [

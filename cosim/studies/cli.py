@@ -14,11 +14,14 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                                       + ", ".join(STUDIES))
     st.add_argument("name", choices=list(STUDIES))
     _common(st)
-    st.add_argument("--fig-dir", default=None, help="figure directory (default docs/figures)")
+    st.add_argument("--fig-dir", default=None, help="figure directory (default docs/figures; "
+                                                    "build/study-reduced/figures if --reduced)")
     rp = sub.add_parser("report", help="run every study and write docs/results.md")
     _common(rp)
-    rp.add_argument("--out", default=None, help="Markdown file (default docs/results.md)")
-    rp.add_argument("--fig-dir", default=None, help="figure directory (default docs/figures)")
+    rp.add_argument("--out", default=None, help="Markdown file (default docs/results.md; "
+                                                "build/study-reduced/ if --reduced)")
+    rp.add_argument("--fig-dir", default=None, help="figure directory (default docs/figures; "
+                                                    "build/study-reduced/figures if --reduced)")
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -34,7 +37,10 @@ def main(args: argparse.Namespace) -> int:
 
     size = "reduced" if args.reduced else "full"
     cache = pathlib.Path(args.cache) if args.cache else None
-    fig_dir = pathlib.Path(args.fig_dir) if args.fig_dir else report.FIG_DIR
+    # a reduced run must not overwrite the committed report: it goes under build/ by default
+    scratch = report.ROOT / "build" / "study-reduced"
+    fig_dir = pathlib.Path(args.fig_dir) if args.fig_dir else (
+        report.FIG_DIR if size == "full" else scratch / "figures")
     if args.cmd == "study":
         res, recs, stats = report.run_study(args.name, size, fig_dir, cache, args.jobs,
                                             not args.quiet)
@@ -42,7 +48,8 @@ def main(args: argparse.Namespace) -> int:
         print(f"figure: {res.figure}; {stats.computed} runs computed, {stats.cached} cached, "
               f"{stats.wall:.1f} s")
         return 0
-    md = pathlib.Path(args.out) if args.out else report.DOCS / "results.md"
+    md = pathlib.Path(args.out) if args.out else (
+        report.DOCS / "results.md" if size == "full" else scratch / "results.md")
     out = report.run_report(size, md, fig_dir, cache, args.jobs, not args.quiet)
     st = out["stats"]
     print(f"{md} written; {st.computed} runs computed, {st.cached} cached; wall "

@@ -513,6 +513,16 @@ def robustness_render(records: list[RunRecord], fig_dir: pathlib.Path,
               "and heavier one is not; the paper reports both perturbed plants stable, so its "
               "loop had more margin (its observer tuning and disturbance model are not fully "
               "specified). " if light_unstable else "")
+    late = sorted({x["plant"] for x in data if x["config"] == "fixed" and x["ok"] < x["runs"]
+                   and x["rho0"] <= 1.0})
+    saved = [p for p in late if any(x["plant"] == p and x["config"] == "scheduled"
+                                    and x["ok"] == x["runs"] for x in data)]
+    if late:
+        reason += (f"The {', '.join(late)} plant(s) are stable at home (ρ < 1) yet the fixed "
+                   "design diverges later in the move, where the home design is already "
+                   "marginal on the nominal plant (ρ home design @ end > 1 in the horizon "
+                   "tables)" + (f"; the scheduled design keeps {', '.join(saved)} stable. "
+                                if saved else ". "))
     ours = ("We find " + "; ".join(parts) + ". " + reason + "Where the loop is stable, the "
             "heavier plant and the noise (σ = 0.316 N·m per sample) raise k1 and the vibration "
             "only moderately, as in the paper (ranges: mean [min, max] over 4 noise seeds).")
