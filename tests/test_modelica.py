@@ -110,14 +110,6 @@ def _simulate(model: Any, t_end: float, params: dict[str, float] | None = None
 
 
 @pytest.fixture(scope="module")
-def rumoca_run(rumoca_model: tuple[Any, float]) -> RumocaRun:
-    """ImpulseTest (ERLS formulation, the default) simulated by rumoca over 1 s."""
-    model, compile_seconds = rumoca_model
-    t, y, secs = _simulate(model, T_END)
-    return RumocaRun(t, y, compile_seconds, secs)
-
-
-@pytest.fixture(scope="module")
 def radau() -> Reference:
     """The Radau reference of the impulse test (ERLS formulation, default mesh)."""
     return cached_reference()
@@ -215,19 +207,6 @@ def test_plant_has_the_fmus_variables(model_description: Any) -> None:
         if v.causality == "parameter":
             assert float(d["value"]) == float(v.start), (v.name, d["value"], v.start)
     assert seen == set(decl), set(decl) - seen
-
-
-def test_rumoca_sees_the_parameters_with_their_defaults(rumoca_model: tuple[Any, float],
-                                                        model_description: Any) -> None:
-    """rumoca's flattened model has the FMU's parameters with the FMU's start values."""
-    params = rumoca_model[0].parameters
-    for v in model_description.modelVariables:
-        if v.causality != "parameter" or v.name.startswith("integrator_") or \
-                v.name == "jacobian_interval":
-            continue
-        name = f"plant.{v.name}"
-        assert name in params, name
-        assert params[name].value == pytest.approx(float(v.start), rel=1e-15, abs=0.0), name
 
 
 def _op_check_function() -> ca.Function:
@@ -341,22 +320,33 @@ def test_cholesky_statements_solve_a_linear_system() -> None:
 # simulation with rumoca
 
 
-def test_rumoca_matches_the_radau_reference(rumoca_run: RumocaRun, radau: Reference) -> None:
+def _check_parameters(model: Any, model_description: Any) -> None:
+    """rumoca's flattened model has the FMU's parameters with the FMU's start values."""
+    params = model.parameters
+    for v in model_description.modelVariables:
+        if v.causality != "parameter" or v.name.startswith("integrator_") or \
+                v.name == "jacobian_interval":
+            continue
+        name = f"plant.{v.name}"
+        assert name in params, name
+        assert params[name].value == pytest.approx(float(v.start), rel=1e-15, abs=0.0), name
+
+
+def _check_against_radau(run: RumocaRun, radau: Reference) -> None:
     ref = _reference_outputs(radau)
-    assert rumoca_run.t.size == radau.t.size
-    assert np.allclose(rumoca_run.t, radau.t, rtol=0, atol=1e-12)
-    err = _errors(rumoca_run.y, ref)
-    print("rumoca vs Radau:", err, f"compile {rumoca_run.compile_seconds:.1f} s, "
-          f"simulate {rumoca_run.simulate_seconds:.1f} s")
+    assert run.t.size == radau.t.size
+    assert np.allclose(run.t, radau.t, rtol=0, atol=1e-12)
+    err = _errors(run.y, ref)
+    print("rumoca vs Radau:", err, f"compile {run.compile_seconds:.1f} s, "
+          f"simulate {run.simulate_seconds:.1f} s")
     for k, bound in BOUND_REF.items():
-        assert err[k] <= bound, (k, err[k], bound)
+        assert err[k] <= bound, ("rumoca vs Radau", k, err[k], bound)
     # the comparison is far from trivial: the response dwarfs the bounds
     assert np.ptp(ref["q1"]) > 0.1 and np.max(np.abs(ref["u1"])) > 5e-3
     assert np.max(np.abs(ref["u18"])) > 5e-3
 
 
-def test_rumoca_matches_the_fmu(rumoca_run: RumocaRun, fmu_dir: pathlib.Path,
-                                model_description: Any) -> None:
+def _check_against_fmu(run: RumocaRun, fmu_dir: pathlib.Path, model_description: Any) -> None:
     vr = {v.name: v.valueReference for v in model_description.modelVariables}
     s = make_slave(fmu_dir, model_description)
     initialize(s)
@@ -366,26 +356,41 @@ def test_rumoca_matches_the_fmu(rumoca_run: RumocaRun, fmu_dir: pathlib.Path,
     s.terminate()
     s.freeInstance()
     fmu = {k: out[:, i] for i, k in enumerate(names)}
-    err = _errors(rumoca_run.y, fmu)
+    err = _errors(run.y, fmu)
     print("rumoca vs FMU:", err)
     for k, bound in BOUND_FMU.items():
-        assert err[k] <= bound, (k, err[k], bound)
+        assert err[k] <= bound, ("rumoca vs FMU", k, err[k], bound)
 
 
-def test_rumoca_starts_at_home_and_energy_is_consistent(rumoca_run: RumocaRun,
-                                                        radau: Reference) -> None:
+def _check_home_and_energy(run: RumocaRun, radau: Reference) -> None:
     """Outputs at t = 0 are the home pose; the printed energy function agrees with Python's."""
     from fmu_build.plant import Plant
 
-    assert abs(rumoca_run.y["xC"][0] - 0.15) < 1e-9 and abs(rumoca_run.y["yC"][0] - 0.46) < 1e-9
+    assert abs(run.y["xC"][0] - 0.15) < 1e-9 and abs(run.y["yC"][0] - 0.46) < 1e-9
     plant = Plant()
     k = np.arange(0, radau.t.size, 100)
     e_ref = np.array([plant.energy(radau.x[i]) for i in k])
-    e_mo = rumoca_run.y["energy"][k]
+    e_mo = run.y["energy"][k]
     print("energy: max rel diff", np.max(np.abs(e_mo - e_ref)) / np.max(e_ref))
     assert np.max(e_ref) > 1e-4
     # the energy is quadratic in the velocities: relative error ~ 2 x relative state error
     assert np.max(np.abs(e_mo - e_ref)) <= 1e-5 * np.max(e_ref), np.c_[e_ref, e_mo]
+
+
+def test_rumoca_impulse_test_matches_radau_and_the_fmu(
+        rumoca_model: tuple[Any, float], radau: Reference, fmu_dir: pathlib.Path,
+        model_description: Any) -> None:
+    """ImpulseTest (ERLS, default parameters) simulated by rumoca over 1 s, compared with the
+    Radau reference and with the FMU; also the parameters rumoca sees, the home start and the
+    energy. One test for the one expensive simulation, so that pytest-xdist cannot run it twice
+    in two workers."""
+    model, compile_seconds = rumoca_model
+    _check_parameters(model, model_description)
+    t, y, secs = _simulate(model, T_END)
+    run = RumocaRun(t, y, compile_seconds, secs)
+    _check_against_radau(run, radau)
+    _check_against_fmu(run, fmu_dir, model_description)
+    _check_home_and_energy(run, radau)
 
 
 #: Non-default parameters and start values for the second run: every parameter differs from its
