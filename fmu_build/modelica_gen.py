@@ -143,7 +143,7 @@ class Port:
 #: the unsplit plant took 313 s), so long functions are split into parts called from a short
 #: driver. The parts pass the whole work vector as one array (``r := s;``): copying only the
 #: live slots element by element made the file 3.5 times longer and slower to compile. Parts of
-#: 100, 250, 500 and 1000 instructions compiled in 18, 15-19, 28 and 58 s.
+#: 100, 250, 500 and 1000 instructions compiled in 18, 15-19, 28 and 58 s (wall, loaded machine).
 CHUNK = 250
 
 
