@@ -24,6 +24,10 @@ What is compared and why the tolerances are what they are:
 - That the C library is the *whole* difference is checked directly: the linux64 objects linked
   with ``ffb_x87_trig.c`` (sin, cos, sincos computed as mingw-w64 does) give the win64
   trajectory **bit for bit**.
+- In an MSVC-built host (Simulink, Dymola) the x87 precision control is 53 bits (Windows x64
+  default) instead of the 64 bits of a mingw-built program; mingw-w64's ``pow`` (used by the
+  step-size controller) computes in x87 long double and changes with it. The harness's
+  ``--x87-pc53`` runs that case: the same bounds hold.
 """
 
 from __future__ import annotations
@@ -149,15 +153,20 @@ def trajectories(harnesses: dict[str, pathlib.Path], wine_env: dict[str, str],
     out = _work_dir()
     lin = _run_native(harnesses["linux64"], fmu_dir / "binaries" / "linux64" /
                       "FlexibleFiveBar.so", fmu_dir, out / "linux64.csv")
-    csv = out / "win64.csv"
     t0 = time.perf_counter()
-    res = _run_checked([wine_env["FFB_WINE"], str(harnesses["win64"]),
+    win, res = _run_wine(harnesses, wine_env, fmu_dir, out / "win64.csv")
+    wall = time.perf_counter() - t0
+    yield {"linux64": lin, "win64": win, "wine_wall_s": wall, "wine_out": res}
+
+
+def _run_wine(harnesses: dict[str, pathlib.Path], wine_env: dict[str, str],
+              fmu_dir: pathlib.Path, csv: pathlib.Path, *opts: str) -> tuple[np.ndarray, str]:
+    res = _run_checked([wine_env["FFB_WINE"], str(harnesses["win64"]), *opts,
                         _win_path(fmu_dir / "binaries" / "win64" / "FlexibleFiveBar.dll"),
                         _win_path(fmu_dir / "modelDescription.xml"), _win_path(csv)],
                        env=wine_env, timeout=300)
-    wall = time.perf_counter() - t0
     assert f"{N_STEPS} doSteps" in res.stdout, res.stdout + res.stderr
-    yield {"linux64": lin, "win64": _read_csv(csv), "wine_wall_s": wall, "wine_out": res.stdout}
+    return _read_csv(csv), res.stdout
 
 
 def test_fmu_ships_a_valid_win64_binary(fmu_path: pathlib.Path, fmu_dir: pathlib.Path) -> None:
@@ -203,25 +212,46 @@ def test_native_harness_is_the_fmpy_master(harnesses: dict[str, pathlib.Path],
     np.testing.assert_array_equal(trajectories["linux64"], ref)
 
 
-def test_win64_under_wine_equals_linux64(trajectories: dict[str, Any]) -> None:
-    lin, win = trajectories["linux64"], trajectories["win64"]
+def _assert_close_to_linux64(lin: np.ndarray, win: np.ndarray, what: str) -> np.ndarray:
+    """The bounds of the module docstring; returns |win - lin|."""
     assert np.isfinite(win).all()
     peak = np.abs(lin).max(axis=0)
     assert peak[OUTS.index("u1")] > 1e-3 and peak[OUTS.index("u18")] > 1e-3  # the input acted
     diff = np.abs(win - lin)
     rel_peak = diff.max(axis=0) / peak
-    print("win64 vs linux64, max |diff| / peak: "
-          + ", ".join(f"{n} {r:.1e}" for n, r in zip(OUTS, rel_peak, strict=True))
-          + f"; wine run {trajectories['wine_wall_s']:.2f} s ({trajectories['wine_out'].strip()})")
+    print(f"{what} vs linux64, max |diff| / peak: "
+          + ", ".join(f"{n} {r:.1e}" for n, r in zip(OUTS, rel_peak, strict=True)))
     rigid = [OUTS.index(n) for n in ("q1", "q2", "xC", "yC")]
     elastic = [OUTS.index(n) for n in ("u1", "u18")]
     assert (rel_peak[rigid] <= 1e-12).all(), rel_peak
     q_scale = np.abs(lin[:, :2]).max()
     assert (diff[:, elastic].max(axis=0) <= 1e-12 * q_scale).all()
     assert (rel_peak[elastic] <= 1e-11).all(), rel_peak
+    return diff
+
+
+def test_win64_under_wine_equals_linux64(trajectories: dict[str, Any]) -> None:
+    diff = _assert_close_to_linux64(trajectories["linux64"], trajectories["win64"], "win64")
+    print(f"wine run {trajectories['wine_wall_s']:.2f} s wall: {trajectories['wine_out']}")
     # not identical: the difference exists (the libm), and test_libm_is_the_whole_difference
     # accounts for all of it
     assert (diff > 0).any()
+
+
+def test_win64_in_a_host_with_53_bit_x87_precision(trajectories: dict[str, Any],
+                                                     harnesses: dict[str, pathlib.Path],
+                                                     wine_env: dict[str, str],
+                                                     fmu_dir: pathlib.Path) -> None:
+    """MSVC-built hosts (Simulink, Dymola) run with the x87 precision control at 53 bits (the
+    Windows x64 default); mingw-w64's pow computes in x87 long double, so the DLL's results
+    there differ from the 64-bit-precision run (measured: by the same rounding-floor amount,
+    up to 3e-12 of the u18 peak) and stay within the same bounds of linux64."""
+    win53, _ = _run_wine(harnesses, wine_env, fmu_dir, _work_dir() / "win64_pc53.csv",
+                         "--x87-pc53")
+    _assert_close_to_linux64(trajectories["linux64"], win53, "win64 (x87 53-bit)")
+    d = np.abs(win53 - trajectories["win64"]).max(axis=0) / np.abs(trajectories["win64"]).max(0)
+    print("win64 53-bit vs 64-bit x87 precision, max |diff| / peak:",
+          ", ".join(f"{n} {r:.1e}" for n, r in zip(OUTS, d, strict=True)))
 
 
 def _mingw_libm_vs_glibc(wine_env: dict[str, str]) -> dict[str, tuple[float, int]]:

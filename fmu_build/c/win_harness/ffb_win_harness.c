@@ -4,7 +4,7 @@
  * mingw-w64, run under wine by tests/test_fmu_win64.py), dlopen/dlsym on Linux. The same source
  * runs the win64 .dll and the linux64 .so, so the two binaries are compared like for like.
  *
- *   ffb_win_harness BINARY MODEL_DESCRIPTION OUT_CSV [N_STEPS]
+ *   ffb_win_harness [--x87-pc53] BINARY MODEL_DESCRIPTION OUT_CSV [N_STEPS]
  *
  * Reads the GUID and the value references of tau1, tau2, q1, q2, u1, u18, xC, yC from
  * modelDescription.xml, instantiates (co-simulation, default parameters, start at home at rest),
@@ -13,6 +13,11 @@
  * per step (outputs after the step, %.17g: exact round trip) to OUT_CSV, terminates and frees.
  * The step is computed as fmpy's master does, h = (k+1)*dt - k*dt, so the run is also bit for
  * bit what tests/fmu_support.run_impulse does. Prints the wall time of the stepping loop.
+ * --x87-pc53 sets the x87 precision control to 53 bits before loading the FMU, as an MSVC-built
+ * host (Simulink, Dymola) runs on Windows x64 (the x64 calling convention's default FPCSR); a
+ * mingw-built program like this one starts with 64 bits. It matters for code that computes in
+ * x87 long double: mingw-w64's pow does (sin/cos use fsin/fcos, which precision control does
+ * not affect; the FMU's own arithmetic is SSE2).
  * Exit code 0 on success; 1 on any FMI error; 2 on bad usage or unreadable files.
  */
 #if !defined(_WIN32)
@@ -86,6 +91,20 @@ static generic_fn lib_sym(lib_handle h, const char *name)
 #endif
     if (!f) lib_error("looking up", name);
     return f;
+}
+
+/* x87 precision control := 53 bits (PC field, bits 8-9 of the control word, = 10b). */
+static int set_x87_pc53(void)
+{
+#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+    unsigned short cw;
+    __asm__ volatile("fnstcw %0" : "=m"(cw));
+    cw = (unsigned short)((cw & ~0x300u) | 0x200u);
+    __asm__ volatile("fldcw %0" : : "m"(cw));
+    return 0;
+#else
+    return -1;
+#endif
 }
 
 static double now(void)
@@ -243,10 +262,20 @@ int main(int argc, char **argv)
     fmi2Component c = NULL;
     FILE *csv = NULL;
     double t0, elapsed = 0.0;
-    int n_steps = 1000, k, i, rc = 0;
+    int n_steps = 1000, k, i, rc = 0, pc53 = 0;
 
+    if (argc >= 2 && strcmp(argv[1], "--x87-pc53") == 0) {
+        pc53 = 1;
+        argv++;
+        argc--;
+    }
     if (argc < 4 || argc > 5) {
-        fprintf(stderr, "usage: %s BINARY MODEL_DESCRIPTION OUT_CSV [N_STEPS]\n", argv[0]);
+        fprintf(stderr, "usage: %s [--x87-pc53] BINARY MODEL_DESCRIPTION OUT_CSV [N_STEPS]\n",
+                argv[0]);
+        return 2;
+    }
+    if (pc53 && set_x87_pc53() != 0) {
+        fprintf(stderr, "--x87-pc53: not an x86 build\n");
         return 2;
     }
     if (argc == 5) n_steps = atoi(argv[4]);
