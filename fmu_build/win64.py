@@ -12,8 +12,9 @@ both are checked on the linked DLL with ``x86_64-w64-mingw32-objdump -p``.
 
 Missing tools are installed like the rest of ``make`` does: when the cross compiler or wine
 (needed by the tests, ``tests/test_fmu_win64.py``) is absent and we are root,
-``apt-get install -y mingw-w64 wine64`` (after ``apt-get update`` if the first attempt fails);
-otherwise a :class:`~fmu_build.__main__.BuildError` says what to install.
+``apt-get install -y mingw-w64 wine64 wine`` (after ``apt-get update`` if the first attempt
+fails; ``wine`` provides /usr/bin/wine and is only recommended by wine64); otherwise a
+:class:`~fmu_build.__main__.BuildError` says what to install.
 """
 
 from __future__ import annotations
@@ -29,8 +30,12 @@ import time
 
 MINGW_CC = "x86_64-w64-mingw32-gcc"
 MINGW_OBJDUMP = "x86_64-w64-mingw32-objdump"
-#: Debian packages providing the cross compiler and the wine loader used by the tests.
-APT_PACKAGES = ("mingw-w64", "wine64")
+#: Debian packages providing the cross compiler and the wine loader used by the tests
+#: (``wine`` provides /usr/bin/wine; it is only a Recommends of wine64, named so that an apt
+#: configured without recommends installs it too).
+APT_PACKAGES = ("mingw-w64", "wine64", "wine")
+#: The 64-bit loader itself, used when no ``wine`` is on PATH.
+WINE64_LOADER = pathlib.Path("/usr/lib/wine/wine64")
 #: Environment variable that disables the win64 build when set to a non-empty value but "0".
 ENV_SKIP = "FFB_NO_WIN64"
 #: DLLs present on every Windows installation; the FMU may import from these only.
@@ -62,7 +67,10 @@ def enabled() -> bool:
 
 def find_wine() -> str | None:
     """Path of the wine loader (``wine``, or ``wine64`` where only that is installed)."""
-    return shutil.which("wine") or shutil.which("wine64")
+    found = shutil.which("wine") or shutil.which("wine64")
+    if found is None and os.access(WINE64_LOADER, os.X_OK):
+        found = str(WINE64_LOADER)
+    return found
 
 
 def _missing() -> list[str]:
@@ -76,7 +84,7 @@ def _missing() -> list[str]:
 
 def _apt_install() -> None:
     env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
-    cmd = ["apt-get", "install", "-y", "--no-install-recommends", *APT_PACKAGES]
+    cmd = ["apt-get", "install", "-y", *APT_PACKAGES]
     _log(f"running: {' '.join(cmd)}")
     res = subprocess.run(cmd, env=env, check=False)
     if res.returncode != 0:

@@ -384,12 +384,13 @@ def test_missing_cross_compiler_is_a_clear_error(monkeypatch: pytest.MonkeyPatch
     monkeypatch.setattr(win64.shutil, "which",
                         lambda n: None if n in (win64.MINGW_CC, "wine", "wine64")
                         else real_which(n))
+    monkeypatch.setattr(win64, "WINE64_LOADER", pathlib.Path("/nonexistent/wine64"))
     monkeypatch.setattr(win64.os, "geteuid", lambda: 1000)
     with pytest.raises(BuildError) as exc:
         win64.ensure_toolchain()
     msg = str(exc.value)
     assert "x86_64-w64-mingw32-gcc and wine not found" in msg
-    assert "apt-get install -y mingw-w64 wine64" in msg and "--no-win64" in msg
+    assert "apt-get install -y mingw-w64 wine64 wine" in msg and "--no-win64" in msg
 
 
 def test_no_win64_option_builds_without_it(tmp_path: pathlib.Path) -> None:
