@@ -197,6 +197,13 @@ def order_specs(size: str) -> list[RunSpec]:
                     {"config": c, "order": o}) for c in configs_for(size) for o in orders]
 
 
+def _peak(*xs: np.ndarray) -> float:
+    """Largest finite |x| over the arrays (NaN if none)."""
+    v = np.abs(np.concatenate(xs))
+    v = v[np.isfinite(v)]
+    return float(v.max()) if v.size else math.nan
+
+
 def _accel(r: RunRecord, j: int) -> np.ndarray:
     s = r.signals
     return np.gradient(s[f"true_qd{j}"], s["t"]) if s["t"].size > 2 else np.zeros(0)
@@ -221,13 +228,13 @@ def order_render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> 
                 ax[i, 2].plot(s["t"], s[f"qdd{j}D"], ls, color=col, lw=1.2,
                               label=f"q{j}D'' order {o}")
                 ax[i, 2].plot(s["t"], _accel(r, j), ls, color=col, lw=0.4, alpha=0.5)
-            peak_v = float(np.nanmax(np.abs(np.c_[s["qd1D"], s["qd2D"]])))
-            peak_a = float(np.nanmax(np.abs(np.c_[s["qdd1D"], s["qdd2D"]])))
+            peak_v = _peak(s["qd1D"], s["qd2D"])
+            peak_a = _peak(s["qdd1D"], s["qdd2D"])
             rows.append(_row(r, "order") + [num(peak_v), num(peak_a)])
             data.append({**_data(r, "order"), "peak_qd_ref": peak_v, "peak_qdd_ref": peak_a})
-        lim = 2.0 * max(float(np.nanmax(np.abs(r.signals["qdd1D"]))) for r in
-                        by_tag(records, config=c))
-        ax[i, 2].set_ylim(-lim, lim)
+        lim = 2.0 * max(_peak(r.signals["qdd1D"]) for r in by_tag(records, config=c))
+        if math.isfinite(lim) and lim > 0:
+            ax[i, 2].set_ylim(-lim, lim)
         for j, name in enumerate(("e [mm]", "joint velocities: ref. (thick), actual (thin) "
                                   "[rad/s]", "joint accel.: ref. (thick), actual (thin, "
                                   "clipped) [rad/s²]")):

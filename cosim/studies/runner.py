@@ -123,11 +123,19 @@ def loop_diagnostics(s: Settings) -> dict[str, float]:
 
 
 def _compute(settings: dict[str, Any], key: str, cache_dir: str) -> dict[str, Any]:
-    """Worker: run, store in the cache, return the ``info`` part."""
+    """Worker: run, store in the cache, return the ``info`` part.
+
+    If the FMU file changed since ``key`` was computed (a rebuild during the study), the run is
+    stored under the key of the FMU it actually used and reported as an error here, so a cache
+    entry never holds the result of another FMU than its key says.
+    """
     from cosim.master import run
 
     t0 = time.perf_counter()
     s = from_dict(settings, check_fmu=True)
+    if cache.run_key(s) != key:
+        return {"status": "error", "failure": "fmu-changed", "message": "the FMU changed "
+                "during the study; rerun it", "t_end": math.nan, "merit": {}}
     try:
         res = run(s)
     except Exception as exc:  # a crash of one run must not stop the study
@@ -151,6 +159,11 @@ def _compute(settings: dict[str, Any], key: str, cache_dir: str) -> dict[str, An
         except Exception as exc:  # diagnostic only
             info["diagnostics_error"] = repr(exc)
     info["wall"] = time.perf_counter() - t0
+    used = res.meta.get("fmu", {}).get("sha256")
+    if used and used != cache.fmu_sha(s.fmu):  # rebuilt while this run was loading it
+        info.update(status="error", failure="fmu-changed",
+                    message="the FMU changed during the run; rerun the study")
+        return info
     cache.store(pathlib.Path(cache_dir), key, info, sig)
     return info
 
@@ -164,6 +177,8 @@ def _cost(s: Settings) -> float:
 
 def _record(spec: RunSpec, key: str, entry: dict[str, Any], cached: bool) -> RunRecord:
     info = dict(entry["info"])
+    signals = entry["signals"] or {c: np.zeros(0) for c in cache.SIGNALS}  # error: no record
+    entry = {**entry, "signals": signals}
     return RunRecord(spec, key, info.pop("status"), info.pop("failure"), info.pop("message"),
                      float(info.pop("t_end")), dict(info.pop("merit")), entry["signals"], info,
                      cached)
