@@ -4,8 +4,9 @@ The paper designs once, at one pose. Here the models of the observer and of the 
 prediction are taken from a table of designs precomputed at poses (:class:`PoseTable`), in one
 of three modes (:data:`MODES`):
 
-- ``"nearest"``: the full design (model, Kalman gain, QP data) nearest to the selecting pose,
-  swapped with :meth:`Controller.use_design` when the nearest one changes.
+- ``"nearest"``: the design (observer model and gain, MPC law) nearest to the selecting pose,
+  installed when the nearest one changes (the same as :meth:`Controller.use_design` of that
+  design, by the frame invariance below, but ~2 µs instead of ~50 µs).
 - ``"interpolated"``: the MPC's condensed law (Hessian and unconstrained gain) blended at the
   selecting pose (linear along a path of poses, bilinear on a q1 x q2 grid), every step.
 - ``"ltv"``: time-varying prediction (LTV MPC): step ``k+i`` of the horizon predicts with the
@@ -34,7 +35,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -242,7 +243,6 @@ class ModelScheduler:
         self.source = source
         self.q_ref = None if q_ref is None else np.asarray(q_ref, dtype=float).reshape(-1, 2)
         self.poses = table.poses
-        self.designs: list[Design] = []
         self.current = -1
         self.swaps = 0
         self._ctrl: Controller | None = None
@@ -255,10 +255,10 @@ class ModelScheduler:
         self._laws: list[Law] = []
 
     def prepare(self, ctrl: Controller) -> None:
-        """Bind to ``ctrl`` and precompute what the mode needs before the run: the QP data of
-        each design (``"nearest"``), the condensed law of each design (``"interpolated"``),
-        or the condensed LTV law of every step along the reference (``"ltv"``: ~0.3 ms per
-        step at Hp = 10, ~1 ms at Hp = 20)."""
+        """Bind to ``ctrl`` and precompute what the mode needs before the run: the condensed
+        law of each design (``"nearest"``, ``"interpolated"``), or the condensed LTV law of
+        every step along the reference (``"ltv"``: ~0.3 ms per step at Hp = 10, ~1 ms at
+        Hp = 20)."""
         self._ctrl = ctrl
         self.current = -1
         self.swaps = 0
@@ -275,10 +275,7 @@ class ModelScheduler:
             ff[:, 2:] = 0.0          # only the deformation channels get a feedforward
             ff[N:] = ff[:L] if self.periodic else ff[N - 1]
             self._ff = ff
-        if self.mode == "nearest":
-            self.designs = [replace(d, mpc_prepared=mpc.prepare(d.model))
-                            for d in self.table.designs]
-        elif self.mode == "interpolated":
+        if self.mode in ("nearest", "interpolated"):
             self._laws = []
             for d in self.table.designs:
                 prep = mpc.prepare(d.model)
@@ -296,8 +293,9 @@ class ModelScheduler:
             self._laws = [mpc.law_for(A_ref[j:j + Hp], B_ref[j:j + Hp]) for j in range(N)]
 
     def select(self, k: int, t: float, q_hat: Array, q_ref: Array) -> Design | None:
-        """Update the bound controller for step ``k`` (time ``t`` [s]); returns the design
-        to install with ``use_design`` in ``"nearest"`` mode when it changes, else None.
+        """Update the bound controller for step ``k`` (time ``t`` [s]). Always returns None
+        (the models are installed here, in the controller's frame); the return value is the
+        ``cosim`` schedule protocol's design to ``use_design``.
 
         Args:
             q_hat: (2,) estimated pose [rad]. q_ref: (2,) set-point pose q_D(k) [rad].
@@ -314,9 +312,14 @@ class ModelScheduler:
             i = self.table.nearest(q)
             if i == self.current:
                 return None
+            t_ = self.table
+            # same result as use_design(designs[i]) (frame invariance), ~2 µs instead of
+            # ~50 µs: osqp gets the new P values only on the next step that calls it
+            ctrl.set_observer_model(t_.A[i], t_.B[i], t_.K[i])
+            ctrl.mpc.set_law(self._laws[i])
             self.current = i
             self.swaps += 1
-            return self.designs[i]
+            return None
         t_ = self.table
         if self.mode == "interpolated" or self.observer_blend:
             idx, w = t_.weights(q)
