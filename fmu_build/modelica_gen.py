@@ -3,7 +3,7 @@
 Usage: ``python -m fmu_build.modelica_gen --out modelica/FlexibleFiveBar.mo [--elements 1,2,2,1]``.
 
 The physics is *not* rewritten in Modelica: every CasADi function the FMU's C is generated from
-(``{erls,consistent}_{mass,force,energy}``, ``outputs``; built with ``cse=True`` exactly as
+(``{erls,consistent}_{massforce,energy}``, ``outputs``; built with ``cse=True`` exactly as
 :mod:`fmu_build.codegen` does) is printed instruction by instruction as the algorithm section of a
 Modelica function. The SX virtual machine's work vector becomes a protected array ``w``, so each
 CasADi instruction is one Modelica assignment, e.g. ``w[12] := w[3]*w[7];``. The two outputs of the
@@ -334,13 +334,12 @@ def generate_text(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> str:
     fn_lines: list[str] = []
     for form in FORMULATIONS:
         fn_lines += casadi_function(
-            _cse(sm[f"{form}_mass"]), f"{form}_mass",
-            f"mass matrix M(x, p) of the {form} formulation, column-major",
-            [x_port, p_port], [Port("M", n_z * n_z, "mass matrix, column-major")])
-        fn_lines += casadi_function(
-            _cse(sm[f"{form}_force"]), f"{form}_force",
-            f"force vector f(x, tau, p) of the {form} formulation: M zdd = f",
-            [x_port, tau_port, p_port], [Port("f", n_z, "generalized forces")])
+            _cse(sm[f"{form}_massforce"]), f"{form}_massforce",
+            f"mass matrix M(x, p) and force vector f(x, tau, p) of the {form} formulation: "
+            "M zdd = f",
+            [x_port, tau_port, p_port],
+            [Port("M", n_z * n_z, "mass matrix, column-major"),
+             Port("f", n_z, "generalized forces")])
         fn_lines += casadi_function(
             _cse(sm[f"{form}_energy"]), f"{form}_energy",
             f"mechanical energy of the {form} formulation (J)",
@@ -369,11 +368,9 @@ def generate_text(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> str:
         f"{i2}Real f[{n_z}];",
         f"{i1}algorithm",
         f"{i2}if formulation == 1 then",
-        f"{i2}{i1}M := consistent_mass(x, p);",
-        f"{i2}{i1}f := consistent_force(x, tau, p);",
+        f"{i2}{i1}(M, f) := consistent_massforce(x, tau, p);",
         f"{i2}else",
-        f"{i2}{i1}M := erls_mass(x, p);",
-        f"{i2}{i1}f := erls_force(x, tau, p);",
+        f"{i2}{i1}(M, f) := erls_massforce(x, tau, p);",
         f"{i2}end if;",
         f"{i2}zdd := solve_spd(M, f);",
         f"{i1}end accelerations;",

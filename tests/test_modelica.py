@@ -27,7 +27,7 @@ A second run uses the consistent formulation (Integer switch at run time) with e
 and start value changed and gravity on, against Radau on the same parameters (so a default value
 printed in place of a parameter would show), with the same bounds.
 
-Horizon: the full 1 s of the FMU test for the ERLS formulation. rumoca's compile of the 35 kline
+Horizon: the full 1 s of the FMU test for the ERLS formulation. rumoca's compile of the 32 kline
 model takes about 11 s of CPU and each simulation about 16 s of setup (roughly independent of
 the horizon: 1 ms costs nearly as much as 0.2 s) plus the integration (about 20 s for 1 s at
 rtol 1e-8), so a shorter horizon would save little; the consistent formulation is run over 50 ms.
@@ -148,14 +148,13 @@ def test_every_printed_function_is_a_casadi_function_of_the_model() -> None:
     text = MODEL_FILE.read_text()
     names = re.findall(r"^\s*function (\w+)", text, flags=re.MULTILINE)
     base = {re.sub(r"_c\d+$", "", n) for n in names}
-    assert base == {"erls_mass", "erls_force", "erls_energy", "consistent_mass",
-                    "consistent_force", "consistent_energy", "outputs", "solve_spd",
-                    "accelerations", "energy"}
+    assert base == {"erls_massforce", "erls_energy", "consistent_massforce",
+                    "consistent_energy", "outputs", "solve_spd", "accelerations", "energy"}
     # the number of printed assignments equals the number of CasADi instructions
     sm = modelica_gen.build_model()
     n_instr = sum(modelica_gen._cse(sm[n]).n_instructions()  # noqa: SLF001
-                  for n in ("erls_mass", "erls_force", "erls_energy", "consistent_mass",
-                            "consistent_force", "consistent_energy", "outputs"))
+                  for n in ("erls_massforce", "erls_energy", "consistent_massforce",
+                            "consistent_energy", "outputs"))
     # one assignment per instruction: to the work vector, to an output part, or (in the
     # unsplit outputs function) straight to C
     n_stmt = len(re.findall(r"^\s*(?:r|w|o)\[\d+\] := ", text, flags=re.MULTILINE))
