@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed
 FMU    := dist/FlexibleFiveBar.fmu
 JOBS   ?= 2
 
-.PHONY: demo test bench fmu pymodel lint clean venv
+.PHONY: demo test bench fmu pymodel modelica lint clean venv
 
 venv: $(STAMP)
 
@@ -34,6 +34,11 @@ test: $(STAMP) fmu pymodel
 
 bench: $(STAMP) fmu
 	$(PY) -m cosim.bench
+
+# Regenerate the committed Modelica model after a change of the model definition
+# (tests/test_modelica.py fails while the committed copy is stale).
+modelica: $(STAMP)
+	$(PY) -m fmu_build.modelica_gen --out modelica/FlexibleFiveBar.mo
 
 lint: $(STAMP)
 	$(PY) -m ruff check .
