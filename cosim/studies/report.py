@@ -67,9 +67,16 @@ def run_report(size: str = "full", md_path: pathlib.Path = DOCS / "results.md",
     results = {name: STUDIES[name].render(by_study[name], pathlib.Path(fig_dir), size)
                for name in STUDIES}
     wall = time.perf_counter() - t0
+    from cosim.studies import cache
     from cosim.studies.cache import code_version, fmu_sha
 
     fmu = flat[0].settings.fmu
+    cdir = pathlib.Path(cache_dir) if cache_dir is not None else cache.CACHE_DIR
+    stamp = cdir / f"_report_{size}_{fmu_sha(fmu)[:12]}_{code_version()}.json"
+    if stats.cached == 0 and stats.computed:  # a regeneration from an empty cache: keep it
+        stamp.write_text(json.dumps({"runs": stats.computed, "wall": wall, "jobs": jobs,
+                                     "date": datetime.datetime.now(datetime.UTC).isoformat()}))
+    scratch = json.loads(stamp.read_text()) if stamp.is_file() else None
     head = [
         "# Results: the paper's studies on our co-simulation bench",
         "",
@@ -102,6 +109,28 @@ def run_report(size: str = "full", md_path: pathlib.Path = DOCS / "results.md",
         f"({stats.computed} computed, {stats.cached} from the cache `build/study-cache/`), "
         f"report wall time {wall:.0f} s on {jobs or 'all'} worker processes; FMU SHA-256 "
         f"`{fmu_sha(fmu)[:12]}`, code version `{code_version()}`.",
+        "",
+        (f"From an empty cache (same FMU and code), the whole report took "
+         f"{scratch['wall']:.0f} s ({scratch['wall'] / 60:.1f} min) for {scratch['runs']} runs "
+         f"on {scratch['jobs'] or 'all'} worker processes ({scratch['date'][:16]} UTC)."
+         if scratch else "No from-scratch timing recorded for this FMU and code version."),
+        "",
+    ]
+    import numpy as np
+
+    def cost(sched: bool) -> str:
+        w = [r.info.get("wall", np.nan) for r in records
+             if (r.spec.settings.schedule != "fixed") == sched]
+        w = [x for x in w if np.isfinite(x)]
+        return f"{np.median(w):.2f} s" if w else "—"
+
+    head += [
+        f"Sizing: one run (1-1.2 s of simulated time, 1000-1200 steps) costs a median "
+        f"{cost(False)} of wall time in a worker with the fixed design and {cost(True)} with a "
+        "schedule (designs built per pose), as measured when computed; with 2 workers the "
+        "full grids of every study (the paper's, for both configurations) fit the 15-minute "
+        "budget, so no study is reduced. `make test` runs the reduced version (2 points per "
+        "study) from an empty cache.",
         "",
     ]
     body = [_section(results[n], md_path.parent, by_study[n]) for n in STUDIES]
