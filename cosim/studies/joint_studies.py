@@ -211,11 +211,21 @@ def control_horizon_render(records: list[RunRecord], fig_dir: pathlib.Path,
     k1_lo, k1_hi, _ = _trend(data, "Hc", "k1", cfgs[-1])
     spread = (abs(k1_hi - k1_lo) / max(k1_lo, k1_hi)) if math.isfinite(k1_lo + k1_hi) else \
         math.nan
+    damp = []
+    for c in cfgs:
+        lo_r, hi_r, _ = _trend(data, "Hc", "residual_rms_u1", c)
+        lo_p, hi_p, _ = _trend(data, "Hc", "peak_u1", c)
+        if math.isfinite(lo_r + hi_r + lo_p + hi_p):
+            faster = "damps faster" if hi_r < lo_r else "does not damp faster"
+            damp.append(f"{c}: the larger Hc {faster} ({'agrees' if hi_r < lo_r else 'differs'})"
+                        " with a "
+                        f"{'higher' if hi_p > lo_p else 'lower'} peak |u1| "
+                        f"({'agrees' if hi_p > lo_p else 'differs'})")
     ours = ("We find " + _describe_trend(data, "Hc", cfgs) + ". The change of k1 over Hc is "
             f"{num(100 * spread, 1, 2)} % ({cfgs[-1]}): "
             + ("a limited effect, as in the paper" if spread < 0.3 else
                "larger than the paper's 'limited effect'")
-            + "; " + _divergence_reason(data) + ".")
+            + "; " + "; ".join(damp) + "; " + _divergence_reason(data) + ".")
     return StudyResult(
         "control-horizon", "Control horizon Hc at Hp = 10 (paper 5.2, Fig. 11-12)", path,
         table, data,

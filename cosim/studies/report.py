@@ -126,8 +126,8 @@ def run_report(size: str = "full", md_path: pathlib.Path = DOCS / "results.md",
 
     head += [
         f"Sizing: one run (1-1.2 s of simulated time, 1000-1200 steps) costs a median "
-        f"{cost(False)} of wall time in a worker with the fixed design and {cost(True)} with a "
-        "schedule (designs built per pose), as measured when computed; with 2 workers the "
+        f"{cost(False)} of wall time in a worker with the fixed design and {cost(True)} with the "
+        "path schedule, as measured when computed; with 2 workers the "
         "full grids of every study (the paper's, for both configurations) fit the 15-minute "
         "budget, so no study is reduced. `make test` runs the reduced version (2 points per "
         "study) from an empty cache.",
