@@ -63,8 +63,12 @@ def lookahead_render(records: list[RunRecord], fig_dir: pathlib.Path, size: str)
                          MRAD), num(r.value("k2"), MRAD), num(r.value("q1_error_max"), MRAD),
                          num(r.value("q2_error_max"), MRAD), num(r.value("peak_u1"), MRAD),
                          num(r.value("peak_u18"), MRAD)])
+            late = s["t"] >= 0.9 - 1e-9
             data.append({"config": c, "lookahead": la, "ok": r.ok, "k1": r.value("k1"),
-                         "k2": r.value("k2")})
+                         "k2": r.value("k2"), "q1_err": r.value("q1_error_max"),
+                         "q2_err": r.value("q2_error_max"),
+                         "q2_late": float(np.max(np.abs(s["q2D"] - s["true_q2"])[late]))
+                         if r.ok and late.any() else math.nan})
         for j, q in enumerate(("q1", "q2")):
             ax[i, j].set_title(f"{q}D - {q} [mrad], {c} design")
             ax[i, j].set_xlabel("t [s]")
@@ -84,9 +88,22 @@ def lookahead_render(records: list[RunRecord], fig_dir: pathlib.Path, size: str)
                          f"lookahead ({verdict})")
         else:
             parts.append(f"{c}: a run diverged (see table)")
+    fx = next((d for d in data if d["config"] == "fixed" and d["lookahead"]), None)
+    sc = next((d for d in data if d["config"] == "scheduled" and d["lookahead"]), None)
+    q_txt = ""
+    if fx is not None:
+        q_txt = (f" Over the whole test q2's largest error ({num(fx['q2_err'], MRAD)} mrad) is "
+                 f"{'below' if fx['q2_err'] < fx['q1_err'] else 'above'} q1's "
+                 f"({num(fx['q1_err'], MRAD)} mrad): the ramp-start transient of the faster "
+                 "q1 ramp (45 deg vs 30 deg in 0.5 s) dominates")
+        if sc is not None:
+            q_txt += (f"; the paper's linearization effect shows at the end, where q2's error "
+                      f"over 0.9-1 s is {num(fx['q2_late'], MRAD)} mrad with the home design "
+                      f"vs {num(sc['q2_late'], MRAD)} mrad with the scheduled one")
+        q_txt += "."
     ours = ("We find " + "; ".join(parts) + ". Lookahead lets the MPC start each ramp before "
             "the set-point moves, so the lag of the constant-speed ramp disappears; the "
-            "remaining error is the transient at the ramp's velocity steps.")
+            "remaining error is the transient at the ramp's velocity steps." + q_txt)
     return StudyResult(
         "lookahead", "Reference lookahead (paper 5.1, Fig. 10)", path, table, data,
         "The paper finds that reference lookahead removes most of the response delay on both "
