@@ -85,9 +85,12 @@ def num(x: float, scale: float = 1.0, digits: int = 3) -> str:
 
 
 def markdown_table(header: list[str], rows: list[list[str]]) -> str:
-    """A GitHub Markdown table."""
-    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    out += ["| " + " | ".join(r) + " |" for r in rows]
+    """A GitHub Markdown table (``|`` inside a cell, as in ``peak|u1|``, is escaped)."""
+    def esc(cells: list[str]) -> str:
+        return "| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |"
+
+    out = [esc(header), "|" + "---|" * len(header)]
+    out += [esc(r) for r in rows]
     return "\n".join(out)
 
 
