@@ -176,3 +176,71 @@ def test_params_validation() -> None:
     p = Params().with_(E=1.0e11, L2=0.55, gy=-9.81)
     assert p.E == 1e11 and p.L[1] == 0.55 and p.g == (0.0, -9.81)
     np.testing.assert_array_equal(Params.from_vector(p.vector()).vector(), p.vector())
+
+
+def _shape(xi: float, length: float) -> np.ndarray:
+    """Textbook shape matrix (2x6): linear axial, cubic Hermite transverse (written anew)."""
+    return np.array([
+        [1 - xi, 0, 0, xi, 0, 0],
+        [0, 1 - 3 * xi**2 + 2 * xi**3, length * (xi - 2 * xi**2 + xi**3), 0,
+         3 * xi**2 - 2 * xi**3, length * (xi**3 - xi**2)],
+    ])
+
+
+def _material_points(plant: Plant, z: np.ndarray) -> list[np.ndarray]:
+    """Global positions of the Gauss points of every element, from the rigid reference
+    kinematics plus R N T u (no S, G or H involved)."""
+    mesh = plant.mesh
+    n = mesh.n_u
+    u, q = z[:n], z[n:]
+    pts = rfb.joint_positions(q)
+    theta = rfb.link_angles(q)
+    starts = [pts["A"], pts["B"], pts["C"], pts["E"]]
+    xg, _ = np.polynomial.legendre.leggauss(6)
+    out = []
+    for k in range(4):
+        c, s = np.cos(theta[k]), np.sin(theta[k])
+        R = np.array([[c, -s], [s, c]])
+        nk = mesh.elements[k]
+        length = P.L[k] / nk
+        nodal = []
+        for dofs in mesh.node_dofs[k]:
+            g = np.array([u[i] if i >= 0 else 0.0 for i in dofs])
+            nodal.append(np.array([c * g[0] + s * g[1], -s * g[0] + c * g[1], g[2]]))
+        for e in range(nk):
+            d = np.concatenate([nodal[e], nodal[e + 1]])
+            for xi in 0.5 * (xg + 1):
+                rigid = starts[k] + (e + xi) * length * np.array([c, s])
+                out.append(rigid + R @ (_shape(xi, length) @ d))
+    return out
+
+
+def test_consistent_kinetic_energy_is_the_integral_of_the_velocity_field(
+        plant_consistent: Plant) -> None:
+    """T = 1/2 int mbar |pdot|^2 dx, with pdot by central differences of the material points'
+    positions along the motion: an independent check of the kinetic energy behind M."""
+    rng = np.random.default_rng(5)
+    pl = plant_consistent
+    n = pl.n_u
+    _, wg = np.polynomial.legendre.leggauss(6)
+    for _ in range(3):
+        # large deformations on purpose: the identity is exact, and the terms of second order
+        # in u (H) must show
+        z = np.concatenate([rng.normal(0, 0.05, n), home_q() + rng.uniform(-0.3, 0.3, 2)])
+        zd = np.concatenate([rng.normal(0, 0.5, n), rng.normal(0, 2.0, 2)])
+        h = 1e-6
+        plus, minus = _material_points(pl, z + h * zd), _material_points(pl, z - h * zd)
+        T_ref = 0.0
+        i = 0
+        for k in range(4):
+            nk = pl.mesh.elements[k]
+            length = P.L[k] / nk
+            for _e in range(nk):
+                for w in wg:
+                    v = (plus[i] - minus[i]) / (2 * h)
+                    T_ref += 0.5 * P.m * (0.5 * w * length) * (v @ v)
+                    i += 1
+        x = np.concatenate([zd, z])
+        T_model = pl.energy(x) - pl.energy(np.concatenate([np.zeros(n + 2), z]))
+        assert T_model == pytest.approx(T_ref, rel=1e-9)
+        assert 0.5 * zd @ pl.mass_matrix(x) @ zd == pytest.approx(T_ref, rel=1e-9)
