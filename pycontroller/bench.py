@@ -73,6 +73,35 @@ def back_and_forth(y_e: Array, Ts: float = 1.0e-3):
     return s
 
 
+class _StepStats:
+    """Per-step figures of one benchmark loop: latency, CPU time, osqp use, fallbacks, k1."""
+
+    def __init__(self, steps: int) -> None:
+        self.lat = np.empty(steps)
+        self.cpu = np.empty(steps)
+        self.qp = 0
+        self.fb = 0
+        self.k1 = 0.0
+
+    def record(self, k: int, lat: float, cpu: float, info, joint_error: float) -> None:  # noqa: ANN001
+        """Store step ``k``: wall and CPU time [s], the controller's StepInfo, ||q_D - q|| [rad]."""
+        self.lat[k] = lat
+        self.cpu[k] = cpu
+        if info.status != "unconstrained":
+            self.qp += 1
+        if not info.ok:
+            self.fb += 1
+        self.k1 = max(self.k1, joint_error)
+
+    def result(self, label: str, Ts: float) -> BenchResult:
+        """The figures as a :class:`BenchResult` (deadline misses counted against ``Ts``)."""
+        lat, cpu = self.lat, self.cpu
+        return BenchResult(label, lat.size, float(np.median(cpu)), float(np.percentile(cpu, 99.9)),
+                           float(np.median(lat)), float(np.percentile(lat, 99.0)),
+                           float(np.percentile(lat, 99.9)), float(lat.max()),
+                           int(np.sum(lat > Ts)), self.qp, self.fb, self.k1)
+
+
 def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: str,
         force_qp: bool = False, torque_psd: float = 0.0, seed: int = 0,
         disable_gc: bool = True) -> BenchResult:
@@ -93,10 +122,7 @@ def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: st
     A, B, C = plant.A, plant.B, plant.C
     torque_std = np.sqrt(torque_psd / settings.Ts)
     meas_std = np.array(settings.noise.measurement_std)
-    lat = np.empty(steps)
-    cpu = np.empty(steps)
-    qp = fb = 0
-    k1 = 0.0
+    stats = _StepStats(steps)
     tau_prev = None
     if disable_gc:
         gc.collect()
@@ -108,23 +134,15 @@ def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: st
             c0 = time.thread_time()
             t0 = time.perf_counter()
             tau, info = ctrl.step(y, win, tau_prev)
-            lat[k] = time.perf_counter() - t0
-            cpu[k] = time.thread_time() - c0
-            if info.status != "unconstrained":
-                qp += 1
-            if not info.ok:
-                fb += 1
-            k1 = max(k1, float(np.linalg.norm(x[-2:] - win[0, 2:])))
+            stats.record(k, time.perf_counter() - t0, time.thread_time() - c0, info,
+                         float(np.linalg.norm(x[-2:] - win[0, 2:])))
             w = tau + torque_std * rng.standard_normal(2)
             x = plant.x_e + A @ (x - plant.x_e) + B @ w
             tau_prev = tau
     finally:
         if disable_gc:
             gc.enable()
-    return BenchResult(label, steps, float(np.median(cpu)), float(np.percentile(cpu, 99.9)),
-                       float(np.median(lat)), float(np.percentile(lat, 99.0)),
-                       float(np.percentile(lat, 99.9)), float(lat.max()),
-                       int(np.sum(lat > settings.Ts)), qp, fb, k1)
+    return stats.result(label, settings.Ts)
 
 
 def run_scheduled(settings: ControllerSettings, steps: int, label: str, mode: str,
@@ -159,10 +177,7 @@ def run_scheduled(settings: ControllerSettings, steps: int, label: str, mode: st
     x = base.x_e.copy()
     rng = np.random.default_rng(seed)
     meas_std = np.array(settings.noise.measurement_std)
-    lat = np.empty(steps)
-    cpu = np.empty(steps)
-    qp = fb = 0
-    k1 = 0.0
+    stats = _StepStats(steps)
     tau_prev = None
     if disable_gc:
         gc.collect()
@@ -177,23 +192,15 @@ def run_scheduled(settings: ControllerSettings, steps: int, label: str, mode: st
             if new is not None:
                 ctrl.use_design(new)
             tau, info = ctrl.step(y, win, tau_prev)
-            lat[k] = time.perf_counter() - t0
-            cpu[k] = time.thread_time() - c0
-            if info.status != "unconstrained":
-                qp += 1
-            if not info.ok:
-                fb += 1
-            k1 = max(k1, float(np.linalg.norm(x[-2:] - win[0, 2:])))
+            stats.record(k, time.perf_counter() - t0, time.thread_time() - c0, info,
+                         float(np.linalg.norm(x[-2:] - win[0, 2:])))
             i = table.nearest(x[-2:])
             x = table.A[i][:n_x, :n_x] @ x + table.B[i][:n_x] @ tau
             tau_prev = tau
     finally:
         if disable_gc:
             gc.enable()
-    return BenchResult(label, steps, float(np.median(cpu)), float(np.percentile(cpu, 99.9)),
-                       float(np.median(lat)), float(np.percentile(lat, 99.0)),
-                       float(np.percentile(lat, 99.9)), float(lat.max()),
-                       int(np.sum(lat > settings.Ts)), qp, fb, k1)
+    return stats.result(label, settings.Ts)
 
 
 def bench_settings(Hp: int = 20, Hc: int = 10) -> ControllerSettings:
