@@ -291,13 +291,17 @@ def write_extra_functions(gen_dir: pathlib.Path, elements: tuple[int, ...]) -> s
     return EXTRA_SOURCE
 
 
-def _compile(cc: str, src: pathlib.Path, obj: pathlib.Path, flags: list[str]) -> None:
+def _compile(cc: str, src: pathlib.Path, obj: pathlib.Path, flags: list[str],
+             tool: str = "compiler") -> None:
+    """Compile one C file; a failure or any warning is a :class:`BuildError`.
+    ``tool`` names the compiler in the messages (``"cross-compiler"`` for win64)."""
     cmd = [cc, *flags, "-c", str(src), "-o", str(obj)]
     res = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if res.returncode != 0:
-        raise BuildError(f"compiling {src.name} failed:\n{' '.join(cmd)}\n{res.stderr}")
+        verb = "cross-compiling" if tool == "cross-compiler" else "compiling"
+        raise BuildError(f"{verb} {src.name} failed:\n{' '.join(cmd)}\n{res.stderr}")
     if res.stderr.strip():
-        raise BuildError(f"compiler warnings in {src.name}:\n{res.stderr}")
+        raise BuildError(f"{tool} warnings in {src.name}:\n{res.stderr}")
 
 
 def _stamp(src: pathlib.Path, flags: list[str]) -> str:

@@ -129,12 +129,9 @@ def _key(cc: str, src: pathlib.Path, flags: list[str], deps: list[pathlib.Path])
 
 
 def _compile(cc: str, src: pathlib.Path, obj: pathlib.Path, flags: list[str]) -> None:
-    cmd = [cc, *flags, "-c", str(src), "-o", str(obj)]
-    res = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if res.returncode != 0:
-        raise _error(f"cross-compiling {src.name} failed:\n{' '.join(cmd)}\n{res.stderr}")
-    if res.stderr.strip():
-        raise _error(f"cross-compiler warnings in {src.name}:\n{res.stderr}")
+    from fmu_build.__main__ import _compile as compile_one  # the linux build's, same rules
+
+    compile_one(cc, src, obj, flags, tool="cross-compiler")
 
 
 def compile_dll(gen_dir: pathlib.Path, obj_dir: pathlib.Path, generated: list[str],
