@@ -251,46 +251,6 @@ the last good state.</p>
 """
 
 
-EXTRA_SOURCE = "ffb_fmu_extra.c"
-
-
-def write_extra_functions(gen_dir: pathlib.Path, elements: tuple[int, ...]) -> str:
-    """Generate ``ffb_fmu_extra.c/.h``: runtime-specific functions built from the same symbolic
-    model as the contract's functions (INTERFACE.md), for speed:
-
-    ``ffb_F_residual(x, tau, a, p) = f(x, tau) - M(x) a`` (F in erls, consistent), the
-    algebraic residual of the integrator's DAE stage form. One CasADi function with common
-    subexpression elimination shares the kinematics between M and f (about 1/3 fewer
-    operations than ``ffb_F_mass`` + ``ffb_F_force`` + a product in C).
-    Returns the source file name.
-    """
-    import os as _os
-
-    import casadi as ca
-
-    from fmu_build.symbolic import FORMULATIONS, build_model
-
-    sm = build_model(tuple(elements))
-    nx, nz = sm.mesh.n_x, sm.mesh.n_z
-    x = ca.SX.sym("x", nx)
-    tau = ca.SX.sym("tau", 2)
-    a = ca.SX.sym("a", nz)
-    p = ca.SX.sym("p", int(sm["erls_mass"].size1_in(1)))
-    gen = ca.CodeGenerator(EXTRA_SOURCE, {"with_header": True, "casadi_real": "double",
-                                          "casadi_int": "int", "verbose": False})
-    for F in FORMULATIONS:
-        r = sm[f"{F}_force"](x, tau, p) - ca.mtimes(sm[f"{F}_mass"](x, p), a)
-        gen.add(ca.Function(f"ffb_{F}_residual", [x, tau, a, p], [ca.densify(r)],
-                            ["x", "tau", "a", "p"], ["r"], {"cse": True}))
-    cwd = pathlib.Path.cwd()
-    try:
-        _os.chdir(gen_dir)
-        gen.generate()
-    finally:
-        _os.chdir(cwd)
-    return EXTRA_SOURCE
-
-
 def _compile(cc: str, src: pathlib.Path, obj: pathlib.Path, flags: list[str],
              tool: str = "compiler") -> None:
     """Compile one C file; a failure or any warning is a :class:`BuildError`.
@@ -381,7 +341,6 @@ def generate_sources(elements: tuple[int, int, int, int], build_dir: pathlib.Pat
     if gen_dir.exists():
         shutil.rmtree(gen_dir)
     info = codegen.generate(gen_dir, elements)
-    info["sources"] = list(info["sources"]) + [write_extra_functions(gen_dir, elements)]
     variables = fv.variables(info)
     files = [gen_dir / s for s in info["sources"]] + [gen_dir / "ffb_model_info.h"]
     files += [C_DIR / s for s in (*RUNTIME_SOURCES, *RUNTIME_HEADERS)]

@@ -54,7 +54,8 @@ class SymbolicModel:
 
 #: Generated functions. ``{F}`` is a formulation name.
 FUNCTION_NAMES: tuple[str, ...] = (
-    "{F}_mass", "{F}_force", "{F}_massforce", "{F}_resjac", "{F}_energy", "outputs", "assembly",
+    "{F}_mass", "{F}_force", "{F}_massforce", "{F}_residual", "{F}_resjac", "{F}_energy",
+    "outputs", "assembly",
 )
 
 
@@ -175,6 +176,10 @@ def build_model(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> SymbolicModel:
         # Both at once: the kinematics and trigonometry they share are evaluated once.
         fns[f"{name}_massforce"] = ca.Function(
             f"{name}_massforce", [x, tau, p], [M, ca.densify(f)], ["x", "tau", "p"], ["M", "f"])
+        # The integrator's DAE stage residual f - M a (shares the kinematics of M and f).
+        fns[f"{name}_residual"] = ca.Function(
+            f"{name}_residual", [x, tau, acc, p], [ca.densify(-res)], ["x", "tau", "a", "p"],
+            ["r"])
         fns[f"{name}_resjac"] = ca.Function(
             f"{name}_resjac", [x, tau, acc, p], [ca.densify(ca.jacobian(res, x))],
             ["x", "tau", "a", "p"], ["J"])
@@ -195,6 +200,6 @@ def build_model(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> SymbolicModel:
 #: Functions that go into the generated C.
 C_FUNCTIONS: tuple[str, ...] = tuple(
     [f"{F}_{what}" for F in FORMULATIONS
-     for what in ("mass", "force", "massforce", "resjac", "energy")]
+     for what in ("mass", "force", "massforce", "residual", "resjac", "energy")]
     + ["outputs", "assembly"]
 )

@@ -5,7 +5,6 @@
 
 #include "ffb_model_glue.h"
 #include "ffb_model.h"
-#include "ffb_fmu_extra.h"
 
 typedef int (*ffb_cas_fn)(const casadi_real **arg, casadi_real **res, casadi_int *iw,
                           casadi_real *w, int mem);
