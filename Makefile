@@ -23,7 +23,7 @@ fmu: $(STAMP)
 # The model functions compiled for fast numeric Python (reference solutions in the tests);
 # built once here so parallel test workers do not race to build it.
 pymodel: $(STAMP)
-	$(PY) -c "from fmu_build.compiled import library; print('[pymodel]', library())"
+	$(PY) -c "from fmu_build.model.compiled import library; print('[pymodel]', library())"
 
 demo: $(STAMP) fmu
 	$(PY) -m cosim demo --out results
@@ -38,7 +38,7 @@ bench: $(STAMP) fmu
 # Regenerate the committed Modelica model after a change of the model definition
 # (tests/test_modelica.py fails while the committed copy is stale).
 modelica: $(STAMP)
-	$(PY) -m fmu_build.modelica_gen --out modelica/FlexibleFiveBar.mo
+	$(PY) -m fmu_build.generate.modelica --out modelica/FlexibleFiveBar.mo
 
 lint: $(STAMP)
 	$(PY) -m ruff check .

@@ -80,7 +80,7 @@ def design_at(q: Array, csettings: ControllerSettings) -> Design:
 
 def design_pose(s: Settings) -> Array:
     """Linearization pose of the fixed design [rad]: home + (design_dq1_deg, design_dq2_deg)."""
-    from fmu_build.plant import home_q
+    from fmu_build.model.plant import home_q
 
     return home_q() + np.deg2rad([s.design_dq1_deg, s.design_dq2_deg])
 

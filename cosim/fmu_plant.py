@@ -2,7 +2,7 @@
 
 Instantiated once per run: ``setupExperiment``, ``enterInitializationMode``, parameters (plant
 mismatch, start pose, formulation), ``exitInitializationMode``, then one ``doStep`` per control
-period. Variable names follow ``fmu_build/fmu_variables.py``.
+period. Variable names follow ``fmu_build/interface.py``.
 """
 
 from __future__ import annotations

@@ -110,7 +110,7 @@ def versions() -> dict[str, str]:
 
 def plant_parameters(s: Settings) -> dict[str, float]:
     """Parameters set on the FMU instance for the plant mismatch (only the scaled ones)."""
-    from fmu_build.params import DEFAULT_PARAMS
+    from fmu_build.model.params import DEFAULT_PARAMS
 
     out = {}
     for name, fld in SCALED_PARAMS.items():

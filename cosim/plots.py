@@ -146,7 +146,7 @@ def plot_cartesian(res: RunResult, out: pathlib.Path, name: str) -> dict[str, pa
     ax.plot(d["xCD"] * 1e3, d["yCD"] * 1e3, "k--", label="desired C_D")
     ax.plot(d["xC"] * 1e3, d["yC"] * 1e3, label="C (FMU, elastic)")
     try:
-        from fmu_build.kinematics import joint_positions
+        from fmu_build.model.kinematics import joint_positions
 
         for k in (0, len(t) // 2, len(t) - 1):
             jp = joint_positions(np.array([d["true_q1"][k], d["true_q2"][k]]))

@@ -65,7 +65,7 @@ def default_duration(s: Settings) -> float:
 
 def build(s: Settings) -> Scenario:
     """Sample the scenario of ``s`` (Hp extra rows for the lookahead window)."""
-    from fmu_build.plant import forward_kinematics, home_q  # (one point: their checks)
+    from fmu_build.model.plant import forward_kinematics, home_q  # (one point: their checks)
 
     duration = default_duration(s)
     N = int(round(duration / s.Ts))

@@ -237,8 +237,8 @@ def validate(s: Settings, check_fmu: bool = True) -> None:
     if s.k2_end <= s.k2_start:
         raise SettingsError(f"k2 window [{s.k2_start}, {s.k2_end}] s is empty")
     if s.scenario == "cartesian":
-        from fmu_build.kinematics import KinematicsError
-        from fmu_build.plant import inverse_kinematics
+        from fmu_build.model.kinematics import KinematicsError
+        from fmu_build.model.plant import inverse_kinematics
 
         for label, C in (("start", (s.C0_x, s.C0_y)), ("end", (s.Cf_x, s.Cf_y))):
             try:

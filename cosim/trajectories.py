@@ -79,7 +79,7 @@ def rigid_forward_kinematics(q: Array, L: tuple[float, ...] = (0.3, 0.6, 0.6, 0.
     """End effector C (N, 2) [m] of the rigid five-bar at crank angles ``q`` (N, 2) [rad].
 
     Vectorized closed form (circle intersection of B + L2 and D + L3), the elbow-out branch with
-    C on the left of B->D (above the ground line); agrees with ``fmu_build.plant.
+    C on the left of B->D (above the ground line); agrees with ``fmu_build.model.plant.
     forward_kinematics`` (tests/test_cosim_trajectories.py) and is ~1000x faster per point.
     """
     L1, L2, L3, L4, L5 = L
@@ -98,7 +98,7 @@ def rigid_forward_kinematics(q: Array, L: tuple[float, ...] = (0.3, 0.6, 0.6, 0.
 def joint_references_from_path(C: Array, Cd: Array, Cdd: Array) -> tuple[Array, Array, Array]:
     """Joint positions, velocities and accelerations from a Cartesian path (elbow-out IK).
 
-    Positions by ``fmu_build.plant.inverse_kinematics`` (elbow-out); velocities and
+    Positions by ``fmu_build.model.plant.inverse_kinematics`` (elbow-out); velocities and
     accelerations use the rigid Jacobian ``J = dC/dq`` by central differences of
     :func:`rigid_forward_kinematics`: ``qd = J^-1 Cd``, ``qdd = J^-1 (Cdd - Jdot qd)`` with
     ``Jdot qd`` from the second directional difference along ``qd``.
@@ -109,7 +109,7 @@ def joint_references_from_path(C: Array, Cd: Array, Cdd: Array) -> tuple[Array, 
     Returns:
         ``(q, qd, qdd)``: (N, 2) each [rad, rad/s, rad/s^2].
     """
-    from fmu_build.plant import inverse_kinematics
+    from fmu_build.model.plant import inverse_kinematics
 
     N = C.shape[0]
     q = np.empty((N, 2))

@@ -3,7 +3,7 @@
 ``python -m fmu_build.bench [--fmu dist/FlexibleFiveBar.fmu] [--quick]`` (``make bench``).
 Runs the impulse test of issue 3 (1 s in 1 ms doSteps, one instance, this process's core) for
 the default integrator settings and a few alternatives, and compares each against the scipy
-Radau reference (``fmu_build.fmu_reference``).
+Radau reference (``fmu_build.reference``).
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from fmu_build import fmu_variables as fv
-from fmu_build.fmu_reference import BAR, cached_reference, compare, impulse_torque
+from fmu_build import interface as fv
+from fmu_build.reference import BAR, cached_reference, compare, impulse_torque
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 DEFAULT_FMU = ROOT / "dist" / "FlexibleFiveBar.fmu"
@@ -131,13 +131,13 @@ SETTINGS: tuple[tuple[str, int, float, int, int, float], ...] = (
 
 def c_harness_timing(settings: list[tuple[str, int, float, int, int, float]],
                      model: str = "FlexibleFiveBar") -> list[str]:
-    """Cost of the FMU alone: the C master fmu_build/c/harness/ffb_harness.c linked with the
+    """Cost of the FMU alone: the C master fmu_build/harness/linux/ffb_harness.c linked with the
     objects of the last build (no Python in the loop). Returns its report lines."""
     import subprocess
 
     import fmpy
 
-    from fmu_build.__main__ import C_DIR, find_compiler
+    from fmu_build.package.build import C_DIR, HARNESS_DIR, find_compiler
 
     obj_dir = ROOT / "build" / "obj" / model
     gen_dir = ROOT / "build" / "gen" / model
@@ -149,7 +149,7 @@ def c_harness_timing(settings: list[tuple[str, int, float, int, int, float]],
     fmi = pathlib.Path(fmpy.__file__).parent / "c-code"
     subprocess.run([find_compiler(), "-std=c99", "-O2", "-D_POSIX_C_SOURCE=199309L",
                     "-I", str(gen_dir), "-I", str(C_DIR), "-I", str(fmi),
-                    str(C_DIR / "harness" / "ffb_harness.c"), *objs, "-lm", "-o", str(exe)],
+                    str(HARNESS_DIR / "linux" / "ffb_harness.c"), *objs, "-lm", "-o", str(exe)],
                    check=True, capture_output=True)
     lines = []
     for label, method, hmax, jac, lev, tol in settings:

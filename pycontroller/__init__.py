@@ -3,7 +3,7 @@
 Layers, each in its own small module:
 
 - :mod:`pycontroller.linear_model`  continuous-time linear model in deviations from a
-  linearization point (from ``fmu_build.plant`` or a synthetic stand-in).
+  linearization point (from ``fmu_build.model.plant`` or a synthetic stand-in).
 - :mod:`pycontroller.prediction`    exact zero-order-hold discretization at ``Ts``.
 - :mod:`pycontroller.structure`     controllability / observability checks and report.
 - :mod:`pycontroller.disturbance`   disturbance-model augmentation (integrators) with an

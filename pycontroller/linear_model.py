@@ -83,7 +83,7 @@ class LinearModel:
 
     @classmethod
     def from_plant(cls, lm: Any) -> LinearModel:
-        """Wrap a linearization from ``fmu_build.plant.Plant().linearize(...)``.
+        """Wrap a linearization from ``fmu_build.model.plant.Plant().linearize(...)``.
 
         ``lm`` must expose ``F`` (40x40), ``G`` (40x2), ``H`` (4x40), ``q_e`` (2,), and optionally
         ``x_e`` (40,) and ``tau_e`` (2,); missing ones default to ``x_e = (0, 0, 0, q_e)`` and
@@ -105,13 +105,13 @@ class LinearModel:
 
 
 def plant_model(q_e: Any = None, params: Any = None) -> LinearModel:
-    """Linearize the project's plant (``fmu_build.plant``) at ``q_e`` (default: home pose).
+    """Linearize the project's plant (``fmu_build.model.plant``) at ``q_e`` (default: home pose).
 
     Args:
         q_e: (2,) joint angles [rad] or None for the home pose.
-        params: ``fmu_build.plant.Params`` or None for the nominal parameters.
+        params: ``fmu_build.model.plant.Params`` or None for the nominal parameters.
     """
-    from fmu_build.plant import Plant  # imported lazily: the controller works without it
+    from fmu_build.model.plant import Plant  # imported lazily: the controller works without it
 
     plant = Plant()
     lm = plant.linearize(q_e=q_e) if params is None else plant.linearize(q_e=q_e, params=params)

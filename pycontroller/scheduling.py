@@ -100,7 +100,7 @@ class PoseTable:
     @classmethod
     def for_settings(cls, poses: Array, settings: ControllerSettings, kind: str = "path",
                      axes: tuple[Array, Array] | None = None) -> PoseTable:
-        """Table with the nominal linearization (``fmu_build.plant``) at each pose."""
+        """Table with the nominal linearization (``fmu_build.model.plant``) at each pose."""
         from pycontroller.linear_model import plant_model
 
         return cls.build(poses, lambda q: Design.build(plant_model(q), settings), kind, axes)

@@ -15,7 +15,7 @@ if str(ROOT) not in sys.path:
 @pytest.fixture(scope="session")
 def plant_erls():
     """ERLS (published) formulation, default mesh, compiled evaluation."""
-    from fmu_build.plant import Plant
+    from fmu_build.model.plant import Plant
 
     return Plant(formulation="erls", compiled=True)
 
@@ -23,6 +23,6 @@ def plant_erls():
 @pytest.fixture(scope="session")
 def plant_consistent():
     """Energy-consistent formulation, default mesh, compiled evaluation."""
-    from fmu_build.plant import Plant
+    from fmu_build.model.plant import Plant
 
     return Plant(formulation="consistent", compiled=True)

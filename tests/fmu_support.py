@@ -1,6 +1,6 @@
 """Shared helpers for the FMU tests (tests/test_fmu_*.py).
 
-The FMU is built once per session with ``fmu_build.__main__.build`` (cached objects make a
+The FMU is built once per session with ``fmu_build.package.build.build`` (cached objects make a
 rebuild take seconds); the Radau reference of the impulse test is cached under build/.
 """
 
@@ -38,7 +38,7 @@ class LogCapture:
 @pytest.fixture(scope="session")
 def fmu_path() -> pathlib.Path:
     """The default-mesh FMU, freshly built into build/test-dist."""
-    from fmu_build.__main__ import build
+    from fmu_build.package.build import build
 
     return build((1, 2, 2, 1), TEST_DIST, ROOT / "build")
 
@@ -71,7 +71,7 @@ def vr(model_description: Any) -> dict[str, int]:
 @pytest.fixture(scope="session")
 def reference() -> Any:
     """Radau (rtol 1e-10) reference of the impulse test, computed once and cached."""
-    from fmu_build.fmu_reference import cached_reference
+    from fmu_build.reference import cached_reference
 
     return cached_reference()
 
@@ -117,7 +117,7 @@ def initialize(s: Any, reals: dict[int, float] | None = None,
 def run_impulse(s: Any, vr: dict[str, int], n: int, k0: int = 0, dt: float = 1e-3,
                 names: tuple[str, ...] = ("q1", "q2", "u1", "u18", "xC", "yC")) -> np.ndarray:
     """Steps k0..k0+n-1 of the impulse test; returns the outputs after each step."""
-    from fmu_build.fmu_reference import impulse_torque
+    from fmu_build.reference import impulse_torque
 
     ovr = [vr[k] for k in names]
     out = np.empty((n, len(names)))

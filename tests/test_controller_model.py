@@ -21,7 +21,7 @@ from pycontroller.synthetic import flexible_two_crank_model
 
 @pytest.fixture(scope="module")
 def home() -> LinearModel:
-    """The real linearization at home (fmu_build.plant)."""
+    """The real linearization at home (fmu_build.model.plant)."""
     return plant_model()
 
 

@@ -14,7 +14,7 @@ from cosim.settings import DEFAULT_FMU, make_settings
 
 def test_run_many_parallel_and_cached(tmp_path: pathlib.Path) -> None:
     if not DEFAULT_FMU.is_file():  # make test builds it first; build here when run alone
-        from fmu_build.__main__ import build
+        from fmu_build.package.build import build
 
         build((1, 2, 2, 1), DEFAULT_FMU.parent, DEFAULT_FMU.parent.parent / "build")
     grid = [make_settings({"scenario": "joint", "duration": 0.1, "Hc": hc,

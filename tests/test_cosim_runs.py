@@ -48,7 +48,7 @@ def violations(res: RunResult, bounds: dict[str, float]) -> list[str]:
 def fmu() -> str:
     """The FMU in dist/ (built here if missing, ~1 min)."""
     if not DEFAULT_FMU.is_file():
-        from fmu_build.__main__ import build
+        from fmu_build.package.build import build
 
         build((1, 2, 2, 1), DEFAULT_FMU.parent, DEFAULT_FMU.parent.parent / "build")
     return str(DEFAULT_FMU)
@@ -212,7 +212,7 @@ def test_schedule_hook_swaps_designs_where_expected(fmu: str) -> None:
     """A custom schedule through ``run(..., schedule=)``: two designs (start and end pose),
     chosen by the set-point; the swap happens where q_D passes the midpoint (t = 0.25 s)."""
     from cosim.control import NearestSchedule, controller_settings
-    from fmu_build.plant import home_q
+    from fmu_build.model.plant import home_q
 
     s = make_settings({"scenario": "joint", "duration": 0.6, "fmu": fmu,
                        "frozen_check": False})

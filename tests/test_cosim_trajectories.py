@@ -47,7 +47,7 @@ def test_joint_ramps() -> None:
 
 
 def test_cartesian_reference_follows_the_paper() -> None:
-    from fmu_build.plant import forward_kinematics, home_q
+    from fmu_build.model.plant import forward_kinematics, home_q
 
     s = make_settings({"scenario": "cartesian"}, check_fmu=False)
     sc = build(s)
@@ -70,7 +70,7 @@ def test_cartesian_reference_follows_the_paper() -> None:
 
 
 def test_rigid_forward_kinematics_matches_the_model() -> None:
-    from fmu_build.plant import forward_kinematics, home_q
+    from fmu_build.model.plant import forward_kinematics, home_q
 
     rng = np.random.default_rng(0)
     q = home_q()[None, :] + rng.uniform(-0.7, 0.7, size=(50, 2))

@@ -3,7 +3,7 @@
 
 The bar (issue 3): over 1 s in 1 ms communication steps, max |dq| <= 1e-6 rad, max |du1|,
 |du18| <= 2 % of their peaks, max |dC| <= 2 um. The reference integrates the same generated
-equations (fmu_build.plant) with an independent, adaptive, fifth-order implicit method at a
+equations (fmu_build.model.plant) with an independent, adaptive, fifth-order implicit method at a
 tolerance 1e4 times tighter than the bar, so the comparison measures the FMU's integrator.
 """
 
@@ -21,7 +21,7 @@ from fmu_support import (
     vr,
 )
 
-from fmu_build.fmu_reference import BAR, compare
+from fmu_build.reference import BAR, compare
 
 
 def _run(fmu_dir, md, vr, ints=None, reals=None):

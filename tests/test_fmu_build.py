@@ -84,10 +84,10 @@ def test_variables(model_description) -> None:
 
 
 def test_value_references_match_c_header(model_description) -> None:
-    """fmu_variables.py and fmu_build/c/ffb_vr.h describe the same layout."""
-    from fmu_build import fmu_variables as fv
+    """fmu_variables.py and fmu_build/runtime/ffb_vr.h describe the same layout."""
+    from fmu_build import interface as fv
 
-    hdr = (ROOT / "fmu_build" / "c" / "ffb_vr.h").read_text()
+    hdr = (ROOT / "fmu_build" / "runtime" / "ffb_vr.h").read_text()
     macros = {m.group(1): int(m.group(2))
               for m in re.finditer(r"#define (FFB_VR_\w+) (\d+)", hdr)}
     pairs = {
@@ -104,7 +104,7 @@ def test_value_references_match_c_header(model_description) -> None:
 
 
 def test_only_fmi_symbols_exported(fmu_dir: pathlib.Path) -> None:
-    from fmu_build.__main__ import exported_symbols
+    from fmu_build.package.build import exported_symbols
 
     if shutil.which("nm") is None:
         pytest.fail("nm (binutils) is needed to inspect the exported symbols")
@@ -120,7 +120,7 @@ def test_sources_compile_into_a_working_binary(fmu_dir: pathlib.Path, model_desc
     """sources/ is complete: compiled on its own (as an importer would) it gives the same run."""
     import fmpy
 
-    from fmu_build.__main__ import find_compiler
+    from fmu_build.package.build import find_compiler
 
     cc = find_compiler()
     src = fmu_dir / "sources"
@@ -165,7 +165,7 @@ def test_refined_mesh_builds_under_its_own_name(tmp_path: pathlib.Path) -> None:
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu
 
-    from fmu_build.__main__ import build
+    from fmu_build.package.build import build
 
     fmu = build((1, 1, 1, 1), tmp_path / "dist", ROOT / "build")
     assert fmu.name == "FlexibleFiveBar_1_1_1_1.fmu"

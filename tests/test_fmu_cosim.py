@@ -16,7 +16,7 @@ from fmu_support import (
     vr,
 )
 
-from fmu_build.fmu_reference import BAR, impulse_input_table, impulse_torque
+from fmu_build.reference import BAR, impulse_input_table, impulse_torque
 
 OUTS = ("q1", "q2", "u1", "u18", "xC", "yC")
 

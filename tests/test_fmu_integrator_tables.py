@@ -1,6 +1,6 @@
 """The integrator's coefficient tables, read from the C source, satisfy the order conditions.
 
-Each method in fmu_build/c/ffb_integrator.c must meet the Rosenbrock order conditions
+Each method in fmu_build/runtime/ffb_integrator.c must meet the Rosenbrock order conditions
 (Hairer & Wanner II, Table IV.7.1) up to its claimed order, with its gamma; a mistyped digit
 in any coefficient breaks at least one of them far above round-off.
 """
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from fmu_support import ROOT
 
-SRC = (ROOT / "fmu_build" / "c" / "ffb_integrator.c").read_text()
+SRC = (ROOT / "fmu_build" / "runtime" / "ffb_integrator.c").read_text()
 
 
 def _array(name: str) -> np.ndarray:

@@ -2,7 +2,7 @@
 """The C runtime under AddressSanitizer + UndefinedBehaviorSanitizer.
 
 The FMU sources (generated model code and the hand-written runtime) are compiled together with
-the C master fmu_build/c/harness/ffb_harness.c, all instrumented, and the harness runs a full
+the C master fmu_build/harness/linux/ffb_harness.c, all instrumented, and the harness runs a full
 1 s simulation, then reset, FMU state get/set, serialization round trips, misuse cases,
 divergence and every method/formulation. Any sanitizer report fails the test (halt_on_error).
 """
@@ -35,7 +35,7 @@ def _compile(cc: str, src: pathlib.Path, obj: pathlib.Path, flags: list[str]) ->
 def sanitized_harness(fmu_dir: pathlib.Path) -> pathlib.Path:
     import fmpy
 
-    from fmu_build.__main__ import C_DIR, RUNTIME_SOURCES, find_compiler
+    from fmu_build.package.build import C_DIR, HARNESS_DIR, RUNTIME_SOURCES, find_compiler
 
     cc = find_compiler()
     # compile from the FMU's own sources/ (what an importer gets; stable while other pytest
@@ -49,8 +49,8 @@ def sanitized_harness(fmu_dir: pathlib.Path) -> pathlib.Path:
     for src in sorted(p for p in gen.glob("ffb_*.c") if p.name not in RUNTIME_SOURCES):
         # generated code: instrumented, -O0 keeps the compile of the large Jacobians short
         jobs.append((src, out / (src.stem + ".o"), [*SAN, "-O0", "-w", *inc]))
-    for name in (*RUNTIME_SOURCES, "harness/ffb_harness.c"):
-        src = gen / name if name in RUNTIME_SOURCES else C_DIR / name
+    for name in (*RUNTIME_SOURCES, "ffb_harness.c"):
+        src = gen / name if name in RUNTIME_SOURCES else HARNESS_DIR / "linux" / name
         jobs.append((src, out / (pathlib.Path(name).stem + ".o"),
                      [*SAN, "-O1", "-g", "-std=c99", "-D_POSIX_C_SOURCE=199309L", "-Wall",
                       "-Wextra", "-Werror", *inc]))

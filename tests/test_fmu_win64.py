@@ -1,7 +1,7 @@
 # ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """The win64 binary (mingw-w64 cross build) run under wine, against the linux64 binary.
 
-Both binaries are driven by the same FMI 2.0 master, ``fmu_build/c/win_harness/
+Both binaries are driven by the same FMI 2.0 master, ``fmu_build/harness/win64/
 ffb_win_harness.c``, compiled with mingw-w64 (LoadLibrary/GetProcAddress, run under wine) and
 with gcc (dlopen/dlsym): 1000 doSteps of 1 ms of the impulse test from home at rest with the
 default parameters, the six outputs written with 17 significant digits (exact round trip).
@@ -55,9 +55,9 @@ from fmu_support import (
     vr,
 )
 
-from fmu_build import win64
+from fmu_build.package import win64 as win64
 
-HARNESS_DIR = ROOT / "fmu_build" / "c" / "win_harness"
+HARNESS_DIR = ROOT / "fmu_build" / "harness" / "win64"
 WINE_PREFIX = ROOT / "build" / "wine-prefix"
 OUTS = ("q1", "q2", "u1", "u18", "xC", "yC")
 N_STEPS = 1000
@@ -121,7 +121,7 @@ def wine_env() -> dict[str, str]:
 @pytest.fixture(scope="session")
 def harnesses() -> dict[str, pathlib.Path]:
     """The harness compiled for win64 (mingw-w64, static) and for linux64 (gcc), warning-free."""
-    from fmu_build.__main__ import find_compiler, fmi_headers_dir
+    from fmu_build.package.build import find_compiler, fmi_headers_dir
 
     src = HARNESS_DIR / "ffb_win_harness.c"
     out = _work_dir()
@@ -187,7 +187,7 @@ def test_win64_exports_only_the_fmi_functions_and_needs_no_extra_dll(
         fmu_dir: pathlib.Path) -> None:
     """Same export table as the linux64 .so (all 34 fmi2 functions, nothing else); imports only
     from DLLs every Windows has (no libgcc_s_seh-1.dll, libwinpthread-1.dll, ...)."""
-    from fmu_build.__main__ import exported_symbols
+    from fmu_build.package.build import exported_symbols
 
     dll = fmu_dir / "binaries" / "win64" / "FlexibleFiveBar.dll"
     exports = win64.pe_exports(dll)
@@ -275,7 +275,7 @@ int main(int argc, char **argv) {
     return fclose(f);
 }
 """)
-    from fmu_build.__main__ import find_compiler
+    from fmu_build.package.build import find_compiler
 
     d = _work_dir()
     _run_checked([find_compiler(), "-O2", "-o", str(d / "probe"), str(src), "-lm"])
@@ -297,7 +297,7 @@ def test_libm_is_the_whole_difference(trajectories: dict[str, Any], wine_env: di
     """mingw-w64's sin/cos differ from glibc's by a few ulp on a small fraction of arguments
     (sqrt, IEEE-exact, never); and the linux64 objects linked with sin/cos/sincos computed as
     mingw-w64 does reproduce the win64 trajectory bit for bit."""
-    from fmu_build.__main__ import RUNTIME_SOURCES, find_compiler
+    from fmu_build.package.build import RUNTIME_SOURCES, find_compiler
 
     probe = _mingw_libm_vs_glibc(wine_env)
     print("mingw-w64 vs glibc (fraction differing, max ulp):", probe)
@@ -378,7 +378,7 @@ def test_fmpy_source_build_reproduces_the_shipped_binary(fmu_dir: pathlib.Path,
 
 def test_missing_cross_compiler_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
     """Not root: a message naming the packages to install (as root the build runs apt-get)."""
-    from fmu_build.__main__ import BuildError
+    from fmu_build.package.build import BuildError
 
     real_which = shutil.which
     monkeypatch.setattr(win64.shutil, "which",

@@ -11,10 +11,10 @@ import scipy.linalg as sla
 from reference import rigid_fivebar as rfb
 from scipy.integrate import solve_ivp
 
-from fmu_build.kinematics import home_q
-from fmu_build.params import Params
-from fmu_build.plant import Plant
-from fmu_build.report import convergence_table
+from fmu_build.model.convergence import convergence_table
+from fmu_build.model.kinematics import home_q
+from fmu_build.model.params import Params
+from fmu_build.model.plant import Plant
 
 UNDAMPED = Params(alpha=0.0, beta=0.0)
 

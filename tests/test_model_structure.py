@@ -13,17 +13,17 @@ from reference import beam_textbook as bt
 from reference import kinematics_closed_form as kcf
 from reference import rigid_fivebar as rfb
 
-from fmu_build.beam import element_matrices, link_matrices
-from fmu_build.kinematics import (
+from fmu_build.model.beam import element_matrices, link_matrices
+from fmu_build.model.kinematics import (
     KinematicsError,
     check_pose,
     forward_kinematics,
     home_q,
     inverse_kinematics,
 )
-from fmu_build.mesh import make_mesh
-from fmu_build.params import Params
-from fmu_build.plant import Plant
+from fmu_build.model.mesh import make_mesh
+from fmu_build.model.params import Params
+from fmu_build.model.plant import Plant
 
 P = Params()
 EA = P.E * P.a * P.b

@@ -6,7 +6,7 @@ the committed model and simulates the impulse scenario of the FMU tests; q1, q2,
 are compared with
 
 - the Python reference (scipy Radau, rtol 1e-10, on the same generated equations; cached under
-  build/ by ``fmu_build.fmu_reference``), which measures rumoca's integration error, and
+  build/ by ``fmu_build.reference``), which measures rumoca's integration error, and
 - the FMU itself (built fresh by the ``fmu_path`` fixture of tests/fmu_support.py), end to end.
 
 Tolerances (over the 1 s test, 1 ms output grid):
@@ -49,9 +49,9 @@ import pytest
 import rumoca
 from fmu_support import fmu_dir, fmu_path, initialize, make_slave, model_description, run_impulse
 
-from fmu_build import modelica_gen
-from fmu_build.fmu_reference import Reference, cached_reference
-from fmu_build.params import DEFAULT_PARAMS, Params
+from fmu_build.generate import modelica as modelica_gen
+from fmu_build.model.params import DEFAULT_PARAMS, Params
+from fmu_build.reference import Reference, cached_reference
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 MODEL_FILE = ROOT / "modelica" / "FlexibleFiveBar.mo"
@@ -139,7 +139,7 @@ def test_committed_model_is_up_to_date() -> None:
     text = modelica_gen.generate_text()
     assert MODEL_FILE.read_text() == text, (
         "modelica/FlexibleFiveBar.mo is stale: run "
-        "`python -m fmu_build.modelica_gen --out modelica/FlexibleFiveBar.mo`")
+        "`python -m fmu_build.generate.modelica --out modelica/FlexibleFiveBar.mo`")
 
 
 def test_every_printed_function_is_a_casadi_function_of_the_model() -> None:
@@ -363,7 +363,7 @@ def _check_against_fmu(run: RumocaRun, fmu_dir: pathlib.Path, model_description:
 
 def _check_home_and_energy(run: RumocaRun, radau: Reference) -> None:
     """Outputs at t = 0 are the home pose; the printed energy function agrees with Python's."""
-    from fmu_build.plant import Plant
+    from fmu_build.model.plant import Plant
 
     assert abs(run.y["xC"][0] - 0.15) < 1e-9 and abs(run.y["yC"][0] - 0.46) < 1e-9
     plant = Plant()
@@ -402,11 +402,11 @@ VARIANT_START = {"q1_start": 2.90, "q2_start": 0.25, "qd1_start": 0.5, "qd2_star
 
 def _radau(formulation: str, params: Params, x0: np.ndarray, t_end: float
            ) -> dict[str, np.ndarray]:
-    """scipy Radau (rtol 1e-10, as fmu_build.fmu_reference) of the impulse test from x0."""
+    """scipy Radau (rtol 1e-10, as fmu_build.reference) of the impulse test from x0."""
     from scipy.integrate import solve_ivp
 
-    from fmu_build.fmu_reference import impulse_torque
-    from fmu_build.plant import Plant
+    from fmu_build.model.plant import Plant
+    from fmu_build.reference import impulse_torque
 
     plant = Plant(formulation=formulation, compiled=True)
     n = int(round(t_end / DT))
@@ -437,7 +437,7 @@ def test_rumoca_consistent_formulation_with_other_parameters(
     (rumoca's per-call setup dominates the cost): same bounds as for the ERLS run, against Radau
     on the same formulation and parameters; and far from the ERLS solution with the same
     parameters, so the switch really selects the other equations."""
-    from fmu_build.plant import Plant
+    from fmu_build.model.plant import Plant
 
     t_end = 0.05
     params = DEFAULT_PARAMS.with_(**VARIANT)

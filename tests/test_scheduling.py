@@ -261,7 +261,7 @@ def fmu() -> str:
     from cosim.settings import DEFAULT_FMU
 
     if not DEFAULT_FMU.is_file():
-        from fmu_build.__main__ import build
+        from fmu_build.package.build import build
 
         build((1, 2, 2, 1), DEFAULT_FMU.parent, DEFAULT_FMU.parent.parent / "build")
     return str(pathlib.Path(DEFAULT_FMU))
@@ -286,7 +286,7 @@ def test_scheduled_controller_holds_the_joint_test_the_fixed_one_loses(fmu: str)
 def test_quasi_static_strain_matches_the_mass_and_stiffness_route() -> None:
     """The deformation feedforward's u from the state-space model (F, G) equals the direct
     quasi-static balance ``K_uu u = -M_uq qdd`` from the plant's M and K (1e-9 relative)."""
-    from fmu_build.plant import Plant
+    from fmu_build.model.plant import Plant
     from pycontroller.scheduling import quasi_static_outputs
 
     q = HOME + np.deg2rad([-20.0, -30.0])

@@ -22,7 +22,7 @@ from cosim.studies.runner import RunSpec, run_specs
 
 def _ensure_fmu() -> None:
     if not DEFAULT_FMU.is_file():  # make test builds it first; build here when run alone
-        from fmu_build.__main__ import build
+        from fmu_build.package.build import build
 
         build((1, 2, 2, 1), DEFAULT_FMU.parent, DEFAULT_FMU.parent.parent / "build")
 

@@ -3,7 +3,7 @@
 Key = SHA-256 of (``settings_hash(s)``, the FMU's SHA-256, the code version, :data:`SCHEMA`).
 The code version
 is the SHA-256 of the Python sources a run executes (``cosim/*.py`` except the CLI, plots,
-outputs and bench modules, ``pycontroller/*.py`` and ``fmu_build/plant.py``/``params.py``/
+outputs and bench modules, ``pycontroller/*.py`` and ``fmu_build/model/plant.py``/``params.py``/
 ``kinematics.py`` used for the references), so editing the controller or the master
 invalidates the cache while editing a study's table or figure code does not.
 

@@ -100,7 +100,7 @@ def loop_diagnostics(s: Settings) -> dict[str, float]:
     from cosim import control
     from cosim.master import plant_parameters
     from cosim.scenarios import build
-    from fmu_build.params import DEFAULT_PARAMS
+    from fmu_build.model.params import DEFAULT_PARAMS
     from pycontroller import Controller
     from pycontroller.closed_loop import closed_loop_matrix, spectral_radius
     from pycontroller.linear_model import plant_model

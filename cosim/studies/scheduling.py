@@ -98,7 +98,7 @@ def specs(size: str) -> list[RunSpec]:
 def _rigid_share(r: RunRecord) -> tuple[float, float, float]:
     """At the end-effector error's peak: (time [s], total [m], rigid part [m]), the rigid part
     being ||FK(q) - FK(q_D)|| from the joint angles alone (the rest is elastic deflection)."""
-    from fmu_build.kinematics import forward_kinematics
+    from fmu_build.model.kinematics import forward_kinematics
 
     s = r.signals
     e = s.get("ee_error")

@@ -11,7 +11,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from fmu_build.params import DEFAULT_PARAMS, Params
+from fmu_build.model.params import DEFAULT_PARAMS, Params
 
 #: Home end-effector position [m] (conventions.md): the default linearization point.
 HOME_C: tuple[float, float] = (0.15, 0.46)

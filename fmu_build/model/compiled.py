@@ -1,7 +1,7 @@
 """Compiled evaluation of the model functions for fast numeric Python (reference solutions, tests).
 
-The same generated C as the FMU's (:func:`fmu_build.codegen.generate`) is compiled into a shared
-library and called through ctypes; results are identical to the symbolic functions
+The same generated C as the FMU's (:func:`fmu_build.generate.c_code.generate`) is compiled into
+a shared library and called through ctypes; results are identical to the symbolic functions
 to rounding. The library is cached under ``build/pycompiled/<hash>/`` keyed by the sources.
 """
 
@@ -20,11 +20,11 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from fmu_build.codegen import PREFIX, generate
-from fmu_build.mesh import DEFAULT_ELEMENTS
-from fmu_build.symbolic import C_FUNCTIONS
+from fmu_build.generate.c_code import PREFIX, generate
+from fmu_build.model.mesh import DEFAULT_ELEMENTS
+from fmu_build.model.symbolic import C_FUNCTIONS
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 CACHE = ROOT / "build" / "pycompiled"
 
 
@@ -105,8 +105,9 @@ class CFunction:
 
 
 def functions(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> dict[str, CFunction]:
-    """The model functions of :data:`fmu_build.symbolic.C_FUNCTIONS`, compiled, by short name."""
-    from fmu_build.plant import symbolic_model
+    """The model functions of :data:`fmu_build.model.symbolic.C_FUNCTIONS`, compiled, by short
+    name."""
+    from fmu_build.model.plant import symbolic_model
 
     lib = ctypes.CDLL(str(library(tuple(elements))))
     ref = symbolic_model(tuple(elements)).functions

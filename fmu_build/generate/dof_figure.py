@@ -1,6 +1,6 @@
 """Draw the mechanism at home with its nodes and the numbering of the elastic DOFs.
 
-Usage: ``python -m fmu_build.dof_figure [--elements 1,2,2,1] [--out FILE.png]``
+Usage: ``python -m fmu_build.generate.dof_figure [--elements 1,2,2,1] [--out FILE.png]``
 (default output docs/figures/dof_numbering.png).
 """
 
@@ -15,9 +15,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fmu_build.codegen import parse_elements  # noqa: E402
-from fmu_build.kinematics import home_q, joint_positions  # noqa: E402
-from fmu_build.mesh import LINK_ENDS, make_mesh  # noqa: E402
+from fmu_build.generate.c_code import parse_elements  # noqa: E402
+from fmu_build.model.kinematics import home_q, joint_positions  # noqa: E402
+from fmu_build.model.mesh import LINK_ENDS, make_mesh  # noqa: E402
 
 
 def draw(elements: tuple[int, ...], out: pathlib.Path) -> None:
@@ -70,7 +70,8 @@ def draw(elements: tuple[int, ...], out: pathlib.Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point."""
-    ap = argparse.ArgumentParser(prog="python -m fmu_build.dof_figure", description=__doc__)
+    ap = argparse.ArgumentParser(prog="python -m fmu_build.generate.dof_figure",
+                                 description=__doc__)
     ap.add_argument("--elements", default="1,2,2,1")
     ap.add_argument("--out", type=pathlib.Path,
                     default=pathlib.Path("docs/figures/dof_numbering.png"))

@@ -1,7 +1,7 @@
 """Variables of the FlexibleFiveBar FMU: one table for modelDescription.xml and the C runtime.
 
-The value references here must match ``fmu_build/c/ffb_vr.h``; ``tests/test_fmu_build.py`` checks
-that both agree. The integrator defaults live here too and are written into the generated
+The value references here must match ``fmu_build/runtime/ffb_vr.h``; ``tests/test_fmu_build.py``
+checks that both agree. The integrator defaults live here too and are written into the generated
 ``ffb_fmu_config.h`` so that the C defaults and the start values in modelDescription.xml cannot
 drift apart.
 """
@@ -32,7 +32,7 @@ DEFAULT_HMIN = 1e-4
 
 FORMULATIONS = ("erls", "consistent")
 
-# Value references (see fmu_build/c/ffb_vr.h).
+# Value references (see fmu_build/runtime/ffb_vr.h).
 VR_Q1_START, VR_Q2_START, VR_QD1_START, VR_QD2_START = 20, 21, 22, 23
 VR_TAU1, VR_TAU2 = 30, 31
 VR_Q1, VR_Q2, VR_U1, VR_UTIP, VR_XC, VR_YC = 40, 41, 42, 43, 44, 45

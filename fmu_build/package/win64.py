@@ -14,7 +14,7 @@ Missing tools are installed like the rest of ``make`` does: when the cross compi
 (needed by the tests, ``tests/test_fmu_win64.py``) is absent and we are root,
 ``apt-get install -y mingw-w64 wine64 wine`` (after ``apt-get update`` if the first attempt
 fails; ``wine`` provides /usr/bin/wine and is only recommended by wine64); otherwise a
-:class:`~fmu_build.__main__.BuildError` says what to install.
+:class:`~fmu_build.package.build.BuildError` says what to install.
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ def _log(msg: str) -> None:
 
 
 def _error(msg: str) -> Exception:
-    from fmu_build.__main__ import BuildError
+    from fmu_build.package.build import BuildError
 
     return BuildError(msg)
 
@@ -129,7 +129,7 @@ def _key(cc: str, src: pathlib.Path, flags: list[str], deps: list[pathlib.Path])
 
 
 def _compile(cc: str, src: pathlib.Path, obj: pathlib.Path, flags: list[str]) -> None:
-    from fmu_build.__main__ import _compile as compile_one  # the linux build's, same rules
+    from fmu_build.package.build import _compile as compile_one  # the linux build's, same rules
 
     compile_one(cc, src, obj, flags, tool="cross-compiler")
 
@@ -141,7 +141,7 @@ def compile_dll(gen_dir: pathlib.Path, obj_dir: pathlib.Path, generated: list[st
     Objects are compiled in parallel (``jobs`` threads, default all cores, largest first) and
     cached in ``obj_dir``; the DLL is then checked (:func:`check_dll`).
     """
-    from fmu_build.__main__ import (
+    from fmu_build.package.build import (
         C_DIR,
         LARGE_SOURCE,
         RUNTIME_HEADERS,

@@ -1,6 +1,7 @@
 """Mesh-convergence report: elastic natural frequencies at home for refined meshes.
 
-Usage: ``python -m fmu_build.report [--meshes 1,2,2,1 2,2,2,2 4,4,4,4 8,8,8,8] [--modes 6]``.
+Usage: ``python -m fmu_build.model.convergence [--meshes 1,2,2,1 2,2,2,2 4,4,4,4 8,8,8,8]
+[--modes 6]``.
 Prints, per mesh, the first elastic natural frequencies (cranks driven, i.e. eig(K_lin, M_lin)
 without the two rigid modes) and the largest |eigenvalue| of F_lin (the stiffness the FMU's
 integrator must cope with).
@@ -12,8 +13,8 @@ import argparse
 
 import numpy as np
 
-from fmu_build.codegen import parse_elements
-from fmu_build.plant import Plant
+from fmu_build.generate.c_code import parse_elements
+from fmu_build.model.plant import Plant
 
 DEFAULT_MESHES = ((1, 2, 2, 1), (2, 2, 2, 2), (4, 4, 4, 4), (8, 8, 8, 8))
 
@@ -35,7 +36,7 @@ def convergence_table(meshes: tuple[tuple[int, ...], ...] = DEFAULT_MESHES,
 
 def main(argv: list[str] | None = None) -> int:
     """Print the mesh-convergence table."""
-    ap = argparse.ArgumentParser(prog="python -m fmu_build.report", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python -m fmu_build.model.convergence", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--meshes", nargs="+", default=[",".join(map(str, m)) for m in DEFAULT_MESHES])
     ap.add_argument("--modes", type=int, default=6)

@@ -4,8 +4,9 @@ Everything that needs the physics (numeric Python functions, generated C of the 
 Modelica model, the controller's linearization) is derived from :func:`build_model`.
 
 State ``x = [udot (n); qdot (2); u (n); q (2)]`` (n = 18 for the default mesh), inputs
-``tau = (tau1, tau2)`` [N.m], parameters ``p`` (see :mod:`fmu_build.params`). Each formulation gives
-the mass matrix ``M(x, p)`` and force vector ``f(x, tau, p)`` of ``M zdd = f`` with ``z = [u; q]``.
+``tau = (tau1, tau2)`` [N.m], parameters ``p`` (see :mod:`fmu_build.model.params`). Each formulation
+gives the mass matrix ``M(x, p)`` and force vector ``f(x, tau, p)`` of ``M zdd = f`` with
+``z = [u; q]``.
 
 Formulation ``erls`` (the paper's Eq. 1, model-spec.md 4A)::
 
@@ -28,10 +29,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from fmu_build.beam import frame_transform, link_matrices
-from fmu_build.kinematics import rigid_geometry
-from fmu_build.mesh import CONSTRAINED, DEFAULT_ELEMENTS, Mesh, make_mesh
-from fmu_build.params import N_PARAMS
+from fmu_build.model.beam import frame_transform, link_matrices
+from fmu_build.model.kinematics import rigid_geometry
+from fmu_build.model.mesh import CONSTRAINED, DEFAULT_ELEMENTS, Mesh, make_mesh
+from fmu_build.model.params import N_PARAMS
 
 FORMULATIONS: tuple[str, ...] = ("erls", "consistent")
 

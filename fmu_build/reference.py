@@ -1,6 +1,6 @@
 """Python reference for the FMU: the impulse test of issue 3 solved with scipy's Radau.
 
-The reference integrates the *same equations* (``fmu_build.plant.Plant.rhs``/``.jacobian``,
+The reference integrates the *same equations* (``fmu_build.model.plant.Plant.rhs``/``.jacobian``,
 evaluated through the same generated code) with ``solve_ivp(method="Radau", rtol=1e-10)``, the
 input held piecewise constant exactly as an FMI master does over 1 ms communication steps.
 Used by the tests (cached under ``build/``) and by ``fmu_build.bench``.
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 #: Impulse test of the conventions (observer check): (t_start, t_end, tau1, tau2).
 IMPULSES: tuple[tuple[float, float, float, float], ...] = (
@@ -86,7 +86,7 @@ def compute_reference(elements: tuple[int, ...] = (1, 2, 2, 1), formulation: str
     """Solve the impulse test from home at rest with Radau (tolerances documented inline)."""
     from scipy.integrate import solve_ivp
 
-    from fmu_build.plant import Plant
+    from fmu_build.model.plant import Plant
 
     plant = Plant(elements, formulation, compiled=True)
     x0 = plant.state()

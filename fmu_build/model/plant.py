@@ -5,7 +5,7 @@ in m, rad and their rates; torques ``tau`` (2,) in N.m; mass matrix (20, 20).
 
 Example::
 
-    from fmu_build.plant import Plant, Params, home_q
+    from fmu_build.model.plant import Plant, Params, home_q
     plant = Plant()                      # formulation "erls", mesh (1, 2, 2, 1)
     x0 = plant.state(q=home_q())
     xdot = plant.rhs(x0, [0.5, 0.0])
@@ -20,10 +20,10 @@ from functools import lru_cache
 import numpy as np
 import scipy.linalg as sla
 
-from fmu_build.kinematics import forward_kinematics, home_q, inverse_kinematics  # noqa: F401
-from fmu_build.mesh import DEFAULT_ELEMENTS, Mesh
-from fmu_build.params import DEFAULT_PARAMS, Params
-from fmu_build.symbolic import FORMULATIONS, SymbolicModel, build_model
+from fmu_build.model.kinematics import forward_kinematics, home_q, inverse_kinematics  # noqa: F401
+from fmu_build.model.mesh import DEFAULT_ELEMENTS, Mesh
+from fmu_build.model.params import DEFAULT_PARAMS, Params
+from fmu_build.model.symbolic import FORMULATIONS, SymbolicModel, build_model
 
 __all__ = [
     "LinearModel", "Params", "Plant", "forward_kinematics", "home_q", "inverse_kinematics", "rhs",
@@ -85,7 +85,7 @@ class Plant:
         self.mesh: Mesh = self.model.mesh
         f = self.model.functions
         if compiled:
-            from fmu_build.compiled import functions as compiled_functions
+            from fmu_build.model.compiled import functions as compiled_functions
 
             f = {**f, **compiled_functions(elements)}
         self._mass = f[f"{formulation}_mass"]

@@ -1,6 +1,6 @@
 /*
- * ffb_vr.h - value references of the FlexibleFiveBar FMU. fmu_build/__main__.py writes
- * modelDescription.xml from the same layout (fmu_build/fmu_variables.py); keep both in step.
+ * ffb_vr.h - value references of the FlexibleFiveBar FMU. fmu_build/package/build.py writes
+ * modelDescription.xml from the same layout (fmu_build/interface.py); keep both in step.
  */
 #ifndef FFB_VR_H
 #define FFB_VR_H
