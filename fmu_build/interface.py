@@ -1,15 +1,23 @@
-"""Variables of the FlexibleFiveBar FMU: one table for modelDescription.xml and the C runtime.
+"""The interface table of the FlexibleFiveBar FMU: every variable and every Integer enumeration.
 
-The value references here must match ``fmu_build/runtime/ffb_vr.h``; ``tests/test_fmu_build.py``
-checks that both agree. The integrator defaults live here too and are written into the generated
-``ffb_fmu_config.h`` so that the C defaults and the start values in modelDescription.xml cannot
-drift apart.
+This is the one description of the FMU's interface. From it the build generates
+``modelDescription.xml``, the C header of value references (``ffb_vr.h``), the C variable table
+through which ``fmi2Get*``/``fmi2Set*`` and the parameter checks work (``ffb_variable_table.c``,
+ranges included), the enumerations in C (``ffb_enums.h``), the FMU's documentation page and the
+Modelica declarations (see :mod:`fmu_build.generate`). Nothing else lists the variables.
+
+A variable's ``source`` says where the C runtime keeps it: a member of the model state
+``ffb_state`` (``fmu_build/runtime/ffb_fmu_model.h``, e.g. ``"p[3]"``, ``"x[FFB_X_Q + 0]"``), a
+value the model computes (``"computed:XC"``), or ``None``: a parameter the model does not read,
+stored in a spare slot of the state (how a new parameter is first declared).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Any
+
+from fmu_build.model.layout import DEFAULT_LAYOUT
 
 #: Integrator methods (Integer parameter ``integrator_method``), id -> (name, description).
 METHODS: dict[int, tuple[str, str]] = {
@@ -30,9 +38,7 @@ DEFAULT_RESTART_DTAU = 0.1
 DEFAULT_TOL = 2e-8
 DEFAULT_HMIN = 1e-4
 
-FORMULATIONS = ("erls", "consistent")
-
-# Value references (see fmu_build/runtime/ffb_vr.h).
+# Value references.
 VR_Q1_START, VR_Q2_START, VR_QD1_START, VR_QD2_START = 20, 21, 22, 23
 VR_TAU1, VR_TAU2 = 30, 31
 VR_Q1, VR_Q2, VR_U1, VR_UTIP, VR_XC, VR_YC = 40, 41, 42, 43, 44, 45
@@ -49,7 +55,15 @@ VRI_FORMULATION, VRI_METHOD, VRI_JAC_INTERVAL, VRI_RESTART_LEVELS = 0, 1, 2, 3
 
 @dataclass
 class Variable:
-    """One FMI 2.0 ScalarVariable."""
+    """One FMI 2.0 ScalarVariable.
+
+    Attributes:
+        attrs: ``min``/``max`` of the variable (also checked by the C runtime).
+        min_exclusive: the value must be strictly above ``min`` (FMI has no such attribute: the
+            XML says ``min``, the runtime refuses ``min`` itself).
+        source: where the C runtime keeps the value (see the module docstring).
+        modelica: declared in the Modelica model (parameters and inputs the plant reads).
+    """
 
     name: str
     vr: int
@@ -61,6 +75,39 @@ class Variable:
     start: float | int | None = None
     unit: str | None = None
     attrs: dict[str, Any] = field(default_factory=dict)
+    min_exclusive: bool = False
+    source: str | None = None
+
+
+@dataclass(frozen=True)
+class Enumeration:
+    """An Integer parameter whose values name choices: ``choices[id] = (name, description)``."""
+
+    variable: str
+    c_prefix: str
+    choices: tuple[tuple[str, str], ...]
+
+    def names(self) -> tuple[str, ...]:
+        """The choice names in id order."""
+        return tuple(n for n, _ in self.choices)
+
+
+def enumerations() -> tuple[Enumeration, ...]:
+    """The Integer enumerations of the FMU: formulations (from the registry) and methods."""
+    from fmu_build.model import formulations
+
+    return (
+        Enumeration("formulation", "FFB_FORM_",
+                    tuple((f.NAME, f.DESCRIPTION) for f in formulations.registry())),
+        Enumeration("integrator_method", "FFB_METHOD_", tuple(METHODS[k] for k in sorted(METHODS))),
+    )
+
+
+#: Sign constraints of the model parameters, by name: "positive" (> 0) or "nonnegative" (>= 0).
+PARAM_SIGN: dict[str, str] = {
+    **{n: "positive" for n in ("E", "J", "a", "b", "m", "L1", "L2", "L3", "L4", "L5")},
+    "alpha": "nonnegative", "beta": "nonnegative",
+}
 
 
 def _dof_unit(label: str) -> str:
@@ -69,99 +116,112 @@ def _dof_unit(label: str) -> str:
 
 def variables(info: dict[str, Any]) -> list[Variable]:
     """All variables of the FMU for the generated model ``info`` (from ``codegen.generate``)."""
-    n_u = int(info["n_u"])
+    from fmu_build.model.layout import layout_for
+
+    lay = layout_for(tuple(info["elements"]))
+    n_u = lay.n_u
+    g1, g2 = lay.gauge_u
+    forms = enumerations()[0]
     out: list[Variable] = []
     for k, p in enumerate(info["params"]):
-        attrs: dict[str, Any] = {}
-        if k < 10:
-            attrs["min"] = 0.0
-        elif k < 12:
-            attrs["min"] = 0.0
+        sign = PARAM_SIGN.get(p["name"])
+        attrs: dict[str, Any] = {"min": 0.0} if sign else {}
         out.append(Variable(p["name"], k, "Real", "parameter", "fixed", p["description"],
-                            "exact", float(p["default"]), p["unit"], attrs))
+                            "exact", float(p["default"]), p["unit"], attrs,
+                            min_exclusive=sign == "positive", source=f"p[{k}]"))
     q_home = info["home_q"]
     out += [
         Variable("q1_start", VR_Q1_START, "Real", "parameter", "fixed",
                  "initial crank angle q1 (default: home pose, C = (0.15, 0.46) m)", "exact",
-                 float(q_home[0]), "rad"),
+                 float(q_home[0]), "rad", source="q_start[0]"),
         Variable("q2_start", VR_Q2_START, "Real", "parameter", "fixed",
-                 "initial crank angle q2 (default: home pose)", "exact", float(q_home[1]), "rad"),
+                 "initial crank angle q2 (default: home pose)", "exact", float(q_home[1]), "rad",
+                 source="q_start[1]"),
         Variable("qd1_start", VR_QD1_START, "Real", "parameter", "fixed",
                  "initial crank rate dq1/dt (elastic DOFs start at rest, undeformed)", "exact",
-                 0.0, "rad/s"),
+                 0.0, "rad/s", source="qd_start[0]"),
         Variable("qd2_start", VR_QD2_START, "Real", "parameter", "fixed",
-                 "initial crank rate dq2/dt", "exact", 0.0, "rad/s"),
+                 "initial crank rate dq2/dt", "exact", 0.0, "rad/s", source="qd_start[1]"),
         Variable("formulation", VRI_FORMULATION, "Integer", "parameter", "fixed",
-                 "equations of motion: 0 = erls (published ERLS model), 1 = consistent "
-                 "(energy-consistent Lagrangian model)", "exact", 0, None,
-                 {"min": 0, "max": 1}),
+                 "equations of motion: " + "; ".join(
+                     f"{k} = {n} ({d})" for k, (n, d) in enumerate(forms.choices)),
+                 "exact", 0, None, {"min": 0, "max": len(forms.choices) - 1},
+                 source="formulation"),
         Variable("integrator_method", VRI_METHOD, "Integer", "parameter", "fixed",
                  "integrator: " + "; ".join(f"{k} = {v[0]} ({v[1]})" for k, v in METHODS.items()),
-                 "exact", DEFAULT_METHOD, None, {"min": 0, "max": max(METHODS)}),
+                 "exact", DEFAULT_METHOD, None, {"min": 0, "max": max(METHODS)},
+                 source="integ.method"),
         Variable("jacobian_interval", VRI_JAC_INTERVAL, "Integer", "parameter", "fixed",
                  "Jacobian refresh: k >= 1 every k communication steps (frozen in between), "
-                 "0 = every internal substep", "exact", DEFAULT_JAC_INTERVAL, None, {"min": 0}),
+                 "0 = every internal substep", "exact", DEFAULT_JAC_INTERVAL, None, {"min": 0},
+                 source="integ.jac_interval"),
         Variable("integrator_hmax", VR_HMAX, "Real", "parameter", "fixed",
                  "maximal internal step: each communication step H is split into ceil(H/hmax) "
-                 "equal substeps", "exact", DEFAULT_HMAX, "s", {"min": 0.0}),
+                 "equal substeps", "exact", DEFAULT_HMAX, "s", {"min": 0.0}, min_exclusive=True,
+                 source="integ.hmax"),
         Variable("integrator_restart_levels", VRI_RESTART_LEVELS, "Integer", "parameter",
                  "fixed", "graded start after an input jump larger than integrator_restart_dtau: "
                  "the first substep is replaced by substeps down to h/2^L (0 = off)", "exact",
-                 DEFAULT_RESTART_LEVELS, None, {"min": 0, "max": 20}),
+                 DEFAULT_RESTART_LEVELS, None, {"min": 0, "max": 20},
+                 source="integ.restart_levels"),
         Variable("integrator_restart_dtau", VR_RESTART_DTAU, "Real", "parameter", "fixed",
                  "input jump that triggers the graded start (max over tau1, tau2)", "exact",
-                 DEFAULT_RESTART_DTAU, "N.m", {"min": 0.0}),
+                 DEFAULT_RESTART_DTAU, "N.m", {"min": 0.0}, source="integ.restart_dtau"),
         Variable("integrator_tol", VR_TOL, "Real", "parameter", "fixed",
                  "error control of the substeps (RODAS methods): local error tolerance on "
                  "positions (rates weighted by 1000 rad/s), substeps up to integrator_hmax; "
-                 "0 = fixed substeps", "exact", DEFAULT_TOL, None, {"min": 0.0}),
+                 "0 = fixed substeps", "exact", DEFAULT_TOL, None, {"min": 0.0},
+                 source="integ.tol"),
         Variable("integrator_hmin", VR_HMIN, "Real", "parameter", "fixed",
                  "error control: smallest substep, a substep of this size is accepted whatever "
                  "its error estimate (bounds the cost after input jumps); 0 = no floor",
-                 "exact", DEFAULT_HMIN, "s", {"min": 0.0}),
+                 "exact", DEFAULT_HMIN, "s", {"min": 0.0}, source="integ.hmin"),
         Variable("tau1", VR_TAU1, "Real", "input", "continuous",
                  "motor torque on crank 1 (q1), held constant over a communication step", None,
-                 0.0, "N.m"),
+                 0.0, "N.m", source="tau[0]"),
         Variable("tau2", VR_TAU2, "Real", "input", "continuous",
                  "motor torque on crank 4 (q2), held constant over a communication step", None,
-                 0.0, "N.m"),
+                 0.0, "N.m", source="tau[1]"),
         Variable("q1", VR_Q1, "Real", "output", "continuous", "crank angle q1 (link 1, A-B)",
-                 None, None, "rad"),
+                 None, None, "rad", source="x[FFB_X_Q + 0]"),
         Variable("q2", VR_Q2, "Real", "output", "continuous", "crank angle q2 (link 4, E-D)",
-                 None, None, "rad"),
-        Variable("u1", VR_U1, "Real", "output", "continuous",
-                 "elastic rotation at the tip (B end) of link 1 (strain gauge 1, = u[1])", None,
-                 None, "rad"),
-        Variable(f"u{n_u}", VR_UTIP, "Real", "output", "continuous",
-                 f"elastic rotation at the tip (D end) of link 4 (strain gauge 2, = u[{n_u}])",
-                 None, None, "rad"),
+                 None, None, "rad", source="x[FFB_X_Q + 1]"),
+        Variable(f"u{g1 + 1}", VR_U1, "Real", "output", "continuous",
+                 f"elastic rotation at the tip (B end) of link 1 (strain gauge 1, = u[{g1 + 1}])",
+                 None, None, "rad", source="x[FFB_X_GAUGE1]"),
+        Variable(f"u{g2 + 1}", VR_UTIP, "Real", "output", "continuous",
+                 f"elastic rotation at the tip (D end) of link 4 (strain gauge 2, = u[{g2 + 1}])",
+                 None, None, "rad", source="x[FFB_X_GAUGE2]"),
     ]
-    if n_u != 18:
-        out.append(Variable("u18", VR_UTIP, "Real", "output", "continuous",
-                            f"alias of u{n_u}: tip rotation of link 4 under the name of the "
+    default_gauge = DEFAULT_LAYOUT.gauge_names[1]
+    if lay.gauge_names[1] != default_gauge:
+        out.append(Variable(default_gauge, VR_UTIP, "Real", "output", "continuous",
+                            f"alias of u{g2 + 1}: tip rotation of link 4 under the name of the "
                             "default mesh, so masters written for it run unchanged", None, None,
-                            "rad"))
+                            "rad", source="x[FFB_X_GAUGE2]"))
     out += [
         Variable("xC", VR_XC, "Real", "output", "continuous",
                  "end effector (joint C) x position, elastic displacement included", None, None,
-                 "m"),
+                 "m", source="computed:XC"),
         Variable("yC", VR_YC, "Real", "output", "continuous",
                  "end effector (joint C) y position, elastic displacement included", None, None,
-                 "m"),
+                 "m", source="computed:YC"),
         Variable("qd1", VR_QD1, "Real", "local", "continuous", "crank rate dq1/dt", None, None,
-                 "rad/s"),
+                 "rad/s", source="x[FFB_X_QD + 0]"),
         Variable("qd2", VR_QD2, "Real", "local", "continuous", "crank rate dq2/dt", None, None,
-                 "rad/s"),
+                 "rad/s", source="x[FFB_X_QD + 1]"),
         Variable("integrator_substeps", VR_N_SUBSTEPS, "Real", "local", "discrete",
                  "statistics: accepted internal substeps since initialization", None, None,
-                 None),
+                 None, source="integ.n_steps"),
         Variable("integrator_rejected", VR_N_REJECTED, "Real", "local", "discrete",
-                 "statistics: substeps rejected by the error control", None, None, None),
+                 "statistics: substeps rejected by the error control", None, None, None,
+                 source="integ.n_rejected"),
         Variable("integrator_jacobians", VR_N_JACOBIANS, "Real", "local", "discrete",
-                 "statistics: Jacobian evaluations", None, None, None),
+                 "statistics: Jacobian evaluations", None, None, None,
+                 source="integ.n_jac"),
         Variable("energy", VR_ENERGY, "Real", "local", "continuous",
                  "mechanical energy (kinetic + elastic + gravity) of the selected formulation",
-                 None, None, "J"),
+                 None, None, "J", source="computed:ENERGY"),
     ]
     dofs = info["dofs"]
     for i in range(n_u):
@@ -169,12 +229,12 @@ def variables(info: dict[str, Any]) -> list[Variable]:
         desc = dofs[i].get("description") or lab
         out.append(Variable(f"u[{i + 1}]", VR_U_BASE + i, "Real", "local", "continuous",
                             f"elastic DOF {i + 1} ({lab}): {desc}, global frame", None, None,
-                            _dof_unit(lab)))
+                            _dof_unit(lab), source=f"x[FFB_X_U + {i}]"))
     for i in range(n_u):
         lab = dofs[i]["label"]
         out.append(Variable(f"ud[{i + 1}]", VR_UD_BASE + i, "Real", "local", "continuous",
                             f"rate of elastic DOF {i + 1} ({lab})", None, None,
-                            _dof_unit(lab) + "/s"))
+                            _dof_unit(lab) + "/s", source=f"x[FFB_X_UD + {i}]"))
     return out
 
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from fmu_build.generate.c_code import PREFIX, generate
 from fmu_build.model.mesh import DEFAULT_ELEMENTS
-from fmu_build.model.symbolic import C_FUNCTIONS
+from fmu_build.model.symbolic import PY_COMPILED_FUNCTIONS, symbolic_model
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 CACHE = ROOT / "build" / "pycompiled"
@@ -43,7 +43,7 @@ def library(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> pathlib.Path:
         raise RuntimeError("gcc is needed to compile the model functions")
     with tempfile.TemporaryDirectory() as tmp:
         gen = pathlib.Path(tmp)
-        info = generate(gen, tuple(elements))
+        info = generate(gen, tuple(elements), PY_COMPILED_FUNCTIONS)
         h = hashlib.sha256()
         for src in sorted(info["sources"]):
             h.update((gen / src).read_bytes())
@@ -105,10 +105,8 @@ class CFunction:
 
 
 def functions(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> dict[str, CFunction]:
-    """The model functions of :data:`fmu_build.model.symbolic.C_FUNCTIONS`, compiled, by short
-    name."""
-    from fmu_build.model.plant import symbolic_model
-
+    """The model functions of :data:`fmu_build.model.symbolic.PY_COMPILED_FUNCTIONS`, compiled,
+    by short name."""
     lib = ctypes.CDLL(str(library(tuple(elements))))
     ref = symbolic_model(tuple(elements)).functions
-    return {name: CFunction(lib, PREFIX + name, ref[name]) for name in C_FUNCTIONS}
+    return {name: CFunction(lib, PREFIX + name, ref[name]) for name in PY_COMPILED_FUNCTIONS}

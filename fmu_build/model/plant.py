@@ -23,17 +23,11 @@ import scipy.linalg as sla
 from fmu_build.model.kinematics import forward_kinematics, home_q, inverse_kinematics  # noqa: F401
 from fmu_build.model.mesh import DEFAULT_ELEMENTS, Mesh
 from fmu_build.model.params import DEFAULT_PARAMS, Params
-from fmu_build.model.symbolic import FORMULATIONS, SymbolicModel, build_model
+from fmu_build.model.symbolic import FORMULATIONS, symbolic_model
 
 __all__ = [
     "LinearModel", "Params", "Plant", "forward_kinematics", "home_q", "inverse_kinematics", "rhs",
 ]
-
-
-@lru_cache(maxsize=8)
-def symbolic_model(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> SymbolicModel:
-    """The (cached) symbolic model for a mesh."""
-    return build_model(tuple(elements))
 
 
 @dataclass(frozen=True)

@@ -6,35 +6,29 @@ Modelica model, the controller's linearization) is derived from :func:`build_mod
 State ``x = [udot (n); qdot (2); u (n); q (2)]`` (n = 18 for the default mesh), inputs
 ``tau = (tau1, tau2)`` [N.m], parameters ``p`` (see :mod:`fmu_build.model.params`). Each formulation
 gives the mass matrix ``M(x, p)`` and force vector ``f(x, tau, p)`` of ``M zdd = f`` with
-``z = [u; q]``.
-
-Formulation ``erls`` (the paper's Eq. 1, model-spec.md 4A)::
-
-    M = sum_k Y_k^T M_L Y_k,  Y_k = [T_k Z_k | T_k S_k]
-    f = -sum_k Y_k^T [M_L T_k (Sdot qdot - g_f + alpha udot)_k + 2 thetadot_k G_L T_k udot_k]
-        - [K_uu (u + beta udot); 0] + [0; tau]
-
-Formulation ``consistent`` (model-spec.md 4B): Lagrange's equations of the exact kinetic energy of
-the same kinematics, ``T = sum_k 1/2 int mbar |pdot|^2`` with
-``pdot = R_k (N T_k w + thetadot_k Q T_k u)``, ``w = udot + S qdot``, and of the strain energy
-``V = sum_k 1/2 d_k^T K_L d_k``, ``d_k = T_k(theta_k) u_k``, obtained by automatic
-differentiation: ``M = d2T/dzd2``, ``f = dL/dz - (d2T/dzd dz) zd + Q_damping + [0; tau]``.
-The Rayleigh damping force is the same in both.
+``z = [u; q]``; the formulations are modules of :mod:`fmu_build.model.formulations` (``erls``: the
+paper's Eq. 1; ``consistent``: Lagrange's equations of the exact kinetic energy). This module
+builds the kinematics they share, link by link, and the functions generated from each.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
+from types import ModuleType
 
 import casadi as ca
 import numpy as np
 
+from fmu_build.model import formulations
 from fmu_build.model.beam import frame_transform, link_matrices
+from fmu_build.model.formulations.base import LinkTerms, Shared
 from fmu_build.model.kinematics import rigid_geometry
 from fmu_build.model.mesh import CONSTRAINED, DEFAULT_ELEMENTS, Mesh, make_mesh
 from fmu_build.model.params import N_PARAMS
 
-FORMULATIONS: tuple[str, ...] = ("erls", "consistent")
+#: Names of the formulations (from the registry, :mod:`fmu_build.model.formulations`).
+FORMULATIONS: tuple[str, ...] = formulations.names()
 
 
 @dataclass
@@ -71,8 +65,10 @@ def _selection(mesh: Mesh, link: int) -> np.ndarray:
     return Z
 
 
-def build_model(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> SymbolicModel:
-    """Build both formulations of the plant for ``elements`` beam elements per link."""
+def build_model(elements: tuple[int, ...] = DEFAULT_ELEMENTS,
+                extra: tuple[ModuleType, ...] = ()) -> SymbolicModel:
+    """Build every formulation of the registry (plus ``extra`` modules, for tests) for
+    ``elements`` beam elements per link."""
     mesh = make_mesh(elements)
     n = mesh.n_u
     ud = ca.SX.sym("ud", n)
@@ -99,13 +95,10 @@ def build_model(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> SymbolicModel:
     thd = ca.mtimes(Theta, qd)
     starts = [geo["A"], geo["B"], geo["C"], geo["E"]]
 
-    M_A = ca.SX.zeros(n + 2, n + 2)
-    f_A = ca.SX.zeros(n + 2)
     K_uu = ca.SX.zeros(n, n)
-    T_kin_B = 0
-    V_el_B = 0
     V_grav = 0
-    damp_ud = ca.SX.zeros(n + 2)  # generalized Rayleigh alpha force (both formulations)
+    damp_ud = ca.SX.zeros(n + 2)  # generalized Rayleigh alpha force (every formulation)
+    links: list[LinkTerms] = []
 
     for k in range(4):
         nk = mesh.elements[k]
@@ -113,7 +106,6 @@ def build_model(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> SymbolicModel:
         ek = geo["e"][k]
         c, s = ek[0], ek[1]
         n_nodes = nk + 1
-        dim = 3 * n_nodes
         # Rigid nodal field of the link: node positions and the link angle as nodal rotation.
         r_k = ca.vertcat(*[ca.vertcat(starts[k] + (j / nk) * Lk * ek, theta[k])
                            for j in range(n_nodes)])
@@ -124,52 +116,29 @@ def build_model(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> SymbolicModel:
         ud_k = ca.mtimes(Z_k, ud)
         T_k = frame_transform(c, s, n_nodes)
         mats = link_matrices(nk, Lk, mbar, EA, EI)
-        M_L, K_L, G_L, H_L, Nint = mats["M"], mats["K"], mats["G"], mats["H"], mats["Nint"]
+        M_L, K_L, Nint = mats["M"], mats["K"], mats["Nint"]
         Y_k = ca.horzcat(ca.mtimes(T_k, Z_k), ca.mtimes(T_k, S_k))
         g_f = ca.repmat(ca.vertcat(grav, 0), n_nodes, 1)
-
-        # (A) published ERLS equations
-        M_A += ca.mtimes([Y_k.T, M_L, Y_k])
-        f_A -= ca.mtimes(Y_k.T, ca.mtimes(M_L, ca.mtimes(T_k, Sdqd_k - g_f))
-                         + 2 * thd[k] * ca.mtimes(G_L, ca.mtimes(T_k, ud_k)))
+        links.append(LinkTerms(Y=Y_k, T=T_k, S=S_k, Sdqd=Sdqd_k, g_f=g_f, thd=thd[k], u=u_k,
+                               ud=ud_k, M=M_L, K=K_L, G=mats["G"], H=mats["H"]))
         damp_ud -= alpha * ca.mtimes(Y_k.T, ca.mtimes(M_L, ca.mtimes(T_k, ud_k)))
         TZ = ca.mtimes(T_k, Z_k)
         K_uu += ca.mtimes([TZ.T, K_L, TZ])
-
-        # (B) energies of the exact kinematics
-        d_k = ca.mtimes(T_k, u_k)
-        dw_k = ca.mtimes(T_k, ud_k + ca.mtimes(S_k, qd))
-        T_kin_B += (0.5 * ca.mtimes([dw_k.T, M_L, dw_k])
-                    + thd[k] * ca.mtimes([dw_k.T, G_L, d_k])
-                    + 0.5 * thd[k] ** 2 * ca.mtimes([d_k.T, H_L, d_k]))
-        V_el_B += 0.5 * ca.mtimes([d_k.T, K_L, d_k])
         # Gravity potential -int mbar g.p dx (rigid part exact, elastic part via Nint).
+        d_k = ca.mtimes(T_k, u_k)
         g_loc = ca.vertcat(c * grav[0] + s * grav[1], -s * grav[0] + c * grav[1])
         V_grav -= (mbar * ca.dot(grav, Lk * starts[k] + 0.5 * Lk**2 * ek)
                    + ca.mtimes([g_loc.T, Nint, d_k]))
-        del dim
 
-    elastic = ca.vertcat(-ca.mtimes(K_uu, u + beta * ud), ca.SX.zeros(2))
-    damping_beta = ca.vertcat(-beta * ca.mtimes(K_uu, ud), ca.SX.zeros(2))
-    torque = ca.vertcat(ca.SX.zeros(n), tau)
-
-    f_A = f_A + damp_ud + elastic + torque
-    T_kin_A = 0.5 * ca.mtimes([zd.T, M_A, zd])
-    V_el_A = 0.5 * ca.mtimes([u.T, K_uu, u])
-    energy_A = T_kin_A + V_el_A + V_grav
-
-    dT_dzd = ca.gradient(T_kin_B, zd)
-    M_B = ca.jacobian(dT_dzd, zd)
-    lagr = T_kin_B - V_el_B - V_grav
-    f_B = (ca.gradient(lagr, z) - ca.mtimes(ca.jacobian(dT_dzd, z), zd)
-           + damp_ud + damping_beta + torque)
-    energy_B = T_kin_B + V_el_B + V_grav
+    shared = Shared(n_u=n, u=u, ud=ud, z=z, zd=zd, qd=qd, K_uu=K_uu, beta=beta,
+                    damping=damp_ud, torque=ca.vertcat(ca.SX.zeros(n), tau), V_grav=V_grav)
 
     p_C = geo["C"] + ca.vertcat(u[mesh.i_xC], u[mesh.i_yC])
 
     fns: dict[str, ca.Function] = {}
-    for name, M, f, en in (("erls", M_A, f_A, energy_A), ("consistent", M_B, f_B, energy_B)):
-        M = ca.densify(0.5 * (M + M.T)) if name == "consistent" else ca.densify(M)
+    for form in formulations.registry(extra):
+        name = form.NAME
+        M, f, en = form.equations(links, shared)
         res = ca.mtimes(M, acc) - f
         fns[f"{name}_mass"] = ca.Function(f"{name}_mass", [x, p], [M], ["x", "p"], ["M"])
         fns[f"{name}_force"] = ca.Function(
@@ -198,9 +167,25 @@ def build_model(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> SymbolicModel:
     return SymbolicModel(mesh=mesh, functions=fns)
 
 
+#: Per-formulation functions the C runtime calls (``{F}_massforce`` serves Python and Modelica).
+C_FORMULATION_FUNCTIONS: tuple[str, ...] = ("mass", "force", "residual", "resjac", "energy")
+
+
+def c_functions(names: tuple[str, ...] = FORMULATIONS) -> tuple[str, ...]:
+    """Functions that go into the generated C for the formulations ``names``."""
+    return tuple([f"{F}_{what}" for F in names for what in C_FORMULATION_FUNCTIONS]
+                 + ["outputs", "assembly"])
+
+
 #: Functions that go into the generated C.
-C_FUNCTIONS: tuple[str, ...] = tuple(
-    [f"{F}_{what}" for F in FORMULATIONS
-     for what in ("mass", "force", "massforce", "residual", "resjac", "energy")]
-    + ["outputs", "assembly"]
-)
+C_FUNCTIONS: tuple[str, ...] = c_functions()
+
+#: Functions the compiled Python library holds: the C runtime's and ``{F}_massforce`` (M and f
+#: in one call, for the numeric plant).
+PY_COMPILED_FUNCTIONS: tuple[str, ...] = C_FUNCTIONS + tuple(f"{F}_massforce" for F in FORMULATIONS)
+
+
+@lru_cache(maxsize=8)
+def symbolic_model(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> SymbolicModel:
+    """The (cached) symbolic model of the registered formulations for a mesh."""
+    return build_model(tuple(elements))

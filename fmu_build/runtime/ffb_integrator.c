@@ -24,17 +24,17 @@
 static void nz_matvec_add(const double *A, double alpha, const double *x, double *y)
 {
     int i, j;
-    for (j = 0; j < FFB_NZ; j++) {
+    for (j = 0; j < FFB_N_Z; j++) {
         const double xj = alpha * x[j];
-        const double *a = A + (size_t)FFB_NZ * j;
-        for (i = 0; i < FFB_NZ; i++) y[i] += a[i] * xj;
+        const double *a = A + (size_t)FFB_N_Z * j;
+        for (i = 0; i < FFB_N_Z; i++) y[i] += a[i] * xj;
     }
 }
 
 static void nz_matvec(const double *A, const double *x, double *y)
 {
     int i;
-    for (i = 0; i < FFB_NZ; i++) y[i] = 0.0;
+    for (i = 0; i < FFB_N_Z; i++) y[i] = 0.0;
     nz_matvec_add(A, 1.0, x, y);
 }
 
@@ -43,11 +43,11 @@ static void nz_matvec(const double *A, const double *x, double *y)
 static int nz_lu_factor(double *A, int *piv)
 {
     int i, j, k;
-    for (k = 0; k < FFB_NZ; k++) {
-        double *ck = A + (size_t)FFB_NZ * k;
+    for (k = 0; k < FFB_N_Z; k++) {
+        double *ck = A + (size_t)FFB_N_Z * k;
         int p = k;
         double amax = fabs(ck[k]);
-        for (i = k + 1; i < FFB_NZ; i++) {
+        for (i = k + 1; i < FFB_N_Z; i++) {
             const double a = fabs(ck[i]);
             if (a > amax) {
                 amax = a;
@@ -57,8 +57,8 @@ static int nz_lu_factor(double *A, int *piv)
         piv[k] = p;
         if (!(amax > 0.0) || !isfinite(amax)) return k + 1;
         if (p != k) {
-            for (j = 0; j < FFB_NZ; j++) {
-                double *cj = A + (size_t)FFB_NZ * j;
+            for (j = 0; j < FFB_N_Z; j++) {
+                double *cj = A + (size_t)FFB_N_Z * j;
                 const double t = cj[k];
                 cj[k] = cj[p];
                 cj[p] = t;
@@ -66,13 +66,13 @@ static int nz_lu_factor(double *A, int *piv)
         }
         {
             const double inv = 1.0 / ck[k];
-            for (i = k + 1; i < FFB_NZ; i++) ck[i] *= inv;
+            for (i = k + 1; i < FFB_N_Z; i++) ck[i] *= inv;
         }
-        for (j = k + 1; j < FFB_NZ; j++) {
-            double *cj = A + (size_t)FFB_NZ * j;
+        for (j = k + 1; j < FFB_N_Z; j++) {
+            double *cj = A + (size_t)FFB_N_Z * j;
             const double akj = cj[k];
             if (akj != 0.0) {
-                for (i = k + 1; i < FFB_NZ; i++) cj[i] -= ck[i] * akj;
+                for (i = k + 1; i < FFB_N_Z; i++) cj[i] -= ck[i] * akj;
             }
         }
     }
@@ -82,18 +82,18 @@ static int nz_lu_factor(double *A, int *piv)
 static int nz_chol_factor(double *A)
 {
     int i, j, k;
-    for (j = 0; j < FFB_NZ; j++) {
-        double *cj = A + (size_t)FFB_NZ * j;
+    for (j = 0; j < FFB_N_Z; j++) {
+        double *cj = A + (size_t)FFB_N_Z * j;
         double d = cj[j], inv;
         if (!(d > 0.0) || !isfinite(d)) return j + 1;
         d = sqrt(d);
         cj[j] = d;
         inv = 1.0 / d;
-        for (i = j + 1; i < FFB_NZ; i++) cj[i] *= inv;
-        for (k = j + 1; k < FFB_NZ; k++) {
-            double *ck = A + (size_t)FFB_NZ * k;
+        for (i = j + 1; i < FFB_N_Z; i++) cj[i] *= inv;
+        for (k = j + 1; k < FFB_N_Z; k++) {
+            double *ck = A + (size_t)FFB_N_Z * k;
             const double lkj = cj[k];
-            for (i = k; i < FFB_NZ; i++) ck[i] -= cj[i] * lkj;
+            for (i = k; i < FFB_N_Z; i++) ck[i] -= cj[i] * lkj;
         }
     }
     return 0;
@@ -102,19 +102,19 @@ static int nz_chol_factor(double *A)
 static void nz_lu_solve(const double *LU, const int *piv, double *b)
 {
     int i, k;
-    for (k = 0; k < FFB_NZ; k++) {
+    for (k = 0; k < FFB_N_Z; k++) {
         const int p = piv[k];
         const double t = b[k];
         b[k] = b[p];
         b[p] = t;
     }
-    for (k = 0; k < FFB_NZ; k++) {
+    for (k = 0; k < FFB_N_Z; k++) {
         const double bk = b[k];
-        const double *c = LU + (size_t)FFB_NZ * k;
-        for (i = k + 1; i < FFB_NZ; i++) b[i] -= c[i] * bk;
+        const double *c = LU + (size_t)FFB_N_Z * k;
+        for (i = k + 1; i < FFB_N_Z; i++) b[i] -= c[i] * bk;
     }
-    for (k = FFB_NZ - 1; k >= 0; k--) {
-        const double *c = LU + (size_t)FFB_NZ * k;
+    for (k = FFB_N_Z - 1; k >= 0; k--) {
+        const double *c = LU + (size_t)FFB_N_Z * k;
         const double xk = b[k] / c[k];
         b[k] = xk;
         for (i = 0; i < k; i++) b[i] -= c[i] * xk;
@@ -210,15 +210,14 @@ static const double rodas5p_c[8][8] = {
 
 const char *ffb_method_name(int method)
 {
-    switch (method) {
-    case FFB_METHOD_ROS34PW2: return "ROS34PW2";
-    case FFB_METHOD_SHAMP4: return "SHAMP4";
-    case FFB_METHOD_RODAS4: return "RODAS4";
-    case FFB_METHOD_RODAS5P: return "RODAS5P";
-    case FFB_METHOD_RODAS4_DAE: return "RODAS4-DAE";
-    case FFB_METHOD_RODAS5P_DAE: return "RODAS5P-DAE";
-    default: return NULL;
-    }
+    static const char *const names[FFB_N_METHODS] = FFB_METHOD_NAMES;
+    return (method >= 0 && method < FFB_N_METHODS) ? names[method] : NULL;
+}
+
+int ffb_method_has_error_estimate(int method)
+{
+    return method == FFB_METHOD_RODAS4 || method == FFB_METHOD_RODAS5P ||
+           method == FFB_METHOD_RODAS4_DAE || method == FFB_METHOD_RODAS5P_DAE;
 }
 
 /* Transformed coefficients from (alpha, Gamma, b): a = alpha Gamma^-1, c = -Gamma^-1 (strictly
@@ -324,21 +323,6 @@ static int ffb_tableau_init(ffb_tableau *t, int method)
 
 /* ---------------------------------------------------------------- state */
 
-void ffb_integ_state_init(ffb_integ_state *st, int method, double hmax, int jac_interval,
-                          int restart_levels, double restart_dtau)
-{
-    memset(st, 0, sizeof(*st));
-    st->method = method;
-    st->hmax = hmax;
-    st->jac_interval = jac_interval;
-    st->restart_levels = restart_levels;
-    st->restart_dtau = restart_dtau;
-    st->tau_prev[0] = 0.0; /* the start is at rest: an equilibrium for zero torque */
-    st->tau_prev[1] = 0.0;
-    st->jac_valid = 0;
-    st->w_valid = 0;
-}
-
 void ffb_integ_invalidate(ffb_integ_state *st)
 {
     st->jac_valid = 0;
@@ -350,10 +334,10 @@ int ffb_accelerations(ffb_model_work *mw, int form, const double *x, const doubl
 {
     if (ffb_eval_mass(mw, form, x, p, Ms) != 0) return FFB_INTEG_MODEL;
     if (ffb_eval_force(mw, form, x, tau, p, zdd) != 0) return FFB_INTEG_MODEL;
-    if (!ffb_all_finite(zdd, FFB_NZ)) return FFB_INTEG_NONFINITE;
+    if (!ffb_all_finite(zdd, FFB_N_Z)) return FFB_INTEG_NONFINITE;
     if (nz_chol_factor(Ms) != 0) return FFB_INTEG_MASS_NOT_SPD;
-    ffb_chol_solve(Ms, FFB_NZ, zdd);
-    if (!ffb_all_finite(zdd, FFB_NZ)) return FFB_INTEG_NONFINITE;
+    ffb_chol_solve(Ms, FFB_N_Z, zdd);
+    if (!ffb_all_finite(zdd, FFB_N_Z)) return FFB_INTEG_NONFINITE;
     return FFB_INTEG_OK;
 }
 
@@ -363,7 +347,7 @@ static int ffb_rhs(ffb_integ_scratch *sc, ffb_model_work *mw, int form, const do
 {
     int rc = ffb_accelerations(mw, form, x, tau, p, sc->Ms, Fx);
     if (rc != FFB_INTEG_OK) return rc;
-    memcpy(Fx + FFB_NZ, x, sizeof(double) * FFB_NZ);
+    memcpy(Fx + FFB_N_Z, x, sizeof(double) * FFB_N_Z);
     return FFB_INTEG_OK;
 }
 
@@ -373,19 +357,19 @@ static int ffb_refresh_jacobian(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_
 {
     if (ffb_eval_mass(mw, form, x, p, st->M0) != 0) return FFB_INTEG_MODEL;
     if (ffb_eval_force(mw, form, x, tau, p, sc->acc) != 0) return FFB_INTEG_MODEL;
-    if (!ffb_all_finite(sc->acc, FFB_NZ)) return FFB_INTEG_NONFINITE;
-    memcpy(sc->Ms, st->M0, sizeof(double) * FFB_NZ * FFB_NZ);
+    if (!ffb_all_finite(sc->acc, FFB_N_Z)) return FFB_INTEG_NONFINITE;
+    memcpy(sc->Ms, st->M0, sizeof(double) * FFB_N_Z * FFB_N_Z);
     if (nz_chol_factor(sc->Ms) != 0) return FFB_INTEG_MASS_NOT_SPD;
-    ffb_chol_solve(sc->Ms, FFB_NZ, sc->acc);
-    if (!ffb_all_finite(sc->acc, FFB_NZ)) return FFB_INTEG_NONFINITE;
+    ffb_chol_solve(sc->Ms, FFB_N_Z, sc->acc);
+    if (!ffb_all_finite(sc->acc, FFB_N_Z)) return FFB_INTEG_NONFINITE;
     /* F(x) is a by-product: the first stage of the next substep from x reuses it */
-    memcpy(sc->F0, sc->acc, sizeof(double) * FFB_NZ);
-    memcpy(sc->F0 + FFB_NZ, x, sizeof(double) * FFB_NZ);
+    memcpy(sc->F0, sc->acc, sizeof(double) * FFB_N_Z);
+    memcpy(sc->F0 + FFB_N_Z, x, sizeof(double) * FFB_N_Z);
     sc->f0_valid = 1;
     if (ffb_eval_resjac(mw, form, x, tau, sc->acc, p, sc->J) != 0) return FFB_INTEG_MODEL;
-    if (!ffb_all_finite(sc->J, (size_t)FFB_NZ * FFB_NX)) return FFB_INTEG_NONFINITE;
-    memcpy(st->C0, sc->J, sizeof(double) * FFB_NZ * FFB_NZ);
-    memcpy(st->K0, sc->J + FFB_NZ * FFB_NZ, sizeof(double) * FFB_NZ * FFB_NZ);
+    if (!ffb_all_finite(sc->J, (size_t)FFB_N_Z * FFB_N_X)) return FFB_INTEG_NONFINITE;
+    memcpy(st->C0, sc->J, sizeof(double) * FFB_N_Z * FFB_N_Z);
+    memcpy(st->K0, sc->J + FFB_N_Z * FFB_N_Z, sizeof(double) * FFB_N_Z * FFB_N_Z);
     st->jac_valid = 1;
     st->jac_age = 0;
     st->w_valid = 0;
@@ -397,7 +381,7 @@ static int ffb_factor_w(ffb_integ_state *st, double hg, double h)
 {
     int k;
     const double hg2 = hg * hg;
-    for (k = 0; k < FFB_NZ * FFB_NZ; k++) {
+    for (k = 0; k < FFB_N_Z * FFB_N_Z; k++) {
         st->W[k] = st->M0[k] + hg * st->C0[k] + hg2 * st->K0[k];
     }
     st->n_lu += 1.0;
@@ -422,17 +406,17 @@ static int ffb_substep(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_wor
     for (i = 0; i < t->stages; i++) {
         double *Ui = sc->U[i];
         double *Rv = sc->R;
-        double *Rz = sc->R + FFB_NZ;
+        double *Rz = sc->R + FFB_N_Z;
         /* stage argument and F */
         if (i == 0 && sc->f0_valid) {
-            memcpy(sc->F, sc->F0, sizeof(double) * FFB_NX);
+            memcpy(sc->F, sc->F0, sizeof(double) * FFB_N_X);
             sc->f0_valid = 0;
         } else if (i == 0 || !t->reuse_prev[i]) {
-            memcpy(sc->Y, x, sizeof(double) * FFB_NX);
+            memcpy(sc->Y, x, sizeof(double) * FFB_N_X);
             for (j = 0; j < i; j++) {
                 const double aij = t->a[i][j];
                 if (aij != 0.0) {
-                    for (k = 0; k < FFB_NX; k++) sc->Y[k] += aij * sc->U[j][k];
+                    for (k = 0; k < FFB_N_X; k++) sc->Y[k] += aij * sc->U[j][k];
                 }
             }
             rc = ffb_rhs(sc, mw, form, sc->Y, tau, p, sc->F);
@@ -440,31 +424,31 @@ static int ffb_substep(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_wor
             st->n_feval += 1.0;
         }
         /* R = F + sum c_ij / h U_j */
-        memcpy(sc->R, sc->F, sizeof(double) * FFB_NX);
+        memcpy(sc->R, sc->F, sizeof(double) * FFB_N_X);
         for (j = 0; j < i; j++) {
             const double cij = t->c[i][j] * inv_h;
             if (cij != 0.0) {
-                for (k = 0; k < FFB_NX; k++) sc->R[k] += cij * sc->U[j][k];
+                for (k = 0; k < FFB_N_X; k++) sc->R[k] += cij * sc->U[j][k];
             }
         }
         /* reduced solve: W U_v = hg (M0 R_v - hg K0 R_z), U_z = hg (R_z + U_v) */
         nz_matvec(st->M0, Rv, sc->rhs);
         nz_matvec_add(st->K0, -hg, Rz, sc->rhs);
-        for (k = 0; k < FFB_NZ; k++) sc->rhs[k] *= hg;
+        for (k = 0; k < FFB_N_Z; k++) sc->rhs[k] *= hg;
         nz_lu_solve(st->W, st->piv, sc->rhs);
-        for (k = 0; k < FFB_NZ; k++) {
+        for (k = 0; k < FFB_N_Z; k++) {
             Ui[k] = sc->rhs[k];
-            Ui[FFB_NZ + k] = hg * (Rz[k] + sc->rhs[k]);
+            Ui[FFB_N_Z + k] = hg * (Rz[k] + sc->rhs[k]);
         }
     }
-    memcpy(sc->xnew, x, sizeof(double) * FFB_NX);
+    memcpy(sc->xnew, x, sizeof(double) * FFB_N_X);
     for (i = 0; i < t->stages; i++) {
         const double mi = t->m[i];
-        for (k = 0; k < FFB_NX; k++) sc->xnew[k] += mi * sc->U[i][k];
+        for (k = 0; k < FFB_N_X; k++) sc->xnew[k] += mi * sc->U[i][k];
     }
-    if (!ffb_all_finite(sc->xnew, FFB_NX)) return FFB_INTEG_NONFINITE;
-    for (k = 0; k < FFB_NU; k++) {
-        if (fabs(sc->xnew[FFB_NZ + k]) > FFB_U_LIMIT) return FFB_INTEG_OUT_OF_RANGE;
+    if (!ffb_all_finite(sc->xnew, FFB_N_X)) return FFB_INTEG_NONFINITE;
+    for (k = 0; k < FFB_N_U; k++) {
+        if (fabs(sc->xnew[FFB_X_U + k]) > FFB_U_LIMIT) return FFB_INTEG_OUT_OF_RANGE;
     }
     st->n_steps += 1.0;
     return FFB_INTEG_OK;
@@ -480,10 +464,10 @@ static int ffb_substep_dae(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model
                            double h)
 {
     const ffb_tableau *t = &sc->tab;
-    const int nz = FFB_NZ;
+    const int nz = FFB_N_Z;
     const double hg = h * t->gamma;
     const double inv_h = 1.0 / h;
-    double y0[3 * FFB_NZ];
+    double y0[3 * FFB_N_Z];
     int i, j, k;
 
     /* y0 = (z, v, a) */
@@ -495,7 +479,7 @@ static int ffb_substep_dae(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model
 
     for (i = 0; i < t->stages; i++) {
         double *Ui = sc->Ud[i];
-        double Rz[FFB_NZ], Rv[FFB_NZ];
+        double Rz[FFB_N_Z], Rv[FFB_N_Z];
         /* stage argument Y_i = y0 + sum a_ij U_j */
         memcpy(sc->Yd, y0, sizeof(y0));
         for (j = 0; j < i; j++) {
@@ -510,13 +494,13 @@ static int ffb_substep_dae(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model
             /* consistent start: f - M a = 0 up to round-off, by construction of a */
             for (k = 0; k < nz; k++) sc->ra[k] = 0.0;
         } else if (!t->reuse_prev[i]) {
-            double xs[FFB_NX];
+            double xs[FFB_N_X];
             memcpy(xs, sc->Yd + nz, sizeof(double) * nz);
             memcpy(xs + nz, sc->Yd, sizeof(double) * nz);
             if (ffb_eval_residual(mw, form, xs, tau, sc->Yd + 2 * nz, p, sc->ra) != 0) {
                 return FFB_INTEG_MODEL;
             }
-            if (!ffb_all_finite(sc->ra, FFB_NZ)) return FFB_INTEG_NONFINITE;
+            if (!ffb_all_finite(sc->ra, FFB_N_Z)) return FFB_INTEG_NONFINITE;
             st->n_feval += 1.0;
         }
         /* differential rows: R_z = v_Y + sum c_ij/h U_z,j ; R_v = a_Y + sum c_ij/h U_v,j */
@@ -555,9 +539,9 @@ static int ffb_substep_dae(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model
         sc->xnew[nz + k] = zk;
         sc->xnew[k] = vk;
     }
-    if (!ffb_all_finite(sc->xnew, FFB_NX)) return FFB_INTEG_NONFINITE;
-    for (k = 0; k < FFB_NU; k++) {
-        if (fabs(sc->xnew[FFB_NZ + k]) > FFB_U_LIMIT) return FFB_INTEG_OUT_OF_RANGE;
+    if (!ffb_all_finite(sc->xnew, FFB_N_X)) return FFB_INTEG_NONFINITE;
+    for (k = 0; k < FFB_N_U; k++) {
+        if (fabs(sc->xnew[FFB_X_U + k]) > FFB_U_LIMIT) return FFB_INTEG_OUT_OF_RANGE;
     }
     st->n_steps += 1.0;
     return FFB_INTEG_OK;
@@ -604,7 +588,7 @@ static int ffb_one_substep(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model
         rc = ffb_substep(st, sc, mw, form, p, tau, x, h);
     }
     if (rc != FFB_INTEG_OK) return rc;
-    memcpy(x, sc->xnew, sizeof(double) * FFB_NX);
+    memcpy(x, sc->xnew, sizeof(double) * FFB_N_X);
     return FFB_INTEG_OK;
 }
 
@@ -615,19 +599,19 @@ static double ffb_err_norm(const ffb_integ_scratch *sc, double tol)
     const int s = sc->tab.stages - 1;
     double acc = 0.0, ez, ev;
     int k;
-    for (k = 0; k < FFB_NZ; k++) {
+    for (k = 0; k < FFB_N_Z; k++) {
         if (sc->tab.dae) {
             ez = sc->Ud[s][k];
-            ev = sc->Ud[s][FFB_NZ + k];
+            ev = sc->Ud[s][FFB_N_Z + k];
         } else {
             ev = sc->U[s][k];
-            ez = sc->U[s][FFB_NZ + k];
+            ez = sc->U[s][FFB_N_Z + k];
         }
         ez /= tol;
         ev /= tol * FFB_ERR_OMEGA;
         acc += ez * ez + ev * ev;
     }
-    return sqrt(acc / (2.0 * FFB_NZ));
+    return sqrt(acc / (2.0 * FFB_N_Z));
 }
 
 /* Error-controlled substeps over H (RODAS methods, stiffly accurate: err = last stage). */
@@ -640,7 +624,7 @@ static int ffb_advance_adaptive(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_
     const double hmin = fmin(st->hmin, st->hmax);
     double t = 0.0, h, hprop;
     int rc = FFB_INTEG_OK, nrej = 0;
-    double xsave[FFB_NX];
+    double xsave[FFB_N_X];
     h = (st->h_next > 0.0) ? st->h_next : st->hmax;
     if (restart) h = ldexp(st->hmax, -st->restart_levels);
     if (h > st->hmax) h = st->hmax;
@@ -745,8 +729,7 @@ int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work
         rc = ffb_refresh_jacobian(st, sc, mw, form, p, tau, x);
     }
     if (st->tol > 0.0 && rc == FFB_INTEG_OK) {
-        if (sc->tab.method != FFB_METHOD_RODAS4 && sc->tab.method != FFB_METHOD_RODAS5P &&
-            sc->tab.method != FFB_METHOD_RODAS4_DAE && sc->tab.method != FFB_METHOD_RODAS5P_DAE) {
+        if (!ffb_method_has_error_estimate(sc->tab.method)) {
             snprintf(msg, msg_len, "error control (integrator_tol > 0) needs a RODAS method");
             return FFB_INTEG_BAD_SETTINGS;
         }

@@ -25,22 +25,13 @@
 
 #include <stddef.h>
 
+#include "ffb_enums.h"
 #include "ffb_model_glue.h"
 
 #define FFB_MAX_STAGES 8
 
-enum {
-    FFB_METHOD_ROS34PW2 = 0, /* W-method, order 3, 4 stages, L-stable (Rang & Angermann 2005) */
-    FFB_METHOD_SHAMP4 = 1,   /* Rosenbrock, order 4, 4 stages / 3 F-evaluations (Shampine 1982) */
-    FFB_METHOD_RODAS4 = 2,   /* Rosenbrock, order 4, 6 stages, stiffly accurate, L-stable */
-    FFB_METHOD_RODAS5P = 3,  /* Rosenbrock, order 5, 8 stages, stiffly accurate (Steinebach) */
-    /* the same two methods with the stages solved as the index-1 DAE
-     *   z' = v, v' = a, 0 = f(z, v, tau) - M(z) a
-     * (no Cholesky per stage: the residual needs only M a) */
-    FFB_METHOD_RODAS4_DAE = 4,
-    FFB_METHOD_RODAS5P_DAE = 5,
-    FFB_N_METHODS = 6
-};
+/* The methods FFB_METHOD_* (ids of the Integer parameter integrator_method) and their names come
+ * from the interface table (generated ffb_enums.h); the tableaux below are this file's. */
 
 enum {
     FFB_INTEG_OK = 0,
@@ -76,7 +67,8 @@ typedef struct {
 } ffb_tableau;
 
 /* Settings and memory of the integrator that belong to the simulation state (plain data:
- * copied by fmi2GetFMUstate and serialized byte for byte). */
+ * copied by fmi2GetFMUstate and serialized byte for byte). All zero is the state at rest with
+ * no Jacobian and zero statistics. */
 typedef struct {
     int method;
     int jac_interval;  /* 0: refresh J every substep; k >= 1: every k communication steps */
@@ -91,11 +83,11 @@ typedef struct {
     int jac_age;       /* communication steps since the last refresh */
     int w_valid;
     double w_h;        /* step size the W factorization belongs to */
-    double M0[FFB_NZ * FFB_NZ];
-    double C0[FFB_NZ * FFB_NZ];
-    double K0[FFB_NZ * FFB_NZ];
-    double W[FFB_NZ * FFB_NZ];
-    int piv[FFB_NZ];
+    double M0[FFB_N_Z * FFB_N_Z];
+    double C0[FFB_N_Z * FFB_N_Z];
+    double K0[FFB_N_Z * FFB_N_Z];
+    double W[FFB_N_Z * FFB_N_Z];
+    int piv[FFB_N_Z];
     /* statistics */
     double n_steps, n_feval, n_jac, n_lu, n_restarts, n_rejected;
 } ffb_integ_state;
@@ -104,31 +96,30 @@ typedef struct {
 typedef struct {
     ffb_tableau tab;
     int tab_method; /* method the tableau was built for, -1 if none */
-    double U[FFB_MAX_STAGES][FFB_NX];
-    double Y[FFB_NX];
-    double F[FFB_NX];
-    double R[FFB_NX];
-    double rhs[FFB_NZ];
-    double Ms[FFB_NZ * FFB_NZ];
-    double J[FFB_NZ * FFB_NX];
-    double acc[FFB_NZ];
-    double xnew[FFB_NX];
-    double F0[FFB_NX]; /* F at the point of the last Jacobian refresh */
+    double U[FFB_MAX_STAGES][FFB_N_X];
+    double Y[FFB_N_X];
+    double F[FFB_N_X];
+    double R[FFB_N_X];
+    double rhs[FFB_N_Z];
+    double Ms[FFB_N_Z * FFB_N_Z];
+    double J[FFB_N_Z * FFB_N_X];
+    double acc[FFB_N_Z];
+    double xnew[FFB_N_X];
+    double F0[FFB_N_X]; /* F at the point of the last Jacobian refresh */
     /* DAE form: stage increments of (z, v, a) and work vectors */
-    double Ud[FFB_MAX_STAGES][3 * FFB_NZ];
-    double Yd[3 * FFB_NZ];
-    double fd[FFB_NZ];
-    double ra[FFB_NZ];
-    double P[FFB_NZ * FFB_NZ]; /* C0 + hg K0 for the current W */
+    double Ud[FFB_MAX_STAGES][3 * FFB_N_Z];
+    double Yd[3 * FFB_N_Z];
+    double fd[FFB_N_Z];
+    double ra[FFB_N_Z];
+    double P[FFB_N_Z * FFB_N_Z]; /* C0 + hg K0 for the current W */
     int f0_valid;
 } ffb_integ_scratch;
 
 /* Name of a method, or NULL for an unknown id. */
 const char *ffb_method_name(int method);
 
-/* Resets the state part to the given settings (Jacobian invalid, statistics zero). */
-void ffb_integ_state_init(ffb_integ_state *st, int method, double hmax, int jac_interval,
-                          int restart_levels, double restart_dtau);
+/* 1 when the method has an embedded error estimate (error control, integrator_tol > 0). */
+int ffb_method_has_error_estimate(int method);
 
 /* Marks the frozen Jacobian stale (e.g. after a parameter or formulation change). */
 void ffb_integ_invalidate(ffb_integ_state *st);

@@ -11,19 +11,25 @@ typedef int (*ffb_cas_fn)(const casadi_real **arg, casadi_real **res, casadi_int
 typedef int (*ffb_cas_work_fn)(casadi_int *sz_arg, casadi_int *sz_res, casadi_int *sz_iw,
                                casadi_int *sz_w);
 
-static const ffb_cas_work_fn ffb_work_fns[] = {
-    ffb_erls_mass_work,       ffb_erls_force_work,       ffb_erls_resjac_work,
-    ffb_erls_energy_work,     ffb_consistent_mass_work,  ffb_consistent_force_work,
-    ffb_consistent_resjac_work, ffb_consistent_energy_work, ffb_outputs_work,
-    ffb_assembly_work,        ffb_erls_residual_work,    ffb_consistent_residual_work,
-};
+/* One entry per formulation of the registry (FFB_FORMULATIONS(X) in the generated ffb_enums.h
+ * expands X(name) for each, in id order). */
+#define FFB_WORK_FNS(F)                                                                       \
+    ffb_##F##_mass_work, ffb_##F##_force_work, ffb_##F##_resjac_work, ffb_##F##_energy_work,    \
+        ffb_##F##_residual_work,
+static const ffb_cas_work_fn ffb_work_fns[] = {FFB_FORMULATIONS(FFB_WORK_FNS) ffb_outputs_work,
+                                               ffb_assembly_work};
 
-static const ffb_cas_fn ffb_mass_fns[FFB_N_FORMS] = {ffb_erls_mass, ffb_consistent_mass};
-static const ffb_cas_fn ffb_force_fns[FFB_N_FORMS] = {ffb_erls_force, ffb_consistent_force};
-static const ffb_cas_fn ffb_resjac_fns[FFB_N_FORMS] = {ffb_erls_resjac, ffb_consistent_resjac};
-static const ffb_cas_fn ffb_energy_fns[FFB_N_FORMS] = {ffb_erls_energy, ffb_consistent_energy};
-static const ffb_cas_fn ffb_residual_fns[FFB_N_FORMS] = {ffb_erls_residual,
-                                                         ffb_consistent_residual};
+#define FFB_FN(F, what) ffb_##F##_##what,
+#define FFB_MASS_FN(F) FFB_FN(F, mass)
+#define FFB_FORCE_FN(F) FFB_FN(F, force)
+#define FFB_RESJAC_FN(F) FFB_FN(F, resjac)
+#define FFB_ENERGY_FN(F) FFB_FN(F, energy)
+#define FFB_RESIDUAL_FN(F) FFB_FN(F, residual)
+static const ffb_cas_fn ffb_mass_fns[FFB_N_FORMS] = {FFB_FORMULATIONS(FFB_MASS_FN)};
+static const ffb_cas_fn ffb_force_fns[FFB_N_FORMS] = {FFB_FORMULATIONS(FFB_FORCE_FN)};
+static const ffb_cas_fn ffb_resjac_fns[FFB_N_FORMS] = {FFB_FORMULATIONS(FFB_RESJAC_FN)};
+static const ffb_cas_fn ffb_energy_fns[FFB_N_FORMS] = {FFB_FORMULATIONS(FFB_ENERGY_FN)};
+static const ffb_cas_fn ffb_residual_fns[FFB_N_FORMS] = {FFB_FORMULATIONS(FFB_RESIDUAL_FN)};
 
 int ffb_model_work_init(ffb_model_work *mw, ffb_alloc_fn alloc_fn, ffb_free_fn free_fn)
 {
@@ -75,14 +81,11 @@ static int ffb_call(ffb_model_work *mw, ffb_cas_fn fn)
     return fn(mw->arg, mw->res, (casadi_int *)mw->iw, mw->w, 0);
 }
 
-static int ffb_form_ok(int form)
-{
-    return form == FFB_FORM_ERLS || form == FFB_FORM_CONSISTENT;
-}
+int ffb_form_valid(int form) { return form >= 0 && form < FFB_N_FORMS; }
 
 int ffb_eval_mass(ffb_model_work *mw, int form, const double *x, const double *p, double *M)
 {
-    if (!ffb_form_ok(form)) return -1;
+    if (!ffb_form_valid(form)) return -1;
     mw->arg[0] = x;
     mw->arg[1] = p;
     mw->res[0] = M;
@@ -92,7 +95,7 @@ int ffb_eval_mass(ffb_model_work *mw, int form, const double *x, const double *p
 int ffb_eval_force(ffb_model_work *mw, int form, const double *x, const double *tau,
                    const double *p, double *f)
 {
-    if (!ffb_form_ok(form)) return -1;
+    if (!ffb_form_valid(form)) return -1;
     mw->arg[0] = x;
     mw->arg[1] = tau;
     mw->arg[2] = p;
@@ -103,7 +106,7 @@ int ffb_eval_force(ffb_model_work *mw, int form, const double *x, const double *
 int ffb_eval_resjac(ffb_model_work *mw, int form, const double *x, const double *tau,
                     const double *a, const double *p, double *J)
 {
-    if (!ffb_form_ok(form)) return -1;
+    if (!ffb_form_valid(form)) return -1;
     mw->arg[0] = x;
     mw->arg[1] = tau;
     mw->arg[2] = a;
@@ -115,7 +118,7 @@ int ffb_eval_resjac(ffb_model_work *mw, int form, const double *x, const double 
 int ffb_eval_residual(ffb_model_work *mw, int form, const double *x, const double *tau,
                       const double *a, const double *p, double *r)
 {
-    if (!ffb_form_ok(form)) return -1;
+    if (!ffb_form_valid(form)) return -1;
     mw->arg[0] = x;
     mw->arg[1] = tau;
     mw->arg[2] = a;
@@ -126,7 +129,7 @@ int ffb_eval_residual(ffb_model_work *mw, int form, const double *x, const doubl
 
 int ffb_eval_energy(ffb_model_work *mw, int form, const double *x, const double *p, double *E)
 {
-    if (!ffb_form_ok(form)) return -1;
+    if (!ffb_form_valid(form)) return -1;
     mw->arg[0] = x;
     mw->arg[1] = p;
     mw->res[0] = E;

@@ -8,9 +8,10 @@
 #ifndef FFB_MODEL_GLUE_H
 #define FFB_MODEL_GLUE_H
 
-#include "ffb_model_info.h"
+#include <stddef.h>
 
-enum { FFB_FORM_ERLS = 0, FFB_FORM_CONSISTENT = 1, FFB_N_FORMS = 2 };
+#include "ffb_enums.h" /* FFB_FORM_* and FFB_N_FORMS from the formulation registry */
+#include "ffb_model_info.h"
 
 typedef void *(*ffb_alloc_fn)(size_t nobj, size_t size);
 typedef void (*ffb_free_fn)(void *obj);
@@ -28,8 +29,11 @@ typedef struct {
 int ffb_model_work_init(ffb_model_work *mw, ffb_alloc_fn alloc_fn, ffb_free_fn free_fn);
 void ffb_model_work_free(ffb_model_work *mw);
 
-/* Each returns the CasADi status (0 = success). form is FFB_FORM_ERLS or FFB_FORM_CONSISTENT.
- * Column-major dense outputs. */
+/* 1 when form is one of the formulations FFB_FORM_* (0 .. FFB_N_FORMS - 1). */
+int ffb_form_valid(int form);
+
+/* Each returns the CasADi status (0 = success), -1 for an unknown form. Column-major dense
+ * outputs. */
 int ffb_eval_mass(ffb_model_work *mw, int form, const double *x, const double *p, double *M);
 int ffb_eval_force(ffb_model_work *mw, int form, const double *x, const double *tau,
                    const double *p, double *f);

@@ -18,9 +18,12 @@
 
 #include "fmi2Functions.h"
 
+#include "ffb_enums.h"
 #include "ffb_fmu_config.h"
+#include "ffb_impulse.h"
 #include "ffb_model_info.h"
 #include "ffb_vr.h"
+#include "fmu_variables.h"
 
 static int n_errors_logged = 0;
 static int verbose = 0;
@@ -58,23 +61,38 @@ static double now(void)
     return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
 }
 
+/* The impulse test (generated from fmu_build/reference.py). */
 static void impulse(double t, double *tau)
 {
-    tau[0] = (t < 0.010 - 1e-12) ? 0.5 : 0.0;
-    tau[1] = (t >= 0.020 - 1e-12 && t < 0.030 - 1e-12) ? -0.5 : 0.0;
+    static const double rows[FFB_N_IMPULSES][4] = FFB_IMPULSES;
+    int k;
+    tau[0] = tau[1] = 0.0;
+    for (k = 0; k < FFB_N_IMPULSES; k++) {
+        if (rows[k][0] - 1e-12 <= t && t < rows[k][1] - 1e-12) {
+            tau[0] += rows[k][2];
+            tau[1] += rows[k][3];
+        }
+    }
+}
+
+/* Default (start value) of a variable, from the generated variable table. */
+static double start_of(fmu_type type, fmi2ValueReference vr)
+{
+    const fmu_variable *v = fmu_find_variable(type, vr);
+    return v ? v->start : NAN;
 }
 
 static fmi2Component new_instance(const char *name, int method, double hmax, int jac, int lev,
                                   double tol)
 {
-    fmi2Component c = fmi2Instantiate(name, fmi2CoSimulation, FFB_GUID, "", &callbacks,
+    fmi2Component c = fmi2Instantiate(name, fmi2CoSimulation, FMU_GUID, "", &callbacks,
                                       fmi2False, fmi2False);
     if (!c) return NULL;
     if (method >= 0) {
-        const fmi2ValueReference ivr[3] = {FFB_VR_METHOD, FFB_VR_JAC_INTERVAL,
-                                           FFB_VR_RESTART_LEVELS};
+        const fmi2ValueReference ivr[3] = {FFB_VRI_INTEGRATOR_METHOD, FFB_VRI_JACOBIAN_INTERVAL,
+                                           FFB_VRI_INTEGRATOR_RESTART_LEVELS};
         const fmi2Integer iv[3] = {method, jac, lev};
-        const fmi2ValueReference rvr[2] = {FFB_VR_HMAX, FFB_VR_TOL};
+        const fmi2ValueReference rvr[2] = {FFB_VR_INTEGRATOR_HMAX, FFB_VR_INTEGRATOR_TOL};
         const fmi2Real rv[2] = {hmax, tol};
         fmi2SetInteger(c, ivr, 3, iv);
         fmi2SetReal(c, rvr, 2, rv);
@@ -90,7 +108,7 @@ static int init(fmi2Component c)
     return 0;
 }
 
-static const fmi2ValueReference out_vr[6] = {FFB_VR_Q1, FFB_VR_Q2, FFB_VR_U1, FFB_VR_UTIP,
+static const fmi2ValueReference out_vr[6] = {FFB_VR_Q1, FFB_VR_Q2, FFB_VR_U1, FFB_VR_U18,
                                              FFB_VR_XC, FFB_VR_YC};
 
 /* Runs steps k0..k1-1 of the impulse test; stores outputs after each step in out (6 per row). */
@@ -147,7 +165,7 @@ static int check(void)
     fmi2Byte *buf;
     int e0;
     const fmi2ValueReference tvr[1] = {FFB_VR_TAU1};
-    const fmi2ValueReference evr[1] = {FFB_VR_P0};
+    const fmi2ValueReference evr[1] = {FFB_VR_E};
     double v;
 
     /* full run, reference trajectory */
@@ -216,7 +234,7 @@ static int check(void)
     fmi2Reset(c);
     {
         const fmi2ValueReference qvr[1] = {FFB_VR_Q1_START};
-        v = FFB_START_Q1 - 2.5; /* far outside the elbow-out mode or unassemblable */
+        v = start_of(FMU_REAL, FFB_VR_Q1_START) - 2.5; /* far outside the elbow-out mode or unassemblable */
         EXPECT(fmi2SetReal(c, qvr, 1, &v) == fmi2OK, "set q1_start");
         EXPECT(fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0) == fmi2OK, "setup");
         EXPECT(fmi2EnterInitializationMode(c) == fmi2OK, "enter init");
@@ -224,7 +242,7 @@ static int check(void)
     }
     fmi2Reset(c);
     {
-        const fmi2ValueReference lvr[1] = {FFB_VR_P0 + 6}; /* L2 */
+        const fmi2ValueReference lvr[1] = {FFB_VR_L2}; /* L2 */
         v = 0.05;                                           /* C cannot be reached */
         EXPECT(fmi2SetReal(c, lvr, 1, &v) == fmi2OK, "set L2");
         EXPECT(fmi2SetupExperiment(c, fmi2False, 0, 0, fmi2False, 0) == fmi2OK, "setup");
@@ -246,15 +264,15 @@ static int check(void)
     fmi2Reset(c);
     /* the consistent formulation and the other integrators run too */
     {
-        const fmi2ValueReference ivr[2] = {FFB_VR_FORMULATION, FFB_VR_METHOD};
-        const fmi2ValueReference tolvr[1] = {FFB_VR_TOL};
-        const fmi2ValueReference fixvr[2] = {FFB_VR_TOL, FFB_VR_HMAX};
+        const fmi2ValueReference ivr[2] = {FFB_VRI_FORMULATION, FFB_VRI_INTEGRATOR_METHOD};
+        const fmi2ValueReference tolvr[1] = {FFB_VR_INTEGRATOR_TOL};
+        const fmi2ValueReference fixvr[2] = {FFB_VR_INTEGRATOR_TOL, FFB_VR_INTEGRATOR_HMAX};
         const fmi2Real fixv[2] = {0.0, 2e-4};
         const fmi2Real tolv[1] = {1e-8};
         fmi2Integer iv[2];
         int m;
-        for (m = 0; m < 6; m++) {
-            iv[0] = m % 2;
+        for (m = 0; m < FFB_N_METHODS; m++) {
+            iv[0] = m % FFB_N_FORMS;
             iv[1] = m;
             fmi2Reset(c);
             EXPECT(fmi2SetInteger(c, ivr, 2, iv) == fmi2OK, "set formulation and method");
@@ -287,8 +305,11 @@ int main(int argc, char **argv)
             return bench(atoi(argv[2]), atof(argv[3]), atoi(argv[4]), atoi(argv[5]),
                          atof(argv[6]), reps);
         }
-        return bench(FFB_DEFAULT_METHOD, FFB_DEFAULT_HMAX, FFB_DEFAULT_JAC_INTERVAL,
-                     FFB_DEFAULT_RESTART_LEVELS, FFB_DEFAULT_TOL, reps);
+        return bench((int)start_of(FMU_INTEGER, FFB_VRI_INTEGRATOR_METHOD),
+                     start_of(FMU_REAL, FFB_VR_INTEGRATOR_HMAX),
+                     (int)start_of(FMU_INTEGER, FFB_VRI_JACOBIAN_INTERVAL),
+                     (int)start_of(FMU_INTEGER, FFB_VRI_INTEGRATOR_RESTART_LEVELS),
+                     start_of(FMU_REAL, FFB_VR_INTEGRATOR_TOL), reps);
     }
     if (argc >= 2 && strcmp(argv[1], "full") == 0) {
         /* one full 1 s impulse run with the default settings */
