@@ -110,6 +110,36 @@ PARAM_SIGN: dict[str, str] = {
 }
 
 
+def model_info(elements: tuple[int, ...]) -> dict[str, Any]:
+    """What :func:`variables` needs of the model for a mesh (parameters, DOFs, home pose)."""
+    from fmu_build.model.kinematics import home_q
+    from fmu_build.model.mesh import make_mesh
+    from fmu_build.model.params import (
+        DEFAULT_PARAMS,
+        PARAM_DESCRIPTIONS,
+        PARAM_NAMES,
+        PARAM_UNITS,
+    )
+
+    mesh = make_mesh(tuple(elements))
+    q_home = home_q(DEFAULT_PARAMS)
+    return {
+        "elements": list(mesh.elements),
+        "n_u": mesh.n_u,
+        "params": [{"name": n, "unit": u, "description": d, "default": float(v)}
+                   for n, u, d, v in zip(PARAM_NAMES, PARAM_UNITS, PARAM_DESCRIPTIONS,
+                                         DEFAULT_PARAMS.vector(), strict=True)],
+        "dofs": [{"name": n, "label": lab, "description": d}
+                 for (n, d), lab in zip(mesh.describe(), mesh.labels, strict=True)],
+        "home_q": [float(q_home[0]), float(q_home[1])],
+    }
+
+
+def runtime_only(v: Variable) -> bool:
+    """A setting of the FMU's integrator (no meaning for the equations, e.g. in Modelica)."""
+    return (v.source or "").startswith("integ.")
+
+
 def _dof_unit(label: str) -> str:
     return "rad" if label.startswith("theta") else "m"
 
@@ -143,7 +173,7 @@ def variables(info: dict[str, Any]) -> list[Variable]:
         Variable("qd2_start", VR_QD2_START, "Real", "parameter", "fixed",
                  "initial crank rate dq2/dt", "exact", 0.0, "rad/s", source="qd_start[1]"),
         Variable("formulation", VRI_FORMULATION, "Integer", "parameter", "fixed",
-                 "equations of motion: " + "; ".join(
+                 "equations of motion: " + ", ".join(
                      f"{k} = {n} ({d})" for k, (n, d) in enumerate(forms.choices)),
                  "exact", 0, None, {"min": 0, "max": len(forms.choices) - 1},
                  source="formulation"),

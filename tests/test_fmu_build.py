@@ -9,6 +9,7 @@ import shutil
 import subprocess
 import sys
 import zipfile
+from typing import Any
 
 import numpy as np
 import pytest
@@ -41,7 +42,9 @@ def test_fmu_layout(fmu_path: pathlib.Path, model_description) -> None:
     srcs = model_description.buildConfigurations[0].sourceFileSets[0].sourceFiles
     for f in srcs:
         assert f"sources/{f}" in names
-    assert {"fmi2_ffb.c", "ffb_integrator.c", "ffb_linalg.c", "ffb_model_glue.c"} <= set(srcs)
+    from fmu_build.package.build import RUNTIME_SOURCES
+
+    assert set(RUNTIME_SOURCES) | {"ffb_variable_table.c"} <= set(srcs)
     # FMI headers are not shipped (they come from the importer)
     assert not any(n.endswith("fmi2Functions.h") for n in names)
 
@@ -83,24 +86,93 @@ def test_variables(model_description) -> None:
     assert {d.name for d in inits["xC"].dependencies} >= {"q1_start", "q2_start", "L2"}
 
 
-def test_value_references_match_c_header(model_description) -> None:
-    """fmu_variables.py and fmu_build/runtime/ffb_vr.h describe the same layout."""
+def _extra_parameter() -> Any:
     from fmu_build import interface as fv
 
-    hdr = (ROOT / "fmu_build" / "runtime" / "ffb_vr.h").read_text()
-    macros = {m.group(1): int(m.group(2))
-              for m in re.finditer(r"#define (FFB_VR_\w+) (\d+)", hdr)}
-    pairs = {
-        "FFB_VR_Q1_START": fv.VR_Q1_START, "FFB_VR_TAU1": fv.VR_TAU1, "FFB_VR_TAU2": fv.VR_TAU2,
-        "FFB_VR_Q1": fv.VR_Q1, "FFB_VR_Q2": fv.VR_Q2, "FFB_VR_U1": fv.VR_U1,
-        "FFB_VR_UTIP": fv.VR_UTIP, "FFB_VR_XC": fv.VR_XC, "FFB_VR_YC": fv.VR_YC,
-        "FFB_VR_QD1": fv.VR_QD1, "FFB_VR_ENERGY": fv.VR_ENERGY, "FFB_VR_HMAX": fv.VR_HMAX,
-        "FFB_VR_U_BASE": fv.VR_U_BASE, "FFB_VR_UD_BASE": fv.VR_UD_BASE,
-        "FFB_VR_FORMULATION": fv.VRI_FORMULATION, "FFB_VR_METHOD": fv.VRI_METHOD,
-        "FFB_VR_JAC_INTERVAL": fv.VRI_JAC_INTERVAL,
-    }
-    for k, val in pairs.items():
-        assert macros[k] == val, k
+    return fv.Variable("test_gain", 90, "Real", "parameter", "fixed",
+                       "a parameter only this test declares", "exact", 1.5, "N.m",
+                       {"min": 0.0})
+
+
+def test_a_parameter_added_to_the_table_reaches_xml_fmu_and_modelica(
+        fmu_path: pathlib.Path, tmp_path: pathlib.Path) -> None:
+    """One new row in a copy of the interface table: it appears in modelDescription.xml, the
+    compiled FMU gets and sets it (default from the table, range checked), and the Modelica
+    model declares it. Nothing else is edited."""
+    import json
+
+    from fmpy import read_model_description
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import FMU2Slave
+
+    from fmu_build import interface as fv
+    from fmu_build.generate import fmu_tables
+    from fmu_build.generate.model_description import model_description
+    from fmu_build.generate.modelica import generate_text
+    from fmu_build.package.build import (
+        C_DIR,
+        CFLAGS_RUNTIME,
+        RUNTIME_SOURCES,
+        find_compiler,
+        fmi_headers_dir,
+    )
+
+    mid = "FlexibleFiveBar"
+    built = ROOT / "build" / "fmu" / mid
+    info = json.loads((built / "documentation" / "model_info.json").read_text())
+    variables = [*fv.variables(info), _extra_parameter()]
+    gen = tmp_path / "gen"
+    shutil.copytree(built / "sources", gen)
+    fmu_tables.write_tables(gen, variables, C_DIR)
+    guid = "{00000000-0000-0000-0000-00000000cafe}"
+    fmu_tables.write_config(gen, mid, guid)
+    cc = find_compiler()
+    objs = []
+    inc = ["-I", str(gen), "-I", str(C_DIR), "-I", str(fmi_headers_dir())]
+    for name in (*RUNTIME_SOURCES, *fmu_tables.TABLE_SOURCES):
+        src = C_DIR / name if name in RUNTIME_SOURCES else gen / name
+        obj = tmp_path / (name[:-2] + ".o")
+        subprocess.run([cc, *CFLAGS_RUNTIME, *inc, "-c", str(src), "-o", str(obj)], check=True)
+        objs.append(str(obj))
+    # the generated model functions are unchanged: reuse the build's objects
+    objs += [str(ROOT / "build" / "obj" / mid / (s[:-2] + ".o")) for s in info["sources"]]
+    unzip = tmp_path / "fmu"
+    so = unzip / "binaries" / "linux64" / f"{mid}.so"
+    so.parent.mkdir(parents=True)
+    subprocess.run([cc, "-shared", "-o", str(so), *objs, "-lm"], check=True)
+    xml = model_description(info, variables, guid, list(RUNTIME_SOURCES))
+    (unzip / "modelDescription.xml").write_text(xml)
+
+    md = read_model_description(str(unzip / "modelDescription.xml"))
+    var = {v.name: v for v in md.modelVariables}["test_gain"]
+    assert (var.valueReference, var.causality, var.unit, float(var.start)) == (
+        90, "parameter", "N.m", 1.5)
+
+    s = FMU2Slave(guid=guid, unzipDirectory=str(unzip), modelIdentifier=mid,
+                  instanceName="extra")
+    s.instantiate(loggingOn=False)
+    try:
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        assert s.getReal([90]) == [1.5]
+        s.setReal([90], [2.25])
+        assert s.getReal([90]) == [2.25]
+        s.setReal([90], [-1.0])
+        with pytest.raises(FMICallException):  # below the table's min: refused at initialization
+            s.exitInitializationMode()
+        s.reset()
+        s.setReal([90], [3.5])
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        s.exitInitializationMode()
+        assert s.getReal([90]) == [3.5]
+        s.doStep(0.0, 1e-3)
+    finally:
+        s.freeInstance()
+
+    mo = generate_text((1, 2, 2, 1), variables)
+    assert 'parameter Real test_gain(unit="N.m") = 1.5 "a parameter only this test declares";' \
+        in mo
 
 
 def test_only_fmi_symbols_exported(fmu_dir: pathlib.Path) -> None:

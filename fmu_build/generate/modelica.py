@@ -35,10 +35,10 @@ from dataclasses import dataclass
 
 import casadi as ca
 
+from fmu_build import interface as fv
 from fmu_build.generate.c_code import parse_elements
-from fmu_build.model.kinematics import home_q
 from fmu_build.model.mesh import DEFAULT_ELEMENTS, Mesh
-from fmu_build.model.params import DEFAULT_PARAMS, PARAM_DESCRIPTIONS, PARAM_NAMES, PARAM_UNITS
+from fmu_build.model.params import PARAM_NAMES
 from fmu_build.model.symbolic import FORMULATIONS, build_model
 from fmu_build.reference import DT, IMPULSES, T_END
 
@@ -313,8 +313,47 @@ def _state_vector(mesh: Mesh) -> str:
     return "{" + ", ".join(parts) + "}"
 
 
-def generate_text(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> str:
-    """The complete Modelica source of the package for ``elements`` beam elements per link."""
+def parameter_declarations(variables: list[fv.Variable], indent: str) -> list[str]:
+    """Modelica declarations of the FMU's parameters that the equations have (all but the
+    integrator settings), from the interface table."""
+    out = []
+    for v in variables:
+        if v.causality != "parameter" or fv.runtime_only(v):
+            continue
+        mods = [f'unit="{v.unit}"'] if v.unit else []
+        if v.type == "Integer":
+            mods += [f"{k}={int(v.attrs[k])}" for k in ("min", "max") if k in v.attrs]
+            value = str(int(v.start or 0))
+        else:
+            value = real_literal(float(v.start or 0.0))
+        mod = f"({', '.join(mods)})" if mods else ""
+        out.append(f"{indent}parameter {v.type} {v.name}{mod} = {value} "
+                   f"{mo_string(v.description)};")
+    return out
+
+
+def _dispatch(call: str, target: str, indent: str) -> list[str]:
+    """``if formulation == k then target := <name>_call ...`` over the registered formulations,
+    formulation 0 (the default) in the final ``else``."""
+    out = []
+    for k, form in enumerate(FORMULATIONS[1:], start=1):
+        out.append(f"{indent}{'if' if k == 1 else 'elseif'} formulation == {k} then")
+        out.append(f"{indent}{INDENT}{target} := {form}_{call};")
+    if len(FORMULATIONS) > 1:
+        out.append(f"{indent}else")
+    out.append(f"{indent}{INDENT if len(FORMULATIONS) > 1 else ''}{target} := "
+               f"{FORMULATIONS[0]}_{call};")
+    if len(FORMULATIONS) > 1:
+        out.append(f"{indent}end if;")
+    return out
+
+
+def generate_text(elements: tuple[int, ...] = DEFAULT_ELEMENTS,
+                  variables: list[fv.Variable] | None = None) -> str:
+    """The complete Modelica source of the package for ``elements`` beam elements per link;
+    the parameters are those of ``variables`` (default: the interface table of the mesh)."""
+    if variables is None:
+        variables = fv.variables(fv.model_info(tuple(elements)))
     sm = build_model(tuple(elements))
     mesh = sm.mesh
     n_u, n_z, n_x = mesh.n_u, mesh.n_z, mesh.n_x
@@ -358,38 +397,31 @@ def generate_text(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> str:
         [f"Real L[{n_z * n_z}] \"Cholesky factor, row-major, lower triangle used\";",
          f"Real y[{n_z}] \"forward substitution result\";"],
         cholesky_solve_statements(n_z))
-    # accelerations: both formulations behind the integer switch
+    # accelerations: the formulations of the registry behind the integer switch
+    forms_doc = ", ".join(f"{k} = {n}" for k, n in enumerate(FORMULATIONS))
     fn_lines += [
         f"{i1}function accelerations \"accelerations zdd = M^-1 f of the selected formulation\"",
         f"{i2}input Real x[{n_x}] \"{x_port.description}\";",
         f"{i2}input Real tau[2] \"{tau_port.description}\";",
         f"{i2}input Real p[{n_p}] \"{p_port.description}\";",
-        f"{i2}input Integer formulation \"0 = erls, 1 = consistent\";",
+        f"{i2}input Integer formulation {mo_string(forms_doc)};",
         f"{i2}output Real zdd[{n_z}] \"second derivatives of z = [u; q1; q2]\";",
         f"{i1}protected",
         f"{i2}Real M[{n_z * n_z}];",
         f"{i2}Real f[{n_z}];",
         f"{i1}algorithm",
-        f"{i2}if formulation == 1 then",
-        f"{i2}{i1}(M, f) := consistent_massforce(x, tau, p);",
-        f"{i2}else",
-        f"{i2}{i1}(M, f) := erls_massforce(x, tau, p);",
-        f"{i2}end if;",
+        *_dispatch("massforce(x, tau, p)", "(M, f)", i2),
         f"{i2}zdd := solve_spd(M, f);",
         f"{i1}end accelerations;",
         f"{i1}function energy \"mechanical energy of the selected formulation (J)\"",
         f"{i2}input Real x[{n_x}] \"{x_port.description}\";",
         f"{i2}input Real p[{n_p}] \"{p_port.description}\";",
-        f"{i2}input Integer formulation \"0 = erls, 1 = consistent\";",
+        f"{i2}input Integer formulation {mo_string(forms_doc)};",
         f"{i2}output Real E \"kinetic + elastic + gravity energy\";",
         f"{i1}protected",
         f"{i2}Real e[1];",
         f"{i1}algorithm",
-        f"{i2}if formulation == 1 then",
-        f"{i2}{i1}e := consistent_energy(x, p);",
-        f"{i2}else",
-        f"{i2}{i1}e := erls_energy(x, p);",
-        f"{i2}end if;",
+        *_dispatch("energy(x, p)", "e", i2),
         f"{i2}E := e[1];",
         f"{i1}end energy;",
     ]
@@ -397,28 +429,13 @@ def generate_text(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> str:
     out += [f"{i1}end Functions;", ""]
 
     # the plant model
-    q_home = home_q(DEFAULT_PARAMS)
-    pvec = DEFAULT_PARAMS.vector()
     F = "Functions."
     plant: list[str] = [
         f"{i1}model Plant \"Flexible five-bar plant: same parameters, inputs, outputs and states "
         "as the FMU\"",
     ]
-    for name, unit, desc, val in zip(PARAM_NAMES, PARAM_UNITS, PARAM_DESCRIPTIONS, pvec,
-                                     strict=True):
-        plant.append(f"{i2}parameter Real {name}(unit=\"{unit}\") = {real_literal(val)} "
-                     f"{mo_string(desc)};")
+    plant += parameter_declarations(variables, i2)
     plant += [
-        f"{i2}parameter Real q1_start(unit=\"rad\") = {real_literal(q_home[0])} "
-        "\"initial crank angle q1 (default: home pose, C = (0.15, 0.46) m)\";",
-        f"{i2}parameter Real q2_start(unit=\"rad\") = {real_literal(q_home[1])} "
-        "\"initial crank angle q2 (default: home pose)\";",
-        f"{i2}parameter Real qd1_start(unit=\"rad/s\") = 0.0 "
-        "\"initial crank rate dq1/dt (elastic DOFs start at rest, undeformed)\";",
-        f"{i2}parameter Real qd2_start(unit=\"rad/s\") = 0.0 \"initial crank rate dq2/dt\";",
-        f"{i2}parameter Integer formulation(min=0, max=1) = 0 "
-        "\"equations of motion: 0 = erls (published ERLS model), 1 = consistent "
-        "(energy-consistent Lagrangian model)\";",
         f"{i2}input Real tau1(unit=\"N.m\", start=0.0) \"motor torque on crank 1 (q1)\";",
         f"{i2}input Real tau2(unit=\"N.m\", start=0.0) \"motor torque on crank 4 (q2)\";",
         f"{i2}output Real q1(unit=\"rad\", start=q1_start, fixed=true) "

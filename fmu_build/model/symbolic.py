@@ -119,13 +119,13 @@ def build_model(elements: tuple[int, ...] = DEFAULT_ELEMENTS,
         M_L, K_L, Nint = mats["M"], mats["K"], mats["Nint"]
         Y_k = ca.horzcat(ca.mtimes(T_k, Z_k), ca.mtimes(T_k, S_k))
         g_f = ca.repmat(ca.vertcat(grav, 0), n_nodes, 1)
+        d_k = ca.mtimes(T_k, u_k)
         links.append(LinkTerms(Y=Y_k, T=T_k, S=S_k, Sdqd=Sdqd_k, g_f=g_f, thd=thd[k], u=u_k,
-                               ud=ud_k, M=M_L, K=K_L, G=mats["G"], H=mats["H"]))
+                               ud=ud_k, d=d_k, M=M_L, K=K_L, G=mats["G"], H=mats["H"]))
         damp_ud -= alpha * ca.mtimes(Y_k.T, ca.mtimes(M_L, ca.mtimes(T_k, ud_k)))
         TZ = ca.mtimes(T_k, Z_k)
         K_uu += ca.mtimes([TZ.T, K_L, TZ])
         # Gravity potential -int mbar g.p dx (rigid part exact, elastic part via Nint).
-        d_k = ca.mtimes(T_k, u_k)
         g_loc = ca.vertcat(c * grav[0] + s * grav[1], -s * grav[0] + c * grav[1])
         V_grav -= (mbar * ca.dot(grav, Lk * starts[k] + 0.5 * Lk**2 * ek)
                    + ca.mtimes([g_loc.T, Nint, d_k]))

@@ -20,6 +20,7 @@ class LinkTerms:
         g_f: gravity as a nodal field (dim,).
         thd: link angular rate theta_k dot (scalar).
         u, ud: the link's nodal displacements and rates, global frame (dim,).
+        d: the nodal displacements in the link frame, T u (dim,).
         M, K, G, H: the link's consistent matrices (mass, stiffness, Coriolis-like, centrifugal).
     """
 
@@ -31,6 +32,7 @@ class LinkTerms:
     thd: ca.SX
     u: ca.SX
     ud: ca.SX
+    d: ca.SX
     M: ca.SX
     K: ca.SX
     G: ca.SX

@@ -23,7 +23,7 @@ def equations(links: list[LinkTerms], sh: Shared) -> tuple[ca.SX, ca.SX, ca.SX]:
     T_kin = 0
     V_el = 0
     for lk in links:
-        d = ca.mtimes(lk.T, lk.u)
+        d = lk.d
         dw = ca.mtimes(lk.T, lk.ud + ca.mtimes(lk.S, sh.qd))
         T_kin += (0.5 * ca.mtimes([dw.T, lk.M, dw]) + lk.thd * ca.mtimes([dw.T, lk.G, d])
                   + 0.5 * lk.thd ** 2 * ca.mtimes([d.T, lk.H, d]))
