@@ -21,6 +21,7 @@ from typing import Any
 
 import casadi as ca
 
+from fmu_build.model import formulations
 from fmu_build.model.kinematics import home_q
 from fmu_build.model.layout import layout_of
 from fmu_build.model.mesh import DEFAULT_ELEMENTS
@@ -31,7 +32,7 @@ from fmu_build.model.params import (
     PARAM_NAMES,
     PARAM_UNITS,
 )
-from fmu_build.model.symbolic import C_FUNCTIONS, symbolic_model
+from fmu_build.model.symbolic import c_functions, symbolic_model
 
 PREFIX = "ffb_"
 
@@ -61,9 +62,11 @@ def _c_string(s: str) -> str:
 
 
 def generate(outdir: pathlib.Path, elements: tuple[int, ...] = DEFAULT_ELEMENTS,
-             functions: tuple[str, ...] = C_FUNCTIONS) -> dict[str, Any]:
+             functions: tuple[str, ...] | None = None) -> dict[str, Any]:
     """Write the generated C sources of ``functions`` (default: those the FMU runtime calls) for
     ``elements`` into ``outdir``; return the model info."""
+    if functions is None:
+        functions = c_functions(formulations.names())
     outdir = pathlib.Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     sm = symbolic_model(tuple(elements))

@@ -37,9 +37,10 @@ import casadi as ca
 
 from fmu_build import interface as fv
 from fmu_build.generate.c_code import parse_elements
+from fmu_build.model import formulations
 from fmu_build.model.mesh import DEFAULT_ELEMENTS, Mesh
 from fmu_build.model.params import PARAM_NAMES
-from fmu_build.model.symbolic import FORMULATIONS, build_model
+from fmu_build.model.symbolic import symbolic_model
 from fmu_build.reference import DT, IMPULSES, T_END
 
 PACKAGE = "FlexibleFiveBar"
@@ -335,15 +336,16 @@ def parameter_declarations(variables: list[fv.Variable], indent: str) -> list[st
 def _dispatch(call: str, target: str, indent: str) -> list[str]:
     """``if formulation == k then target := <name>_call ...`` over the registered formulations,
     formulation 0 (the default) in the final ``else``."""
+    forms = formulations.names()
     out = []
-    for k, form in enumerate(FORMULATIONS[1:], start=1):
+    for k, form in enumerate(forms[1:], start=1):
         out.append(f"{indent}{'if' if k == 1 else 'elseif'} formulation == {k} then")
         out.append(f"{indent}{INDENT}{target} := {form}_{call};")
-    if len(FORMULATIONS) > 1:
+    if len(forms) > 1:
         out.append(f"{indent}else")
-    out.append(f"{indent}{INDENT if len(FORMULATIONS) > 1 else ''}{target} := "
-               f"{FORMULATIONS[0]}_{call};")
-    if len(FORMULATIONS) > 1:
+    out.append(f"{indent}{INDENT if len(forms) > 1 else ''}{target} := "
+               f"{forms[0]}_{call};")
+    if len(forms) > 1:
         out.append(f"{indent}end if;")
     return out
 
@@ -354,7 +356,7 @@ def generate_text(elements: tuple[int, ...] = DEFAULT_ELEMENTS,
     the parameters are those of ``variables`` (default: the interface table of the mesh)."""
     if variables is None:
         variables = fv.variables(fv.model_info(tuple(elements)))
-    sm = build_model(tuple(elements))
+    sm = symbolic_model(tuple(elements))
     mesh = sm.mesh
     n_u, n_z, n_x = mesh.n_u, mesh.n_z, mesh.n_x
     n_p = len(PARAM_NAMES)
@@ -374,7 +376,7 @@ def generate_text(elements: tuple[int, ...] = DEFAULT_ELEMENTS,
         f"{i1}package Functions \"Functions printed from the CasADi expression graphs\"",
     ]
     fn_lines: list[str] = []
-    for form in FORMULATIONS:
+    for form in formulations.names():
         fn_lines += casadi_function(
             _cse(sm[f"{form}_massforce"]), f"{form}_massforce",
             f"mass matrix M(x, p) and force vector f(x, tau, p) of the {form} formulation: "
@@ -398,7 +400,7 @@ def generate_text(elements: tuple[int, ...] = DEFAULT_ELEMENTS,
          f"Real y[{n_z}] \"forward substitution result\";"],
         cholesky_solve_statements(n_z))
     # accelerations: the formulations of the registry behind the integer switch
-    forms_doc = ", ".join(f"{k} = {n}" for k, n in enumerate(FORMULATIONS))
+    forms_doc = ", ".join(f"{k} = {n}" for k, n in enumerate(formulations.names()))
     fn_lines += [
         f"{i1}function accelerations \"accelerations zdd = M^-1 f of the selected formulation\"",
         f"{i2}input Real x[{n_x}] \"{x_port.description}\";",

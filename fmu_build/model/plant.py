@@ -20,10 +20,12 @@ from functools import lru_cache
 import numpy as np
 import scipy.linalg as sla
 
+from fmu_build.model import formulations
 from fmu_build.model.kinematics import forward_kinematics, home_q, inverse_kinematics  # noqa: F401
+from fmu_build.model.layout import StateLayout, layout_of
 from fmu_build.model.mesh import DEFAULT_ELEMENTS, Mesh
 from fmu_build.model.params import DEFAULT_PARAMS, Params
-from fmu_build.model.symbolic import FORMULATIONS, symbolic_model
+from fmu_build.model.symbolic import symbolic_model
 
 __all__ = [
     "LinearModel", "Params", "Plant", "forward_kinematics", "home_q", "inverse_kinematics", "rhs",
@@ -71,12 +73,14 @@ class Plant:
 
     def __init__(self, elements: tuple[int, ...] = DEFAULT_ELEMENTS,
                  formulation: str = "erls", compiled: bool = False) -> None:
-        if formulation not in FORMULATIONS:
-            raise ValueError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
+        if formulation not in formulations.names():
+            raise ValueError(f"formulation must be one of {formulations.names()}, "
+                             f"got {formulation!r}")
         self.formulation = formulation
         elements = tuple(int(e) for e in elements)
         self.model = symbolic_model(elements)
         self.mesh: Mesh = self.model.mesh
+        self.layout: StateLayout = layout_of(self.mesh)
         f = self.model.functions
         if compiled:
             from fmu_build.model.compiled import functions as compiled_functions
@@ -93,38 +97,27 @@ class Plant:
     @property
     def n_u(self) -> int:
         """Number of elastic DOFs."""
-        return self.mesh.n_u
+        return self.layout.n_u
 
     @property
     def n_z(self) -> int:
         """Number of second-order DOFs (n_u + 2)."""
-        return self.mesh.n_z
+        return self.layout.n_z
 
     @property
     def n_x(self) -> int:
         """Number of states (2 n_z)."""
-        return self.mesh.n_x
+        return self.layout.n_x
 
     # helpers -----------------------------------------------------------------------------
     def state(self, q: np.ndarray | None = None, qd: np.ndarray | None = None,
               u: np.ndarray | None = None, ud: np.ndarray | None = None) -> np.ndarray:
         """Assemble a state vector x (n_x,); missing parts are zero, q defaults to home."""
-        n = self.n_u
-        x = np.zeros(self.n_x)
-        x[n + 2 + n:] = home_q() if q is None else np.asarray(q, float).reshape(2)
-        if qd is not None:
-            x[n:n + 2] = np.asarray(qd, float).reshape(2)
-        if u is not None:
-            x[n + 2:2 * n + 2] = np.asarray(u, float).reshape(n)
-        if ud is not None:
-            x[:n] = np.asarray(ud, float).reshape(n)
-        return x
+        return self.layout.join(udot=ud, qdot=qd, u=u, q=home_q() if q is None else q)
 
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Split x into (udot, qdot, u, q)."""
-        n = self.n_u
-        x = np.asarray(x, float)
-        return x[:n], x[n:n + 2], x[n + 2:2 * n + 2], x[2 * n + 2:]
+        return self.layout.split(np.asarray(x, float))
 
     def _check(self, x: np.ndarray, tau: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
         x = np.asarray(x, dtype=float).reshape(-1)
@@ -159,7 +152,7 @@ class Plant:
     def rhs(self, x: np.ndarray, tau: np.ndarray, params: Params = DEFAULT_PARAMS) -> np.ndarray:
         """State derivative xdot = [zdd; zd], shape (n_x,)."""
         x, tau = self._check(x, tau)
-        return np.concatenate([self.accelerations(x, tau, params), x[:self.n_z]])
+        return np.concatenate([self.accelerations(x, tau, params), x[self.layout.zd]])
 
     def jacobian(self, x: np.ndarray, tau: np.ndarray,
                  params: Params = DEFAULT_PARAMS) -> np.ndarray:
@@ -192,8 +185,7 @@ class Plant:
 
     def output_indices(self) -> np.ndarray:
         """Indices in x of the measured outputs (u1, u_n, q1, q2)."""
-        n = self.n_u
-        return np.array([n + 2, 2 * n + 1, 2 * n + 2, 2 * n + 3])
+        return self.layout.y_index.copy()
 
     # linearization -----------------------------------------------------------------------
     def linearize(self, q_e: np.ndarray | None = None,
@@ -207,22 +199,24 @@ class Plant:
         params = DEFAULT_PARAMS if params is None else params
         q_e = home_q(params) if q_e is None else np.asarray(q_e, float).reshape(2)
         x_e = self.state(q=q_e)
-        nz, n = self.n_z, self.n_u
+        lay = self.layout
+        nz = lay.n_z
         p = params._vec
         M = np.array(self._mass(x_e, p))
         cf = sla.cho_factor(M)
-        a = sla.cho_solve(cf, np.array(self._force(x_e, np.zeros(2), p)).reshape(-1))
-        Jr = np.array(self._resjac(x_e, np.zeros(2), a, p))
+        tau0 = np.zeros(lay.n_q)
+        a = sla.cho_solve(cf, np.array(self._force(x_e, tau0, p)).reshape(-1))
+        Jr = np.array(self._resjac(x_e, tau0, a, p))
         D, K = Jr[:, :nz], Jr[:, nz:]
         F = np.zeros((2 * nz, 2 * nz))
         F[:nz, :] = -sla.cho_solve(cf, Jr)
         F[nz:, :nz] = np.eye(nz)
-        B = np.zeros((nz, 2))
-        B[n:, :] = np.eye(2)
-        G = np.zeros((2 * nz, 2))
+        B = np.zeros((nz, lay.n_q))
+        B[lay.n_u:, :] = np.eye(lay.n_q)  # torques act on the q rows of z = [u; q]
+        G = np.zeros((2 * nz, lay.n_q))
         G[:nz, :] = sla.cho_solve(cf, B)
-        H = np.zeros((4, 2 * nz))
-        H[np.arange(4), self.output_indices()] = 1.0
+        H = np.zeros((lay.n_y, 2 * nz))
+        H[np.arange(lay.n_y), lay.y_index] = 1.0
         return LinearModel(F=F, G=G, H=H, q_e=q_e, x_e=x_e, M=M, K=K, D=D)
 
     def natural_frequencies(self, q_e: np.ndarray | None = None,
@@ -231,7 +225,7 @@ class Plant:
         two rigid (zero) modes, ascending, shape (n_u,)."""
         lin = self.linearize(q_e, params)
         w2 = sla.eigh(0.5 * (lin.K + lin.K.T), lin.M, eigvals_only=True)
-        w2 = np.sort(w2)[2:]
+        w2 = np.sort(w2)[self.layout.n_q:]  # without the rigid (zero) modes
         return np.sqrt(np.maximum(w2, 0.0)) / (2 * np.pi)
 
 

@@ -185,7 +185,12 @@ C_FUNCTIONS: tuple[str, ...] = c_functions()
 PY_COMPILED_FUNCTIONS: tuple[str, ...] = C_FUNCTIONS + tuple(f"{F}_massforce" for F in FORMULATIONS)
 
 
-@lru_cache(maxsize=8)
 def symbolic_model(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> SymbolicModel:
     """The (cached) symbolic model of the registered formulations for a mesh."""
-    return build_model(tuple(elements))
+    return _symbolic_model(tuple(int(e) for e in elements), formulations.MODULES)
+
+
+@lru_cache(maxsize=8)
+def _symbolic_model(elements: tuple[int, ...], modules: tuple[str, ...]) -> SymbolicModel:
+    del modules  # part of the cache key: the registry the model was built from
+    return build_model(elements)

@@ -20,7 +20,7 @@
 
 /* Fixed-size (NZ known at compile time) kernels for the hot loops of the stage solve: with
  * constant trip counts the compiler unrolls and vectorizes them. Same arithmetic, in the same
- * order, as the generic versions in ffb_linalg.c. */
+ * order, as the straightforward loops over n would. */
 static void nz_matvec_add(const double *A, double alpha, const double *x, double *y)
 {
     int i, j;
@@ -38,8 +38,9 @@ static void nz_matvec(const double *A, const double *x, double *y)
     nz_matvec_add(A, 1.0, x, y);
 }
 
-/* Fixed-size LU with partial pivoting and Cholesky: same operations, in the same order, as
- * ffb_lu_factor / ffb_chol_factor (ffb_linalg.c), hence the same results bit for bit. */
+/* Fixed-size LU with partial pivoting (P A = L U, unit lower L; piv[k] is the row swapped with
+ * row k; returns k+1 for a zero or non-finite k-th pivot) and in-place Cholesky A = L L^T (lower
+ * triangle; returns j+1 when the j-th pivot is not positive). */
 static int nz_lu_factor(double *A, int *piv)
 {
     int i, j, k;

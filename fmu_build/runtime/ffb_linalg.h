@@ -10,28 +10,9 @@
 
 #include <stddef.h>
 
-/* In-place Cholesky factorization A = L L^T of a symmetric positive definite n x n matrix.
- * Only the lower triangle of A is read; on return it holds L (the strict upper triangle is
- * left untouched). Returns 0 on success, or k+1 when the k-th pivot is not positive or not
- * finite (A is then not positive definite). */
-int ffb_chol_factor(double *A, int n);
-
-/* Solves L L^T x = b in place (b is overwritten by x), L from ffb_chol_factor. */
+/* Solves L L^T x = b in place (b is overwritten by x), with the Cholesky factor L in the lower
+ * triangle of the column-major n x n array (as the integrator's factorization leaves it). */
 void ffb_chol_solve(const double *L, int n, double *b);
-
-/* In-place LU factorization with partial pivoting, P A = L U (unit lower L). piv[k] is the row
- * swapped with row k at step k. Returns 0 on success, or k+1 when the k-th pivot is zero or not
- * finite (A singular to working precision). */
-int ffb_lu_factor(double *A, int n, int *piv);
-
-/* Solves A x = b in place using the factors of ffb_lu_factor. */
-void ffb_lu_solve(const double *LU, const int *piv, int n, double *b);
-
-/* y = A x for an n x n column-major matrix (y and x must not alias). */
-void ffb_matvec(const double *A, int n, const double *x, double *y);
-
-/* y += alpha * A x for an n x n column-major matrix (y and x must not alias). */
-void ffb_matvec_add(const double *A, int n, double alpha, const double *x, double *y);
 
 /* 1 when all n entries are finite, else 0. */
 int ffb_all_finite(const double *v, size_t n);

@@ -19,13 +19,15 @@ from __future__ import annotations
 import importlib
 from types import ModuleType
 
-#: Formulation modules in id order (id 0 is the default).
+#: Formulation modules in id order (id 0 is the default): names in this package, or dotted
+#: absolute module names.
 MODULES: tuple[str, ...] = ("erls", "consistent")
 
 
 def registry(extra: tuple[ModuleType, ...] = ()) -> tuple[ModuleType, ...]:
     """The formulation modules in id order, followed by ``extra`` ones (tests)."""
-    mods = tuple(importlib.import_module(f"{__name__}.{m}") for m in MODULES) + tuple(extra)
+    mods = tuple(importlib.import_module(m if "." in m else
+                                         f"{__name__}.{m}") for m in MODULES) + tuple(extra)
     seen: set[str] = set()
     for m in mods:
         for attr in ("NAME", "DESCRIPTION", "equations"):
