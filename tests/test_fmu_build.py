@@ -135,12 +135,13 @@ def test_a_parameter_added_to_the_table_reaches_xml_fmu_and_modelica(
         subprocess.run([cc, *CFLAGS_RUNTIME, *inc, "-c", str(src), "-o", str(obj)], check=True)
         objs.append(str(obj))
     # the generated model functions are unchanged: reuse the build's objects
-    objs += [str(ROOT / "build" / "obj" / mid / (s[:-2] + ".o")) for s in info["sources"]]
+    objs += [str(ROOT / "build" / "obj" / mid / (s[:-2] + ".o")) for s in info["sources"]
+             if s not in fmu_tables.TABLE_SOURCES]
     unzip = tmp_path / "fmu"
     so = unzip / "binaries" / "linux64" / f"{mid}.so"
     so.parent.mkdir(parents=True)
     subprocess.run([cc, "-shared", "-o", str(so), *objs, "-lm"], check=True)
-    xml = model_description(info, variables, guid, list(RUNTIME_SOURCES))
+    xml = model_description(info, variables, guid, [*RUNTIME_SOURCES, *info["sources"]])
     (unzip / "modelDescription.xml").write_text(xml)
 
     md = read_model_description(str(unzip / "modelDescription.xml"))

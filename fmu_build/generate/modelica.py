@@ -40,7 +40,7 @@ from fmu_build.generate.c_code import parse_elements
 from fmu_build.model import formulations
 from fmu_build.model.mesh import DEFAULT_ELEMENTS, Mesh
 from fmu_build.model.params import PARAM_NAMES
-from fmu_build.model.symbolic import symbolic_model
+from fmu_build.model.symbolic import build_model
 from fmu_build.reference import DT, IMPULSES, T_END
 
 PACKAGE = "FlexibleFiveBar"
@@ -356,7 +356,7 @@ def generate_text(elements: tuple[int, ...] = DEFAULT_ELEMENTS,
     the parameters are those of ``variables`` (default: the interface table of the mesh)."""
     if variables is None:
         variables = fv.variables(fv.model_info(tuple(elements)))
-    sm = symbolic_model(tuple(elements))
+    sm = build_model(tuple(elements))
     mesh = sm.mesh
     n_u, n_z, n_x = mesh.n_u, mesh.n_z, mesh.n_x
     n_p = len(PARAM_NAMES)

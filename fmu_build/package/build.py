@@ -114,6 +114,11 @@ def compile_shared_library(cc: str, gen_dir: pathlib.Path, obj_dir: pathlib.Path
     inc = ["-I", str(gen_dir), "-I", str(C_DIR), "-I", str(fmi_headers_dir())]
     obj_dir.mkdir(parents=True, exist_ok=True)
     tasks: list[tuple[pathlib.Path, pathlib.Path, list[str]]] = []
+    names = {n[:-2] for n in (*generated, *RUNTIME_SOURCES)}
+    for old in obj_dir.glob("*.o"):  # objects of sources no longer compiled (renamed files)
+        if old.stem not in names:
+            old.unlink()
+            old.with_suffix(".stamp").unlink(missing_ok=True)
     for name in generated:
         src = gen_dir / name
         opt = "-O1" if src.stat().st_size > LARGE_SOURCE else "-O2"
@@ -183,6 +188,8 @@ def generate_sources(elements: tuple[int, int, int, int], build_dir: pathlib.Pat
     info = codegen.generate(gen_dir, elements)
     variables = fv.variables(info)
     tables = fmu_tables.write_tables(gen_dir, variables, C_DIR)
+    # the generated C the FMU compiles: the model functions and the variable table
+    info["sources"] = [*info["sources"], *fmu_tables.TABLE_SOURCES]
     files = [gen_dir / s for s in info["sources"]] + [gen_dir / "ffb_model_info.h", *tables]
     files += [C_DIR / s for s in (*RUNTIME_SOURCES, *RUNTIME_HEADERS)]
     guid = _guid(files, variables)
@@ -219,7 +226,7 @@ def _build_locked(elements: tuple[int, int, int, int], out_dir: pathlib.Path,
     mid = info["model_name"]
     _log(f"{mid}: {info['n_u']} elastic DOFs, {info['n_x']} states, GUID {guid} "
          f"({time.perf_counter() - t0:.1f} s)")
-    gen_c = [*info["sources"], *fmu_tables.TABLE_SOURCES]
+    gen_c = list(info["sources"])
     stage = build_dir / "fmu" / mid
     if stage.exists():
         shutil.rmtree(stage)
