@@ -1,12 +1,21 @@
 """Command line: ``python -m cosim run SCENARIO [--set key=value ...] [--config f.toml]
-[--out DIR]``, ``python -m cosim demo [--out results]``, ``python -m cosim settings``."""
+[--out DIR] [--name NAME]``, ``python -m cosim demo [--out results]``, ``python -m cosim settings``,
+``python -m cosim study NAME``, ``python -m cosim report``.
+
+Exit codes: 0 the run(s) completed; 1 a run failed (divergence, FMU error, ...: the partial
+record is written); 2 bad input (settings, config file, ``--out``, ``--name``, or another run
+writing the same record): nothing ran, nothing was written; 130 interrupted by SIGINT or SIGTERM
+(the partial record is written, status ``"interrupted"``).
+"""
 
 from __future__ import annotations
 
 import argparse
+import pathlib
 import sys
 import textwrap
 import time
+from typing import TYPE_CHECKING
 
 from cosim.settings import (
     SCENARIOS,
@@ -16,6 +25,12 @@ from cosim.settings import (
     make_settings,
     parse_assignments,
 )
+
+if TYPE_CHECKING:
+    from cosim.master import RunResult
+
+#: Exit codes (see the module docstring).
+EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
 def _settings_table() -> str:
@@ -57,7 +72,7 @@ def parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="run joint (with and without lookahead) and cartesian")
     d.add_argument("--out", default="results")
     sub.add_parser("settings", help="list the settings and their defaults")
-    from cosim.studies.cli import add_parsers as _study_parsers  # study, report (issue 6)
+    from cosim.studies.cli import add_parsers as _study_parsers  # study, report
 
     _study_parsers(sub)
     return ap
@@ -74,60 +89,110 @@ def _settings_from(scenario: str, sets: list[str], config: str | None):
     return make_settings(values)
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    """``run``: validate, run, write files, print the summary; 0 ok, 2 run failed."""
-    from cosim.master import run
+def _rows(res: RunResult) -> int:
+    return int(res.data.shape[0])
+
+
+def _interrupted_line(res: RunResult, files: dict[str, pathlib.Path] | None) -> str:
+    where = (f"partial record ({_rows(res)} rows, status \"interrupted\") in "
+             f"{', '.join(str(p) for p in files.values())}" if files else
+             "nothing was recorded, no files written")
+    return f"{res.message}: {where}"
+
+
+def _write(res: RunResult, place, name: str, plots: bool) -> dict[str, pathlib.Path] | None:
+    """Write the record unless nothing was recorded (an earlier record of ``name`` is then
+    kept rather than replaced by an empty one); plots only for a run that was not
+    interrupted."""
     from cosim.outputs import write_run
 
+    if _rows(res) == 0:
+        return None
+    return write_run(res, place.out, name, plots=plots and res.status != "interrupted",
+                     reservation=place)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """``run``: validate settings and outputs, run, write files, print the summary."""
+    from cosim.master import run
+    from cosim.outputs import Reservation
+    from cosim.stop import StopRequest
+
     s = _settings_from(args.scenario, args.sets, args.config)
-    res = run(s, progress=not args.quiet)
-    files = write_run(res, args.out, args.name, plots=not args.no_plots)
+    name = s.scenario if args.name is None else args.name
+    with Reservation(args.out, [name]) as place, StopRequest().on_signals() as stop:
+        res = run(s, progress=not args.quiet, stop=stop)
+        files = _write(res, place, name, not args.no_plots)
+    if res.status == "interrupted":
+        print(_interrupted_line(res, files), file=sys.stderr)
+        return EXIT_INTERRUPTED
     print(res.summary())
-    print(f"   files: {', '.join(str(p) for p in files.values())}")
+    if files:
+        print(f"   files: {', '.join(str(p) for p in files.values())}")
     if not res.ok:
-        print(f"RUN FAILED ({res.failure}): {res.message}; the record up to that point was "
-              "written out", file=sys.stderr)
-        return 2
-    return 0
+        kept = ("the record up to that point was written out" if files else
+                "nothing was recorded, no files written")
+        print(f"RUN FAILED ({res.failure}): {res.message}; {kept}", file=sys.stderr)
+        return EXIT_RUN_FAILED
+    return EXIT_OK
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """``demo``: joint with/without lookahead and cartesian into ``--out``."""
-    import pathlib
-
     from cosim.master import run
-    from cosim.outputs import write_run
+    from cosim.outputs import Reservation
     from cosim.plots import plot_lookahead
+    from cosim.stop import StopRequest
 
     t0 = time.perf_counter()
-    out = pathlib.Path(args.out)
     runs = [("joint", {"scenario": "joint"}), ("joint_nolookahead",
                                                {"scenario": "joint", "lookahead": False}),
             ("cartesian", {"scenario": "cartesian"})]
     settings = [(n, make_settings(v)) for n, v in runs]  # all validated before any run
     results = {}
-    worst = 0
-    for name, s in settings:
-        res = run(s, progress=True)
-        write_run(res, out, name)
-        results[name] = res
-        print(res.summary())
-        if not res.ok:
-            worst = 2
-    p = plot_lookahead(results["joint"], results["joint_nolookahead"],
-                       out / "joint_lookahead_comparison.png")
-    print(f"files in {out}/ (lookahead comparison: {p.name}); demo wall time "
-          f"{time.perf_counter() - t0:.1f} s")
+    worst = EXIT_OK
+    comparison = "joint_lookahead_comparison"
+    with Reservation(args.out, [n for n, _ in runs] + [comparison]) as place, \
+            StopRequest().on_signals() as stop:
+        out = place.out
+        for name, s in settings:
+            res = run(s, progress=True, stop=stop)
+            files = _write(res, place, name, True)
+            if res.status == "interrupted":
+                print(_interrupted_line(res, files), file=sys.stderr)
+                return EXIT_INTERRUPTED
+            results[name] = res
+            print(res.summary())
+            if not res.ok:
+                worst = EXIT_RUN_FAILED
+        note = "no lookahead comparison: a joint run recorded too little"
+        if all(_rows(results[n]) > 1 for n in ("joint", "joint_nolookahead")):
+            tmp = _staged_png(out, comparison)
+            try:
+                plot_lookahead(results["joint"], results["joint_nolookahead"], tmp)
+                note = f"lookahead comparison: {tmp.replace(out / f'{comparison}.png').name}"
+            finally:
+                tmp.unlink(missing_ok=True)
+    print(f"files in {out}/ ({note}); demo wall time {time.perf_counter() - t0:.1f} s")
     return worst
 
 
+def _staged_png(out: pathlib.Path, name: str) -> pathlib.Path:
+    """A hidden path in ``out`` to write ``name``.png before renaming it into place."""
+    import os
+
+    return out / f".{name}.png.{os.getpid()}.tmp.png"
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the process exit code (1 for bad settings, before any run)."""
+    """Entry point; returns the process exit code (see the module docstring)."""
+    from cosim.outputs import OutputError
+
     args = parser().parse_args(argv)
     try:
         if args.cmd == "settings":
             print(_settings_table())
-            return 0
+            return EXIT_OK
         if args.cmd == "run":
             return cmd_run(args)
         if args.cmd in ("study", "report"):
@@ -135,6 +200,9 @@ def main(argv: list[str] | None = None) -> int:
 
             return _study_main(args)
         return cmd_demo(args)
-    except SettingsError as exc:
+    except (SettingsError, OutputError) as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 1
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("interrupted: stopped before the record was complete", file=sys.stderr)
+        return EXIT_INTERRUPTED

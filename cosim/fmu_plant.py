@@ -64,26 +64,32 @@ class FmuPlant:
         except Exception as exc:  # fmpy raises plain exceptions for bad archives
             raise FmuError(f"cannot read {p}: {exc}") from exc
         self.vr: dict[str, int] = {v.name: v.valueReference for v in self.md.modelVariables}
-        for name in (*MEASURED, "tau1", "tau2", "xC", "yC", "qd1", "qd2"):
-            if name not in self.vr:
-                raise FmuError(f"{p} has no variable {name!r}: not the FlexibleFiveBar FMU?")
         self.n_u = sum(1 for v in self.md.modelVariables if v.name.startswith("u["))
-        self._dir = tempfile.mkdtemp(prefix="cosim_fmu_")
-        extract(str(p), self._dir)
-        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
-                               modelIdentifier=self.md.coSimulation.modelIdentifier,
-                               instanceName="cosim")
-        self._vr_y = [self.vr[n] for n in MEASURED]
-        self._vr_tau = [self.vr["tau1"], self.vr["tau2"]]
-        self._vr_C = [self.vr["xC"], self.vr["yC"]]
         n = self.n_u
         # full state in the paper's order x = [ud1..udn, qd1, qd2, u1..un, q1, q2]
         self.state_names = ([f"ud[{i + 1}]" for i in range(n)] + ["qd1", "qd2"]
                             + [f"u[{i + 1}]" for i in range(n)] + ["q1", "q2"])
+        for name in (*MEASURED, "tau1", "tau2", "xC", "yC", *self.state_names):
+            if name not in self.vr:
+                raise FmuError(f"{p} has no variable {name!r}: not the FlexibleFiveBar FMU?")
+        if self.md.coSimulation is None:
+            raise FmuError(f"{p} has no co-simulation interface")
+        self._alive = False
+        self._dir = tempfile.mkdtemp(prefix="cosim_fmu_")
+        try:
+            extract(str(p), self._dir)
+            self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
+                                   modelIdentifier=self.md.coSimulation.modelIdentifier,
+                                   instanceName="cosim")
+        except Exception as exc:  # fmpy raises plain exceptions (illegal paths, no binary)
+            shutil.rmtree(self._dir, ignore_errors=True)
+            raise FmuError(f"cannot load {p}: {exc}") from exc
+        self._vr_y = [self.vr[n] for n in MEASURED]
+        self._vr_tau = [self.vr["tau1"], self.vr["tau2"]]
+        self._vr_C = [self.vr["xC"], self.vr["yC"]]
         self._vr_x = [self.vr[nm] for nm in self.state_names]
         self._vr_all = self._vr_y + self._vr_C + self._vr_x
         self.t = 0.0
-        self._alive = False
         # Keep the FMU's own log messages (warnings, errors) so a failure can say why.
         self.log: list[str] = []
         self._callbacks = self._make_callbacks()

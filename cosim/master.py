@@ -13,8 +13,10 @@ Per step ``k`` (time ``t_k = k Ts``, ``k = 0..N``):
 
 Everything is recorded (``cosim.recorder``). A failure (FMU discard/error, divergence, controller
 exception or repeated solver fallbacks) ends the run with ``status = "failed"`` and a message;
-the rows recorded so far are kept. :func:`run` never raises for a failure of the run itself,
-only for bad settings (``SettingsError``) before anything runs.
+the rows recorded so far are kept. A stop request (``cosim.stop.StopRequest``, set by SIGINT or
+SIGTERM while installed) is checked once per step, before the row is recorded, and ends the run
+with ``status = "interrupted"``. :func:`run` never raises for a failure of the run itself, only
+for bad settings (``SettingsError``) before anything runs.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from cosim.fmu_plant import SCALED_PARAMS, FmuError, FmuPlant
 from cosim.recorder import Recorder
 from cosim.scenarios import Scenario, build
 from cosim.settings import Settings, settings_hash, to_dict, validate
+from cosim.stop import StopRequest
 from cosim.trajectories import Array
 
 #: Consecutive MPC fallbacks (osqp failures) that end a run.
@@ -52,9 +55,10 @@ class RunResult:
     """Outcome of :func:`run`.
 
     Attributes:
-        settings: the settings of the run. status: ``"ok"`` or ``"failed"``.
+        settings: the settings of the run. status: ``"ok"``, ``"failed"`` or
+            ``"interrupted"``.
         failure: failure kind (``"fmu"``, ``"diverged"``, ``"observer"``, ``"controller"``,
-            ``"solver"``) or None. message: human-readable outcome.
+            ``"solver"``, ``"interrupted"``) or None. message: human-readable outcome.
         columns: recorded signal names (``t`` first). data: (rows, columns) array.
         merit: figures of merit. meta: versions, FMU hash, wall times, real-time figures.
     """
@@ -148,16 +152,19 @@ def _pace(deadline: float) -> bool:
 
 
 def run(settings: Settings, progress: bool = False,
-        schedule: control.DesignSchedule | None = None) -> RunResult:
+        schedule: control.DesignSchedule | None = None,
+        stop: StopRequest | None = None) -> RunResult:
     """Run one co-simulation; a pure function of ``settings`` (the noise is seeded).
 
     Args:
         settings: validated :class:`Settings` (raises ``SettingsError`` otherwise).
         progress: show a tqdm progress bar.
-        schedule: design schedule overriding ``settings.schedule`` (hook for issue 9).
+        schedule: design schedule overriding ``settings.schedule`` (a custom scheduling of
+            the controller's designs).
+        stop: checked once per step; when set, the run ends with status ``"interrupted"``.
 
     Returns:
-        :class:`RunResult` (status ``"failed"`` with the partial record on a run failure).
+        :class:`RunResult` (status ``"failed"`` or ``"interrupted"`` with the partial record).
     """
     validate(settings)
     s = settings
@@ -193,7 +200,7 @@ def run(settings: Settings, progress: bool = False,
             from tqdm import tqdm
 
             bar = tqdm(total=N, desc=f"{s.scenario}", unit="step", mininterval=0.25,
-                       leave=False)
+                       leave=False, disable=None)  # stderr, terminals only; cleared on close
         tau_prev: Array | None = None
         design_index = 0
         gc_was = gc.isenabled()
@@ -202,6 +209,9 @@ def run(settings: Settings, progress: bool = False,
         try:
             for k in range(N + 1):
                 t = float(sc.t[k])
+                if stop:
+                    raise RunFailureError("interrupted", f"interrupted by {stop.signal_name} " + (
+                        f"at t = {t:.3f} s" if k else "before the first step"))
                 y, C, x = plant.read()
                 y_m = y + meas_noise[k]
                 rec.set(k, "t", t)
@@ -289,7 +299,8 @@ def run(settings: Settings, progress: bool = False,
             if gc_was:
                 gc.enable()
     except RunFailureError as exc:
-        status, failure, message = "failed", exc.kind, str(exc)
+        status = "interrupted" if exc.kind == "interrupted" else "failed"
+        failure, message = exc.kind, str(exc)
     except FmuError as exc:
         status, failure, message = "failed", "fmu", str(exc)
     finally:

@@ -11,6 +11,7 @@ is checked against the field list here, so a typo fails before anything runs.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -39,89 +40,176 @@ FORMULATIONS = ("erls", "consistent")
 SCHEDULE_SOURCES = ("estimate", "reference")
 INF = math.inf
 
+#: Longest run [steps]: the record keeps about 1 kB per step in memory (114 columns of float64)
+#: and about 1.3 kB per step in the CSV, so 600 000 steps (10 min at Ts = 1 ms) is ~0.6 GB.
+MAX_STEPS = 600_000
+#: Most controller designs a schedule may build before the first step (``grid``, ``path``,
+#: ``ltv``): each takes 0.15-0.4 s on one core, so 300 designs is 1-2 min of setup. The
+#: straight line's 5 deg q1 x q2 grid needs 289.
+MAX_DESIGNS = 300
 
-def _f(default: Any, help_: str) -> Any:
-    return field(default=default, metadata={"help": help_})
+
+@dataclass(frozen=True)
+class Allowed:
+    """The values one setting accepts; every field of :class:`Settings` declares its own.
+
+    Numbers must be finite unless ``inf_ok`` (then ``+inf`` means "no limit"); NaN is never
+    accepted. ``lo``/``hi`` bound the value (excluded when ``lo_open``/``hi_open``); a non-empty
+    ``choices`` lists the only accepted values instead.
+    """
+
+    lo: float = -INF
+    hi: float = INF
+    lo_open: bool = False
+    hi_open: bool = False
+    inf_ok: bool = False
+    choices: tuple[Any, ...] = ()
+
+    def describe(self, integer: bool = False) -> str:
+        """The accepted values in words, e.g. ``"a finite number > 0"``, ``"one of 3, 5, 7"``."""
+        if self.choices:
+            return "one of " + ", ".join(str(c) for c in self.choices)
+        parts = []
+        if self.lo > -INF:
+            parts.append(f"{'>' if self.lo_open else '>='} {self.lo:g}")
+        if self.hi < INF:
+            parts.append(f"{'<' if self.hi_open else '<='} {self.hi:g}")
+        kind = "an integer" if integer else ("a number" if self.inf_ok else "a finite number")
+        text = " ".join([kind, " and ".join(parts)]) if parts else kind
+        return text + " or inf" if self.inf_ok else text
+
+    def problem(self, value: Any) -> str | None:
+        """Why ``value`` is not accepted (``"must be ..."``), None if it is."""
+        if self.choices:
+            return None if value in self.choices else f"must be {self.describe()}"
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            return None  # booleans and free strings: their type is checked when coerced
+        integer = isinstance(value, int)
+        if value == INF and self.inf_ok:
+            return None
+        bad = isinstance(value, float) and not math.isfinite(value)  # NaN, -inf, inf
+        if not bad:
+            bad = value <= self.lo if self.lo_open else value < self.lo
+            bad = bad or (value >= self.hi if self.hi_open else value > self.hi)
+        return f"must be {self.describe(integer)}" if bad else None
+
+
+def one_of(*choices: Any) -> Allowed:
+    """Exactly one of ``choices``."""
+    return Allowed(choices=tuple(choices))
+
+
+#: Any finite number.
+FINITE = Allowed()
+#: A finite number > 0.
+POSITIVE = Allowed(lo=0.0, lo_open=True)
+#: A number > 0, or inf for "no limit".
+POSITIVE_OR_INF = Allowed(lo=0.0, lo_open=True, inf_ok=True)
+#: A finite number >= 0.
+NON_NEGATIVE = Allowed(lo=0.0)
+#: A rotation of at most half a turn either way [deg].
+HALF_TURN = Allowed(lo=-180.0, hi=180.0)
+#: A horizon [samples].
+HORIZON = Allowed(lo=1, hi=200)
+
+
+def _f(default: Any, help_: str, allowed: Allowed | None = None) -> Any:
+    return field(default=default, metadata={"help": help_, "allowed": allowed})
 
 
 @dataclass(frozen=True)
 class Settings:
     """Every setting of a run (units in the help strings; ``python -m cosim --help`` lists them).
 
-    The paper's Table IV tuning and MATLAB's weight convention are the defaults.
+    The paper's Table IV tuning and MATLAB's weight convention are the defaults. Each field
+    states the values it accepts (:class:`Allowed`); :func:`validate` checks them and the
+    relations between fields.
     """
 
-    scenario: str = _f("joint", "scenario: " + ", ".join(SCENARIOS))
+    scenario: str = _f("joint", "scenario: " + ", ".join(SCENARIOS), one_of(*SCENARIOS))
     duration: float = _f(-1.0, "test length [s]; < 0: scenario default (observer 1, joint 1, "
-                               "cartesian T + 0.2)")
-    Ts: float = _f(1e-3, "control period = FMU communication step [s]")
+                               "cartesian T + 0.2)", FINITE)
+    Ts: float = _f(1e-3, "control period = FMU communication step [s]",
+                   Allowed(lo=0.0, lo_open=True, hi=0.1))
     # joint scenario
-    dq1_deg: float = _f(45.0, "joint: q1 rotation [deg]")
-    dq2_deg: float = _f(30.0, "joint: q2 rotation [deg]")
-    ramp_time: float = _f(0.5, "joint: duration of the constant-speed ramps [s]")
+    dq1_deg: float = _f(45.0, "joint: q1 rotation [deg]", HALF_TURN)
+    dq2_deg: float = _f(30.0, "joint: q2 rotation [deg]", HALF_TURN)
+    ramp_time: float = _f(0.5, "joint: duration of the constant-speed ramps [s]", POSITIVE)
     # cartesian scenario
-    T: float = _f(1.0, "cartesian: motion time [s]")
-    order: int = _f(3, "cartesian: polynomial time-law order (3, 5 or 7)")
-    C0_x: float = _f(-0.100, "cartesian: start x [m]")
-    C0_y: float = _f(0.460, "cartesian: start y [m]")
-    Cf_x: float = _f(0.400, "cartesian: end x [m]")
-    Cf_y: float = _f(0.460, "cartesian: end y [m]")
+    T: float = _f(1.0, "cartesian: motion time [s]", POSITIVE)
+    order: int = _f(3, "cartesian: polynomial time-law order (3, 5 or 7)", one_of(3, 5, 7))
+    C0_x: float = _f(-0.100, "cartesian: start x [m]", FINITE)
+    C0_y: float = _f(0.460, "cartesian: start y [m]", FINITE)
+    Cf_x: float = _f(0.400, "cartesian: end x [m]", FINITE)
+    Cf_y: float = _f(0.460, "cartesian: end y [m]", FINITE)
     # observer scenario
     impulse: float = _f(0.5, "observer: impulse torque amplitude [N m] (tau1 +a on 0-10 ms, "
-                             "tau2 -a on 20-30 ms)")
+                             "tau2 -a on 20-30 ms)", FINITE)
     # controller
-    Hp: int = _f(10, "prediction horizon [samples]")
-    Hc: int = _f(5, "control horizon [samples], 1 <= Hc <= Hp")
-    w_u1: float = _f(3000.0, "weight on u1")
-    w_u18: float = _f(2000.0, "weight on u18")
-    w_q1: float = _f(4000.0, "weight on q1")
-    w_q2: float = _f(7000.0, "weight on q2")
-    w_tau: float = _f(0.1, "weight on each torque")
-    w_dtau: float = _f(0.1, "weight on each torque increment")
+    Hp: int = _f(10, "prediction horizon [samples]", HORIZON)
+    Hc: int = _f(5, "control horizon [samples], 1 <= Hc <= Hp", HORIZON)
+    w_u1: float = _f(3000.0, "weight on u1", NON_NEGATIVE)
+    w_u18: float = _f(2000.0, "weight on u18", NON_NEGATIVE)
+    w_q1: float = _f(4000.0, "weight on q1", NON_NEGATIVE)
+    w_q2: float = _f(7000.0, "weight on q2", NON_NEGATIVE)
+    w_tau: float = _f(0.1, "weight on each torque (w_tau or w_dtau > 0: the QP must be "
+                           "strictly convex)", NON_NEGATIVE)
+    w_dtau: float = _f(0.1, "weight on each torque increment", NON_NEGATIVE)
     weight_convention: str = _f("matlab", "weights enter squared ('matlab') or as given "
-                                          "('unsquared')")
+                                          "('unsquared')", one_of(*WEIGHT_CONVENTIONS))
     lookahead: bool = _f(True, "reference lookahead (future set-points over the horizon)")
-    T_ref: float = _f(0.0, "reference-trajectory time constant, paper Eq. 10 [s]; 0 = set-point")
-    tau_max: float = _f(INF, "torque bound |tau| <= tau_max [N m] (inf: none)")
-    dtau_max: float = _f(INF, "torque increment bound per sample [N m] (inf: none)")
+    T_ref: float = _f(0.0, "reference-trajectory time constant, paper Eq. 10 [s]; 0 = set-point",
+                      NON_NEGATIVE)
+    tau_max: float = _f(INF, "torque bound |tau| <= tau_max [N m] (inf: none)", POSITIVE_OR_INF)
+    dtau_max: float = _f(INF, "torque increment bound per sample [N m] (inf: none)",
+                         POSITIVE_OR_INF)
     design_dq1_deg: float = _f(0.0, "linearization pose of the fixed design: q1 = home + this "
-                                    "[deg]")
+                                    "[deg]", HALF_TURN)
     design_dq2_deg: float = _f(0.0, "linearization pose of the fixed design: q2 = home + this "
-                                    "[deg]")
+                                    "[deg]", HALF_TURN)
     schedule: str = _f("fixed", "controller design: 'fixed' (one design, the paper), 'grid' "
                                 "(designs on a q1 x q2 grid over the reference's range), 'path' "
                                 "(designs along the reference); nearest one is used; 'ltv' "
                                 "(time-varying prediction along the reference over the "
-                                "horizon, path designs, pycontroller.scheduling)")
-    schedule_step_deg: float = _f(5.0, "grid/path spacing of the design poses [deg]")
+                                "horizon, path designs, pycontroller.scheduling); at most "
+                                f"{MAX_DESIGNS} designs", one_of(*SCHEDULES))
+    schedule_step_deg: float = _f(5.0, "grid/path spacing of the design poses [deg]", POSITIVE)
     schedule_from: str = _f("estimate", "pose that selects the design: 'estimate' or "
-                                        "'reference'")
+                                        "'reference'", one_of(*SCHEDULE_SOURCES))
     schedule_interpolate: bool = _f(False, "grid/path: blend the models and MPC laws of the "
                                            "neighbouring design poses instead of the nearest "
                                            "(pycontroller.scheduling)")
     obs_meas_std: float = _f(1e-5, "observer's measurement-noise std on u1, u18, q1, q2 [rad] "
-                                   "(Kalman tuning; 1e-6 makes the fixed design diverge)")
+                                   "(Kalman tuning; 1e-6 makes the fixed design diverge)",
+                             POSITIVE)
     deformation_ff: bool = _f(False, "references of u1, u18 = quasi-static strain of the "
                                      "reference acceleration at the pose instead of 0 "
                                      "(pycontroller.scheduling; beyond the paper)")
     # plant (FMU instance) mismatch and integrator
-    plant_E_scale: float = _f(1.0, "plant Young's modulus / nominal (controller keeps nominal)")
-    plant_m_scale: float = _f(1.0, "plant mass per length / nominal")
-    plant_alpha_scale: float = _f(1.0, "plant Rayleigh alpha / nominal")
-    plant_beta_scale: float = _f(1.0, "plant Rayleigh beta / nominal")
-    formulation: str = _f("erls", "FMU equations: 'erls' (paper) or 'consistent'")
+    plant_E_scale: float = _f(1.0, "plant Young's modulus / nominal (controller keeps nominal)",
+                              POSITIVE)
+    plant_m_scale: float = _f(1.0, "plant mass per length / nominal", POSITIVE)
+    plant_alpha_scale: float = _f(1.0, "plant Rayleigh alpha / nominal", NON_NEGATIVE)
+    plant_beta_scale: float = _f(1.0, "plant Rayleigh beta / nominal", NON_NEGATIVE)
+    formulation: str = _f("erls", "FMU equations: 'erls' (paper) or 'consistent'",
+                          one_of(*FORMULATIONS))
     # noise
     torque_noise: bool = _f(False, "add white torque noise on each motor")
-    torque_psd: float = _f(1e-4, "torque-noise PSD [N^2 m^2 s]; variance PSD / Ts per sample")
-    meas_noise_std: float = _f(0.0, "measurement noise std on u1, u18, q1, q2 [rad]")
-    seed: int = _f(0, "seed of the noise sequences")
+    torque_psd: float = _f(1e-4, "torque-noise PSD [N^2 m^2 s]; variance PSD / Ts per sample",
+                           POSITIVE)
+    meas_noise_std: float = _f(0.0, "measurement noise std on u1, u18, q1, q2 [rad]",
+                               NON_NEGATIVE)
+    seed: int = _f(0, "seed of the noise sequences", Allowed(lo=0))
     # execution
     realtime: bool = _f(False, "pace the loop against the wall clock at 1/Ts, count misses")
-    observer_bound: float = _f(0.05, "stop if |y - y_hat| exceeds this on any channel [rad]")
-    elastic_bound: float = _f(0.05, "stop if |u1| or |u18| exceeds this (divergence) [rad]")
-    joint_error_bound: float = _f(0.5, "stop if |qD - q| exceeds this on a joint [rad]")
-    k2_start: float = _f(0.9, "start of the k2 window [s] (paper Eq. 30: 0.9 s)")
-    k2_end: float = _f(1.0, "end of the k2 window [s] (paper Eq. 30: 1 s)")
+    observer_bound: float = _f(0.05, "stop if |y - y_hat| exceeds this on any channel [rad]",
+                               POSITIVE_OR_INF)
+    elastic_bound: float = _f(0.05, "stop if |u1| or |u18| exceeds this (divergence) [rad]",
+                              POSITIVE_OR_INF)
+    joint_error_bound: float = _f(0.5, "stop if |qD - q| exceeds this on a joint [rad]",
+                                  POSITIVE_OR_INF)
+    k2_start: float = _f(0.9, "start of the k2 window [s] (paper Eq. 30: 0.9 s)", NON_NEGATIVE)
+    k2_end: float = _f(1.0, "end of the k2 window [s] (paper Eq. 30: 1 s)", NON_NEGATIVE)
     frozen_check: bool = _f(True, "report the frozen-loop spectral radius at the final pose")
     fmu: str = _f(str(DEFAULT_FMU), "path of the FMU (built by python -m fmu_build)")
 
@@ -142,8 +230,16 @@ _HINTS = typing.get_type_hints(Settings)
 
 
 def field_help() -> list[tuple[str, str, str]]:
-    """``(name, default, help)`` of every setting, in declaration order."""
-    return [(f.name, repr(f.default), f.metadata.get("help", "")) for f in FIELDS.values()]
+    """``(name, default, help)`` of every setting, in declaration order; the help ends with the
+    accepted values where the field restricts them."""
+    out = []
+    for f in FIELDS.values():
+        help_ = f.metadata.get("help", "")
+        allowed = f.metadata.get("allowed")
+        if allowed is not None and not allowed.choices:
+            help_ += f"; {allowed.describe(_HINTS[f.name] is int)}"
+        out.append((f.name, repr(f.default), help_))
+    return out
 
 
 def _coerce(name: str, value: Any) -> Any:
@@ -173,7 +269,7 @@ def _coerce(name: str, value: Any) -> Any:
             return float(value)
         if tp is str:
             return str(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise SettingsError(f"setting {name!r} must be of type {tp.__name__}, got "
                             f"{value!r}") from None
     raise SettingsError(f"setting {name!r}: unsupported type {tp}")  # pragma: no cover
@@ -186,68 +282,149 @@ def _close_matches(name: str) -> str:
     return f" (did you mean {', '.join(m)}?)" if m else ""
 
 
-def validate(s: Settings, check_fmu: bool = True) -> None:
-    """Raise :class:`SettingsError` with a clear message for inconsistent settings.
+def _fail(name: str, problem: str, value: Any) -> SettingsError:
+    return SettingsError(f"setting {name!r} {problem}, got {value!r}")
 
-    Checks the scenario, the horizons (``1 <= Hc <= Hp``), positive times, the enumerations,
-    the time-law order, the cartesian end points (reachable, elbow-out) and, with
-    ``check_fmu``, that the FMU file exists.
+
+def validate(s: Settings, check_fmu: bool = True) -> None:
+    """Raise :class:`SettingsError` with a one-line message for settings that cannot run.
+
+    Checks every field against its own :class:`Allowed` values, then the relations between
+    fields: ``Hc <= Hp``; ``w_tau`` or ``w_dtau`` > 0 (strictly convex QP); a duration of at
+    least one step and at most :data:`MAX_STEPS`; a non-empty k2 window; the joint test's poses,
+    the fixed design's pose and the cartesian end points can be assembled (elbow-out); a design
+    schedule of at most :data:`MAX_DESIGNS` designs; with ``check_fmu``, that the FMU file
+    exists.
     """
-    if s.scenario not in SCENARIOS:
-        raise SettingsError(f"unknown scenario {s.scenario!r}; choose one of "
-                            f"{', '.join(SCENARIOS)}")
-    if s.Hp < 1:
-        raise SettingsError(f"prediction horizon Hp must be >= 1, got {s.Hp}")
-    if s.Hc < 1:
-        raise SettingsError(f"control horizon Hc must be >= 1, got {s.Hc}")
+    for name, f in FIELDS.items():
+        allowed = f.metadata.get("allowed")
+        value = getattr(s, name)
+        problem = allowed.problem(value) if allowed is not None else None
+        if problem is not None:
+            raise _fail(name, problem, value)
     if s.Hc > s.Hp:
         raise SettingsError(f"control horizon Hc ({s.Hc}) must not exceed the prediction "
                             f"horizon Hp ({s.Hp})")
-    for name in ("Ts", "T", "ramp_time", "torque_psd", "observer_bound", "elastic_bound",
-                 "obs_meas_std",
-                 "joint_error_bound", "schedule_step_deg", "tau_max", "dtau_max"):
-        v = getattr(s, name)
-        if not (v > 0) or math.isnan(v):
-            raise SettingsError(f"setting {name!r} must be > 0, got {v!r}")
-    for name in ("plant_E_scale", "plant_m_scale"):
-        v = getattr(s, name)
-        if not (math.isfinite(v) and v > 0):
-            raise SettingsError(f"setting {name!r} must be a positive factor, got {v!r}")
-    for name in ("plant_alpha_scale", "plant_beta_scale", "meas_noise_std", "w_u1", "w_u18",
-                 "w_q1", "w_q2", "w_tau", "w_dtau", "T_ref"):
-        v = getattr(s, name)
-        if not (math.isfinite(v) and v >= 0):
-            raise SettingsError(f"setting {name!r} must be finite and >= 0, got {v!r}")
-    if s.Ts > 0.1:
-        raise SettingsError(f"Ts = {s.Ts} s is not a control period (expected ~1e-3 s)")
-    if math.isfinite(s.duration) and 0 <= s.duration < s.Ts:
+    if not (s.w_tau > 0 or s.w_dtau > 0):
+        raise SettingsError("w_tau and w_dtau are both 0: the MPC's QP needs w_tau > 0 or "
+                            "w_dtau > 0 to be strictly convex")
+    if 0 <= s.duration < s.Ts:
         raise SettingsError(f"duration {s.duration} s is shorter than one step Ts = {s.Ts} s")
-    if s.order not in (3, 5, 7):
-        raise SettingsError(f"time-law order must be 3, 5 or 7, got {s.order}")
-    if s.schedule not in SCHEDULES:
-        raise SettingsError(f"schedule must be one of {SCHEDULES}, got {s.schedule!r}")
-    if s.schedule_from not in SCHEDULE_SOURCES:
-        raise SettingsError(f"schedule_from must be one of {SCHEDULE_SOURCES}, got "
-                            f"{s.schedule_from!r}")
-    if s.weight_convention not in WEIGHT_CONVENTIONS:
-        raise SettingsError(f"weight_convention must be one of {WEIGHT_CONVENTIONS}, got "
-                            f"{s.weight_convention!r}")
-    if s.formulation not in FORMULATIONS:
-        raise SettingsError(f"formulation must be one of {FORMULATIONS}, got {s.formulation!r}")
+    from cosim.scenarios import default_duration
+
+    steps = default_duration(s) / s.Ts
+    if steps > MAX_STEPS:
+        raise SettingsError(f"duration {default_duration(s):g} s at Ts = {s.Ts:g} s is "
+                            f"{steps:.0f} steps, more than the limit of {MAX_STEPS}")
     if s.k2_end <= s.k2_start:
         raise SettingsError(f"k2 window [{s.k2_start}, {s.k2_end}] s is empty")
-    if s.scenario == "cartesian":
-        from fmu_build.model.kinematics import KinematicsError
-        from fmu_build.model.plant import inverse_kinematics
+    _check_poses(s)
+    if s.schedule != "fixed":
+        n = design_count(s)
+        if n > MAX_DESIGNS:
+            raise SettingsError(f"schedule={s.schedule} with schedule_step_deg = "
+                                f"{s.schedule_step_deg:g} needs {n} designs, more than the "
+                                f"limit of {MAX_DESIGNS}: use a larger schedule_step_deg")
+    if check_fmu:
+        try:
+            found = pathlib.Path(s.fmu).is_file()
+        except (OSError, ValueError):
+            found = False
+        if not found:
+            raise SettingsError(f"FMU not found at {s.fmu}: build it with "
+                                "`.venv/bin/python -m fmu_build` (or `make fmu`)")
 
+
+def _check_poses(s: Settings) -> None:
+    """The poses a run will use can be assembled in the elbow-out mode."""
+    import numpy as np
+
+    from fmu_build.model.kinematics import KinematicsError, check_pose, inverse_kinematics
+    from fmu_build.model.plant import home_q
+
+    home = home_q()
+    try:
+        check_pose(home + np.deg2rad([s.design_dq1_deg, s.design_dq2_deg]))
+    except KinematicsError as exc:
+        raise SettingsError(f"design pose home + ({s.design_dq1_deg:g}, {s.design_dq2_deg:g}) "
+                            f"deg: {exc}") from None
+    if s.scenario == "joint":
+        problem = _joint_move_problem(s.dq1_deg, s.dq2_deg)
+        if problem:
+            raise SettingsError(problem)
+    if s.scenario == "cartesian":
         for label, C in (("start", (s.C0_x, s.C0_y)), ("end", (s.Cf_x, s.Cf_y))):
             try:
                 inverse_kinematics(C)
             except KinematicsError as exc:
                 raise SettingsError(f"cartesian {label} point {C} m: {exc}") from None
-    if check_fmu and not pathlib.Path(s.fmu).is_file():
-        raise SettingsError(f"FMU not found at {s.fmu}: build it with "
-                            "`.venv/bin/python -m fmu_build` (or `make fmu`)")
+        problem = _line_problem(s.C0_x, s.C0_y, s.Cf_x, s.Cf_y)
+        if problem:
+            raise SettingsError(problem)
+
+
+@functools.lru_cache(maxsize=256)
+def _joint_move_problem(dq1_deg: float, dq2_deg: float) -> str | None:
+    """Why the joint test's straight move home -> home + (dq1, dq2) deg cannot be assembled
+    all the way (checked every 5 deg at most), or None."""
+    import numpy as np
+
+    from fmu_build.model.kinematics import KinematicsError, check_pose
+    from fmu_build.model.plant import home_q
+
+    dq = np.deg2rad([dq1_deg, dq2_deg])
+    for frac in np.linspace(0.0, 1.0, 37):
+        try:
+            check_pose(home_q() + frac * dq)
+        except KinematicsError as exc:
+            return (f"joint move home + ({dq1_deg:g}, {dq2_deg:g}) deg leaves the workspace "
+                    f"at {frac:.0%} of the way: {exc}")
+    return None
+
+
+@functools.lru_cache(maxsize=256)
+def _line_problem(x0: float, y0: float, xf: float, yf: float) -> str | None:
+    """Why the straight line (x0, y0) -> (xf, yf) [m] leaves the workspace (checked at 1/40 of
+    its length), or None."""
+    from fmu_build.model.kinematics import KinematicsError, inverse_kinematics
+
+    for i in range(1, 40):
+        f = i / 40
+        C = (x0 + f * (xf - x0), y0 + f * (yf - y0))
+        try:
+            inverse_kinematics(C)
+        except KinematicsError as exc:
+            return (f"cartesian line ({x0:g}, {y0:g}) -> ({xf:g}, {yf:g}) m leaves the "
+                    f"workspace at {f:.0%} of the way: {exc}")
+    return None
+
+
+def design_count(s: Settings) -> int:
+    """Number of controller designs the schedule of ``s`` builds before the first step."""
+    if s.schedule == "fixed":
+        return 1
+    keep = ("scenario", "duration", "Ts", "dq1_deg", "dq2_deg", "ramp_time", "T", "order",
+            "C0_x", "C0_y", "Cf_x", "Cf_y", "schedule", "schedule_step_deg")
+    return _design_count(dataclasses.replace(Settings(), **{k: getattr(s, k) for k in keep}))
+
+
+@functools.lru_cache(maxsize=256)
+def _design_count(s: Settings) -> int:
+    """:func:`design_count` of settings that differ from the defaults only where the reference
+    poses and the schedule are concerned (cached: the cartesian reference costs ~0.2 s)."""
+    from cosim.control import path_poses
+    from cosim.scenarios import build
+
+    sc = build(s)
+    q_ref = sc.q_D[:sc.n_steps + 1]
+    step = math.radians(s.schedule_step_deg)
+    if s.schedule == "grid":
+        n = 1
+        for j in range(2):  # the grid's size without building it (it may be huge)
+            span = float(q_ref[:, j].max() - q_ref[:, j].min())
+            n *= max(1, int(math.ceil(span / step - 1e-9))) + 1 if span > 0 else 1
+        return n
+    return len(path_poses(q_ref, step))
 
 
 def _flatten(d: dict[str, Any], out: dict[str, Any]) -> None:
@@ -260,15 +437,35 @@ def _flatten(d: dict[str, Any], out: dict[str, Any]) -> None:
             out[k] = v
 
 
+#: Largest config file read [bytes] (a settings file is a few hundred bytes).
+MAX_CONFIG_BYTES = 1_000_000
+
+
 def load_toml(path: str | pathlib.Path) -> dict[str, Any]:
-    """Read a TOML config: flat ``key = value`` pairs; tables are merged flat."""
+    """Read a TOML config: flat ``key = value`` pairs; tables are merged flat.
+
+    Raises:
+        SettingsError: missing, unreadable, too large, not UTF-8 text, or not valid TOML.
+    """
     p = pathlib.Path(path)
     if not p.is_file():
         raise SettingsError(f"config file {p} not found")
     try:
-        data = tomllib.loads(p.read_text())
+        if p.stat().st_size > MAX_CONFIG_BYTES:
+            raise SettingsError(f"config file {p} is larger than {MAX_CONFIG_BYTES} bytes: "
+                                "not a settings file")
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise SettingsError(f"config file {p} cannot be read: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise SettingsError(f"config file {p} is not UTF-8 text (byte {exc.start}): a binary "
+                            "file?") from None
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise SettingsError(f"config file {p}: {exc}") from None
+        raise SettingsError(f"config file {p} is not valid TOML: {exc}") from None
     out: dict[str, Any] = {}
     _flatten(data, out)
     return out

@@ -29,15 +29,15 @@ def test_defaults_are_the_papers_tuning() -> None:
 @pytest.mark.parametrize(("values", "fragment"), [
     ({"Hcc": "3"}, "unknown setting 'Hcc' (did you mean Hc"),
     ({"Hp": "4", "Hc": "5"}, "must not exceed the prediction horizon"),
-    ({"Hp": "-3"}, "Hp must be >= 1"),
-    ({"Hc": "0"}, "Hc must be >= 1"),
-    ({"scenario": "circle"}, "unknown scenario 'circle'"),
+    ({"Hp": "-3"}, "'Hp' must be an integer >= 1"),
+    ({"Hc": "0"}, "'Hc' must be an integer >= 1"),
+    ({"scenario": "circle"}, "'scenario' must be one of observer, joint, cartesian, got 'circle'"),
     ({"Hp": "ten"}, "'Hp' must be of type int"),
-    ({"order": "4"}, "order must be 3, 5 or 7"),
+    ({"order": "4"}, "'order' must be one of 3, 5, 7"),
     ({"lookahead": "maybe"}, "'lookahead' must be of type bool"),
     ({"C0_x": "-0.6"}, "out of reach"),
-    ({"plant_E_scale": "0"}, "positive factor"),
-    ({"schedule": "adaptive"}, "schedule must be one of"),
+    ({"plant_E_scale": "0"}, "'plant_E_scale' must be a finite number > 0"),
+    ({"schedule": "adaptive"}, "'schedule' must be one of"),
 ])
 def test_bad_settings_are_rejected_with_a_clear_message(values: dict[str, str],
                                                         fragment: str) -> None:
@@ -62,7 +62,7 @@ def test_missing_fmu_says_how_to_build_it(tmp_path: pathlib.Path) -> None:
 def test_cli_rejects_before_running(argv: list[str], tmp_path: pathlib.Path,
                                     capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "out"
-    assert main([*argv, "--out", str(out)]) == 1
+    assert main([*argv, "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ")
     assert not out.exists()  # nothing ran, nothing written

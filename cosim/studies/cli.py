@@ -1,11 +1,21 @@
-"""``python -m cosim study NAME`` and ``python -m cosim report`` (wired into ``cosim.cli``)."""
+"""``python -m cosim study NAME`` and ``python -m cosim report`` (wired into ``cosim.cli``).
+
+Both write under ``build/`` unless ``--docs`` asks for the committed report: ``build/studies/``
+(full size) or ``build/study-reduced/`` (``--reduced``) hold ``results.md`` and ``figures/``;
+``--docs`` writes ``docs/results.md`` and ``docs/figures/`` instead (full size only).
+"""
 
 from __future__ import annotations
 
 import argparse
 import pathlib
+import sys
 
+from cosim.settings import ROOT, SettingsError
 from cosim.studies import STUDIES
+
+#: Where studies write by default (full size, reduced size).
+BUILD_DIRS = {"full": ROOT / "build" / "studies", "reduced": ROOT / "build" / "study-reduced"}
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -14,21 +24,46 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
                                       + ", ".join(STUDIES))
     st.add_argument("name", choices=list(STUDIES))
     _common(st)
-    st.add_argument("--fig-dir", default=None, help="figure directory (default docs/figures; "
-                                                    "build/study-reduced/figures if --reduced)")
-    rp = sub.add_parser("report", help="run every study and write docs/results.md")
+    st.add_argument("--fig-dir", default=None, help="figure directory (default "
+                                                    "build/studies/figures; "
+                                                    "build/study-reduced/figures if --reduced;"
+                                                    " docs/figures with --docs)")
+    rp = sub.add_parser("report", help="run every study and write results.md with its figures "
+                                       "(under build/studies/; --docs: docs/results.md)")
     _common(rp)
-    rp.add_argument("--out", default=None, help="Markdown file (default docs/results.md; "
-                                                "build/study-reduced/ if --reduced)")
-    rp.add_argument("--fig-dir", default=None, help="figure directory (default docs/figures; "
-                                                    "build/study-reduced/figures if --reduced)")
+    rp.add_argument("--out", default=None, help="Markdown file (default "
+                                                "build/studies/results.md; build/study-reduced/"
+                                                " if --reduced; docs/results.md with --docs)")
+    rp.add_argument("--fig-dir", default=None, help="figure directory (default: figures/ "
+                                                    "next to the Markdown file)")
 
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reduced", action="store_true", help="few points per study (tests)")
+    p.add_argument("--docs", action="store_true", help="write into the committed docs/ "
+                                                       "(docs/results.md, docs/figures/)")
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: cores)")
     p.add_argument("--cache", default=None, help="cache dir (default build/study-cache)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def output_paths(args: argparse.Namespace) -> tuple[pathlib.Path, pathlib.Path]:
+    """``(results.md path, figure directory)`` for the ``study``/``report`` arguments.
+
+    Raises:
+        SettingsError: ``--docs`` with ``--reduced``, or ``--jobs`` < 1.
+    """
+    from cosim.studies import report
+
+    if args.docs and args.reduced:
+        raise SettingsError("--docs writes the committed report: not with --reduced")
+    if args.jobs is not None and args.jobs < 1:
+        raise SettingsError(f"--jobs must be >= 1, got {args.jobs}")
+    base = report.DOCS if args.docs else BUILD_DIRS["reduced" if args.reduced else "full"]
+    md = pathlib.Path(args.out) if getattr(args, "out", None) else base / "results.md"
+    fig_dir = pathlib.Path(args.fig_dir) if args.fig_dir else (
+        report.FIG_DIR if args.docs else md.parent / "figures")
+    return md, fig_dir
 
 
 def main(args: argparse.Namespace) -> int:
@@ -36,21 +71,18 @@ def main(args: argparse.Namespace) -> int:
     from cosim.studies import report
 
     size = "reduced" if args.reduced else "full"
+    md, fig_dir = output_paths(args)
     cache = pathlib.Path(args.cache) if args.cache else None
-    # a reduced run must not overwrite the committed report: it goes under build/ by default
-    scratch = report.ROOT / "build" / "study-reduced"
-    fig_dir = pathlib.Path(args.fig_dir) if args.fig_dir else (
-        report.FIG_DIR if size == "full" else scratch / "figures")
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    progress = not args.quiet and sys.stderr.isatty()  # a bar in a log file is noise
     if args.cmd == "study":
         res, recs, stats = report.run_study(args.name, size, fig_dir, cache, args.jobs,
-                                            not args.quiet)
+                                            progress)
         print(f"# {res.title}\n\n{res.table}\n\nPaper: {res.paper}\n\nOurs: {res.ours}\n")
         print(f"figure: {res.figure}; {stats.computed} runs computed, {stats.cached} cached, "
               f"{stats.wall:.1f} s")
         return 0
-    md = pathlib.Path(args.out) if args.out else (
-        report.DOCS / "results.md" if size == "full" else scratch / "results.md")
-    out = report.run_report(size, md, fig_dir, cache, args.jobs, not args.quiet)
+    out = report.run_report(size, md, fig_dir, cache, args.jobs, progress)
     st = out["stats"]
     print(f"{md} written; {st.computed} runs computed, {st.cached} cached; wall "
           f"{out['wall']:.1f} s")

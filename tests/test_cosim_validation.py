@@ -1,0 +1,235 @@
+"""Every setting is checked before anything runs, from the settings' one description; FMU load
+failures are run failures that leave nothing behind."""
+
+from __future__ import annotations
+
+import math
+import pathlib
+import shutil
+import tempfile
+import typing
+import zipfile
+
+import numpy as np
+import pytest
+
+from cosim.cli import main
+from cosim.settings import (
+    DEFAULT_FMU,
+    FIELDS,
+    MAX_DESIGNS,
+    Allowed,
+    Settings,
+    SettingsError,
+    design_count,
+    make_settings,
+    validate,
+)
+
+HINTS = typing.get_type_hints(Settings)
+NUMERIC = [n for n in FIELDS if HINTS[n] in (int, float)]
+
+
+def test_every_number_and_word_declares_what_it_accepts() -> None:
+    """The accepted values live on each field; free text is only the FMU path."""
+    for name, f in FIELDS.items():
+        allowed = f.metadata.get("allowed")
+        if HINTS[name] in (int, float) or (HINTS[name] is str and name != "fmu"):
+            assert isinstance(allowed, Allowed), name
+            assert allowed.problem(f.default) is None, f"default of {name} is not accepted"
+
+
+@pytest.mark.parametrize("name", [n for n in NUMERIC if HINTS[n] is float])
+def test_non_finite_floats_are_refused_unless_inf_means_none(name: str) -> None:
+    allowed = FIELDS[name].metadata["allowed"]
+    for bad in (math.nan, -math.inf) + (() if allowed.inf_ok else (math.inf,)):
+        with pytest.raises(SettingsError) as exc:
+            make_settings({name: bad}, check_fmu=False)
+        msg = str(exc.value)
+        assert f"setting {name!r} must be" in msg and "\n" not in msg, msg
+
+
+@pytest.mark.parametrize("name", NUMERIC)
+def test_limits_are_enforced_at_the_edges(name: str) -> None:
+    """Just outside a declared bound is refused; the bound itself follows ``lo_open``."""
+    allowed: Allowed = FIELDS[name].metadata["allowed"]
+    if allowed.choices or allowed.lo == -math.inf:
+        return
+    integer = HINTS[name] is int
+    outside = allowed.lo - (1 if integer else max(1e-9, abs(allowed.lo) * 1e-9))
+    with pytest.raises(SettingsError, match=f"setting {name!r} must be"):
+        make_settings({name: outside}, check_fmu=False)
+    assert (allowed.problem(allowed.lo) is None) == (not allowed.lo_open)
+
+
+@pytest.mark.parametrize(("sets", "fragment"), [
+    (["T=inf"], "'T' must be a finite number > 0"),
+    (["duration=nan"], "'duration' must be a finite number"),
+    (["k2_start=nan"], "'k2_start' must be a finite number >= 0"),
+    (["dq1_deg=nan"], "'dq1_deg' must be a finite number >= -180"),
+    (["impulse=nan"], "'impulse' must be a finite number"),
+    (["torque_psd=inf"], "'torque_psd' must be a finite number > 0"),
+    (["design_dq1_deg=nan"], "'design_dq1_deg' must be a finite number"),
+    (["seed=-1"], "'seed' must be an integer >= 0"),
+    (["w_tau=0", "w_dtau=0"], "needs w_tau > 0 or w_dtau > 0"),
+    (["schedule=grid", "schedule_step_deg=0.05"], f"more than the limit of {MAX_DESIGNS}"),
+    (["schedule=path", "schedule_step_deg=0.01"], f"more than the limit of {MAX_DESIGNS}"),
+    (["Ts=1e-7"], "more than the limit of"),
+    (["dq1_deg=170"], "leaves the workspace"),
+    (["design_dq1_deg=170"], "design pose"),
+    (["Hp=1e3"], "'Hp' must be of type int"),
+    (["T=1e400"], "'T' must be a finite number > 0"),
+])
+def test_cli_refuses_bad_values_in_one_line(sets: list[str], fragment: str,
+                                            tmp_path: pathlib.Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "out"
+    argv = ["run", "joint", "--out", str(out), "--quiet"]
+    for s in sets:
+        argv += ["--set", s]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1, err
+    assert fragment in err
+    assert not out.exists()  # refused before anything ran or was written
+
+
+def test_cartesian_line_through_the_unreachable_core_is_refused(
+        capsys: pytest.CaptureFixture[str], tmp_path: pathlib.Path) -> None:
+    """Both end points are reachable, the middle of the line is not (closer than L1 to A)."""
+    argv = ["run", "cartesian", "--out", str(tmp_path / "o")]
+    for s in ("C0_x=-0.35", "C0_y=0.2", "Cf_x=0.6", "Cf_y=0.2"):
+        argv += ["--set", s]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: cartesian line") and "leaves the workspace" in err
+
+
+@pytest.mark.parametrize(("content", "fragment"), [
+    (b"\x00\x01\xff\xfe\x80binary", "is not UTF-8 text"),
+    (b"Hp = = 3\n", "is not valid TOML"),
+    (b"Hp = [1, 2]\n", "'Hp' must be of type int"),
+    (b"T = nan\n", "'T' must be a finite number > 0"),
+    (b"[a]\nHp = 3\n[b]\nHp = 4\n", "given twice"),
+])
+def test_cli_refuses_bad_config_files(content: bytes, fragment: str, tmp_path: pathlib.Path,
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    cfg = tmp_path / "c.toml"
+    cfg.write_bytes(content)
+    assert main(["run", "joint", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and fragment in err, err
+
+
+@pytest.mark.parametrize("schedule", ["grid", "path", "ltv"])
+@pytest.mark.parametrize("scenario", ["joint", "cartesian"])
+@pytest.mark.parametrize("step", [2.0, 5.0, 10.0])
+def test_design_count_is_the_number_the_schedule_builds(schedule: str, scenario: str,
+                                                         step: float) -> None:
+    """The limit counts the designs without building them: same count as the pose lists the
+    schedule is built from."""
+    from cosim.control import grid_poses, path_poses
+    from cosim.scenarios import build
+
+    s = Settings(scenario=scenario, schedule=schedule, schedule_step_deg=step)
+    sc = build(s)
+    q = sc.q_D[:sc.n_steps + 1]
+    poses = grid_poses if schedule == "grid" else path_poses
+    assert design_count(s) == len(poses(q, math.radians(step)))
+
+
+def test_help_states_the_accepted_values(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["settings"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "prediction horizon [samples]; an integer >= 1 and <= 200" in text
+    assert "a number > 0 or inf" in text  # tau_max
+
+
+def test_defaults_still_validate() -> None:
+    for scenario in ("observer", "joint", "cartesian"):
+        validate(Settings(scenario=scenario), check_fmu=False)
+
+
+# --- FMU load failures -------------------------------------------------------------------------
+
+def _rewrite(src: pathlib.Path, dst: pathlib.Path, drop: str = "", extra: str = "") -> None:
+    """Copy the FMU ``src`` to ``dst`` without the members starting with ``drop`` and with an
+    extra member named ``extra``."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for item in zin.infolist():
+            if drop and item.filename.startswith(drop):
+                continue
+            zout.writestr(item, zin.read(item.filename))
+        if extra:
+            zout.writestr(zipfile.ZipInfo(extra), b"outside the unzip directory")
+
+
+@pytest.fixture()
+def bad_fmus(tmp_path: pathlib.Path) -> dict[str, pathlib.Path]:
+    if not DEFAULT_FMU.is_file():
+        pytest.fail("dist/FlexibleFiveBar.fmu missing: run `make fmu` first")
+    out = {"absolute path": tmp_path / "abs.fmu", "no linux64 binary": tmp_path / "nobin.fmu",
+           "not a zip": tmp_path / "text.fmu"}
+    _rewrite(DEFAULT_FMU, out["absolute path"], extra="/tmp/cosim-evil/x.txt")
+    _rewrite(DEFAULT_FMU, out["no linux64 binary"], drop="binaries/linux64/")
+    out["not a zip"].write_text("this is not an FMU\n")
+    return out
+
+
+@pytest.mark.parametrize("kind", ["absolute path", "no linux64 binary", "not a zip"])
+def test_fmu_load_failure_is_a_run_failure_and_leaves_no_files(
+        kind: str, bad_fmus: dict[str, pathlib.Path], tmp_path: pathlib.Path,
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """The CLI reports it like any run failure (exit 1, one line), keeps an earlier record of
+    the same name, and removes the extracted files."""
+    from cosim.master import run
+
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    res = run(make_settings({"scenario": "joint", "duration": 0.01, "frozen_check": False,
+                             "fmu": str(bad_fmus[kind])}))
+    assert res.status == "failed" and res.failure == "fmu", res.message
+    assert "\n" not in res.message
+    assert list(scratch.iterdir()) == []  # the extraction directory is gone
+    assert not pathlib.Path("/tmp/cosim-evil").exists()
+
+    out = tmp_path / "out"
+    out.mkdir()
+    good = {"joint.csv": b"t\n0\n", "joint.json": b"{}"}  # stands for an earlier record
+    for n, b in good.items():
+        (out / n).write_bytes(b)
+    code = main(["run", "joint", "--set", f"fmu={bad_fmus[kind]}", "--set", "duration=0.01",
+                 "--out", str(out), "--quiet", "--no-plots"])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert err.startswith("RUN FAILED (fmu): ") and err.count("\n") == 1, err
+    assert "no files written" in err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == good
+    assert list(scratch.iterdir()) == []
+
+
+def test_validation_is_cheap_for_the_default_and_bounded_for_schedules() -> None:
+    """Validation runs for every settings object of a study: it must not build designs."""
+    import time
+
+    t0 = time.perf_counter()
+    for _ in range(20):
+        make_settings({"scenario": "cartesian", "schedule": "path"}, check_fmu=False)
+    assert (time.perf_counter() - t0) / 20 < 0.25
+    assert np.isfinite(design_count(Settings(scenario="cartesian", schedule="grid")))
+
+
+def test_extraction_dir_is_removed_after_a_good_run_too(tmp_path: pathlib.Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    from cosim.fmu_plant import FmuPlant
+    from fmu_build.model.plant import home_q
+
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    p = FmuPlant(str(DEFAULT_FMU), home_q())
+    assert len(list(scratch.iterdir())) == 1
+    p.close()
+    assert list(scratch.iterdir()) == []
+    shutil.rmtree(scratch)
