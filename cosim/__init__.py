@@ -1,4 +1,4 @@
-"""Co-simulation bench of the flexible five-bar: FMU plant + observer/MPC (issue 5).
+"""Co-simulation bench of the flexible five-bar: FMU plant + observer/MPC.
 
 - :mod:`cosim.settings`     one flat, frozen :class:`Settings` object per run; validation, TOML,
   ``--set``, hashing (a run is a pure function of its settings).
@@ -9,8 +9,9 @@
 - :mod:`cosim.master`       the loop: read, observe, control, apply, doStep; failures.
 - :mod:`cosim.merit`        figures of merit (k1, k2, end-effector and path error, vibration,
   latency, observer accuracy).
-- :mod:`cosim.outputs`, :mod:`cosim.plots`  CSV, JSON, summary, PNG.
-- :mod:`cosim.cli`          ``python -m cosim run|demo|settings``; :mod:`cosim.bench`.
+- :mod:`cosim.outputs`, :mod:`cosim.plots`  CSV, JSON, summary, PNG (atomic, checked records).
+- :mod:`cosim.stop`         SIGINT/SIGTERM as a stop request checked once per step.
+- :mod:`cosim.cli`          ``python -m cosim run|demo|settings|study|report``; :mod:`cosim.bench`.
 """
 
 from cosim.master import RunResult, run

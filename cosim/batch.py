@@ -1,4 +1,4 @@
-"""Many runs in parallel processes, cached by settings (for the studies of issues 6 and 9).
+"""Many runs in parallel processes, cached by settings (for studies and parameter sweeps).
 
 A run is a pure function of its :class:`~cosim.settings.Settings` and of the FMU's content, so
 its cache key is ``settings_hash(s)`` + the FMU's SHA-256 prefix. Each cached run is two files

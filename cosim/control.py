@@ -12,7 +12,8 @@ schedule decides which linear design it uses at each step:
 
 The pose that selects the design is the estimate ``q_hat`` or the set-point ``q_D(k)``
 (``schedule_from``). A swap goes through ``Controller.use_design`` (the absolute estimate is
-kept). :class:`DesignSchedule` is the hook issue 9 can replace: ``run(settings, schedule=...)``.
+kept). :class:`DesignSchedule` is the hook a custom schedule implements: ``run(settings,
+schedule=...)``.
 """
 
 from __future__ import annotations
@@ -86,7 +87,7 @@ def design_pose(s: Settings) -> Array:
 
 
 class DesignSchedule(Protocol):
-    """Chooses the controller's design each step (the hook of issue 9)."""
+    """Chooses the controller's design each step (the scheduling hook of ``cosim.master.run``)."""
 
     def prepare(self, ctrl: Controller) -> None:
         """Called once before the loop (e.g. to bind precomputed designs to ``ctrl``)."""
@@ -179,7 +180,7 @@ def build_schedule(s: Settings, q_ref: Array) -> DesignSchedule:
     if s.schedule == "fixed":
         poses = design_pose(s)[None, :]
     if s.schedule in ("fixed", "ltv") or s.schedule_interpolate or s.deformation_ff:
-        from pycontroller.scheduling import ModelScheduler, PoseTable  # issue 9
+        from pycontroller.scheduling import ModelScheduler, PoseTable
 
         axes = (np.unique(poses[:, 0]), np.unique(poses[:, 1])) if s.schedule == "grid" \
             else None

@@ -1,4 +1,4 @@
-"""Figures of merit of a run (conventions.md, "Figures of merit"; paper Eq. 30).
+"""Figures of merit of a run (docs/cosim.md, "Outputs"; paper Eq. 30).
 
 All take the recorded columns (``Recorder.arrays()``); angles in rad, lengths in m, times in s.
 Values that a scenario does not define (e.g. the path error without a straight segment) are NaN.

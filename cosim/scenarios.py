@@ -1,4 +1,4 @@
-"""The three test scenarios of the conventions ("Scenarios"), as sampled reference tables."""
+"""The three test scenarios (docs/cosim.md, "Scenarios"), as sampled reference tables."""
 
 from __future__ import annotations
 

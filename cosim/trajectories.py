@@ -1,4 +1,4 @@
-"""Time laws and reference trajectories (conventions.md, "Scenarios"; paper sections 5 and 6).
+"""Time laws and reference trajectories (docs/cosim.md, "Scenarios"; paper sections 5, 6).
 
 All functions are vectorized over a time array ``t`` [s] of shape (N,).
 """

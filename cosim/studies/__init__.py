@@ -1,12 +1,13 @@
-"""Studies of the paper's sections 5 and 6 (issue 6): parallel, cached closed-loop runs, each
-study with a figure and a table, collected into ``docs/results.md``.
+"""Studies of the paper's sections 5 and 6, and of the scheduled design: parallel, cached
+closed-loop runs, each study with a figure and a table, collected into ``results.md`` (under
+``build/studies/``; ``docs/results.md`` with ``--docs``).
 
 - :mod:`cosim.studies.cache`    run cache keyed by settings + FMU SHA-256 + code version.
 - :mod:`cosim.studies.runner`   ``ProcessPoolExecutor`` runner with a tqdm bar.
 - :mod:`cosim.studies.joint_studies`, :mod:`cosim.studies.cartesian_studies`  the studies.
-- :mod:`cosim.studies.report`   ``run_study``, ``run_report`` (docs/results.md + figures).
+- :mod:`cosim.studies.report`   ``run_study``, ``run_report`` (results.md + figures).
 
-Command line: ``python -m cosim study NAME [--reduced]``, ``python -m cosim report``.
+Command line: ``python -m cosim study NAME [--reduced]``, ``python -m cosim report [--docs]``.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from __future__ import annotations
 from cosim.studies.cartesian_studies import STUDIES as _CARTESIAN
 from cosim.studies.common import Study
 from cosim.studies.joint_studies import STUDIES as _JOINT
-from cosim.studies.scheduling import STUDIES as _SCHEDULING  # issue 9
+from cosim.studies.scheduling import STUDIES as _SCHEDULING
 
 #: Every study by name, in report order.
 STUDIES: dict[str, Study] = {s.name: s for s in _JOINT + _CARTESIAN + _SCHEDULING}

@@ -194,8 +194,8 @@ def _divergence_reason(data: list[dict]) -> str:
         parts.append(f"{len(home)} are fixed-design runs whose tuning is stable at the end pose "
                      "but not with the home design there (ρ home design "
                      f"{min(x['rho_home_end'] for x in home):.4f}-"
-                     f"{max(x['rho_home_end'] for x in home):.4f}), the linearization effect of "
-                     "conventions.md")
+                     f"{max(x['rho_home_end'] for x in home):.4f}), the effect of linearizing "
+                     "once at home (docs/controller.md, known behaviour)")
     rest = len(bad) - len(own) - len(home)
     if rest:
         parts.append(f"{rest} diverged although both frozen loops are stable at the end pose "

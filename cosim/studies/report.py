@@ -1,5 +1,6 @@
 """Run studies and write their outputs: ``run_study`` (one study) and ``run_report`` (all of
-them into ``docs/results.md``, figures ``docs/figures/study_*.png``)."""
+them into one ``results.md`` with its figures ``study_*.png``; the command line chooses where:
+``build/studies/`` by default, ``docs/`` with ``--docs``)."""
 
 from __future__ import annotations
 
@@ -92,7 +93,8 @@ def run_report(size: str = "full", md_path: pathlib.Path = DOCS / "results.md",
     head += [
         "",
         "The paper's configuration is designed once at home; on our plant it is not stable "
-        "everywhere (conventions, \"Known behaviour\"): runs that diverge are stopped by the "
+        "everywhere (the known behaviour in docs/controller.md): runs that diverge are stopped "
+        "by the "
         "master's divergence checks (|u1|, |u18| > 0.05 rad, joint error > 0.5 rad, observer "
         "residual > 0.05 rad) and shown as **diverged @ t** in tables, with an x at the stop in "
         "plots and hatched cells in maps; their figures of merit are left out (—). The "

@@ -1,9 +1,9 @@
-"""Issue 9 study: fixed (paper) versus pose-scheduled prediction and observer models.
+"""Scheduling study: fixed (paper) versus pose-scheduled prediction and observer models.
 
 ``python -m cosim study scheduling``. The joint-space and straight-line tests with the paper's
 tuning (MATLAB weights, Table IV, Hp = 10, Hc = 5), each with the observer's default
 measurement-noise std (1e-5 rad) and with 1e-6 rad (the tuning with which the fixed design
-diverges on the joint test, conventions "Known behaviour"), for every way of scheduling
+diverges on the joint test: docs/controller.md, known behaviour), for every way of scheduling
 (:data:`VARIANTS`); plus the wider joint move (70 deg, 50 deg) with the default tuning. Table:
 stability, k1, k2, end-effector error, vibration and the control step's latency (CPU time of
 schedule + observer + MPC per step, measured in the run).
@@ -175,7 +175,7 @@ def render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyR
              "co-simulation at Hp = 10 (the master's `t_controller_cpu`); the benchmark at "
              "Hp = 20 / Hc = 10 is `make bench` (docs/scheduling.md)."]
     return StudyResult(
-        "scheduling", "Scheduled prediction and observer models (issue 9, beyond the paper)",
+        "scheduling", "Scheduled prediction and observer models (beyond the paper)",
         path, table, rows,
         "The paper linearizes once and notes that the tracking of q2 suffers for it (section "
         "5.1); it reports an end-effector error below 0.6 mm on the straight line at T = 1 s.",
@@ -234,5 +234,5 @@ def _ours(rows: list[dict]) -> str:
 
 
 #: The study, registered in ``cosim.studies.STUDIES``.
-STUDIES = [Study("scheduling", "Scheduled prediction and observer models (issue 9)", "beyond",
+STUDIES = [Study("scheduling", "Scheduled prediction and observer models", "beyond",
                  specs, render)]
