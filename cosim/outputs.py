@@ -241,6 +241,16 @@ def write_run(res: RunResult, out_dir: str | pathlib.Path, name: str | None = No
     if name not in reservation.names:
         raise OutputError(f"record {name!r} is not reserved in {reservation.out}")
     out = reservation.out
+    try:
+        return _write_staged(res, out, name, plots)
+    except OSError as exc:  # disk full, permissions changed during the run, ...
+        raise OutputError(f"cannot write the record {name!r} into {out}: "
+                          f"{exc.strerror or exc}; the files under that name are each whole "
+                          "(read_csv checks that they match)") from None
+
+
+def _write_staged(res: RunResult, out: pathlib.Path, name: str, plots: bool
+                  ) -> dict[str, pathlib.Path]:
     staging = pathlib.Path(tempfile.mkdtemp(prefix=f".{name}.partial-", dir=out))
     try:
         staged: dict[str, pathlib.Path] = {"csv": staging / f"{name}.csv"}
