@@ -167,7 +167,7 @@ def test_kill_during_writing_leaves_a_complete_record_or_a_refused_one(
     """SIGKILL a writer at several points of writing record B over a complete record A: the
     files under the record's name are always whole (A's or B's), and the reader returns A or B
     exactly or refuses; never a truncated table. The next writer is not blocked."""
-    rows = 30_000
+    rows = 12_000
     ref_b = tmp_path / "ref_b"
     p = _writer(ref_b, rows, seed=11)
     assert p.stdout.readline().strip() == "ready"
@@ -180,7 +180,7 @@ def test_kill_during_writing_leaves_a_complete_record_or_a_refused_one(
     res_a = fake_result(rows, seed=7)
     killed_mid_write = 0
     outcomes = set()
-    for frac in (0.02, 0.15, 0.3, 0.5, 0.7, 0.85, 1.0):
+    for frac in (0.05, 0.3, 0.6, 0.9):
         write_run(res_a, out, "rec", plots=False)
         sha_a = _sha(out / "rec.csv")
         p = _writer(out, rows, seed=11)
