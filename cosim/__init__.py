@@ -7,13 +7,17 @@
 - :mod:`cosim.fmu_plant`    the FMU instance (fmpy FMU2Slave), parameters for plant mismatch.
 - :mod:`cosim.control`      controller construction and design schedules (fixed / grid / path).
 - :mod:`cosim.master`       the loop: read, observe, control, apply, doStep; failures.
+- :mod:`cosim.result`       :class:`RunResult`, the outcome of a run (statuses, failure kinds).
+- :mod:`cosim.runner`, :mod:`cosim.cache`  single runs, batches and studies through one run
+  cache keyed by settings, FMU content and code version.
 - :mod:`cosim.merit`        figures of merit (k1, k2, end-effector and path error, vibration,
   latency, observer accuracy).
 - :mod:`cosim.outputs`, :mod:`cosim.plots`  CSV, JSON, summary, PNG.
 - :mod:`cosim.cli`          ``python -m cosim run|demo|settings``; :mod:`cosim.bench`.
 """
 
-from cosim.master import RunResult, run
+from cosim.master import run
+from cosim.result import RunResult
 from cosim.settings import Settings, SettingsError, make_settings, settings_hash
 
 __all__ = ["RunResult", "Settings", "SettingsError", "make_settings", "run", "settings_hash"]

@@ -54,6 +54,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--name", help="file name stem (default: the scenario)")
     r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--cache", metavar="DIR", default=None,
+                   help="serve the run from, and store it into, the run cache DIR (e.g. "
+                        "build/run-cache); default: always run, store nothing")
     d = sub.add_parser("demo", help="run joint (with and without lookahead) and cartesian")
     d.add_argument("--out", default="results")
     sub.add_parser("settings", help="list the settings and their defaults")
@@ -75,14 +78,18 @@ def _settings_from(scenario: str, sets: list[str], config: str | None):
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    """``run``: validate, run, write files, print the summary; 0 ok, 2 run failed."""
-    from cosim.master import run
-    from cosim.outputs import write_run
+    """``run``: validate, run (through the runner), write files, print the summary; 0 ok, 2 run
+    failed."""
+    from cosim.outputs import summary_text, write_run
+    from cosim.runner import run_one
 
     s = _settings_from(args.scenario, args.sets, args.config)
-    res = run(s, progress=not args.quiet)
+    res, cached = run_one(s, args.cache, progress=not args.quiet)
     files = write_run(res, args.out, args.name, plots=not args.no_plots)
-    print(res.summary())
+    print(summary_text(res))
+    if cached:
+        print(f"   (from the run cache {args.cache}: the timing figures are those of the run "
+              "that was stored)")
     print(f"   files: {', '.join(str(p) for p in files.values())}")
     if not res.ok:
         print(f"RUN FAILED ({res.failure}): {res.message}; the record up to that point was "
@@ -95,9 +102,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     """``demo``: joint with/without lookahead and cartesian into ``--out``."""
     import pathlib
 
-    from cosim.master import run
-    from cosim.outputs import write_run
+    from cosim.outputs import summary_text, write_run
     from cosim.plots import plot_lookahead
+    from cosim.runner import run_one
 
     t0 = time.perf_counter()
     out = pathlib.Path(args.out)
@@ -108,10 +115,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
     results = {}
     worst = 0
     for name, s in settings:
-        res = run(s, progress=True)
+        res, _ = run_one(s, progress=True)
         write_run(res, out, name)
         results[name] = res
-        print(res.summary())
+        print(summary_text(res))
         if not res.ok:
             worst = 2
     p = plot_lookahead(results["joint"], results["joint_nolookahead"],

@@ -8,6 +8,7 @@ period. Variable names follow ``fmu_build/interface.py``.
 from __future__ import annotations
 
 import hashlib
+import os
 import pathlib
 import shutil
 import tempfile
@@ -17,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from cosim.result import ENVIRONMENT_ERRORS
 from cosim.trajectories import Array
 
 #: Measured outputs, in the controller's order y = [u1, u18, q1, q2].
@@ -30,10 +32,34 @@ class FmuError(RuntimeError):
     """The FMU returned fmi2Discard/fmi2Error (or worse) or could not be loaded."""
 
 
-@lru_cache(maxsize=4)
-def fmu_sha256(path: str) -> str:
-    """SHA-256 of the FMU file (hex), to key caches by the plant's build."""
-    return hashlib.sha256(pathlib.Path(path).read_bytes()).hexdigest()
+#: FMI 2.0 status codes above fmi2Warning, as fmpy reports them (``FMICallException.status``).
+_STATUS = {2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal"}
+
+
+def fmu_sha256(path: str | os.PathLike[str]) -> str:
+    """SHA-256 (hex) of the FMU file's content: the plant's identity in every cache key.
+
+    Memoized per file version (path, inode, modification time, size), so a rebuilt FMU is hashed
+    again and an identical rebuild keeps its hash.
+    """
+    st = os.stat(path)
+    return _sha256_of(str(pathlib.Path(path).resolve()), st.st_ino, st.st_mtime_ns, st.st_size)
+
+
+@lru_cache(maxsize=16)
+def _sha256_of(path: str, ino: int, mtime_ns: int, size: int) -> str:
+    del ino, mtime_ns, size  # the memo key: one file version
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _failed_call(exc: Exception, call: str) -> tuple[str, str]:
+    """(FMI function, status name) of a failed fmpy call; ``call`` if fmpy does not say."""
+    fn = getattr(exc, "function", None) or call
+    return str(fn), _STATUS.get(getattr(exc, "status", None), f"a failure ({exc!r})")
 
 
 @dataclass
@@ -61,6 +87,8 @@ class FmuPlant:
             raise FmuError(f"FMU not found at {p}: build it with `python -m fmu_build`")
         try:
             self.md = read_model_description(str(p))
+        except ENVIRONMENT_ERRORS:
+            raise
         except Exception as exc:  # fmpy raises plain exceptions for bad archives
             raise FmuError(f"cannot read {p}: {exc}") from exc
         self.vr: dict[str, int] = {v.name: v.valueReference for v in self.md.modelVariables}
@@ -102,7 +130,7 @@ class FmuPlant:
                 self.slave.setInteger([self.vr[k] for k in self.integers],
                                       list(self.integers.values()))
             self.slave.exitInitializationMode()
-        except FmuError:
+        except (FmuError, *ENVIRONMENT_ERRORS):
             self.close()
             raise
         except Exception as exc:
@@ -143,16 +171,28 @@ class FmuPlant:
         Raises:
             FmuError: the FMU answered fmi2Discard, fmi2Error or fmi2Fatal.
         """
+        u = (float(tau[0]), float(tau[1]))
         try:
-            self.slave.setReal(self._vr_tau, [float(tau[0]), float(tau[1])])
-            self.slave.doStep(self.t, self.Ts)
+            self.slave.setReal(self._vr_tau, list(u))
+        except ENVIRONMENT_ERRORS:
+            raise
         except Exception as exc:
-            status = getattr(exc, "status", None)
-            label = {2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal"}.get(status, "failure")
-            why = f" FMU log: {self.log[-1]}" if self.log else ""
-            raise FmuError(f"FMU doStep at t = {self.t:.4f} s returned {label}: {exc}.{why}"
-                           ) from exc
+            fn, label = _failed_call(exc, "fmi2SetReal")
+            raise FmuError(f"FMU {fn} of tau1, tau2 = {u[0]:.6g}, {u[1]:.6g} N m at t = "
+                           f"{self.t:.4f} s returned {label}.{self._last_log()}") from exc
+        try:
+            self.slave.doStep(self.t, self.Ts)
+        except ENVIRONMENT_ERRORS:
+            raise
+        except Exception as exc:
+            fn, label = _failed_call(exc, "fmi2DoStep")
+            raise FmuError(f"FMU {fn} at t = {self.t:.4f} s (step {self.Ts:g} s) returned "
+                           f"{label}.{self._last_log()}") from exc
         self.t += self.Ts
+
+    def _last_log(self) -> str:
+        """`` FMU log: <last message>`` or empty."""
+        return f" FMU log: {self.log[-1]}" if self.log else ""
 
     def close(self) -> None:
         """Terminate and free the instance, remove the extracted files (idempotent)."""

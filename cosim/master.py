@@ -2,19 +2,24 @@
 
 Per step ``k`` (time ``t_k = k Ts``, ``k = 0..N``):
 
-1. read the FMU's outputs ``y = [u1, u18, q1, q2]``, the end effector and the full state;
+1. read the FMU's outputs ``y = [u_gauge1, u_gauge2, q1, q2]`` (``u1, u18`` on the default mesh),
+   the end effector and the full state;
 2. add measurement noise (``meas_noise_std``) to get the measured ``y_m``;
 3. let the schedule choose the design (``Controller.use_design`` on a change);
 4. observer + MPC: ``tau = Controller.step(y_m, set-point window, tau(k-1))``; in the observer
    scenario only the observer runs and ``tau`` is the prescribed impulse torque;
-5. check: estimate finite and within ``observer_bound`` of ``y_m``; ``|u1|, |u18|`` below
+5. check: estimate finite and within ``observer_bound`` of ``y_m``; the gauge rotations below
    ``elastic_bound`` and the joint errors below ``joint_error_bound`` (divergence);
 6. apply ``tau + torque noise`` (zero-order hold) and ``doStep`` (except after the last row).
 
 Everything is recorded (``cosim.recorder``). A failure (FMU discard/error, divergence, controller
 exception or repeated solver fallbacks) ends the run with ``status = "failed"`` and a message;
 the rows recorded so far are kept. :func:`run` never raises for a failure of the run itself,
-only for bad settings (``SettingsError``) before anything runs.
+only for bad settings (``SettingsError``) before anything runs and for errors of the machine
+(``cosim.result.ENVIRONMENT_ERRORS``, interrupts), which are not outcomes of the simulation.
+
+Every state index and DOF count comes from the plant's
+:class:`~fmu_build.model.layout.StateLayout` (:func:`plant_layout`).
 """
 
 from __future__ import annotations
@@ -23,7 +28,6 @@ import gc
 import math
 import platform
 import time
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -31,9 +35,14 @@ import numpy as np
 from cosim import control, merit
 from cosim.fmu_plant import SCALED_PARAMS, FmuError, FmuPlant
 from cosim.recorder import Recorder
+from cosim.result import ENVIRONMENT_ERRORS, RunResult
 from cosim.scenarios import Scenario, build
 from cosim.settings import Settings, settings_hash, to_dict, validate
 from cosim.trajectories import Array
+from fmu_build.model.layout import StateLayout, layout_for
+from fmu_build.model.mesh import DEFAULT_ELEMENTS
+
+__all__ = ["RunFailureError", "RunResult", "run", "plant_layout"]
 
 #: Consecutive MPC fallbacks (osqp failures) that end a run.
 MAX_SOLVER_FAILURES = 10
@@ -47,41 +56,17 @@ class RunFailureError(RuntimeError):
         self.kind = kind
 
 
-@dataclass
-class RunResult:
-    """Outcome of :func:`run`.
+def plant_layout() -> StateLayout:
+    """State layout of the plant of every run: the mesh the controller's model is built on (the
+    default 1,2,2,1 mesh; a run checks the FMU's number of elastic DOFs against it)."""
+    return layout_for(DEFAULT_ELEMENTS)
 
-    Attributes:
-        settings: the settings of the run. status: ``"ok"`` or ``"failed"``.
-        failure: failure kind (``"fmu"``, ``"diverged"``, ``"observer"``, ``"controller"``,
-            ``"solver"``) or None. message: human-readable outcome.
-        columns: recorded signal names (``t`` first). data: (rows, columns) array.
-        merit: figures of merit. meta: versions, FMU hash, wall times, real-time figures.
-    """
 
-    settings: Settings
-    status: str
-    failure: str | None
-    message: str
-    columns: list[str]
-    data: Array
-    merit: dict[str, Any]
-    meta: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def ok(self) -> bool:
-        """True if the run reached its end."""
-        return self.status == "ok"
-
-    def signals(self) -> dict[str, Array]:
-        """Column name -> (rows,) array."""
-        return {c: self.data[:, i] for i, c in enumerate(self.columns)}
-
-    def summary(self) -> str:
-        """One-screen summary of the figures of merit (see ``cosim.outputs``)."""
-        from cosim.outputs import summary_text
-
-        return summary_text(self)
+def _output_positions(lay: StateLayout) -> tuple[list[int], list[int]]:
+    """Positions in ``y = x[lay.y_index]`` of the two gauge rotations and of the crank angles."""
+    yi = [int(i) for i in lay.y_index]
+    return ([yi.index(i) for i in lay.gauge_x],
+            [yi.index(i) for i in range(lay.q.start, lay.q.stop)])
 
 
 def versions() -> dict[str, str]:
@@ -164,9 +149,13 @@ def run(settings: Settings, progress: bool = False,
     t_setup = time.perf_counter()
     sc = build(s)
     N = sc.n_steps
+    lay = plant_layout()
+    y_gauge, y_q = _output_positions(lay)
+    g1, g2 = lay.gauge_names
     meta: dict[str, Any] = {"versions": versions(), "settings_hash": settings_hash(s),
-                            "n_steps": N, "duration": float(sc.t[-1])}
-    rec = Recorder(N + 1)
+                            "n_steps": N, "duration": float(sc.t[-1]),
+                            "mesh": list(lay.mesh.elements)}
+    rec = Recorder(N + 1, lay)
     closed = sc.open_loop is None
     setpoints = sc.setpoints()
     win = s.Hp + 1 if s.lookahead else 1
@@ -186,6 +175,10 @@ def run(settings: Settings, progress: bool = False,
     try:
         plant = FmuPlant(s.fmu, sc.q_start, plant_parameters(s),
                          {"formulation": 1} if s.formulation == "consistent" else {}, s.Ts)
+        if plant.n_u != lay.n_u:
+            raise FmuError(f"{s.fmu} has {plant.n_u} elastic DOFs, the controller's model "
+                           f"{lay.n_u} (mesh {','.join(map(str, lay.mesh.elements))}): build "
+                           "the FMU for that mesh")
         meta["fmu"] = plant.info()
         meta["plant_parameters"] = plant_parameters(s)
         meta["setup_seconds"] = time.perf_counter() - t_setup
@@ -219,7 +212,7 @@ def run(settings: Settings, progress: bool = False,
                 c0 = time.perf_counter()
                 cc0 = time.thread_time()
                 if closed:
-                    q_hat = ctrl.x_hat[-2:]
+                    q_hat = ctrl.x_hat[lay.q]
                     new = sched.select(k, t, q_hat, sc.q_D[k])
                     if new is not None:
                         ctrl.use_design(new)
@@ -228,6 +221,8 @@ def run(settings: Settings, progress: bool = False,
                                 (i for i, dd in enumerate(designs) if dd is new), -1)
                     try:
                         tau, info = ctrl.step(y_m, setpoints[k:k + win], tau_prev)
+                    except ENVIRONMENT_ERRORS:
+                        raise
                     except Exception as exc:
                         raise RunFailureError("controller", f"controller step failed at t = "
                                                        f"{t:.3f} s: {exc!r}") from exc
@@ -252,18 +247,19 @@ def run(settings: Settings, progress: bool = False,
                 if not np.all(np.isfinite(x_hat)):
                     raise RunFailureError("observer", f"observer estimate is not finite at "
                                                  f"t = {t:.3f} s")
-                y_hat = x_hat[[20, 37, 38, 39]]
+                y_hat = x_hat[lay.y_index]
                 err = np.abs(y_hat - y_m)
                 if np.max(err) > s.observer_bound:
                     raise RunFailureError("observer", f"observer diverged at t = {t:.3f} s: "
                                      f"|y - y_hat| = {np.max(err):.3g} rad > observer_bound "
                                      f"{s.observer_bound} rad")
-                if max(abs(y[0]), abs(y[1])) > s.elastic_bound:
+                ug = np.abs(y[y_gauge])
+                if np.max(ug) > s.elastic_bound:
                     raise RunFailureError("diverged", f"closed loop diverged at t = {t:.3f} s: "
-                                     f"|u1|, |u18| = {abs(y[0]):.3g}, {abs(y[1]):.3g} rad > "
+                                     f"|{g1}|, |{g2}| = {ug[0]:.3g}, {ug[1]:.3g} rad > "
                                      f"elastic_bound {s.elastic_bound} rad")
                 if closed:
-                    qe = np.abs(sc.q_D[k] - y[2:])
+                    qe = np.abs(sc.q_D[k] - y[y_q])
                     if np.max(qe) > s.joint_error_bound:
                         raise RunFailureError("diverged", f"closed loop diverged at t = {t:.3f} s:"
                                          f" joint error {np.max(qe):.3g} rad > "
@@ -300,10 +296,10 @@ def run(settings: Settings, progress: bool = False,
     if status == "ok":
         message = f"completed {N} steps ({sc.t[-1]:.3f} s)"
     data = rec.matrix().copy()
-    res = RunResult(s, status, failure, message, rec.columns, data, {}, meta)
+    res = RunResult(s, status, failure, message, rec.columns, data, {}, meta, lay)
     d = res.signals()
     res.merit = merit.figures_of_merit(d, s.scenario, sc.motion_end, (s.k2_start, s.k2_end),
-                                       s.Ts)
+                                       s.Ts, lay)
     sim_time = float(d["t"][-1]) if data.shape[0] else 0.0
     meta.update({"loop_seconds": t_loop, "simulated_seconds": sim_time,
                  "real_time_factor": sim_time / t_loop if t_loop > 0 else math.nan,
@@ -318,6 +314,8 @@ def run(settings: Settings, progress: bool = False,
         try:
             meta["frozen_rho_end"] = control.frozen_spectral_radius(
                 s, control.design_pose(s), sc.q_D[N])
+        except ENVIRONMENT_ERRORS:
+            raise
         except Exception as exc:  # diagnostic only
             meta["frozen_rho_end"] = f"unavailable: {exc!r}"
     meta["settings"] = to_dict(s)

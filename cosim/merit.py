@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from cosim.trajectories import Array
+from fmu_build.model.layout import DEFAULT_LAYOUT, StateLayout
 
 
 def segment_distance(P: Array, A: Array, B: Array) -> Array:
@@ -56,11 +57,15 @@ def tracking(d: dict[str, Array], k2_window: tuple[float, float]) -> dict[str, f
     return out
 
 
-def vibration(d: dict[str, Array], motion_end: float) -> dict[str, float]:
-    """Peak |u1|, |u18| [rad] and their RMS after the motion ends (t >= ``motion_end``)."""
+def vibration(d: dict[str, Array], motion_end: float,
+              layout: StateLayout = DEFAULT_LAYOUT) -> dict[str, float]:
+    """Peak |u1|, |u18| [rad] and their RMS after the motion ends (t >= ``motion_end``).
+
+    u1 and u18 name the two strain-gauge rotations (``layout.gauge_names``; u1 and u18 on the
+    default mesh)."""
     t = d["t"]
     after = t >= motion_end - 1e-9
-    u1, u18 = d["true_u1"], d["true_u18"]
+    u1, u18 = (d[f"true_{g}"] for g in layout.gauge_names)
     return {
         "peak_u1": _max(np.abs(u1)),
         "peak_u18": _max(np.abs(u18)),
@@ -92,7 +97,7 @@ EARLY = 0.1
 """Length [s] of the early window of the observer figures (mechanism still near its start)."""
 
 
-def estimation(d: dict[str, Array], n_u: int = 18) -> dict[str, float]:
+def estimation(d: dict[str, Array], n_u: int = DEFAULT_LAYOUT.n_u) -> dict[str, float]:
     """Observer accuracy: max |q - q_hat| [rad], max |u8 - u8_hat| relative to max |u8|, and
     the largest relative max error over all elastic displacements u1..u_n; the same for u8 and
     q over the first :data:`EARLY` s (suffix ``_early``)."""
@@ -120,15 +125,16 @@ def estimation(d: dict[str, Array], n_u: int = 18) -> dict[str, float]:
 
 
 def figures_of_merit(d: dict[str, Array], scenario: str, motion_end: float,
-                     k2_window: tuple[float, float], Ts: float) -> dict[str, Any]:
-    """Every figure of merit that applies to ``scenario``."""
+                     k2_window: tuple[float, float], Ts: float,
+                     layout: StateLayout = DEFAULT_LAYOUT) -> dict[str, Any]:
+    """Every figure of merit that applies to ``scenario`` (``layout``: the plant's states)."""
     out: dict[str, Any] = {}
     if d["t"].size == 0:
         return out
     if scenario != "observer":
         out.update(tracking(d, k2_window))
         out.update(torques(d))
-    out.update(vibration(d, motion_end))
-    out.update(estimation(d))
+    out.update(vibration(d, motion_end, layout))
+    out.update(estimation(d, layout.n_u))
     out.update(latency(d, Ts))
     return out

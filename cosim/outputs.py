@@ -10,8 +10,8 @@ from typing import Any
 
 import numpy as np
 
-from cosim.master import RunResult
 from cosim.recorder import column_groups
+from cosim.result import RunResult
 from cosim.settings import to_dict
 
 
@@ -46,7 +46,7 @@ def write_json(res: RunResult, path: pathlib.Path, files: list[str]) -> None:
         "figures_of_merit": res.merit,
         "meta": {k: v for k, v in res.meta.items() if k not in ("settings",)},
         "columns": res.columns,
-        "column_groups": column_groups(),
+        "column_groups": column_groups(res.layout),
         "units": {"angles": "rad", "rates": "rad/s", "lengths": "m", "torques": "N m",
                   "times": "s"},
         "files": files,

@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from cosim.master import RunResult  # noqa: E402
+from cosim.result import RunResult  # noqa: E402
 
 DEG = 180.0 / np.pi
 

@@ -1,33 +1,42 @@
-"""Preallocated per-step signal record of a run; truncated to what was reached on failure."""
+"""Preallocated per-step signal record of a run; truncated to what was reached on failure.
+
+The state columns follow the plant's :class:`~fmu_build.model.layout.StateLayout`
+(``x = [udot; qdot; u; q]``), the measured ones its output names (``u1, u18, q1, q2`` on the
+default mesh).
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
 from cosim.trajectories import Array
-
-#: Elastic DOFs of the default mesh (u1..u18).
-N_U = 18
+from fmu_build.model.layout import DEFAULT_LAYOUT, StateLayout
 
 
-def state_labels(n_u: int = N_U) -> list[str]:
-    """Names of the 2 n_u + 4 states in the paper's order [ud1..udn, qd1, qd2, u1..un, q1, q2]."""
-    return ([f"ud{i + 1}" for i in range(n_u)] + ["qd1", "qd2"]
-            + [f"u{i + 1}" for i in range(n_u)] + ["q1", "q2"])
+def state_labels(layout: StateLayout = DEFAULT_LAYOUT) -> list[str]:
+    """Names of the ``n_x`` states in the layout's order [ud1..udn, qd1, qd2, u1..un, q1, q2]."""
+    u = list(layout.u_names())
+    labels = [""] * layout.n_x
+    for sl, names in ((layout.ud, [f"ud{n[1:]}" for n in u]),
+                      (layout.qd, [f"qd{i + 1}" for i in range(layout.n_q)]),
+                      (layout.u, u), (layout.q, [f"q{i + 1}" for i in range(layout.n_q)])):
+        labels[sl] = names
+    return labels
 
 
-def column_groups(n_u: int = N_U) -> dict[str, list[str]]:
+def column_groups(layout: StateLayout = DEFAULT_LAYOUT) -> dict[str, list[str]]:
     """Signal groups (group -> column names) in CSV order; ``t`` comes first."""
-    st = state_labels(n_u)
+    st = state_labels(layout)
+    g1, g2 = layout.gauge_names
     return {
         "time": ["t"],
         "reference": ["q1D", "q2D", "qd1D", "qd2D", "qdd1D", "qdd2D", "xCD", "yCD"],
-        "measured": ["meas_u1", "meas_u18", "meas_q1", "meas_q2"],
+        "measured": [f"meas_{n}" for n in layout.output_names],
         "end_effector": ["xC", "yC", "ee_error", "path_error"],
         "torque": ["tau1", "tau2", "tau1_applied", "tau2_applied"],
         "true_state": [f"true_{c}" for c in st],
         "estimate": [f"est_{c}" for c in st],
-        "disturbance_estimate": ["dist_u1_int", "dist_u18_int", "dist_tau1", "dist_tau2"],
+        "disturbance_estimate": [f"dist_{g1}_int", f"dist_{g2}_int", "dist_tau1", "dist_tau2"],
         "timing": ["t_controller", "t_controller_cpu", "t_observer", "t_mpc", "t_fmu",
                    "mpc_iterations", "mpc_ok", "design_index", "deadline_miss"],
     }
@@ -37,11 +46,11 @@ class Recorder:
     """Rows ``k = 0..N`` of every signal; :meth:`arrays` returns the rows filled so far.
 
     Args:
-        n_rows: N + 1. n_u: elastic DOFs (18).
+        n_rows: N + 1. layout: state layout of the plant (the default mesh's unless given).
     """
 
-    def __init__(self, n_rows: int, n_u: int = N_U) -> None:
-        self.groups = column_groups(n_u)
+    def __init__(self, n_rows: int, layout: StateLayout = DEFAULT_LAYOUT) -> None:
+        self.groups = column_groups(layout)
         self.columns = [c for g in self.groups.values() for c in g]
         self.index = {c: i for i, c in enumerate(self.columns)}
         self.data = np.full((n_rows, len(self.columns)), np.nan)

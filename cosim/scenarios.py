@@ -1,4 +1,6 @@
-"""The three test scenarios of the conventions ("Scenarios"), as sampled reference tables."""
+"""The three test scenarios, defined here once as sampled reference tables: ``observer`` (the
+impulse test of ``fmu_build.reference``), ``joint`` (ramps of both cranks) and ``cartesian``
+(straight line of the end effector). Their parameters are settings (``cosim.settings``)."""
 
 from __future__ import annotations
 
@@ -9,6 +11,7 @@ import numpy as np
 from cosim.settings import Settings
 from cosim.trajectories import (
     Array,
+    impulse_end,
     impulse_torques,
     joint_ramps,
     joint_references_from_path,
@@ -65,7 +68,7 @@ def default_duration(s: Settings) -> float:
 
 def build(s: Settings) -> Scenario:
     """Sample the scenario of ``s`` (Hp extra rows for the lookahead window)."""
-    from fmu_build.model.plant import forward_kinematics, home_q  # (one point: their checks)
+    from fmu_build.model.kinematics import forward_kinematics, home_q  # (checked, one point)
 
     duration = default_duration(s)
     N = int(round(duration / s.Ts))
@@ -92,5 +95,5 @@ def build(s: Settings) -> Scenario:
         zeros = np.zeros_like(q_D)
         C_D = np.tile(forward_kinematics(q0), (N + 1, 1))
         return Scenario("observer", t, q0, q_D, zeros, zeros, C_D,
-                        impulse_torques(t, s.impulse), 0.030, None)
+                        impulse_torques(t, s.impulse), impulse_end(), None)
     raise ValueError(f"unknown scenario {s.scenario!r}")  # validated earlier

@@ -1,12 +1,20 @@
-"""Time laws and reference trajectories (conventions.md, "Scenarios"; paper sections 5 and 6).
+"""Time laws and reference trajectories (paper sections 5 and 6).
 
-All functions are vectorized over a time array ``t`` [s] of shape (N,).
+All functions are vectorized over a time array ``t`` [s] of shape (N,). The kinematics are those
+of :mod:`fmu_build.model.kinematics` (one definition, link lengths from the parameters), the
+impulse profile that of :mod:`fmu_build.reference`.
 """
 
 from __future__ import annotations
 
+from functools import lru_cache
+
+import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
+
+from fmu_build.model.kinematics import inverse_kinematics, rigid_geometry
+from fmu_build.model.params import DEFAULT_PARAMS, Params
 
 Array = NDArray[np.float64]
 
@@ -74,34 +82,54 @@ def straight_line(t: Array, C0: Array, Cf: Array, T: float,
             sdd[:, None] * d[None, :])
 
 
-def rigid_forward_kinematics(q: Array, L: tuple[float, ...] = (0.3, 0.6, 0.6, 0.3, 0.3)
-                             ) -> Array:
+@lru_cache(maxsize=1)
+def _rigid_functions() -> tuple[ca.Function, ca.Function]:
+    """Casadi functions of :func:`fmu_build.model.kinematics.rigid_geometry` (the one definition
+    of the kinematics): ``(q, L) -> (C, J = dC/dq)`` and ``(q, qd, L) -> (dJ/dt) qd``."""
+    q = ca.SX.sym("q", 2)
+    qd = ca.SX.sym("qd", 2)
+    L = ca.SX.sym("L", 5)
+    C = rigid_geometry(q, L)["C"]
+    J = ca.jacobian(C, q)
+    return (ca.Function("rigid_fk", [q, L], [C, J], ["q", "L"], ["C", "J"]),
+            ca.Function("rigid_jdot_qd", [q, qd, L], [ca.jtimes(J @ qd, q, qd)],
+                        ["q", "qd", "L"], ["Jdot_qd"]))
+
+
+def _lengths(params: Params) -> np.ndarray:
+    return np.asarray(params.L, dtype=float).reshape(5, 1)
+
+
+def rigid_forward_kinematics(q: Array, params: Params = DEFAULT_PARAMS) -> Array:
     """End effector C (N, 2) [m] of the rigid five-bar at crank angles ``q`` (N, 2) [rad].
 
-    Vectorized closed form (circle intersection of B + L2 and D + L3), the elbow-out branch with
-    C on the left of B->D (above the ground line); agrees with ``fmu_build.model.plant.
-    forward_kinematics`` (tests/test_cosim_trajectories.py) and is ~1000x faster per point.
+    The closed form of :func:`fmu_build.model.kinematics.rigid_geometry` (circle intersection,
+    elbow-out branch), evaluated for all N poses in one call; unlike
+    ``fmu_build.model.kinematics.forward_kinematics`` it does not check the working mode.
     """
-    L1, L2, L3, L4, L5 = L
     q = np.atleast_2d(np.asarray(q, dtype=float))
-    B = np.column_stack([L1 * np.cos(q[:, 0]), L1 * np.sin(q[:, 0])])
-    D = np.column_stack([L5 + L4 * np.cos(q[:, 1]), L4 * np.sin(q[:, 1])])
-    BD = D - B
-    d = np.linalg.norm(BD, axis=1)
-    a = (L2**2 - L3**2 + d**2) / (2 * d)
-    h = np.sqrt(np.maximum(L2**2 - a**2, 0.0))
-    u = BD / d[:, None]
-    perp = np.column_stack([-u[:, 1], u[:, 0]])
-    return B + a[:, None] * u + h[:, None] * perp
+    fk, _ = _rigid_functions()
+    C, _ = fk.map(q.shape[0])(q.T, _lengths(params))
+    return np.asarray(C).T
 
 
-def joint_references_from_path(C: Array, Cd: Array, Cdd: Array) -> tuple[Array, Array, Array]:
+def rigid_jacobians(q: Array, params: Params = DEFAULT_PARAMS) -> tuple[Array, Array]:
+    """End effector C (N, 2) [m] and Jacobians ``J = dC/dq`` (N, 2, 2) [m/rad] at ``q`` (N, 2)."""
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    n = q.shape[0]
+    fk, _ = _rigid_functions()
+    C, J = fk.map(n)(q.T, _lengths(params))
+    # the mapped J is [J_0 | J_1 | ...] (2, 2N): column 2 i + j is dC/dq_j of pose i
+    return np.asarray(C).T, np.asarray(J).reshape(2, n, 2).transpose(1, 0, 2)
+
+
+def joint_references_from_path(C: Array, Cd: Array, Cdd: Array,
+                               params: Params = DEFAULT_PARAMS) -> tuple[Array, Array, Array]:
     """Joint positions, velocities and accelerations from a Cartesian path (elbow-out IK).
 
-    Positions by ``fmu_build.model.plant.inverse_kinematics`` (elbow-out); velocities and
-    accelerations use the rigid Jacobian ``J = dC/dq`` by central differences of
-    :func:`rigid_forward_kinematics`: ``qd = J^-1 Cd``, ``qdd = J^-1 (Cdd - Jdot qd)`` with
-    ``Jdot qd`` from the second directional difference along ``qd``.
+    Positions by ``fmu_build.model.kinematics.inverse_kinematics`` (elbow-out); velocities and
+    accelerations through the rigid Jacobian ``J = dC/dq`` of the same kinematics (exact
+    derivatives): ``qd = J^-1 Cd``, ``qdd = J^-1 (Cdd - Jdot qd)``.
 
     Args:
         C, Cd, Cdd: (N, 2) position [m], velocity [m/s], acceleration [m/s^2].
@@ -109,44 +137,43 @@ def joint_references_from_path(C: Array, Cd: Array, Cdd: Array) -> tuple[Array, 
     Returns:
         ``(q, qd, qdd)``: (N, 2) each [rad, rad/s, rad/s^2].
     """
-    from fmu_build.model.plant import inverse_kinematics
-
     N = C.shape[0]
     q = np.empty((N, 2))
     cache: dict[tuple[float, float], Array] = {}
     for i in range(N):
         key = (float(C[i, 0]), float(C[i, 1]))
         if key not in cache:
-            cache[key] = inverse_kinematics(C[i])
+            cache[key] = inverse_kinematics(C[i], params)
         q[i] = cache[key]
-    fk = rigid_forward_kinematics
-    h = 1e-6
-    J = np.empty((N, 2, 2))
-    for j in range(2):
-        e = np.zeros(2)
-        e[j] = h
-        J[:, :, j] = (fk(q + e) - fk(q - e)) / (2 * h)
+    _, J = rigid_jacobians(q, params)
     qd = np.linalg.solve(J, Cd[:, :, None])[:, :, 0]
-    speed = np.linalg.norm(qd, axis=1)
-    hv = np.where(speed > 0, 1e-4 / np.maximum(speed, 1e-12), 0.0)[:, None]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        quad = np.where(speed[:, None] > 0,
-                        (fk(q + hv * qd) - 2 * fk(q) + fk(q - hv * qd)) / np.where(hv > 0, hv,
-                                                                                  1.0) ** 2,
-                        0.0)
+    _, jdot = _rigid_functions()
+    quad = np.asarray(jdot.map(N)(q.T, qd.T, _lengths(params))).T  # (N, 2): Jdot qd [m/s^2]
     qdd = np.linalg.solve(J, (Cdd - quad)[:, :, None])[:, :, 0]
     return q, qd, qdd
 
 
-def impulse_torques(t: Array, amplitude: float = 0.5) -> Array:
-    """Observer test torques (paper Fig. 2): tau1 = +a on [0, 10) ms, tau2 = -a on [20, 30) ms.
+def impulse_end() -> float:
+    """End [s] of the last impulse of the observer test (``fmu_build.reference.IMPULSES``)."""
+    from fmu_build.reference import IMPULSES
+
+    return max(row[1] for row in IMPULSES)
+
+
+def impulse_torques(t: Array, amplitude: float | None = None) -> Array:
+    """Torques of the observer test (paper Fig. 2) at the sample times ``t``.
+
+    The profile is the impulse test of ``fmu_build.reference`` (``impulse_torque``: tau1 on
+    [0, 10) ms, tau2 of the opposite sign on [20, 30) ms), scaled so that its largest torque is
+    ``amplitude`` [N m] (None: as defined there).
 
     Returns:
         (N, 2) torques [N m] held over each step starting at ``t``.
     """
-    t = np.asarray(t, dtype=float)
-    eps = 1e-9
-    tau = np.zeros((t.size, 2))
-    tau[(t >= -eps) & (t < 0.010 - eps), 0] = amplitude
-    tau[(t >= 0.020 - eps) & (t < 0.030 - eps), 1] = -amplitude
+    from fmu_build.reference import IMPULSES, impulse_torque
+
+    t = np.asarray(t, dtype=float).reshape(-1)
+    tau = np.array([impulse_torque(float(tk)) for tk in t], dtype=float).reshape(-1, 2)
+    if amplitude is not None:
+        tau *= amplitude / max(abs(v) for row in IMPULSES for v in row[2:])
     return tau

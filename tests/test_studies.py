@@ -15,9 +15,9 @@ from typing import Any
 
 import pytest
 
+from cosim.runner import RunSpec, run_specs
 from cosim.settings import DEFAULT_FMU, make_settings
 from cosim.studies import STUDIES
-from cosim.studies.runner import RunSpec, run_specs
 
 
 def _ensure_fmu() -> None:

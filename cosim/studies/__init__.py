@@ -1,8 +1,7 @@
 """Studies of the paper's sections 5 and 6 (issue 6): parallel, cached closed-loop runs, each
 study with a figure and a table, collected into ``docs/results.md``.
 
-- :mod:`cosim.studies.cache`    run cache keyed by settings + FMU SHA-256 + code version.
-- :mod:`cosim.studies.runner`   ``ProcessPoolExecutor`` runner with a tqdm bar.
+- runs go through :mod:`cosim.runner` (parallel, with the run cache :mod:`cosim.cache`).
 - :mod:`cosim.studies.joint_studies`, :mod:`cosim.studies.cartesian_studies`  the studies.
 - :mod:`cosim.studies.report`   ``run_study``, ``run_report`` (docs/results.md + figures).
 

@@ -9,6 +9,7 @@ import pathlib
 
 import numpy as np
 
+from cosim.runner import RunRecord, RunSpec
 from cosim.studies.common import (
     CONFIGS,
     Study,
@@ -23,7 +24,6 @@ from cosim.studies.common import (
     settings,
     status_cell,
 )
-from cosim.studies.runner import RunRecord, RunSpec
 
 MM = 1e3
 MRAD = 1e3

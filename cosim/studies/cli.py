@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import pathlib
+import sys
 
 from cosim.studies import STUDIES
 
@@ -27,12 +28,29 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reduced", action="store_true", help="few points per study (tests)")
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: cores)")
-    p.add_argument("--cache", default=None, help="cache dir (default build/study-cache)")
+    p.add_argument("--cache", default=None, help="cache dir (default build/run-cache)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+#: Exit status of ``study``/``report`` when a run produced no result (the others are reported).
+EXIT_RUN_ERRORS = 3
+
+
+def _report_errors(errors: list[tuple[str, str]]) -> int:
+    """Print the runs without a result to stderr; the exit status."""
+    if not errors:
+        return 0
+    print(f"error: {len(errors)} run(s) produced no result (not cached; their cells say "
+          "'error'; run the command again once the cause is fixed):", file=sys.stderr)
+    for label, message in errors:
+        print(f"  {label}: {message}", file=sys.stderr)
+    return EXIT_RUN_ERRORS
+
+
 def main(args: argparse.Namespace) -> int:
-    """Dispatch ``study``/``report``; prints the table (study) or the wall time (report)."""
+    """Dispatch ``study``/``report``; prints the table (study) or the wall time (report).
+
+    Returns 0, or :data:`EXIT_RUN_ERRORS` if any run errored (the runs are listed)."""
     from cosim.studies import report
 
     size = "reduced" if args.reduced else "full"
@@ -47,11 +65,11 @@ def main(args: argparse.Namespace) -> int:
         print(f"# {res.title}\n\n{res.table}\n\nPaper: {res.paper}\n\nOurs: {res.ours}\n")
         print(f"figure: {res.figure}; {stats.computed} runs computed, {stats.cached} cached, "
               f"{stats.wall:.1f} s")
-        return 0
+        return _report_errors(stats.errors)
     md = pathlib.Path(args.out) if args.out else (
         report.DOCS / "results.md" if size == "full" else scratch / "results.md")
     out = report.run_report(size, md, fig_dir, cache, args.jobs, not args.quiet)
     st = out["stats"]
     print(f"{md} written; {st.computed} runs computed, {st.cached} cached; wall "
           f"{out['wall']:.1f} s")
-    return 0
+    return _report_errors(st.errors)

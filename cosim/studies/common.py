@@ -10,8 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from cosim.runner import RunRecord, RunSpec
 from cosim.settings import Settings, make_settings
-from cosim.studies.runner import RunRecord, RunSpec
 
 #: Controller configurations every study can be run with: name -> (settings, description).
 CONFIGS: dict[str, tuple[dict[str, Any], str]] = {

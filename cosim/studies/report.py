@@ -9,10 +9,10 @@ import pathlib
 import time
 from typing import Any
 
+from cosim.runner import RunRecord, RunSpec, RunStats, run_specs
 from cosim.settings import ROOT
 from cosim.studies import STUDIES
 from cosim.studies.common import CONFIGS, StudyResult
-from cosim.studies.runner import RunRecord, RunSpec, RunStats, run_specs
 
 DOCS = ROOT / "docs"
 FIG_DIR = DOCS / "figures"
@@ -67,8 +67,9 @@ def run_report(size: str = "full", md_path: pathlib.Path = DOCS / "results.md",
     results = {name: STUDIES[name].render(by_study[name], pathlib.Path(fig_dir), size)
                for name in STUDIES}
     wall = time.perf_counter() - t0
-    from cosim.studies import cache
-    from cosim.studies.cache import code_version, fmu_sha
+    from cosim import cache
+    from cosim.cache import code_version
+    from cosim.fmu_plant import fmu_sha256 as fmu_sha
 
     fmu = flat[0].settings.fmu
     cdir = pathlib.Path(cache_dir) if cache_dir is not None else cache.CACHE_DIR
@@ -106,7 +107,7 @@ def run_report(size: str = "full", md_path: pathlib.Path = DOCS / "results.md",
         "",
         f"Run: {datetime.datetime.now(datetime.UTC).strftime('%Y-%m-%d %H:%M UTC')}, "
         f"{len(flat)} runs requested, {stats.computed + stats.cached} distinct "
-        f"({stats.computed} computed, {stats.cached} from the cache `build/study-cache/`), "
+        f"({stats.computed} computed, {stats.cached} from the cache `build/run-cache/`), "
         f"report wall time {wall:.0f} s on {jobs or 'all'} worker processes; FMU SHA-256 "
         f"`{fmu_sha(fmu)[:12]}`, code version `{code_version()}`.",
         "",

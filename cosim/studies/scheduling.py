@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from cosim.runner import RunRecord, RunSpec
 from cosim.settings import make_settings
 from cosim.studies.common import (
     Study,
@@ -33,7 +34,6 @@ from cosim.studies.common import (
     save,
     status_cell,
 )
-from cosim.studies.runner import RunRecord, RunSpec
 
 MRAD = 1e3
 MM = 1e3

@@ -1,0 +1,338 @@
+"""The runner: single runs, batches and studies, all through the run cache (``cosim.cache``).
+
+- :func:`run_one` runs one :class:`~cosim.settings.Settings` in this process (``python -m cosim
+  run``) and returns its :class:`~cosim.result.RunResult`; with a cache directory it is served
+  from, and stored into, the cache.
+- :func:`run_specs` runs many :class:`RunSpec` (a batch or the runs of studies): it looks every
+  run up in the cache, computes the missing ones in a ``ProcessPoolExecutor`` (each worker
+  instantiates its own FMU per run), stores them, and returns one :class:`RunRecord` per spec
+  in the input order, with the signals ``columns`` (default :data:`COMPACT_COLUMNS`).
+
+A run that fails (divergence, FMU discard, observer, solver) is an outcome of the simulation:
+stored, and a record with ``status == "failed"``. Anything else that ends a run with an
+exception (disk full, out of memory, a bug, the FMU file replaced during the run, a worker
+killed) is a record with ``status == "error"``: never stored, so the next call computes it
+again, and listed in :attr:`RunStats.errors` (the study command exits non-zero with them).
+Runs with ``realtime = true`` measure the machine, not the model: they are computed every time
+and never stored.
+
+Example::
+
+    from cosim.runner import RunSpec, run_specs
+    from cosim.settings import make_settings
+    grid = [RunSpec(f"Hc={hc}", make_settings({"scenario": "joint", "Hc": hc}))
+            for hc in range(1, 6)]
+    records, stats = run_specs(grid, jobs=2)
+    k1 = [r.value("k1") for r in records]          # NaN where a run did not complete
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import pathlib
+import time
+from collections.abc import Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from cosim import cache
+from cosim.fmu_plant import fmu_sha256
+from cosim.master import plant_layout, run
+from cosim.result import ENVIRONMENT_ERRORS, RunResult
+from cosim.settings import Settings, from_dict, to_dict
+from fmu_build.model.layout import StateLayout
+
+
+def compact_columns(layout: StateLayout) -> tuple[str, ...]:
+    """Signals the studies keep per run (rad, rad/s, rad/s^2, m, N m; ``t`` in s): references,
+    true crank angles and rates, the two gauge rotations, end-effector and path error, torques."""
+    g1, g2 = layout.gauge_names
+    return ("t", "q1D", "q2D", "qd1D", "qd2D", "qdd1D", "qdd2D", "true_q1", "true_q2",
+            "true_qd1", "true_qd2", f"true_{g1}", f"true_{g2}", "ee_error", "path_error",
+            "tau1", "tau2")
+
+
+#: Default signals of :func:`run_specs` (the gauges of the plant's mesh: u1, u18 by default).
+COMPACT_COLUMNS: tuple[str, ...] = compact_columns(plant_layout())
+
+
+class FmuChangedError(RuntimeError):
+    """The FMU file is not the one the run was keyed with (rebuilt during the batch)."""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a batch: a label (unique within it), the settings, tags for tables/plots."""
+
+    label: str
+    settings: Settings
+    tags: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class RunRecord:
+    """Result of one run of :func:`run_specs`.
+
+    Attributes:
+        spec: the run. key: cache key. status: ``"ok"``, ``"failed"`` (the run stopped: see
+            ``failure``/``message``) or ``"error"`` (no result: see ``message``).
+        t_end: last recorded time [s] (where a failed run stopped; NaN for an error).
+        merit: figures of merit (computed on the partial record for a failed run; use
+            :attr:`ok` or :meth:`value` before trusting them).
+        signals: column -> (rows,) arrays of the requested columns (empty for an error).
+        info: what the runner adds: ``frozen_rho_end``, ``design_swaps``, ``rho_matched_end``,
+            ``rho_start_plant`` (see :func:`loop_diagnostics`), ``wall`` [s].
+        cached: True if it came from the cache.
+    """
+
+    spec: RunSpec
+    key: str
+    status: str
+    failure: str | None
+    message: str
+    t_end: float
+    merit: dict[str, float]
+    signals: dict[str, np.ndarray]
+    info: dict[str, Any]
+    cached: bool
+
+    @property
+    def ok(self) -> bool:
+        """True if the run reached the end of its test."""
+        return self.status == "ok"
+
+    @property
+    def error(self) -> bool:
+        """True if the run produced no result (an exception, not an outcome of the run)."""
+        return self.status == "error"
+
+    def value(self, name: str) -> float:
+        """Figure of merit ``name``, NaN if the run did not complete."""
+        return float(self.merit.get(name, math.nan)) if self.ok else math.nan
+
+
+@dataclass
+class RunStats:
+    """Counters of one :func:`run_specs` call.
+
+    Attributes:
+        cached: distinct runs found in the cache. computed: distinct runs computed (or tried).
+        wall: wall time [s]. errors: ``(label, message)`` of every spec without a result.
+    """
+
+    cached: int = 0
+    computed: int = 0
+    wall: float = 0.0
+    errors: list[tuple[str, str]] = field(default_factory=list)
+
+
+def loop_diagnostics(s: Settings) -> dict[str, float]:
+    """Frozen-loop spectral radii (unconstrained observer + MPC on the linearized plant).
+
+    - ``rho_matched_end``: design and nominal plant both at the test's final pose (what a
+      schedule reaches at the end; > 1: this tuning is unstable there whatever the design).
+    - ``rho_start_plant``: the run's design at the start pose against the plant *with the run's
+      parameter scaling* at the start pose (plant mismatch; > 1: unstable from the start).
+    """
+    from dataclasses import replace
+
+    from cosim import control
+    from cosim.master import plant_parameters
+    from cosim.scenarios import build
+    from fmu_build.model.params import DEFAULT_PARAMS
+    from pycontroller import Controller
+    from pycontroller.closed_loop import closed_loop_matrix, spectral_radius
+    from pycontroller.linear_model import plant_model
+    from pycontroller.prediction import discretize
+
+    sc = build(s)
+    q0, qe = sc.q_start, sc.q_D[sc.n_steps]
+    cs = control.controller_settings(s)
+
+    def rho(q_design: np.ndarray, plant: Any) -> float:
+        ctrl = Controller(control.design_at(q_design, cs), cs)
+        return float(spectral_radius(closed_loop_matrix(ctrl, discretize(plant, s.Ts))))
+
+    out = {"rho_matched_end": rho(qe, control.linear_model_at(qe))}
+    pp = plant_parameters(s)
+    q_d = control.design_pose(s) if s.schedule == "fixed" else q0
+    out["rho_start_plant"] = rho(q_d, plant_model(q0, replace(DEFAULT_PARAMS, **pp)) if pp
+                                 else control.linear_model_at(q0))
+    return out
+
+
+def compute(s: Settings, key: str, fmu: str, columns: Sequence[str] | None,
+            progress: bool = False) -> tuple[cache.Entry, RunResult]:
+    """Run ``s`` and make its cache entry (nothing is stored here).
+
+    Args:
+        s: settings. key: its cache key. fmu: the FMU's SHA-256 the key was made with.
+        columns: signals to keep (None: all). progress: tqdm bar over the steps.
+
+    Raises:
+        FmuChangedError: the FMU file is not the one of ``fmu`` (before or after the run).
+        Anything :func:`cosim.master.run` raises (environment errors, bugs): not an outcome.
+    """
+    t0 = time.perf_counter()
+    if fmu_sha256(s.fmu) != fmu:
+        raise FmuChangedError("the FMU changed since the batch started; run it again")
+    res = run(s, progress=progress)
+    used = res.meta.get("fmu", {}).get("sha256")
+    if used is not None and used != fmu:
+        raise FmuChangedError("the FMU changed during the run; run it again")
+    rho = res.meta.get("frozen_rho_end")
+    info: dict[str, Any] = {
+        "frozen_rho_end": float(rho) if isinstance(rho, int | float) else math.nan,
+        "design_swaps": int(res.meta.get("design_swaps", 0)),
+    }
+    if s.scenario != "observer":
+        try:
+            info.update(loop_diagnostics(s))
+        except ENVIRONMENT_ERRORS:
+            raise
+        except Exception as exc:  # a diagnostic of the loop, not the run's result
+            info["diagnostics_error"] = repr(exc)
+    info["wall"] = time.perf_counter() - t0
+    return cache.Entry.of(key, res, info, columns), res
+
+
+def _error_text(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {exc}"
+
+
+def _worker(settings: dict[str, Any], key: str, fmu: str, cache_dir: str | None,
+            columns: list[str] | None) -> dict[str, Any]:
+    """Worker process: compute one run and store it (``cache_dir`` None: return it instead).
+
+    Returns ``{"stored": True}``, ``{"entry": Entry}`` or ``{"error": message}``; an exception
+    of the run is reported, never stored.
+    """
+    try:
+        entry, _ = compute(from_dict(settings, check_fmu=True), key, fmu, columns)
+        if cache_dir is None:
+            return {"entry": entry}
+        cache.store(pathlib.Path(cache_dir), entry)
+        return {"stored": True}
+    except Exception as exc:  # every exception: reported as an error of this run
+        return {"error": _error_text(exc)}
+
+
+def _cost(s: Settings) -> float:
+    """Rough relative cost of a run, to submit the long ones first."""
+    base = 1.0 + s.Hp * s.Hc / 60.0
+    return base * (2.5 if s.schedule != "fixed" else 1.0) * (1.2 if s.scenario == "cartesian"
+                                                              else 1.0)
+
+
+def _record(spec: RunSpec, key: str, got: cache.Entry | str, cached: bool,
+            columns: Sequence[str]) -> RunRecord:
+    if isinstance(got, str):
+        return RunRecord(spec, key, "error", None, got, math.nan, {},
+                         {c: np.zeros(0) for c in columns}, {}, False)
+    return RunRecord(spec, key, got.status, got.failure, got.message, got.t_end,
+                     dict(got.merit), got.signals(), dict(got.info), cached)
+
+
+def run_specs(specs: Sequence[RunSpec], cache_dir: str | pathlib.Path | None = None,
+              jobs: int | None = None, progress: bool = True, desc: str = "runs",
+              columns: Sequence[str] = COMPACT_COLUMNS) -> tuple[list[RunRecord], RunStats]:
+    """Records of ``specs`` (same order), computing only what the cache lacks.
+
+    Args:
+        specs: the runs; identical runs (same key) are computed once.
+        cache_dir: cache directory (default :data:`cosim.cache.CACHE_DIR`).
+        jobs: worker processes (default: ``os.cpu_count()``).
+        progress: tqdm progress bar over the runs to compute. desc: its label.
+        columns: signals kept per run (``t`` first).
+
+    Returns:
+        (records, stats); ``stats.errors`` lists the specs without a result.
+    """
+    t0 = time.perf_counter()
+    cdir = pathlib.Path(cache_dir) if cache_dir is not None else cache.CACHE_DIR
+    cache.remove_temporaries(cdir)
+    cols = list(columns)
+    fmus = {sp.settings.fmu: fmu_sha256(sp.settings.fmu) for sp in specs}
+    keys = [cache.run_key(sp.settings) for sp in specs]
+    got: dict[str, cache.Entry | str] = {}
+    from_cache: set[str] = set()
+    todo: dict[str, Settings] = {}
+    for sp, k in zip(specs, keys, strict=True):
+        if k in got or k in todo:
+            continue
+        e = None if sp.settings.realtime else cache.load(cdir, k, cols)
+        if e is None:
+            todo[k] = sp.settings
+        else:
+            got[k] = e
+            from_cache.add(k)
+    stats = RunStats(cached=len(from_cache), computed=len(todo))
+    if todo:
+        order = sorted(todo, key=lambda k: -_cost(todo[k]))
+        n = max(1, min(jobs or os.cpu_count() or 1, len(order)))
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(order), desc=desc, unit="run", smoothing=0.05)
+        ex = ProcessPoolExecutor(max_workers=n)
+        try:
+            futs: dict[Future[dict[str, Any]], str] = {
+                ex.submit(_worker, to_dict(todo[k]), k, fmus[todo[k].fmu],
+                          None if todo[k].realtime else str(cdir), cols): k for k in order}
+            for f in as_completed(futs):
+                k = futs[f]
+                try:
+                    out = f.result()
+                except Exception as exc:  # the worker process died (killed, out of memory)
+                    out = {"error": f"worker process failed: {_error_text(exc)}"}
+                if "entry" in out:
+                    got[k] = out["entry"]
+                elif "stored" in out:  # read back what a later call will see
+                    e = cache.load(cdir, k, cols)
+                    got[k] = e if e is not None else "the stored entry cannot be read back"
+                else:
+                    got[k] = out["error"]
+                if bar is not None:
+                    bar.update(1)
+        except BaseException:  # interrupted: stop the pending runs, store nothing more
+            ex.shutdown(wait=True, cancel_futures=True)
+            raise
+        finally:
+            ex.shutdown(wait=True)
+            if bar is not None:
+                bar.close()
+    records = [_record(sp, k, got[k], k in from_cache, cols)
+               for sp, k in zip(specs, keys, strict=True)]
+    stats.errors = [(r.spec.label, r.message) for r in records if r.error]
+    stats.wall = time.perf_counter() - t0
+    return records, stats
+
+
+def run_one(s: Settings, cache_dir: str | pathlib.Path | None = None,
+            progress: bool = False) -> tuple[RunResult, bool]:
+    """One run in this process, every signal recorded.
+
+    Args:
+        s: validated settings. cache_dir: run cache to serve from and store into (None: always
+            compute, store nothing). progress: tqdm bar over the steps.
+
+    Returns:
+        (the run's result, True if it came from the cache). Exceptions of the run (environment
+        errors, interrupts) propagate and nothing is stored.
+    """
+    if cache_dir is None or s.realtime:
+        return run(s, progress=progress), False
+    cdir = pathlib.Path(cache_dir)
+    cache.remove_temporaries(cdir)
+    key = cache.run_key(s)
+    e = cache.load(cdir, key, None)
+    if e is not None:
+        return e.result(s), True
+    entry, res = compute(s, key, fmu_sha256(s.fmu), None, progress)
+    cache.store(cdir, entry)
+    return res, False
