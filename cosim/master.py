@@ -139,7 +139,7 @@ def run(settings: Settings, progress: bool = False,
     Args:
         settings: validated :class:`Settings` (raises ``SettingsError`` otherwise).
         progress: show a tqdm progress bar.
-        schedule: design schedule overriding ``settings.schedule`` (hook for issue 9).
+        schedule: design schedule overriding ``settings.schedule`` (e.g. a test's own).
 
     Returns:
         :class:`RunResult` (status ``"failed"`` with the partial record on a run failure).

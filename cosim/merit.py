@@ -1,4 +1,4 @@
-"""Figures of merit of a run (conventions.md, "Figures of merit"; paper Eq. 30).
+"""Figures of merit of a run (paper Eq. 30 and the observer, vibration and latency figures).
 
 All take the recorded columns (``Recorder.arrays()``); angles in rad, lengths in m, times in s.
 Values that a scenario does not define (e.g. the path error without a straight segment) are NaN.
