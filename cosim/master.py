@@ -105,9 +105,12 @@ def plant_parameters(s: Settings) -> dict[str, float]:
     return out
 
 
-def noise_sequences(s: Settings, n: int) -> tuple[Array, Array]:
+def noise_sequences(s: Settings, n: int,
+                    layout: StateLayout | None = None) -> tuple[Array, Array]:
     """Torque noise (n, 2) [N m] (variance PSD / Ts, one independent stream per motor) and
-    measurement noise (n, 4) [rad], from ``seed``."""
+    measurement noise (n, n_y) [rad] on the measured outputs of ``layout`` (default: the
+    plant's), from ``seed``."""
+    n_y = (layout or plant_layout()).n_y
     ss = np.random.SeedSequence(s.seed)
     g1, g2, gm = (np.random.default_rng(c) for c in ss.spawn(3))
     tau = np.zeros((n, 2))
@@ -115,8 +118,8 @@ def noise_sequences(s: Settings, n: int) -> tuple[Array, Array]:
         sigma = math.sqrt(s.torque_psd / s.Ts)
         tau[:, 0] = sigma * g1.standard_normal(n)
         tau[:, 1] = sigma * g2.standard_normal(n)
-    meas = s.meas_noise_std * gm.standard_normal((n, 4)) if s.meas_noise_std > 0 else \
-        np.zeros((n, 4))
+    meas = s.meas_noise_std * gm.standard_normal((n, n_y)) if s.meas_noise_std > 0 else \
+        np.zeros((n, n_y))
     return tau, meas
 
 
@@ -159,7 +162,7 @@ def run(settings: Settings, progress: bool = False,
     closed = sc.open_loop is None
     setpoints = sc.setpoints()
     win = s.Hp + 1 if s.lookahead else 1
-    tau_noise, meas_noise = noise_sequences(s, N + 1)
+    tau_noise, meas_noise = noise_sequences(s, N + 1, lay)
 
     ctrl = control.build_controller(s, sc.q_start)
     sched = schedule if schedule is not None else (

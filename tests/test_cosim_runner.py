@@ -345,3 +345,31 @@ def test_a_refused_torque_is_reported_as_a_setreal_error() -> None:
         assert "doStep" not in msg
     finally:
         plant.close()
+
+
+# ---------------------------------------------------------------------------- structure --
+def test_no_import_cycle_between_the_cosim_modules() -> None:
+    """The master, the result, the outputs and the plots (and every other cosim module) import
+    each other without a cycle, counting imports inside functions too; a package importing its
+    own submodules (``from cosim import merit``) is not a cycle."""
+    mods = cache._modules(ROOT)
+    graph = {}
+    for name, path in mods.items():
+        if name.startswith("cosim."):
+            deps = cache._imports(path, name, path.name == "__init__.py")
+            graph[name] = {d for d in deps if d in mods and d.startswith("cosim.") and d != name
+                           and not name.startswith(d + ".")}
+    state: dict[str, int] = {}
+
+    def visit(n: str, path: list[str]) -> None:
+        state[n] = 1
+        for m in sorted(graph.get(n, ())):
+            assert state.get(m) != 1, " -> ".join([*path, m])
+            if m not in state:
+                visit(m, [*path, m])
+        state[n] = 2
+
+    for n in sorted(graph):
+        if n not in state:
+            visit(n, [n])
+    assert {"cosim.master", "cosim.outputs", "cosim.plots", "cosim.result"} <= set(graph)

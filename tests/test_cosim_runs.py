@@ -64,6 +64,25 @@ def _run(fmu: str, **values: Any) -> RunResult:
     return _CACHE[key]
 
 
+def test_recorded_states_follow_the_state_layout() -> None:
+    """The state and measurement columns are named from the plant's StateLayout, for any mesh:
+    the label at each index of x is the part of x the layout puts there."""
+    from cosim.recorder import Recorder, state_labels
+    from fmu_build.model.layout import layout_for
+
+    for lay in (layout_for((1, 2, 2, 1)), layout_for((2, 3, 3, 2))):
+        labels = state_labels(lay)
+        assert len(labels) == lay.n_x
+        x = np.arange(lay.n_x, dtype=float)
+        for i, j in enumerate(x[lay.u].astype(int)):
+            assert labels[j] == f"u{i + 1}" and labels[int(x[lay.ud][i])] == f"ud{i + 1}"
+        assert [labels[i] for i in range(lay.q.start, lay.q.stop)] == ["q1", "q2"]
+        assert [labels[i] for i in lay.gauge_x] == list(lay.gauge_names)
+        rec = Recorder(3, lay)
+        assert rec.groups["measured"] == [f"meas_{n}" for n in lay.output_names]
+        assert len(rec.groups["true_state"]) == len(rec.groups["estimate"]) == lay.n_x
+
+
 def test_joint_meets_bounds(fmu: str) -> None:
     res = _run(fmu, scenario="joint")
     assert violations(res, JOINT_BOUNDS) == []
