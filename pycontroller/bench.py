@@ -26,7 +26,7 @@ import numpy as np
 
 from pycontroller.controller import Controller, ControllerSettings
 from pycontroller.linear_model import Array, LinearModel
-from pycontroller.mpc import MpcSettings
+from pycontroller.mpc_settings import MpcSettings
 from pycontroller.prediction import discretize
 
 TARGET_P999 = 0.5e-3

@@ -15,7 +15,7 @@ Usage::
 ``ref_window(k)``: (4,) set-point ``s(k) = [0, 0, q1D, q2D]`` or (L, 4) rows ``s(k), s(k+1), ...``
 (lookahead uses rows 1..Hp; missing rows repeat the last one).
 
-Scheduled linearization (issue 9): build :class:`Design` objects off-line (or in a background
+Scheduled linearization: build :class:`Design` objects off-line (or in a background
 thread) with :meth:`Controller.design_for`, then :meth:`Controller.use_design` swaps the
 observer's and the MPC's model (~0.05 ms) without a jump in the estimate.
 """
@@ -29,9 +29,11 @@ import numpy as np
 
 from pycontroller.disturbance import AugmentedModel, DisturbanceSettings, augment
 from pycontroller.linear_model import Array, LinearModel
-from pycontroller.mpc import CondensedMpc, MpcSettings
+from pycontroller.mpc import CondensedMpc
+from pycontroller.mpc_settings import MpcSettings
 from pycontroller.observer import KalmanObserver, NoiseSettings, steady_state_gain
 from pycontroller.prediction import TS_DEFAULT, discretize
+from pycontroller.qp_data import PreparedModel
 from pycontroller.reference import ReferenceShaper, approach_factor
 
 
@@ -70,7 +72,7 @@ class Design:
     linear: LinearModel
     model: AugmentedModel
     gain: tuple[Array, Array]
-    mpc_prepared: dict[str, object] | None = None
+    mpc_prepared: PreparedModel | None = None
 
     @classmethod
     def build(cls, linear: LinearModel, settings: ControllerSettings) -> Design:
@@ -137,19 +139,19 @@ class Controller:
         computed here (~0.5 ms more at Hp = 20)."""
         self.observer.set_model(design.model, design.gain)
         prepared = design.mpc_prepared
-        if prepared is not None and prepared.get("_owner") == id(self.mpc):
+        if prepared is not None and self.mpc.owns(prepared):
             self.mpc.apply(prepared)
         else:
             self.mpc.set_model(design.model)
         self.design = design
 
     def set_observer_model(self, A: Array, B: Array, K: Array) -> None:
-        """Observer model of another pose, in the current frame (issue 9; ~µs): augmented
+        """Observer model of another pose, in the current frame (~µs): augmented
         ``A`` (na, na), ``B`` (na, m) and gain ``K`` (na, p). The estimate is untouched."""
         self.observer.set_matrices(A, B, K)
 
     def set_prediction(self, A_seq: Array, B_seq: Array) -> None:
-        """Time-varying prediction over the horizon (LTV MPC, issue 9): step ``k+i`` uses
+        """Time-varying prediction over the horizon (LTV MPC): step ``k+i`` uses
         ``A_seq[i]`` (Hp, na, na), ``B_seq[i]`` (Hp, na, m). Holds until the next call or
         :meth:`use_design`. See :meth:`CondensedMpc.set_prediction`."""
         self.mpc.set_prediction(A_seq, B_seq)
@@ -171,6 +173,14 @@ class Controller:
     def x_hat(self) -> Array:
         """(n,) absolute plant-state estimate x(k|k)."""
         return self.observer.x_abs
+
+    @property
+    def q_hat(self) -> Array:
+        """(2,) estimated crank angles [rad] (absolute), from the design's state layout."""
+        layout = self.design.linear.layout
+        if layout is None:
+            raise ValueError("the controller's linear model has no state layout")
+        return self.observer.x_abs[layout.q]
 
     @property
     def disturbance_estimate(self) -> Array:

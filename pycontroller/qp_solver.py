@@ -1,69 +1,71 @@
-"""Thin per-step adapter around an ``osqp.OSQP`` problem.
+"""The QP solver as the MPC sees it: a small protocol and a project-level status.
 
-osqp's Python wrapper spends ~50 us per step around the C solve (it re-imports its extension
-to look up ``OSQP_INFTY`` on every ``update``, rebuilds a namespace of every info field on every
-``solve``). At a 1 ms period that is a tenth of the budget, so the per-step calls go straight to
-the extension object the wrapper holds (``OSQP._solver``, osqp 1.x), with the public API as the
-fallback if that attribute is missing (other osqp versions). Setup and matrix updates always go
-through the public API.
+The MPC solves ``min 1/2 x' P x + q' x`` subject to ``l <= A x <= u`` with a sparsity pattern
+fixed at setup; per step only ``q, l, u`` change (and, on a model change, the values of ``P``
+and ``A`` in that pattern). Any solver behind :class:`QpSolver` will do;
+:class:`pycontroller.osqp_solver.OsqpSolver` is the one the project uses.
 """
 
 from __future__ import annotations
 
-from typing import Any
+import enum
+from dataclasses import dataclass
+from typing import Protocol
 
-import numpy as np
-import osqp
 import scipy.sparse as spa
 
 from pycontroller.linear_model import Array
 
-STATUS_SOLVED = 1
-STATUS_SOLVED_INACCURATE = 2
-STATUS_MAX_ITER = 7
+
+class QpStatus(enum.Enum):
+    """Outcome of one QP solve, independent of the solver (values: short descriptions)."""
+
+    SOLVED = "solved"
+    SOLVED_INACCURATE = "solved inaccurate"
+    MAX_ITER = "maximum iterations reached"
+    PRIMAL_INFEASIBLE = "primal infeasible"
+    DUAL_INFEASIBLE = "dual infeasible"
+    NON_CONVEX = "non convex"
+    TIME_LIMIT = "time limit reached"
+    INTERRUPTED = "interrupted"
+    UNSOLVED = "unsolved"
+
+    @property
+    def converged(self) -> bool:
+        """True for a solution within the solver's tolerances (possibly relaxed ones)."""
+        return self in (QpStatus.SOLVED, QpStatus.SOLVED_INACCURATE)
 
 
-class OsqpRunner:
-    """An osqp problem set up once; vectors updated and solved every step.
+@dataclass(frozen=True)
+class QpResult:
+    """One solve.
 
-    Args:
-        P: (n, n) upper-triangular CSC, A: (r, n) CSC, q: (n,), l, u: (r,) as for osqp.
-        settings: keyword settings for ``OSQP.setup``.
+    Attributes:
+        status: the outcome. iterations: solver iterations.
+        x: (n,) primal solution or last iterate (a view into solver memory: copy to keep it).
     """
 
-    def __init__(self, P: spa.csc_matrix, q: Array, A: spa.csc_matrix, l: Array, u: Array,
-                 **settings: Any) -> None:
-        self.problem = osqp.OSQP()
-        self.problem.setup(P, q, A, l, u, **settings)
-        self._inf = float(self.problem.constant("OSQP_INFTY"))
-        self._ext = getattr(self.problem, "_solver", None)
-        self._fast = self._ext is not None and hasattr(self._ext, "update_data_vec")
-        self._l = np.empty_like(l)
-        self._u = np.empty_like(u)
+    status: QpStatus
+    iterations: int
+    x: Array
+
+
+class QpSolver(Protocol):
+    """A QP with a fixed sparsity pattern, set up once and updated every step."""
+
+    def setup(self, P: spa.csc_matrix, q: Array, A: spa.csc_matrix, l: Array,
+              u: Array) -> None:
+        """Build the problem: ``P`` (n, n) upper-triangular CSC, ``A`` (r, n) CSC with the
+        pattern every later update keeps, ``q`` (n,), bounds ``l, u`` (r,) (infinite allowed)."""
 
     def update_vectors(self, q: Array, l: Array, u: Array) -> None:
-        """New linear cost ``q`` and bounds ``l <= A x <= u`` (infinite entries allowed)."""
-        if self._fast:
-            np.maximum(l, -self._inf, out=self._l)
-            np.minimum(u, self._inf, out=self._u)
-            self._ext.update_data_vec(q=q, l=self._l, u=self._u)
-        else:
-            self.problem.update(q=q, l=l, u=u)
+        """New linear cost ``q`` (n,) and bounds ``l, u`` (r,)."""
 
     def update_matrices(self, Px: Array, Ax: Array) -> None:
-        """New values of ``P`` and ``A`` in their setup sparsity pattern (data order)."""
-        self.problem.update(Px=Px, Ax=Ax)
+        """New values of ``P`` and ``A`` in their setup pattern (CSC data order)."""
 
     def warm_start(self, x: Array, y: Array) -> None:
-        """Primal and dual starting point of the next solve."""
-        self.problem.warm_start(x=x, y=y)
+        """Primal (n,) and dual (r,) starting point of the next solve."""
 
-    def solve(self) -> tuple[int, int, Array, str]:
-        """Solve; returns ``(status code, iterations, x (view, copy to keep), status text)``."""
-        if self._fast:
-            ext = self._ext
-            ext.solve()
-            info = ext.info
-            return int(info.status_val), int(info.iter), ext.solution.x, str(info.status)
-        res = self.problem.solve(raise_error=False)
-        return int(res.info.status_val), int(res.info.iter), res.x, str(res.info.status)
+    def solve(self) -> QpResult:
+        """Solve with the current data."""

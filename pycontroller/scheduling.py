@@ -1,4 +1,4 @@
-"""Pose-scheduled prediction and observer models (issue 9): the linear model follows the pose.
+"""Pose-scheduled prediction and observer models: the linear model follows the pose.
 
 The paper designs once, at one pose. Here the models of the observer and of the MPC's
 prediction are taken from a table of designs precomputed at poses (:class:`PoseTable`), in one
@@ -25,8 +25,8 @@ same way whatever the linearization point ``x_e`` of the frame is
 frame of the controller's initial design and only matrices change: the estimate cannot jump.
 
 What is done before the run and what per step: the condensed MPC laws (Hessian and
-unconstrained gain, :class:`~pycontroller.mpc.Law`) of every design, or of every step along the
-reference (LTV), are computed in :meth:`ModelScheduler.prepare`; a step only blends a few
+unconstrained gain, :class:`~pycontroller.condensing.Law`) of every design, or of every step
+along the reference (LTV), are computed in :meth:`ModelScheduler.prepare`; a step only blends a few
 matrices (observer ``A, B, K``; laws) and installs them, ~20-40 µs. Re-condensing on line
 (:meth:`CondensedMpc.set_prediction`) costs ~1 ms at Hp = 20 with numpy, over the budget.
 """
@@ -39,9 +39,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pycontroller.condensing import Law, blend_laws
 from pycontroller.controller import Controller, ControllerSettings, Design
 from pycontroller.linear_model import Array, LinearModel
-from pycontroller.mpc import Law, blend_laws
 
 MODES = ("nearest", "interpolated", "ltv")
 SOURCES = ("estimate", "reference")
@@ -276,11 +276,7 @@ class ModelScheduler:
             ff[N:] = ff[:L] if self.periodic else ff[N - 1]
             self._ff = ff
         if self.mode in ("nearest", "interpolated"):
-            self._laws = []
-            for d in self.table.designs:
-                prep = mpc.prepare(d.model)
-                self._laws.append(Law(prep["_Pdw"], prep["_Lunc"], prep.get("_Kf"),
-                                      prep.get("_Th_soft")))
+            self._laws = [mpc.prepare(d.model).law for d in self.table.designs]
         else:
             assert self.q_ref is not None
             Hp = ctrl.settings.mpc.Hp

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from pycontroller import Controller, ControllerSettings, Design, MpcSettings
+from pycontroller.condensing import condense
 from pycontroller.disturbance import AugmentedModel
 from pycontroller.linear_loop import run_linear_loop
 from pycontroller.linear_model import LinearModel, plant_model
-from pycontroller.mpc import CondensedMpc, condense
+from pycontroller.mpc import CondensedMpc
 from pycontroller.prediction import discretize
 
 

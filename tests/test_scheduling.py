@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from pycontroller import Controller, ControllerSettings, MpcSettings, NoiseSettings
+from pycontroller.condensing import blend_laws
 from pycontroller.linear_loop import joint_ramp_setpoint, run_linear_loop
 from pycontroller.linear_model import plant_model
-from pycontroller.mpc import blend_laws
 from pycontroller.observer import _filter_dare, noise_covariances, steady_state_gain
 from pycontroller.prediction import discretize
 from pycontroller.scheduling import ModelScheduler, PoseTable

@@ -14,13 +14,14 @@ Example::
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 import scipy.linalg as sla
 
 from fmu_build.model.kinematics import forward_kinematics, home_q, inverse_kinematics  # noqa: F401
+from fmu_build.model.layout import layout_of
+from fmu_build.model.linear import LinearModel
 from fmu_build.model.mesh import DEFAULT_ELEMENTS, Mesh
 from fmu_build.model.params import DEFAULT_PARAMS, Params
 from fmu_build.model.symbolic import FORMULATIONS, SymbolicModel, build_model
@@ -34,34 +35,6 @@ __all__ = [
 def symbolic_model(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> SymbolicModel:
     """The (cached) symbolic model for a mesh."""
     return build_model(tuple(elements))
-
-
-@dataclass(frozen=True)
-class LinearModel:
-    """Continuous-time linearization of Eqs. (4)-(8) of the paper at rest at pose ``q_e``.
-
-    ``xdot = F x + G w``, ``y = H x`` in deviations from ``x_e`` (x as in :class:`Plant`),
-    ``w = (tau1, tau2)`` [N.m], ``y = (u1, u_n, q1, q2)`` (u_n = u18 for the default mesh).
-
-    Attributes:
-        F: (nx, nx) state matrix. G: (nx, 2) input matrix. H: (4, nx) output matrix.
-        q_e: (2,) linearization pose [rad]. x_e: (nx,) linearization state.
-        M: (nz, nz) mass matrix M_lin. K: (nz, nz) stiffness K_lin. D: (nz, nz) damping D_lin.
-    """
-
-    F: np.ndarray
-    G: np.ndarray
-    H: np.ndarray
-    q_e: np.ndarray
-    x_e: np.ndarray
-    M: np.ndarray
-    K: np.ndarray
-    D: np.ndarray
-
-    @property
-    def n_x(self) -> int:
-        """Number of states."""
-        return self.F.shape[0]
 
 
 class Plant:
@@ -229,7 +202,8 @@ class Plant:
         G[:nz, :] = sla.cho_solve(cf, B)
         H = np.zeros((4, 2 * nz))
         H[np.arange(4), self.output_indices()] = 1.0
-        return LinearModel(F=F, G=G, H=H, q_e=q_e, x_e=x_e, M=M, K=K, D=D)
+        return LinearModel(F=F, G=G, H=H, x_e=x_e, tau_e=np.zeros(2), layout=layout_of(self.mesh),
+                           M=M, K=K, D=D)
 
     def natural_frequencies(self, q_e: np.ndarray | None = None,
                             params: Params = DEFAULT_PARAMS) -> np.ndarray:

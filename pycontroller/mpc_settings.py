@@ -1,0 +1,129 @@
+"""Settings of the condensed MPC: horizons, weights, constraints, solver settings.
+
+The cost, the constraints and the weight conventions are described in :mod:`pycontroller.mpc`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pycontroller.linear_model import Array
+
+INF = np.inf
+
+
+@dataclass(frozen=True)
+class MpcSettings:
+    """MPC tuning; defaults: paper's Table IV with MATLAB's weight convention.
+
+    Attributes:
+        Hp: prediction horizon [samples], >= 1.
+        Hc: control horizon [samples], 1 <= Hc <= Hp.
+        w_tau: (m,) weights on torques. w_dtau: (m,) weights on torque increments.
+        w_z: (nz,) weights on z = [u1, u18, q1, q2].
+        scale_tau: (m,) torque scale factors [N m]. scale_z: (nz,) output scale factors [rad].
+        weight_convention: ``"matlab"`` (squared) or ``"unsquared"``.
+        tau_min, tau_max: (m,) torque bounds [N m] (absolute). dtau_min, dtau_max: (m,)
+            increment bounds per sample [N m].
+        z_min, z_max: (nz,) soft bounds on z [rad] (absolute); infinite entries are unbounded.
+        slack_quadratic, slack_linear: soft-constraint penalty ``rho_q eps^2 + rho_l eps``.
+        T_ref: time constant of the reference trajectory, Eqs. 10-12 [s]; 0 = raw set-point.
+        lookahead: use the future set-points s(k+i) (True) or hold s(k) over the horizon.
+        reference_from: ``"estimate"`` (z from the observer) or ``"measurement"`` (y(k)) for the
+            error epsilon(k) of Eq. 10.
+        unconstrained_shortcut: skip osqp when the unconstrained optimum (Eq. 29) satisfies
+            every constraint; it is then the QP's optimum (convex problem).
+        qp_variables: what osqp solves for (the cost and the solution are the same):
+            ``"increments"`` (dW, Eq. 15), ``"torques"`` (``eta_j = w(k+j) - w(k-1)``: torque
+            bounds become plain variable bounds, increment bounds a bidiagonal block) or
+            ``"whitened"`` (``eta = L' dW`` with ``P = L L'``: identity Hessian, dense rows).
+            Measured on the benchmark loop (docs/controller.md) for osqp's iteration count.
+        eps_abs, eps_rel, max_iter, polishing, check_termination: osqp settings; ``max_iter``
+            bounds the worst-case latency (200: ~0.3 ms of osqp; on the benchmark loop the
+            capped solves change k1 by < 1e-3 relative, docs/controller.md).
+        accept_suboptimal: when osqp stops at ``max_iter`` with a finite iterate, apply its
+            first move clipped to the hard bounds (status ``"suboptimal"``, like MATLAB's
+            UseSuboptimalSolution) instead of the fallback; lower ``max_iter`` bounds the
+            latency.
+        osqp_extra: further osqp settings, passed through unchanged.
+    """
+
+    Hp: int = 10
+    Hc: int = 5
+    w_tau: tuple[float, ...] = (0.1, 0.1)
+    w_dtau: tuple[float, ...] = (0.1, 0.1)
+    w_z: tuple[float, ...] = (3000.0, 2000.0, 4000.0, 7000.0)
+    scale_tau: tuple[float, ...] = (1.0, 1.0)
+    scale_z: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+    weight_convention: str = "matlab"
+    tau_min: tuple[float, ...] = (-INF, -INF)
+    tau_max: tuple[float, ...] = (INF, INF)
+    dtau_min: tuple[float, ...] = (-INF, -INF)
+    dtau_max: tuple[float, ...] = (INF, INF)
+    z_min: tuple[float, ...] = (-INF, -INF, -INF, -INF)
+    z_max: tuple[float, ...] = (INF, INF, INF, INF)
+    slack_quadratic: float = 1.0e8
+    slack_linear: float = 1.0e6
+    T_ref: float = 0.0
+    lookahead: bool = True
+    reference_from: str = "estimate"
+    unconstrained_shortcut: bool = True
+    qp_variables: str = "torques"
+    eps_abs: float = 1.0e-5
+    eps_rel: float = 1.0e-5
+    max_iter: int = 200
+    polishing: bool = True
+    check_termination: int = 5
+    accept_suboptimal: bool = True
+    osqp_extra: dict[str, object] = field(default_factory=dict)
+
+    def validate(self, m: int, nz: int) -> None:
+        """Raise ``ValueError`` with a clear message for inconsistent settings."""
+        for name in ("Hp", "Hc"):
+            h = getattr(self, name)
+            if isinstance(h, bool) or not isinstance(h, int | np.integer) or h < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {h!r}")
+        if self.Hc > self.Hp:
+            raise ValueError(f"Hc ({self.Hc}) must not exceed Hp ({self.Hp})")
+        for name, size in (("w_tau", m), ("w_dtau", m), ("scale_tau", m), ("tau_min", m),
+                           ("tau_max", m), ("dtau_min", m), ("dtau_max", m), ("w_z", nz),
+                           ("scale_z", nz), ("z_min", nz), ("z_max", nz)):
+            if len(getattr(self, name)) != size:
+                raise ValueError(f"{name} must have {size} entries")
+        if min(self.w_tau + self.w_dtau + self.w_z) < 0:
+            raise ValueError("weights must be >= 0")
+        if min(self.scale_tau + self.scale_z) <= 0:
+            raise ValueError("scale factors must be > 0")
+        if self.weight_convention not in ("matlab", "unsquared"):
+            raise ValueError("weight_convention must be 'matlab' or 'unsquared'")
+        if any(a > b for a, b in zip(self.tau_min, self.tau_max, strict=True)) or any(
+                a > b for a, b in zip(self.dtau_min, self.dtau_max, strict=True)) or any(
+                a > b for a, b in zip(self.z_min, self.z_max, strict=True)):
+            raise ValueError("each lower bound must not exceed its upper bound")
+        if max(self.dtau_min) > 0 or min(self.dtau_max) < 0:
+            raise ValueError("increment bounds must include 0")
+        if self.T_ref < 0:
+            raise ValueError("T_ref must be >= 0")
+        if self.qp_variables not in ("increments", "torques", "whitened"):
+            raise ValueError("qp_variables must be 'increments', 'torques' or 'whitened'")
+        if self.reference_from not in ("estimate", "measurement"):
+            raise ValueError("reference_from must be 'estimate' or 'measurement'")
+        if min(self.w_dtau) <= 0 and min(self.w_tau) <= 0:
+            raise ValueError("need w_dtau > 0 or w_tau > 0 for a strictly convex QP")
+
+    def solver_settings(self) -> dict[str, object]:
+        """Keyword settings of the QP solver (osqp's names), warm starting on."""
+        return {"eps_abs": self.eps_abs, "eps_rel": self.eps_rel, "max_iter": self.max_iter,
+                "polishing": self.polishing, "warm_starting": True,
+                "check_termination": self.check_termination, **self.osqp_extra}
+
+    def quadratic_weights(self) -> tuple[Array, Array, Array]:
+        """Diagonals ``(Q (nz,), Rd (m,), Rw (m,))`` of the cost under the chosen convention."""
+        wz, sz = np.asarray(self.w_z, float), np.asarray(self.scale_z, float)
+        wd, wt = np.asarray(self.w_dtau, float), np.asarray(self.w_tau, float)
+        st = np.asarray(self.scale_tau, float)
+        if self.weight_convention == "matlab":
+            return (wz / sz) ** 2, (wd / st) ** 2, (wt / st) ** 2
+        return wz / sz**2, wd / st**2, wt / st**2
