@@ -6,29 +6,41 @@ schedule decides which linear design it uses at each step:
 - ``fixed``: one design at the home pose (or offset by ``design_dq1_deg, design_dq2_deg``):
   the paper.
 - ``grid``: designs precomputed on a q1 x q2 grid (spacing ``schedule_step_deg``) covering the
-  reference's range; the one nearest to the current pose is used.
+  reference's range; the one nearest to the current pose is used (or, with
+  ``schedule_interpolate``, the laws are blended bilinearly).
 - ``path``: designs at poses along the reference, spaced ``schedule_step_deg`` apart (joint-space
-  Euclidean distance); nearest one used. Fewer designs than ``grid`` for the same spacing.
+  Euclidean distance); nearest one used (or blended along the path). Fewer designs than ``grid``
+  for the same spacing.
+- ``ltv``: time-varying prediction along the reference (designs along the path).
 
-The pose that selects the design is the estimate ``q_hat`` or the set-point ``q_D(k)``
-(``schedule_from``). A swap goes through ``Controller.use_design`` (the absolute estimate is
-kept). :class:`DesignSchedule` is the hook issue 9 can replace: ``run(settings, schedule=...)``.
+Every schedule but the plain fixed one is a :class:`pycontroller.scheduling.ModelScheduler` on a
+:class:`~pycontroller.scheduling.PoseTable` of :func:`design_at` designs. The pose that selects
+the design is the estimate ``q_hat`` or the set-point ``q_D(k)`` (``schedule_from``); the
+estimate is kept across a change (one frame). :class:`DesignSchedule` is the hook a study can
+replace: ``run(settings, schedule=...)``. The state layout (where ``q`` sits in the estimate,
+how many outputs) comes from :func:`fmu_build.model.layout.layout_for`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from functools import lru_cache
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from cosim.settings import Settings
-from cosim.trajectories import Array
+from fmu_build.model.layout import StateLayout, layout_for
+from fmu_build.model.linear import Array
 
 if TYPE_CHECKING:  # pycontroller is imported lazily at run time (fast CLI start, --help)
     from pycontroller import Controller, ControllerSettings, Design, LinearModel
+    from pycontroller.scheduling import ModelScheduler
+
+
+def state_layout(s: Settings) -> StateLayout:
+    """The state layout of the controller's model for ``s`` (the default mesh)."""
+    return layout_for()
 
 
 def controller_settings(s: Settings) -> ControllerSettings:
@@ -36,15 +48,21 @@ def controller_settings(s: Settings) -> ControllerSettings:
     from pycontroller import ControllerSettings, MpcSettings, NoiseSettings
 
     inf = math.inf
+    lay = state_layout(s)
+    m = lay.n_q  # one motor torque per crank
+
+    def per_motor(v: float) -> tuple[float, ...]:
+        return (v,) * m
+
     mpc = MpcSettings(
-        Hp=s.Hp, Hc=s.Hc, w_tau=(s.w_tau, s.w_tau), w_dtau=(s.w_dtau, s.w_dtau),
+        Hp=s.Hp, Hc=s.Hc, w_tau=per_motor(s.w_tau), w_dtau=per_motor(s.w_dtau),
         w_z=(s.w_u1, s.w_u18, s.w_q1, s.w_q2), weight_convention=s.weight_convention,
-        tau_min=(-s.tau_max, -s.tau_max) if s.tau_max < inf else (-inf, -inf),
-        tau_max=(s.tau_max, s.tau_max),
-        dtau_min=(-s.dtau_max, -s.dtau_max) if s.dtau_max < inf else (-inf, -inf),
-        dtau_max=(s.dtau_max, s.dtau_max), T_ref=s.T_ref, lookahead=s.lookahead)
+        tau_min=per_motor(-s.tau_max if s.tau_max < inf else -inf),
+        tau_max=per_motor(s.tau_max),
+        dtau_min=per_motor(-s.dtau_max if s.dtau_max < inf else -inf),
+        dtau_max=per_motor(s.dtau_max), T_ref=s.T_ref, lookahead=s.lookahead)
     return ControllerSettings(Ts=s.Ts, mpc=mpc,
-                              noise=NoiseSettings(measurement_std=(s.obs_meas_std,) * 4))
+                              noise=NoiseSettings(measurement_std=(s.obs_meas_std,) * lay.n_y))
 
 
 @lru_cache(maxsize=512)
@@ -86,7 +104,13 @@ def design_pose(s: Settings) -> Array:
 
 
 class DesignSchedule(Protocol):
-    """Chooses the controller's design each step (the hook of issue 9)."""
+    """Chooses the controller's design each step.
+
+    Attributes:
+        current: index of the design in use (recorded per step; 0 when there is one design).
+    """
+
+    current: int
 
     def prepare(self, ctrl: Controller) -> None:
         """Called once before the loop (e.g. to bind precomputed designs to ``ctrl``)."""
@@ -103,48 +127,14 @@ class DesignSchedule(Protocol):
 class FixedSchedule:
     """One design for the whole run (the paper)."""
 
+    current = 0
+
     def prepare(self, ctrl: Controller) -> None:
         """Nothing to prepare."""
 
     def select(self, k: int, t: float, q_hat: Array, q_ref: Array) -> None:
         """Always keep the current design."""
         return None
-
-
-class NearestSchedule:
-    """Precomputed designs at ``poses`` (P, 2); the nearest to the selecting pose is used.
-
-    Args:
-        poses: (P, 2) design poses [rad]. csettings: controller settings.
-        source: ``"estimate"`` or ``"reference"``.
-    """
-
-    def __init__(self, poses: Array, csettings: ControllerSettings,
-                 source: str = "estimate") -> None:
-        self.poses = np.asarray(poses, dtype=float).reshape(-1, 2)
-        self.csettings = csettings
-        self.source = source
-        self.designs: list[Design] = []
-        self.current = -1
-        self.swaps = 0
-
-    def prepare(self, ctrl: Controller) -> None:
-        """Build (cached) designs and bind their QP data to ``ctrl``'s MPC."""
-        self.designs = []
-        for q in self.poses:
-            d = design_at(q, self.csettings)
-            self.designs.append(replace(d, mpc_prepared=ctrl.mpc.prepare(d.model)))
-        self.current = -1
-
-    def select(self, k: int, t: float, q_hat: Array, q_ref: Array) -> Design | None:
-        """Nearest design to ``q_hat`` (or ``q_ref``); None if it is already in use."""
-        q = q_hat if self.source == "estimate" else q_ref
-        i = int(np.argmin(np.sum((self.poses - q[None, :]) ** 2, axis=1)))
-        if i == self.current:
-            return None
-        self.current = i
-        self.swaps += 1
-        return self.designs[i]
 
 
 def grid_poses(q_ref: Array, step: float) -> Array:
@@ -169,31 +159,44 @@ def path_poses(q_ref: Array, step: float) -> Array:
     return np.array(poses)
 
 
-def build_schedule(s: Settings, q_ref: Array) -> DesignSchedule:
-    """The schedule of ``s`` for the reference poses ``q_ref`` (N, 2)."""
-    cs = controller_settings(s)
+def build_schedule(s: Settings, q_ref: Array, qdd_ref: Array | None = None) -> DesignSchedule:
+    """The schedule of ``s`` for the reference poses ``q_ref`` (N, 2) [rad].
+
+    Args:
+        qdd_ref: (N, 2) reference joint accelerations [rad/s^2]; needed (only) with
+            ``deformation_ff``.
+
+    Raises:
+        ValueError: ``deformation_ff`` without ``qdd_ref``.
+    """
     if s.schedule == "fixed" and not s.deformation_ff:
         return FixedSchedule()
+    if s.deformation_ff and qdd_ref is None:
+        raise ValueError("the deformation feedforward needs the reference accelerations qdd_ref")
+    return model_scheduler(s, q_ref, qdd_ref if s.deformation_ff else None)
+
+
+def model_scheduler(s: Settings, q_ref: Array, qdd_ref: Array | None = None) -> ModelScheduler:
+    """The :class:`~pycontroller.scheduling.ModelScheduler` of ``s``: designs at the poses of
+    its schedule (:func:`grid_poses`, :func:`path_poses`, or the fixed design pose), in the mode
+    it asks for (nearest, interpolated or LTV), with the deformation feedforward if ``qdd_ref``
+    (N, 2) [rad/s^2] is given."""
+    from pycontroller.scheduling import ModelScheduler, PoseTable
+
+    cs = controller_settings(s)
     step = math.radians(s.schedule_step_deg)
-    poses = grid_poses(q_ref, step) if s.schedule == "grid" else path_poses(q_ref, step)
     if s.schedule == "fixed":
         poses = design_pose(s)[None, :]
-    if s.schedule in ("fixed", "ltv") or s.schedule_interpolate or s.deformation_ff:
-        from pycontroller.scheduling import ModelScheduler, PoseTable  # issue 9
-
-        axes = (np.unique(poses[:, 0]), np.unique(poses[:, 1])) if s.schedule == "grid" \
-            else None
-        table = PoseTable.build(poses, lambda q: design_at(q, cs),
-                                "grid" if s.schedule == "grid" else "path", axes)
-        mode = "ltv" if s.schedule == "ltv" else (
-            "interpolated" if s.schedule_interpolate and s.schedule != "fixed" else "nearest")
-        qdd = None
-        if s.deformation_ff:
-            from cosim.scenarios import build
-
-            qdd = build(s).qdd_D[:q_ref.shape[0]]
-        return ModelScheduler(table, mode, s.schedule_from, q_ref=q_ref, qdd_ref=qdd)
-    return NearestSchedule(poses, cs, s.schedule_from)
+    elif s.schedule == "grid":
+        poses = grid_poses(q_ref, step)
+    else:
+        poses = path_poses(q_ref, step)
+    axes = (np.unique(poses[:, 0]), np.unique(poses[:, 1])) if s.schedule == "grid" else None
+    table = PoseTable.build(poses, lambda q: design_at(q, cs),
+                            "grid" if s.schedule == "grid" else "path", axes)
+    mode = "ltv" if s.schedule == "ltv" else (
+        "interpolated" if s.schedule_interpolate and s.schedule != "fixed" else "nearest")
+    return ModelScheduler(table, mode, s.schedule_from, q_ref=q_ref, qdd_ref=qdd_ref)
 
 
 def build_controller(s: Settings, q_start: Array) -> Controller:
@@ -202,10 +205,7 @@ def build_controller(s: Settings, q_start: Array) -> Controller:
 
     cs = controller_settings(s)
     design = design_at(design_pose(s), cs)
-    x0 = design.linear.x_e.copy()
-    x0[:] = 0.0
-    x0[-2:] = q_start
-    return Controller(design, cs, x0=x0)
+    return Controller(design, cs, x0=state_layout(s).join(q=q_start))
 
 
 def frozen_spectral_radius(s: Settings, q_design: Array, q_plant: Array) -> float:

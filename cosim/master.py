@@ -174,9 +174,9 @@ def run(settings: Settings, progress: bool = False,
 
     ctrl = control.build_controller(s, sc.q_start)
     sched = schedule if schedule is not None else (
-        control.build_schedule(s, sc.q_D[:N + 1]) if closed else control.FixedSchedule())
+        control.build_schedule(s, sc.q_D[:N + 1], sc.qdd_D[:N + 1]) if closed
+        else control.FixedSchedule())
     sched.prepare(ctrl)
-    designs = getattr(sched, "designs", None)
     plant: FmuPlant | None = None
     status, failure, message = "ok", None, ""
     misses = 0
@@ -223,9 +223,7 @@ def run(settings: Settings, progress: bool = False,
                     new = sched.select(k, t, q_hat, sc.q_D[k])
                     if new is not None:
                         ctrl.use_design(new)
-                        if designs is not None:
-                            design_index = next(
-                                (i for i, dd in enumerate(designs) if dd is new), -1)
+                    design_index = max(int(getattr(sched, "current", 0)), 0)
                     try:
                         tau, info = ctrl.step(y_m, setpoints[k:k + win], tau_prev)
                     except Exception as exc:

@@ -8,7 +8,7 @@ paper's torque noise of PSD 1e-4 (sigma 0.316 N m per sample, constraints active
 step); nominal with osqp forced on every step (no unconstrained shortcut). Prints the median and
 99.9th percentile of the compute time per step (wall clock and thread CPU time) and the
 deadline misses at 1 kHz (steps whose compute time exceeds Ts). Two more runs with the
-models following the pose (issue 9): nearest design along the path, and LTV prediction.
+models following the pose: nearest design along the path, and LTV prediction.
 
 Run: ``python -m pycontroller.bench [--steps 10000] [--Hp 20] [--Hc 10]``.
 """
@@ -24,13 +24,14 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from fmu_build.model.layout import DEFAULT_LAYOUT, StateLayout
 from pycontroller.controller import Controller, ControllerSettings
-from pycontroller.linear_model import Array, LinearModel
+from pycontroller.linear_model import Array, LinearModel, output_slices
 from pycontroller.mpc_settings import MpcSettings
 from pycontroller.prediction import discretize
 
 TARGET_P999 = 0.5e-3
-"""Issue target for the 99.9th percentile [s] with Hp = 20, Hc = 10."""
+"""Target for the 99.9th percentile [s] with Hp = 20, Hc = 10."""
 
 
 @dataclass(frozen=True)
@@ -51,10 +52,11 @@ class BenchResult:
     k1: float
 
 
-def back_and_forth(y_e: Array, Ts: float = 1.0e-3):
+def back_and_forth(y_e: Array, Ts: float = 1.0e-3, layout: StateLayout = DEFAULT_LAYOUT):
     """Set-point: ramp +(45, 30) deg in 0.5 s, hold 0.5 s, ramp back, hold, repeat."""
     dq = np.deg2rad([45.0, 30.0])
     base = np.array(y_e, dtype=float)
+    q = output_slices(layout)[1]
 
     def s(k: int) -> Array:
         t = (k * Ts) % 2.0
@@ -67,7 +69,7 @@ def back_and_forth(y_e: Array, Ts: float = 1.0e-3):
         else:
             a = 0.0
         out = base.copy()
-        out[2:] += a * dq
+        out[q] += a * dq
         return out
 
     return s
@@ -110,12 +112,14 @@ def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: st
     ``torque_psd``: torque-noise PSD [N^2 m^2 s] (variance PSD / Ts per sample, conventions).
     """
     plant = discretize(linear, settings.Ts)
-    if force_qp:  # (no polishing: osqp prints a line per solve without an active set)
+    layout = linear.layout if linear.layout is not None else DEFAULT_LAYOUT
+    q_x, q_y = layout.q, output_slices(layout)[1]
+    if force_qp:  # (no polishing: most of these QPs have no active constraint to polish)
         settings = replace(settings, mpc=replace(settings.mpc, unconstrained_shortcut=False,
                                                  polishing=False))
     ctrl = Controller(linear, settings)
     rng = np.random.default_rng(seed)
-    sp = back_and_forth(plant.y_e, settings.Ts)
+    sp = back_and_forth(plant.y_e, settings.Ts, layout)
     L = settings.mpc.Hp + 1
     table = np.array([sp(k) for k in range(steps + L)])
     x = plant.x_e.copy()
@@ -129,13 +133,13 @@ def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: st
         gc.disable()
     try:
         for k in range(steps):
-            y = plant.y_e + C @ (x - plant.x_e) + meas_std * rng.standard_normal(4)
+            y = plant.y_e + C @ (x - plant.x_e) + meas_std * rng.standard_normal(meas_std.size)
             win = table[k:k + L]
             c0 = time.thread_time()
             t0 = time.perf_counter()
             tau, info = ctrl.step(y, win, tau_prev)
             stats.record(k, time.perf_counter() - t0, time.thread_time() - c0, info,
-                         float(np.linalg.norm(x[-2:] - win[0, 2:])))
+                         float(np.linalg.norm(x[q_x] - win[0, q_y])))
             w = tau + torque_std * rng.standard_normal(2)
             x = plant.x_e + A @ (x - plant.x_e) + B @ w
             tau_prev = tau
@@ -147,7 +151,7 @@ def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: st
 
 def run_scheduled(settings: ControllerSettings, steps: int, label: str, mode: str,
                   step_deg: float = 5.0, seed: int = 0, disable_gc: bool = True) -> BenchResult:
-    """The same loop with the models following the pose (issue 9, ``pycontroller.scheduling``).
+    """The same loop with the models following the pose (``pycontroller.scheduling``).
 
     Designs every ``step_deg`` along the back-and-forth path; ``mode`` as in
     :class:`~pycontroller.scheduling.ModelScheduler` (selection by the estimated pose). The
@@ -159,11 +163,13 @@ def run_scheduled(settings: ControllerSettings, steps: int, label: str, mode: st
     from pycontroller.scheduling import ModelScheduler, PoseTable
 
     home = plant_model()
-    sp = back_and_forth(home.y_e, settings.Ts)
+    assert home.layout is not None
+    q_x, q_y = home.layout.q, output_slices(home.layout)[1]
+    sp = back_and_forth(home.y_e, settings.Ts, home.layout)
     period = int(round(2.0 / settings.Ts))
     L = settings.mpc.Hp + 1
     table_sp = np.array([sp(k) for k in range(steps + L)])
-    q_path = table_sp[:period, 2:]
+    q_path = table_sp[:period, q_y]
     n = max(1, int(np.ceil(np.degrees(np.abs(q_path[period // 4] - q_path[0]).max())
                            / step_deg)))
     poses = q_path[0][None, :] + np.linspace(0.0, 1.0, n + 1)[:, None] * (
@@ -184,17 +190,17 @@ def run_scheduled(settings: ControllerSettings, steps: int, label: str, mode: st
         gc.disable()
     try:
         for k in range(steps):
-            y = base.C @ x + meas_std * rng.standard_normal(4)
+            y = base.C @ x + meas_std * rng.standard_normal(meas_std.size)
             win = table_sp[k:k + L]
             c0 = time.thread_time()
             t0 = time.perf_counter()
-            new = sched.select(k, k * settings.Ts, ctrl.x_hat[-2:], win[0, 2:])
+            new = sched.select(k, k * settings.Ts, ctrl.q_hat, win[0, q_y])
             if new is not None:
                 ctrl.use_design(new)
             tau, info = ctrl.step(y, win, tau_prev)
             stats.record(k, time.perf_counter() - t0, time.thread_time() - c0, info,
-                         float(np.linalg.norm(x[-2:] - win[0, 2:])))
-            i = table.nearest(x[-2:])
+                         float(np.linalg.norm(x[q_x] - win[0, q_y])))
+            i = table.nearest(x[q_x])
             x = table.A[i][:n_x, :n_x] @ x + table.B[i][:n_x] @ tau
             tau_prev = tau
     finally:

@@ -12,8 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fmu_build.model.layout import DEFAULT_LAYOUT, StateLayout
 from pycontroller.controller import Controller
-from pycontroller.linear_model import Array
+from pycontroller.linear_model import Array, output_slices
 from pycontroller.prediction import DiscreteModel
 
 
@@ -36,16 +37,18 @@ class LoopRecord:
     t_step: Array
 
 
-def joint_ramp_setpoint(y_e: Array, dq: Array, T_move: float,
-                        Ts: float = 1.0e-3) -> Callable[[int], Array]:
-    """Set-point ``s(k) = [0, 0, q_e + dq min(kTs/T_move, 1)]`` (conventions' joint test)."""
+def joint_ramp_setpoint(y_e: Array, dq: Array, T_move: float, Ts: float = 1.0e-3,
+                        layout: StateLayout = DEFAULT_LAYOUT) -> Callable[[int], Array]:
+    """Set-point ``s(k) = [0, 0, q_e + dq min(kTs/T_move, 1)]`` (the joint-space test):
+    gauges at zero, crank angles ramping by ``dq`` (2,) [rad] in ``T_move`` [s]."""
+    gauges, q = output_slices(layout)
     base = np.array(y_e, dtype=float)
-    base[:2] = 0.0
+    base[gauges] = 0.0
     dq = np.asarray(dq, dtype=float)
 
     def s(k: int) -> Array:
         out = base.copy()
-        out[2:] += dq * min(k * Ts / T_move, 1.0)
+        out[q] += dq * min(k * Ts / T_move, 1.0)
         return out
 
     return s

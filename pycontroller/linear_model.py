@@ -11,13 +11,14 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from fmu_build.model.layout import StateLayout
 from fmu_build.model.linear import Array, LinearModel
 from fmu_build.model.mesh import DEFAULT_ELEMENTS
 
 if TYPE_CHECKING:
     from fmu_build.model.params import Params
 
-__all__ = ["Array", "LinearModel", "plant_model"]
+__all__ = ["Array", "LinearModel", "output_slices", "plant_model"]
 
 
 def plant_model(q_e: Array | None = None, params: Params | None = None,
@@ -34,3 +35,10 @@ def plant_model(q_e: Array | None = None, params: Params | None = None,
     from fmu_build.model.plant import Plant  # lazily: the controller works without the plant
 
     return Plant(tuple(elements), formulation).linearize(q_e=q_e, params=params)
+
+
+def output_slices(layout: StateLayout) -> tuple[slice, slice]:
+    """Positions in the measured outputs ``y`` (order of ``layout.y_index``) of the strain
+    gauges and of the crank angles: ``(gauges, q)``."""
+    n_gauges = len(layout.gauge_x)
+    return slice(0, n_gauges), slice(n_gauges, layout.n_y)

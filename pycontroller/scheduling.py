@@ -41,7 +41,7 @@ import numpy as np
 
 from pycontroller.condensing import Law, blend_laws
 from pycontroller.controller import Controller, ControllerSettings, Design
-from pycontroller.linear_model import Array, LinearModel
+from pycontroller.linear_model import Array, LinearModel, output_slices
 
 MODES = ("nearest", "interpolated", "ltv")
 SOURCES = ("estimate", "reference")
@@ -171,17 +171,18 @@ def quasi_static_outputs(linear: LinearModel, qdd: Array) -> Array:
     """Outputs ``y - y_e`` (p,) of the quasi-static deformation for joint accelerations
     ``qdd`` (2,) [rad/s^2] at the model's pose: the elastic coordinates ``u`` and torques
     that give ``udd = 0``, ``qdd`` at rest (``0 = F_acc,u u + G_acc tau`` on the elastic rows,
-    ``qdd`` on the rigid ones; velocities and damping neglected). Entries 0, 1 are u1, u18
-    [rad]; the q entries are 0."""
-    n = linear.n_states
-    nz = n // 2                      # second-order coordinates [u (nz - 2); q (2)]
-    nu = nz - 2
-    M = np.hstack([linear.F[:nz, nz:nz + nu], linear.G[:nz]])
-    rhs = np.zeros(nz)
-    rhs[nu:] = qdd
+    ``qdd`` on the rigid ones; velocities and damping neglected). The gauge entries are
+    rotations [rad]; the q entries are 0. Needs the model's state layout."""
+    lay = linear.layout
+    if lay is None:
+        raise ValueError("the quasi-static outputs need a linear model with a state layout")
+    zd, u = lay.zd, lay.u                   # acceleration rows, elastic position columns
+    M = np.hstack([linear.F[zd, u], linear.G[zd]])
+    rhs = np.zeros(lay.n_z)
+    rhs[lay.qd] = qdd                       # rows of the crank accelerations in zdd
     sol = np.linalg.solve(M, rhs)
-    x = np.zeros(n)
-    x[nz:nz + nu] = sol[:nu]
+    x = np.zeros(lay.n_x)
+    x[u] = sol[:lay.n_u]
     return linear.H @ x
 
 
@@ -202,7 +203,7 @@ class ModelScheduler:
         sched = ModelScheduler(table, "ltv", "estimate", q_ref=q_D)   # q_D: (N, 2) [rad]
         sched.prepare(ctrl)
         for k in range(N):
-            d = sched.select(k, k * Ts, ctrl.x_hat[-2:], q_D[k])
+            d = sched.select(k, k * Ts, ctrl.q_hat, q_D[k])
             if d is not None:
                 ctrl.use_design(d)
             tau, info = ctrl.step(...)
@@ -272,7 +273,9 @@ class ModelScheduler:
             for k in range(N):
                 lin = self.table.designs[self.table.nearest(self.q_ref[k])].linear
                 ff[k] = quasi_static_outputs(lin, self.qdd_ref[min(k, len(self.qdd_ref) - 1)])
-            ff[:, 2:] = 0.0          # only the deformation channels get a feedforward
+            layout = self.table.designs[0].linear.layout
+            assert layout is not None
+            ff[:, output_slices(layout)[1]] = 0.0  # only the gauge channels get a feedforward
             ff[N:] = ff[:L] if self.periodic else ff[N - 1]
             self._ff = ff
         if self.mode in ("nearest", "interpolated"):

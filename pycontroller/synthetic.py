@@ -64,7 +64,7 @@ def flexible_two_crank_model(
     G[:nz, :] = Minv @ B
     H = output_matrix(nu)
     x_e = np.zeros(2 * nz)
-    x_e[-2:] = q_e
+    x_e[nz + nu:] = q_e  # x = [udot (nu); qdot (2); u (nu); q (2)]
     return LinearModel(F=F, G=G, H=H, x_e=x_e, tau_e=np.zeros(2))
 
 

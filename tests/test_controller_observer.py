@@ -5,11 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fmu_build.model.layout import DEFAULT_LAYOUT as LAYOUT
 from pycontroller import Controller, ControllerSettings
 from pycontroller.disturbance import AugmentedModel, DisturbanceSettings, augment
 from pycontroller.linear_loop import run_linear_loop
 from pycontroller.linear_model import LinearModel, plant_model
-from pycontroller.observer import KalmanObserver, NoiseSettings, steady_state_gain
+from pycontroller.observer import (
+    KalmanObserver,
+    NoiseSettings,
+    noise_covariances,
+    steady_state_gain,
+)
 from pycontroller.prediction import DiscreteModel, discretize
 
 VEL_SCALE = np.r_[np.full(20, 10.0), np.ones(20)]  # compare rates [1/s] and positions alike
@@ -114,3 +120,84 @@ def test_model_swap_keeps_the_absolute_estimate(home, plant) -> None:
         ctrl.observer.set_model(augment(plant, DisturbanceSettings(enabled=False)))
     np.testing.assert_allclose(ctrl.x_hat, x_before, atol=1e-15)  # a refused swap changes nothing
     assert ctrl.observer.model is other.model
+
+
+def test_noise_covariances_are_the_settings_variances(model: AugmentedModel) -> None:
+    """R = diag(std^2) of the measurement std, Q = blocks of the variances per sample: torque
+    noise through the plant's B, random-walk increments of the disturbance integrators."""
+    noise = NoiseSettings(torque_var=(0.1, 0.2), measurement_std=(1e-5, 2e-5, 3e-5, 4e-5),
+                          output_disturbance_var=4e-12, input_disturbance_var=9e-4)
+    Q, R = noise_covariances(model, noise)
+    np.testing.assert_array_equal(R, np.diag(np.array([1e-5, 2e-5, 3e-5, 4e-5]) ** 2))
+    n, no = model.n_plant, len(model.output_idx)
+    Bp = model.base.B
+    np.testing.assert_allclose(Q[:n, :n], Bp @ np.diag([0.1, 0.2]) @ Bp.T, rtol=1e-14,
+                               atol=1e-30)
+    np.testing.assert_array_equal(np.diag(Q)[n:n + no], 4e-12)
+    np.testing.assert_array_equal(np.diag(Q)[n + no:], 9e-4)
+    assert np.count_nonzero(Q[:n, n:]) == 0
+    off = NoiseSettings(measurement_noise=False, measurement_floor_std=1e-9)
+    np.testing.assert_array_equal(noise_covariances(model, off)[1], 1e-18 * np.eye(4))
+
+
+def test_cosim_observer_tuning_uses_the_measurement_std() -> None:
+    """The co-simulation's observer: R = obs_meas_std^2 on every output."""
+    from cosim.control import controller_settings
+    from cosim.settings import make_settings
+
+    cs = controller_settings(make_settings({"obs_meas_std": 3e-6}))
+    assert cs.noise.measurement_noise
+    assert cs.noise.measurement_std == (3e-6,) * LAYOUT.n_y
+
+
+def _simulate_innovations(model: AugmentedModel, noise: NoiseSettings, n_steps: int,
+                          seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Innovations of the steady-state observer on the augmented model driven by noise drawn
+    from ``noise`` directly (not from the observer's covariances). The true state starts from
+    the filter's own a-priori distribution, so the innovation sequence is stationary from k = 0.
+    Returns the innovations (n_steps, p) and the filter's predicted covariance S (p, p)."""
+    rng = np.random.default_rng(seed)
+    obs = KalmanObserver(model, noise)
+    K, P = steady_state_gain(model, noise)
+    S = model.C @ P @ model.C.T + np.diag(np.asarray(noise.measurement_std) ** 2)
+    n, na = model.n_plant, model.n_aug
+    no = len(model.output_idx)
+    w_ev, w_V = np.linalg.eigh(0.5 * (P + P.T))
+    xa = w_V @ (np.sqrt(np.clip(w_ev, 0.0, None)) * rng.standard_normal(na))
+    base = model.base
+    tau_std = np.sqrt(np.asarray(noise.torque_var))
+    y_std = np.asarray(noise.measurement_std)
+    innov = np.empty((n_steps, model.C.shape[0]))
+    for k in range(n_steps):
+        y = base.y_e + model.C @ xa + y_std * rng.standard_normal(y_std.size)
+        obs.step(y, None if k == 0 else base.tau_e)
+        innov[k] = obs.kf.y[:, 0]
+        proc = np.zeros(na)
+        proc[:n] = base.B @ (tau_std * rng.standard_normal(tau_std.size))
+        proc[n:n + no] = np.sqrt(noise.output_disturbance_var) * rng.standard_normal(no)
+        proc[n + no:] = np.sqrt(noise.input_disturbance_var) * rng.standard_normal(na - n - no)
+        xa = model.A @ xa + proc
+    return innov, S
+
+
+def test_innovations_match_the_filters_own_prediction(model: AugmentedModel) -> None:
+    """Under the noise the observer is tuned for, its innovations are white with the
+    covariance it predicts, S = C P C' + R: the normalized innovation squared e' S^-1 e is
+    chi-square with p = 4 degrees of freedom. Bounds: the mean of N = 3000 NIS values has a
+    standard deviation sqrt(2 p / N) = 0.052 (bound 0.35, ~7 sigma); each output's sample
+    variance is within 15 % of S_ii (its relative std is sqrt(2 / N) = 2.6 %); the lag-1
+    autocorrelation is below 5 / sqrt(N) = 0.09. A measurement std used as a variance in the
+    tuning (R 1e5 times too large here) gives a mean NIS of 1.7."""
+    N = 3000
+    noise = NoiseSettings(measurement_std=(2e-5, 2e-5, 1e-5, 1e-5))
+    e, S = _simulate_innovations(model, noise, N, seed=5)
+    p = S.shape[0]
+    nis = np.einsum("ki,ij,kj->k", e, np.linalg.inv(S), e)
+    assert abs(nis.mean() - p) < 0.35, nis.mean()
+    # the chi-square shape: the fraction above the 95 % quantile of chi2(4) (9.488) is 5 %
+    # (binomial std sqrt(0.05 * 0.95 / N) = 0.4 %)
+    assert abs(np.mean(nis > 9.4877) - 0.05) < 0.02
+    np.testing.assert_allclose(e.var(axis=0), np.diag(S), rtol=0.15)
+    en = e / np.sqrt(np.diag(S))
+    rho1 = np.sum(en[1:] * en[:-1], axis=0) / np.sum(en * en, axis=0)
+    assert np.all(np.abs(rho1) < 5.0 / np.sqrt(N)), rho1

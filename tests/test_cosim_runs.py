@@ -211,14 +211,17 @@ def test_realtime_mode_paces_the_loop(fmu: str) -> None:
 def test_schedule_hook_swaps_designs_where_expected(fmu: str) -> None:
     """A custom schedule through ``run(..., schedule=)``: two designs (start and end pose),
     chosen by the set-point; the swap happens where q_D passes the midpoint (t = 0.25 s)."""
-    from cosim.control import NearestSchedule, controller_settings
+    from cosim.control import controller_settings, design_at
     from fmu_build.model.plant import home_q
+    from pycontroller.scheduling import ModelScheduler, PoseTable
 
     s = make_settings({"scenario": "joint", "duration": 0.6, "fmu": fmu,
                        "frozen_check": False})
     q0 = home_q()
     q1 = q0 + np.deg2rad([45.0, 30.0])
-    sched = NearestSchedule(np.array([q0, q1]), controller_settings(s), source="reference")
+    cs = controller_settings(s)
+    table = PoseTable.build(np.array([q0, q1]), lambda q: design_at(q, cs))
+    sched = ModelScheduler(table, "nearest", "reference")
     res = run(s, schedule=sched)
     assert res.ok and sched.swaps == 2  # the initial pick and one swap
     d = res.signals()
