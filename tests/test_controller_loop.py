@@ -5,14 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fmu_build.model.layout import DEFAULT_LAYOUT as LAYOUT
 from pycontroller import Controller, ControllerSettings, DisturbanceSettings, MpcSettings
 from pycontroller.closed_loop import closed_loop_matrix, spectral_radius
 from pycontroller.linear_loop import run_linear_loop
-from pycontroller.linear_model import LinearModel, plant_model
+from pycontroller.linear_model import LinearModel, output_slices, plant_model
 from pycontroller.prediction import DiscreteModel, discretize
 
 STEP = np.deg2rad([5.0, 3.0])
 RATE = np.array([0.5, 0.3])  # ramp slopes [rad/s]
+Q_Y = output_slices(LAYOUT)[1]  # the crank angles in y
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +30,7 @@ def plant(home: LinearModel) -> DiscreteModel:
 def _step(plant: DiscreteModel):
     def s(k: int) -> np.ndarray:
         out = plant.y_e.copy()
-        out[2:] += STEP * (k >= 10)
+        out[Q_Y] += STEP * (k >= 10)
         return out
     return s
 
@@ -36,7 +38,7 @@ def _step(plant: DiscreteModel):
 def _ramp(plant: DiscreteModel):
     def s(k: int) -> np.ndarray:
         out = plant.y_e.copy()
-        out[2:] += RATE * max(k - 10, 0) * plant.Ts
+        out[Q_Y] += RATE * max(k - 10, 0) * plant.Ts
         return out
     return s
 
@@ -55,7 +57,7 @@ def test_step_zero_steady_state_error_with_input_disturbance(home, plant) -> Non
         input_disturbance=d)
     e_on, e_off = _offset(on), _offset(off)
     # without the disturbance model the torque offset leaves a visible joint offset ...
-    assert np.all(np.abs(e_off[2:]) > 5e-5)
+    assert np.all(np.abs(e_off[Q_Y]) > 5e-5)
     # ... with it the offset vanishes (residual ~1e-8 rad: the nominal-torque penalty w_tau)
     assert np.all(np.abs(e_on) < 1e-6), e_on
     # and the applied torque cancels the offsets
@@ -78,8 +80,8 @@ def test_ramp_zero_steady_state_error_and_lookahead_reduces_delay(home, plant) -
     e_la, e_no = _offset(with_la), _offset(without)
     assert np.all(np.abs(e_la) < 1e-6), e_la
     # without lookahead the joints lag the ramp: delay = -error / slope, in samples
-    delay_no = -e_no[2:] / RATE / plant.Ts
-    delay_la = -e_la[2:] / RATE / plant.Ts
+    delay_no = -e_no[Q_Y] / RATE / plant.Ts
+    delay_la = -e_la[Q_Y] / RATE / plant.Ts
     assert np.all(delay_no > 1.0), delay_no
     assert np.all(np.abs(delay_la) < 0.01 * delay_no)
 
@@ -92,19 +94,19 @@ def test_closed_loop_linear_analysis_matches_simulation(home, plant) -> None:
     rho = spectral_radius(M)
     assert rho < 1.0
     x0 = plant.x_e.copy()
-    x0[20] = 1e-3  # deform u1 (positions start at index 20)
+    x0[LAYOUT.gauge_x[0]] = 1e-3  # deform u1
     rec = run_linear_loop(ctrl, plant, lambda k: plant.y_e, 60, x0=x0)
     # loop state s(k) = [x(k) - x_e; xa(k-1|k-1); w(k-1)]; the first step has no predict,
     # so start the comparison from k = 1.
-    na = ctrl.observer.model.n_aug
+    na, n = ctrl.observer.model.n_aug, plant.n_states
     ctrl2 = Controller(home, ControllerSettings())
     run_linear_loop(ctrl2, plant, lambda k: plant.y_e, 1, x0=x0)
     s = np.concatenate([rec.x[1] - plant.x_e, ctrl2.observer.x_dev.copy(), rec.tau[0]])
     for k in range(1, 59):
         s = M @ s
-        np.testing.assert_allclose(s[:40], rec.x[k + 1] - plant.x_e, atol=1e-12 + 1e-8 *
+        np.testing.assert_allclose(s[:n], rec.x[k + 1] - plant.x_e, atol=1e-12 + 1e-8 *
                                    np.abs(rec.x[k + 1] - plant.x_e).max())
-        np.testing.assert_allclose(s[40 + na:], rec.tau[k], atol=1e-10)
+        np.testing.assert_allclose(s[n + na:], rec.tau[k], atol=1e-10)
 
 
 def test_matlab_weight_convention_tracks_tighter_than_unsquared(home, plant) -> None:

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import scipy.signal as sig
 
+from fmu_build.model.layout import DEFAULT_LAYOUT as LAYOUT
 from pycontroller.disturbance import (
     DisturbanceSettings,
     UnobservableDisturbanceError,
@@ -41,7 +42,10 @@ def test_zoh_matches_scipy_cont2discrete_on_real_model(home: LinearModel) -> Non
     np.testing.assert_allclose(dm.A, Ad, rtol=1e-9, atol=1e-9 * np.abs(Ad).max())
     np.testing.assert_allclose(dm.B, Bd, rtol=1e-9, atol=1e-9 * np.abs(Bd).max())
     # the linear model is in deviations from x_e = (0, 0, 0, q_e)
-    assert np.allclose(home.x_e[:-2], 0.0) and np.allclose(home.x_e[-2:], home.q_e)
+    rest = home.x_e.copy()
+    assert np.allclose(rest[LAYOUT.q], home.q_e)
+    rest[LAYOUT.q] = 0.0
+    assert np.allclose(rest, 0.0)
     np.testing.assert_allclose(dm.y_e, [0.0, 0.0, *home.q_e])
 
 

@@ -42,8 +42,9 @@ def _simulate_z(model: AugmentedModel, xa: np.ndarray, w_prev: np.ndarray, dW: n
 def _random_problem(model: AugmentedModel, Hp: int, seed: int):
     rng = np.random.default_rng(seed)
     xa = np.zeros(model.n_aug)
-    xa[:40] = 1e-3 * rng.standard_normal(40)
-    xa[40:] = 1e-3 * rng.standard_normal(model.n_aug - 40)
+    n = model.n_plant
+    xa[:n] = 1e-3 * rng.standard_normal(n)
+    xa[n:] = 1e-3 * rng.standard_normal(model.n_aug - n)
     w_prev = 0.2 * rng.standard_normal(2)
     T = np.zeros((Hp, 4))
     T[:, 2:] = np.cumsum(1e-3 * rng.standard_normal((Hp, 2)), axis=0)
@@ -94,7 +95,7 @@ def test_unconstrained_move_equals_weighted_least_squares(design: Design,
         np.testing.assert_allclose(qp.dW, ref, atol=1e-6 * max(1.0, np.abs(ref).max()))
         fast = mpc.solve(xa, w_prev, T)
         assert fast.status == "unconstrained"
-        np.testing.assert_allclose(fast.dtau, ref[:2], atol=1e-9)
+        np.testing.assert_allclose(fast.dtau, ref[:fast.dtau.size], atol=1e-9)
 
 
 def test_paper_eq29_closed_form(design: Design) -> None:
@@ -202,6 +203,7 @@ def test_model_swap_equals_fresh_build(home: LinearModel) -> None:
         T[:, 2:] += 0.05
         a = swapped.solve(xa, 0.2 * w_prev, T, force_qp=True)
         b = fresh.solve(xa, 0.2 * w_prev, T, force_qp=True)
-        assert np.abs(a.slack).max() > 0 or np.any(np.abs(w_prev * 0.2 + a.dW[:2]) > 0.3 - 1e-6)
+        first = w_prev * 0.2 + a.dW[:w_prev.size]
+        assert np.abs(a.slack).max() > 0 or np.any(np.abs(first) > 0.3 - 1e-6)
         assert a.status == b.status == "solved"
         np.testing.assert_allclose(a.dW, b.dW, atol=1e-6)

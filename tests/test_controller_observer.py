@@ -18,7 +18,8 @@ from pycontroller.observer import (
 )
 from pycontroller.prediction import DiscreteModel, discretize
 
-VEL_SCALE = np.r_[np.full(20, 10.0), np.ones(20)]  # compare rates [1/s] and positions alike
+# compare rates [1/s] and positions alike
+VEL_SCALE = np.r_[np.full(LAYOUT.n_z, 10.0), np.ones(LAYOUT.n_z)]
 
 
 @pytest.fixture(scope="module")
@@ -38,9 +39,10 @@ def model(plant: DiscreteModel) -> AugmentedModel:
 
 def _wrong_start(plant: DiscreteModel) -> np.ndarray:
     x = plant.x_e.copy()
-    x[38:40] += [0.01, -0.01]   # q off by 10 mrad
-    x[20], x[30] = 2e-3, 1e-3   # deformations u1, u11
-    x[0], x[18] = 0.5, 0.1      # rates
+    u0, ud0, qd0 = LAYOUT.u.start, LAYOUT.ud.start, LAYOUT.qd.start
+    x[LAYOUT.q] += [0.01, -0.01]        # q off by 10 mrad
+    x[u0], x[u0 + 10] = 2e-3, 1e-3     # deformations u1, u11
+    x[ud0], x[qd0] = 0.5, 0.1          # rates
     return x
 
 
@@ -114,8 +116,8 @@ def test_model_swap_keeps_the_absolute_estimate(home, plant) -> None:
     np.testing.assert_allclose(ctrl.x_hat, x_before, atol=1e-15)
     np.testing.assert_allclose(ctrl.disturbance_estimate, d_before, atol=1e-15)
     # deviations are now taken from the new x_e: q part of x_dev = q_hat - q_e_new
-    np.testing.assert_allclose(ctrl.observer.x_dev[38:40],
-                               x_before[38:40] - other.linear.q_e, atol=1e-15)
+    np.testing.assert_allclose(ctrl.observer.x_dev[LAYOUT.q],
+                               x_before[LAYOUT.q] - other.linear.q_e, atol=1e-15)
     with pytest.raises(ValueError):
         ctrl.observer.set_model(augment(plant, DisturbanceSettings(enabled=False)))
     np.testing.assert_allclose(ctrl.x_hat, x_before, atol=1e-15)  # a refused swap changes nothing
@@ -137,7 +139,7 @@ def test_noise_covariances_are_the_settings_variances(model: AugmentedModel) -> 
     np.testing.assert_array_equal(np.diag(Q)[n + no:], 9e-4)
     assert np.count_nonzero(Q[:n, n:]) == 0
     off = NoiseSettings(measurement_noise=False, measurement_floor_std=1e-9)
-    np.testing.assert_array_equal(noise_covariances(model, off)[1], 1e-18 * np.eye(4))
+    np.testing.assert_array_equal(noise_covariances(model, off)[1], 1e-18 * np.eye(LAYOUT.n_y))
 
 
 def test_cosim_observer_tuning_uses_the_measurement_std() -> None:

@@ -12,16 +12,18 @@ import pathlib
 import numpy as np
 import pytest
 
+from fmu_build.model.layout import DEFAULT_LAYOUT as LAYOUT
 from pycontroller import Controller, ControllerSettings, MpcSettings, NoiseSettings
 from pycontroller.condensing import blend_laws
 from pycontroller.linear_loop import joint_ramp_setpoint, run_linear_loop
-from pycontroller.linear_model import plant_model
+from pycontroller.linear_model import output_slices, plant_model
 from pycontroller.observer import _filter_dare, noise_covariances, steady_state_gain
 from pycontroller.prediction import discretize
 from pycontroller.scheduling import ModelScheduler, PoseTable
 
 HOME = plant_model().q_e
-DQ = np.deg2rad([45.0, 30.0])  # the conventions' joint-space move
+DQ = np.deg2rad([45.0, 30.0])  # the joint-space test's move
+Q_Y = output_slices(LAYOUT)[1]  # the crank angles in y
 
 
 @pytest.fixture(scope="module")
@@ -140,7 +142,7 @@ def test_model_change_keeps_the_estimate(table: PoseTable, settings: ControllerS
     sched.prepare(ctrl)
     x_before = ctrl.x_hat.copy()
     d_before = ctrl.disturbance_estimate.copy()
-    new = sched.select(300, 0.3, x_before[-2:], q_ref[300])
+    new = sched.select(300, 0.3, x_before[LAYOUT.q], q_ref[300])
     if new is not None:
         ctrl.use_design(new)
     assert np.abs(ctrl.x_hat - x_before).max() <= 1e-12
@@ -156,7 +158,7 @@ def test_scheduled_loop_estimate_is_continuous(table: PoseTable,
     plant = discretize(plant_model(HOME + 0.5 * DQ), settings.Ts)
     sp = joint_ramp_setpoint(plant.y_e, 0.2 * DQ, 0.2)
     steps = 400
-    q_ref = np.array([sp(k)[2:] for k in range(steps)])
+    q_ref = np.array([sp(k)[Q_Y] for k in range(steps)])
     out = {}
     for label in ("fixed", "ltv"):
         ctrl = Controller(table.designs[3], settings)
@@ -171,11 +173,11 @@ def test_scheduled_loop_estimate_is_continuous(table: PoseTable,
         xh, err = [], []
         for k in range(steps):
             if hook is not None:
-                hook.select(k, k * 1e-3, ctrl.x_hat[-2:], q_ref[k])
+                hook.select(k, k * 1e-3, ctrl.q_hat, q_ref[k])
             y = plant.C @ (x - plant.x_e) + plant.y_e
             tau, _ = ctrl.step(y, np.array([sp(k + i) for i in range(11)]), tau_prev)
-            xh.append(ctrl.x_hat[-2:].copy())
-            err.append(np.abs(ctrl.x_hat[-2:] - x[-2:]).max())
+            xh.append(ctrl.q_hat.copy())
+            err.append(np.abs(ctrl.q_hat - x[LAYOUT.q]).max())
             x = plant.x_e + plant.A @ (x - plant.x_e) + plant.B @ tau
             tau_prev = tau
         out[label] = (np.abs(np.diff(np.array(xh), axis=0)).max(), max(err))
@@ -293,10 +295,11 @@ def test_quasi_static_strain_matches_the_mass_and_stiffness_route() -> None:
     qdd = np.array([-3.8, -9.6])        # the straight line's start acceleration [rad/s^2]
     y = quasi_static_outputs(plant_model(q), qdd)
     lm = Plant().linearize(q)
-    n = 18
+    n = LAYOUT.n_u
     u = -np.linalg.solve(lm.K[:n, :n], lm.M[:n, n:] @ qdd)
-    assert np.abs(y[:2] - u[[0, n - 1]]).max() <= 1e-9 * np.abs(u).max()
-    assert np.all(y[2:] == 0.0)
+    gauges, q_y = output_slices(LAYOUT)
+    assert np.abs(y[gauges] - u[list(LAYOUT.gauge_u)]).max() <= 1e-9 * np.abs(u).max()
+    assert np.all(y[q_y] == 0.0)
 
 
 def test_reference_offset_is_a_shifted_window(settings: ControllerSettings) -> None:
