@@ -1,7 +1,7 @@
 """Latency benchmark of one control step (observer update + MPC solve), ``make bench``.
 
-A realistic closed loop on the linearized plant (no FMU): the joint-space moves of the
-conventions (q1 +45 deg, q2 +30 deg in 0.5 s, hold 0.5 s, then back), repeated, with
+A realistic closed loop on the linearized plant (no FMU): the joint-space test's moves
+(q1 +45 deg, q2 +30 deg in 0.5 s, hold 0.5 s, then back), repeated, with
 encoder/strain-gauge noise (1e-5 rad), torque bounds |tau| <= 1.5 N m and increment bounds
 |dtau| <= 0.2 N m per sample (active in about half of the steps). Three runs: nominal; with the
 paper's torque noise of PSD 1e-4 (sigma 0.316 N m per sample, constraints active nearly every
@@ -109,7 +109,7 @@ def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: st
         disable_gc: bool = True) -> BenchResult:
     """Closed loop of ``steps`` steps; the timed span is ``Controller.step`` only.
 
-    ``torque_psd``: torque-noise PSD [N^2 m^2 s] (variance PSD / Ts per sample, conventions).
+    ``torque_psd``: torque-noise PSD [N^2 m^2 s] (variance PSD / Ts per sample).
     """
     plant = discretize(linear, settings.Ts)
     layout = linear.layout if linear.layout is not None else DEFAULT_LAYOUT

@@ -9,7 +9,7 @@ or any other model, e.g. a linearization at another pose) is linear. Loop state
     w(k)    = w(k-1) + L_x xa(k|k) + L_w w(k-1)          (regulation, T = 0)
     x(k+1)  = Ap x(k) + Bp w(k)
 
-Its spectral radius decides stability of the frozen loop (conventions: "Known behaviour").
+Its spectral radius decides stability of the frozen loop (docs/controller.md).
 """
 
 from __future__ import annotations

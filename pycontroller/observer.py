@@ -18,7 +18,7 @@ covariance of ``scipy.linalg.solve_discrete_are``, then ``predict_steadystate`` 
 Noise model (all variances per sample at ``Ts``):
 
 - process noise enters through the torques (``B Sigma_tau B^T``), default variance
-  ``PSD / Ts = 1e-4 / 1e-3 = 0.1 (N m)^2`` per motor: the conventions' torque-noise reading;
+  ``PSD / Ts = 1e-4 / 1e-3 = 0.1 (N m)^2`` per motor: the co-simulation's torque noise;
 - each disturbance integrator is driven by white noise (random-walk increments);
 - measurement noise, white, per output (switchable; off leaves a tiny floor so the Riccati
   equation stays regular).
@@ -283,7 +283,7 @@ class KalmanObserver:
         return self._y_e[:, 0] + self._model.C @ self.kf.x[:, 0]
 
     def set_matrices(self, A: Array, B: Array, K: Array) -> None:
-        """Swap the transition, input and gain matrices in the current frame (issue 9).
+        """Swap the transition, input and gain matrices in the current frame.
 
         The estimate is not touched at all (same ``x_e``, ``tau_e``, ``y_e``, same state
         vector), so there is no jump by construction. Meant for models of the same plant at
