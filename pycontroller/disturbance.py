@@ -102,9 +102,12 @@ def _check_indices(idx: tuple[int, ...], size: int, what: str) -> tuple[int, ...
 
 
 def augment(dm: DiscreteModel, settings: DisturbanceSettings,
-            output_names: tuple[str, ...] = ("u1", "u18", "q1", "q2"),
+            output_names: tuple[str, ...] | None = None,
             tol: float = PBH_TOL) -> AugmentedModel:
     """Append the disturbance integrators of ``settings`` to ``dm``.
+
+    ``output_names`` (for messages) default to the layout's output names (``u1, u18, q1, q2``
+    on the default mesh), or ``y0, y1, ...`` for a model without a layout.
 
     Raises:
         UnobservableDisturbanceError: the augmented pair is unobservable at eigenvalue 1; the
@@ -113,8 +116,10 @@ def augment(dm: DiscreteModel, settings: DisturbanceSettings,
     if not settings.enabled:
         return AugmentedModel(dm.A.copy(), dm.B.copy(), dm.C.copy(), dm, (), ())
     in_idx = _check_indices(settings.input_integrators, dm.n_inputs, "input_integrators")
-    names = output_names if len(output_names) == dm.n_outputs else tuple(
-        f"y{i}" for i in range(dm.n_outputs))
+    if output_names is None and dm.layout is not None:
+        output_names = dm.layout.output_names
+    names = output_names if output_names is not None and len(output_names) == dm.n_outputs \
+        else tuple(f"y{i}" for i in range(dm.n_outputs))
     if isinstance(settings.output_integrators, str):
         if settings.output_integrators != "auto":
             raise ValueError("output_integrators must be a tuple of indices or 'auto'")

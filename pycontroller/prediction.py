@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
+from fmu_build.model.layout import StateLayout
 from pycontroller.linear_model import Array, LinearModel
 
 TS_DEFAULT = 1.0e-3
@@ -47,6 +48,7 @@ class DiscreteModel:
         A: (n, n), B: (n, m), C: (p, n) discrete matrices.
         x_e: (n,) linearization state, tau_e: (m,) torque [N*m], y_e: (p,) outputs.
         Ts: sampling time [s].
+        layout: the state layout of the continuous model (None for a stand-in model).
     """
 
     A: Array
@@ -56,6 +58,7 @@ class DiscreteModel:
     tau_e: Array
     y_e: Array
     Ts: float
+    layout: StateLayout | None = None
 
     @property
     def n_states(self) -> int:
@@ -77,4 +80,5 @@ def discretize(model: LinearModel, Ts: float = TS_DEFAULT) -> DiscreteModel:
     """ZOH-discretize a :class:`LinearModel` at ``Ts`` [s]."""
     A, B = zoh_discretize(model.F, model.G, Ts)
     return DiscreteModel(A=A, B=B, C=model.H.copy(), x_e=model.x_e.copy(),
-                         tau_e=model.tau_e.copy(), y_e=model.y_e, Ts=float(Ts))
+                         tau_e=model.tau_e.copy(), y_e=model.y_e, Ts=float(Ts),
+                         layout=model.layout)
