@@ -1,67 +1,300 @@
-"""PNG plots of a run, showing what the paper's figures show (matplotlib, Agg backend)."""
+"""PNG plots of a run, showing what the paper's figures show (matplotlib, Agg backend).
+
+Conventions shared by every figure of a run:
+
+- the title names the figure, then the settings that shaped it (the MPC's only for the
+  closed-loop scenarios), then, for a run that stopped early, the failure with its time;
+- every time axis marks the end of the reference motion (black dotted line, labelled) and,
+  for a failed run, the time it was stopped (red dashed line, labelled);
+- a panel whose actual signal has isolated spikes far outside the planned one (the finite-
+  difference accelerations at the start) gets robust limits (:func:`robust_limits`); the
+  samples beyond them are drawn as triangles on the axis edge.
+"""
 
 from __future__ import annotations
 
+import math
 import pathlib
+import re
+import textwrap
+from collections.abc import Sequence
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.transforms as mtransforms  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cosim.master import RunResult  # noqa: E402
 
 DEG = 180.0 / np.pi
+MRAD = 1e3  # rad -> mrad
+MM = 1e3  # m -> mm
+#: Colour of the failure marks.
+STOP_COLOR = "C3"
+#: Font size of the figure titles [pt].
+TITLE_SIZE = 9
+
+_FLOAT = re.compile(r"(?<![\w.])[-+]?\d+\.\d+(?:[eE][-+]?\d+)?(?![\w])")
+
+
+def format_numbers(text: str, digits: int = 4) -> str:
+    """``text`` with every decimal literal rounded to ``digits`` significant digits.
+
+    Messages quote times as Python prints them (``0.9110000000000007``); this turns them into
+    ``0.911``. Integers and literals already as short are left alone.
+    """
+    def short(m: re.Match[str]) -> str:
+        s = m.group(0)
+        r = f"{float(s):.{digits}g}"
+        return r if len(r) < len(s) else s
+
+    return _FLOAT.sub(short, text)
+
+
+def stop_time(res: RunResult) -> float:
+    """Last recorded time [s] (where a failed run was stopped); NaN without rows."""
+    return float(res.data[-1, 0]) if res.data.size else math.nan
+
+
+def title_width(fig: plt.Figure, fontsize: float = TITLE_SIZE) -> int:
+    """Characters of a ``fontsize`` title line that fit the figure's width (DejaVu Sans averages
+    about 0.6 em per character)."""
+    return max(40, int(fig.get_figwidth() * 72.0 / (0.6 * fontsize)))
+
+
+def failure_text(res: RunResult, width: int, max_lines: int = 3) -> str:
+    """``RUN FAILED (kind) at t = ... s: message``, numbers shortened, wrapped to ``width``
+    characters and cut to ``max_lines`` lines (the whole message is in the run's JSON)."""
+    text = (f"RUN FAILED ({res.failure or res.status}) at t = {stop_time(res):.3f} s: "
+            + format_numbers(" ".join(res.message.split())))
+    return textwrap.fill(text, width=width, max_lines=max_lines,
+                         placeholder=" [...] (full message in the run's JSON)")
+
+
+def settings_text(res: RunResult) -> str:
+    """The settings that shaped the figure: the observer's for the open-loop test, the MPC's
+    otherwise, and any plant mismatch or noise."""
+    s = res.settings
+    if s.scenario == "observer":
+        parts = [f"{s.scenario}: open loop (prescribed impulse torques, no MPC)",
+                 f"impulse {s.impulse:g} N m", f"observer meas. std {s.obs_meas_std:g} rad"]
+    else:
+        parts = [f"{s.scenario}: MPC Hp={s.Hp}, Hc={s.Hc}", f"{s.weight_convention} weights",
+                 f"lookahead {'on' if s.lookahead else 'off'}", f"schedule {s.schedule}"]
+        if s.deformation_ff:
+            parts.append("deformation feedforward")
+        if s.scenario == "cartesian":
+            parts.append(f"T = {s.T:g} s, order {s.order}")
+    scales = [(n, getattr(s, f)) for n, f in (("E", "plant_E_scale"), ("m", "plant_m_scale"),
+                                              ("alpha", "plant_alpha_scale"),
+                                              ("beta", "plant_beta_scale"))]
+    plant = [f"{n} x{v:g}" for n, v in scales if v != 1.0]
+    if plant:
+        parts.append("plant " + ", ".join(plant))
+    if s.torque_noise:
+        parts.append(f"torque noise PSD {s.torque_psd:g}")
+    if s.meas_noise_std > 0:
+        parts.append(f"meas. noise {s.meas_noise_std:g} rad")
+    if s.formulation != "erls":
+        parts.append(f"{s.formulation} equations")
+    return ", ".join(parts)
+
+
+def suptitle(fig: plt.Figure, heading: str, res: RunResult) -> None:
+    """Figure title: ``heading``, the settings and (failed run) the failure, each wrapped."""
+    w = title_width(fig)
+    lines = [heading, textwrap.fill(settings_text(res), width=w)]
+    if not res.ok:
+        lines.append(failure_text(res, w))
+    fig.suptitle("\n".join(lines), fontsize=TITLE_SIZE,
+                 color="k" if res.ok else STOP_COLOR)
+
+
+def _vline_label(ax: plt.Axes, x: float, text: str, color: str, where: str,
+                 side: str) -> None:
+    tr = mtransforms.blended_transform_factory(ax.transData, ax.transAxes)
+    top = where == "top"
+    ax.text(x, 0.97 if top else 0.03, text, transform=tr, rotation=90,
+            va="top" if top else "bottom", ha=side, fontsize=7, color=color,
+            bbox={"fc": "white", "ec": "none", "alpha": 0.75, "pad": 1.0})
+
+
+def _free_end(ax: plt.Axes, x: float) -> str:
+    """``"top"`` or ``"bottom"``: the end of a vertical line at ``x`` farther from the data
+    drawn so far within 3 % of the x-range around it."""
+    x0, x1 = ax.get_xlim() if ax.lines else (x - 1.0, x + 1.0)
+    halfw = 0.03 * abs(x1 - x0)
+    ys = []
+    for ln in ax.lines:
+        if ln.get_transform() != ax.transData:  # event lines themselves (axes-fraction y)
+            continue
+        xd = np.asarray(ln.get_xdata(), dtype=float)
+        yd = np.asarray(ln.get_ydata(), dtype=float)
+        if xd.shape != yd.shape or xd.size < 2:
+            continue
+        m = np.abs(xd - x) <= halfw
+        ys.append(yd[m & np.isfinite(yd)])
+    y = np.concatenate(ys) if ys else np.zeros(0)
+    if y.size == 0:
+        return "top"
+    lo, hi = ax.get_ylim()
+    f = (np.clip(y, lo, hi) - lo) / (hi - lo)
+    return "top" if 1.0 - f.max() >= f.min() else "bottom"
+
+
+def mark_events(ax: plt.Axes, res: RunResult, motion_end: bool = True,
+                where: str = "auto") -> None:
+    """Mark the end of the reference motion (dotted) and a failed run's stop (dashed, red) on a
+    time axis [s], each with a text label at the ``where`` end of the line (``top``,
+    ``bottom`` or ``auto``: the end away from the data). The stop's label goes right of its
+    line, into the empty margin after the last sample. Call after the data is drawn."""
+    t_stop = stop_time(res)
+    me = res.meta.get("motion_end")
+    if motion_end and me is not None and (res.ok or me < t_stop):
+        ax.axvline(me, color="k", lw=0.7, ls=":")
+        _vline_label(ax, me, f"end of motion ({me:g} s)", "k",
+                     _free_end(ax, me) if where == "auto" else where, "right")
+    if not res.ok and math.isfinite(t_stop):
+        ax.axvline(t_stop, color=STOP_COLOR, lw=1.0, ls="--")
+        _vline_label(ax, t_stop, f"stopped: {res.failure or res.status} at {t_stop:.3f} s",
+                     STOP_COLOR, _free_end(ax, t_stop) if where == "auto" else where, "left")
+
+
+def robust_limits(whole: Sequence[np.ndarray], robust: Sequence[np.ndarray],
+                  pct: float = 1.0, spread: float = 1.25,
+                  pad: float = 0.08) -> tuple[tuple[float, float], bool]:
+    """y-limits showing every ``whole`` array entirely and ``robust`` up to its outliers.
+
+    The ``robust`` arrays' range is taken between their ``pct`` and ``100 - pct`` percentiles;
+    if their full range is wider than ``spread`` times that (isolated spikes), the limits stop
+    there, otherwise the full range is kept. ``pad`` is the margin as a fraction of the range.
+
+    Returns:
+        ((low, high), clipped): clipped is True if some ``robust`` values lie outside.
+    """
+    w = np.concatenate([np.ravel(a) for a in whole]) if whole else np.zeros(0)
+    r = np.concatenate([np.ravel(a) for a in robust]) if robust else np.zeros(0)
+    w, r = w[np.isfinite(w)], r[np.isfinite(r)]
+    if r.size == 0 and w.size == 0:
+        return (-1.0, 1.0), False
+    lo_full = min(w.min(initial=np.inf), r.min(initial=np.inf))
+    hi_full = max(w.max(initial=-np.inf), r.max(initial=-np.inf))
+    lo, hi = lo_full, hi_full
+    if r.size:
+        p_lo, p_hi = np.percentile(r, [pct, 100.0 - pct])
+        lo_r = min(w.min(initial=np.inf), p_lo)
+        hi_r = max(w.max(initial=-np.inf), p_hi)
+        if (hi_full - lo_full) > spread * (hi_r - lo_r):
+            lo, hi = lo_r, hi_r
+    span = hi - lo if hi > lo else max(abs(hi), 1.0)
+    lo, hi = lo - pad * span, hi + pad * span
+    clipped = bool(r.size and (r.min() < lo or r.max() > hi))
+    return (float(lo), float(hi)), clipped
+
+
+def mark_clipped(ax: plt.Axes, t: np.ndarray, y: np.ndarray, lim: tuple[float, float],
+                 color: str, label: str | None = "beyond the axis (clipped)") -> int:
+    """Draw the samples of ``y`` outside ``lim`` as triangles on the axis edge; returns their
+    number."""
+    lo, hi = lim
+    n = 0
+    for mask, edge, marker in ((y > hi, hi, "^"), (y < lo, lo, "v")):
+        if mask.any():
+            ax.plot(t[mask], np.full(int(mask.sum()), edge), marker, color=color, ms=4,
+                    ls="none", clip_on=False, zorder=5, label=label if n == 0 else None)
+            n += int(mask.sum())
+    return n
 
 
 def _save(fig: plt.Figure, path: pathlib.Path) -> pathlib.Path:
-    fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
-def _title(res: RunResult) -> str:
-    s = res.settings
-    t = (f"{s.scenario}: Hp={s.Hp}, Hc={s.Hc}, {s.weight_convention} weights, "
-         f"lookahead {'on' if s.lookahead else 'off'}, schedule {s.schedule}")
-    if res.status != "ok":
-        t += f"\nFAILED: {res.message}"
-    return t
+def _torque_plot(res: RunResult, out: pathlib.Path, name: str, title: str,
+                 t_scale: float = 1.0, xlim: tuple[float, float] | None = None,
+                 step: bool = False) -> pathlib.Path:
+    d = res.signals()
+    t = d["t"] * t_scale
+    fig, ax = plt.subplots(figsize=(8, 3.6), layout="constrained")
+    for k in ("tau1", "tau2"):
+        if step:
+            ax.step(t, d[k], where="post", label=k)
+        else:
+            ax.plot(t, d[k], label=k)
+    if xlim is not None:
+        ax.set_xlim(*xlim)
+    ax.set(xlabel="t [ms]" if t_scale != 1.0 else "t [s]", ylabel="torque [N m]")
+    if t_scale == 1.0:
+        mark_events(ax, res, motion_end=res.settings.scenario != "observer")
+    suptitle(fig, title, res)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, out / f"{name}_torques.png")
+
+
+#: Zoom windows of the observer's u8 panel [s]: the impulses, and the end of the test.
+U8_ZOOM = 0.1
 
 
 def plot_observer(res: RunResult, out: pathlib.Path, name: str) -> dict[str, pathlib.Path]:
     """Fig. 2 (torques) and Figs. 3-5 (true vs estimated q1, q2, u8; and the errors)."""
     d = res.signals()
     t = d["t"]
-    files = {}
-    fig, ax = plt.subplots(figsize=(7, 3))
-    ax.step(t * 1e3, d["tau1"], where="post", label="tau1")
-    ax.step(t * 1e3, d["tau2"], where="post", label="tau2")
-    ax.set_xlim(0, 60)
-    ax.set(xlabel="t [ms]", ylabel="torque [N m]", title="Impulsive torques (paper Fig. 2)")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    files["png_torques"] = _save(fig, out / f"{name}_torques.png")
-    fig, axs = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
+    files = {"png_torques": _torque_plot(res, out, name, "Impulsive torques (paper Fig. 2)",
+                                         t_scale=1e3, xlim=(0, 60), step=True)}
+    fig, axs = plt.subplot_mosaic([["q1", "e_q1"], ["q2", "e_q2"], ["u8", "e_u8"],
+                                   ["z0", "z1"]], figsize=(11, 10), layout="constrained")
     units = res.meta.get("fmu", {}).get("dof_units") or []
-    u8_unit = "mrad" if len(units) >= 8 and units[7] == "rad" else "mm"
-    for i, (col, label, scale, unit) in enumerate((("q1", "q1", DEG, "deg"),
-                                                   ("q2", "q2", DEG, "deg"),
-                                                   ("u8", "u8", 1e3, u8_unit))):
+    u8_angle = len(units) >= 8 and units[7] == "rad"
+    u8_unit = "mrad" if u8_angle else "mm"
+    for col in ("q1", "q2", "u8"):
         tr, es = d[f"true_{col}"], d[f"est_{col}"]
-        axs[i, 0].plot(t, tr * scale, label="true (FMU)")
-        axs[i, 0].plot(t, es * scale, "--", label="estimated")
-        axs[i, 0].set_ylabel(f"{label} [{unit}]")
-        axs[i, 0].legend(fontsize=8)
-        axs[i, 0].grid(alpha=0.3)
-        axs[i, 1].plot(t, (tr - es) * scale * (1e3 if unit == "deg" else 1.0), color="C3")
-        axs[i, 1].set_ylabel(f"{label} error [{'mdeg' if unit == 'deg' else unit}]")
-        axs[i, 1].grid(alpha=0.3)
-    axs[2, 0].set_xlabel("t [s]")
-    axs[2, 1].set_xlabel("t [s]")
-    fig.suptitle("Observer: true vs estimated (paper Figs. 3-5)\n" + _title(res), fontsize=9)
+        if col == "u8":
+            y_tr, y_es, ylabel = tr * 1e3, es * 1e3, f"u8 [{u8_unit}]"
+        else:  # joint angles: change from the start pose, in the unit of the errors
+            q0 = tr[0]
+            y_tr, y_es = (tr - q0) * MRAD, (es - q0) * MRAD
+            ylabel = f"{col} - {col}(0) [mrad]\n({col}(0) = {q0:.4f} rad)"
+        a = axs[col]
+        a.plot(t, y_tr, lw=1.0, label="true (FMU)")
+        a.plot(t, y_es, "--", lw=1.0, label="estimated")
+        a.set_ylabel(ylabel)
+        a.legend(fontsize=8, loc="best")
+        a.grid(alpha=0.3)
+        e = axs[f"e_{col}"]
+        e.plot(t, (tr - es) * 1e3, color="C3", lw=1.0)
+        e.set_ylabel(f"{col} error (true - est.) [{u8_unit if col == 'u8' else 'mrad'}]")
+        e.grid(alpha=0.3)
+        if not res.ok:
+            mark_events(a, res, motion_end=False)
+            mark_events(e, res, motion_end=False)
+    for k in ("q1", "q2", "e_q1", "e_q2"):
+        axs[k].sharex(axs["u8"])
+        axs[k].tick_params(labelbottom=False)
+    axs["u8"].set_xlabel("t [s]")
+    axs["e_u8"].set_xlabel("t [s]")
+    axs["e_u8"].sharex(axs["u8"])
+    # u8 oscillates at ~50 Hz for the whole second: a solid band at full scale, so two zooms
+    t_end = float(t[-1])
+    windows = (("A", 0.0, min(U8_ZOOM, t_end)), ("B", max(0.0, t_end - U8_ZOOM), t_end))
+    for key, (tag, t0, t1) in zip(("z0", "z1"), windows, strict=True):
+        axs["u8"].axvspan(t0, t1, color="0.85", zorder=0)
+        axs["u8"].text((t0 + t1) / 2, 0.03, tag, transform=mtransforms.blended_transform_factory(
+            axs["u8"].transData, axs["u8"].transAxes), ha="center", fontsize=8)
+        m = (t >= t0 - 1e-12) & (t <= t1 + 1e-12)
+        z = axs[key]
+        z.plot(t[m] * 1e3, d["true_u8"][m] * 1e3, ".-", ms=2.5, lw=1.0, label="true (FMU)")
+        z.plot(t[m] * 1e3, d["est_u8"][m] * 1e3, "--", lw=1.0, label="estimated")
+        z.set(xlabel="t [ms]", ylabel=f"u8 [{u8_unit}]",
+              title=f"zoom {tag}: u8, {t0 * 1e3:.0f}-{t1 * 1e3:.0f} ms (grey band above)")
+        z.title.set_fontsize(9)
+        z.legend(fontsize=8, loc="upper right")
+        z.grid(alpha=0.3)
+    suptitle(fig, "Observer: true vs estimated (paper Figs. 3-5)", res)
     files["png_states"] = _save(fig, out / f"{name}_states.png")
     # "the likeness holds also for all the other nodal displacements" (paper 3.2): every u_i
     early = t <= 0.1 + 1e-9
@@ -71,24 +304,18 @@ def plot_observer(res: RunResult, out: pathlib.Path, name: str) -> dict[str, pat
         tr, es = d[f"true_u{i}"], d[f"est_u{i}"]
         rel_all.append(np.max(np.abs(tr - es)) / max(np.max(np.abs(tr)), 1e-30))
         rel_early.append(np.max(np.abs(tr - es)[early]) / max(np.max(np.abs(tr[early])), 1e-30))
-    fig, ax = plt.subplots(figsize=(9, 3.5))
+    fig, ax = plt.subplots(figsize=(9, 3.8), layout="constrained")
     x = np.arange(1, n_u + 1)
     ax.bar(x - 0.2, np.array(rel_early) * 100, width=0.4, label="first 0.1 s")
     ax.bar(x + 0.2, np.array(rel_all) * 100, width=0.4, label=f"whole run ({t[-1]:.1f} s)")
     ax.set_xticks(x)
     ax.set(xlabel="elastic DOF i (numbering: docs/model.md)",
-           ylabel="max |u_i - u_i^| / max |u_i| [%]",
-           title="Observer error of every nodal displacement, relative to its peak")
+           ylabel="max |u_i - u_i^| / max |u_i| [%]")
+    suptitle(fig, "Observer error of every nodal displacement, relative to its peak", res)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, axis="y")
     files["png_all_dofs"] = _save(fig, out / f"{name}_all_dofs.png")
     return files
-
-
-def _mark_motion_end(ax: plt.Axes, res: RunResult) -> None:
-    me = res.meta.get("motion_end")
-    if me is not None:
-        ax.axvline(me, color="k", lw=0.6, ls=":")
 
 
 def plot_joint(res: RunResult, out: pathlib.Path, name: str) -> dict[str, pathlib.Path]:
@@ -96,70 +323,115 @@ def plot_joint(res: RunResult, out: pathlib.Path, name: str) -> dict[str, pathli
     d = res.signals()
     t = d["t"]
     files = {}
-    fig, axs = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    fig, axs = plt.subplots(2, 2, figsize=(11, 7), sharex=True, layout="constrained")
     for j, q in enumerate(("q1", "q2")):
         axs[0, j].plot(t, d[f"{q}D"] * DEG, "k--", label=f"{q}D")
         axs[0, j].plot(t, d[f"true_{q}"] * DEG, label=q)
         axs[0, j].set_ylabel(f"{q} [deg]")
-        axs[0, j].legend(fontsize=8)
         axs[0, j].grid(alpha=0.3)
-        axs[1, j].plot(t, (d[f"{q}D"] - d[f"true_{q}"]) * 1e3, color="C3")
+        axs[1, j].plot(t, (d[f"{q}D"] - d[f"true_{q}"]) * MRAD, color="C3")
         axs[1, j].set_ylabel(f"{q}D - {q} [mrad]")
         axs[1, j].set_xlabel("t [s]")
         axs[1, j].grid(alpha=0.3)
-        _mark_motion_end(axs[1, j], res)
-    fig.suptitle("Joint-space tracking (paper Fig. 8a, 10)\n" + _title(res), fontsize=9)
+        mark_events(axs[0, j], res)
+        mark_events(axs[1, j], res)
+        axs[0, j].legend(fontsize=8, loc="best")
+    suptitle(fig, "Joint-space tracking (paper Fig. 8a, 10)", res)
     files["png_positions"] = _save(fig, out / f"{name}_positions.png")
     files["png_deformation"] = _plot_deformation(res, out, name, "paper Fig. 8b")
-    fig, ax = plt.subplots(figsize=(8, 3.5))
-    ax.plot(t, d["tau1"], label="tau1")
-    ax.plot(t, d["tau2"], label="tau2")
-    ax.set(xlabel="t [s]", ylabel="torque [N m]", title="Motor torques (paper Fig. 9)")
-    ax.legend()
-    ax.grid(alpha=0.3)
-    files["png_torques"] = _save(fig, out / f"{name}_torques.png")
+    files["png_torques"] = _torque_plot(res, out, name, "Motor torques (paper Fig. 9)")
     return files
 
 
 def _plot_deformation(res: RunResult, out: pathlib.Path, name: str, ref: str) -> pathlib.Path:
     d = res.signals()
     t = d["t"]
-    fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    fig, axs = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True, layout="constrained")
     for i, u in enumerate(("u1", "u18")):
-        axs[i].plot(t, d[f"true_{u}"] * 1e3, label=f"{u} (FMU)")
-        axs[i].plot(t, d[f"est_{u}"] * 1e3, "--", lw=0.8, label=f"{u} estimated")
+        axs[i].plot(t, d[f"true_{u}"] * MRAD, label=f"{u} (FMU)")
+        axs[i].plot(t, d[f"est_{u}"] * MRAD, "--", lw=0.8, label=f"{u} estimated")
         axs[i].set_ylabel(f"{u} [mrad]")
-        axs[i].legend(fontsize=8)
         axs[i].grid(alpha=0.3)
-        _mark_motion_end(axs[i], res)
+        mark_events(axs[i], res)
+        axs[i].legend(fontsize=8, loc="lower right", bbox_to_anchor=(1.0, 1.0), ncol=2,
+                      frameon=False, borderaxespad=0.2)  # above the panel: data fills it
     axs[1].set_xlabel("t [s]")
-    fig.suptitle(f"Strain-gauge rotations u1, u18 ({ref})\n" + _title(res), fontsize=9)
+    suptitle(fig, f"Strain-gauge rotations u1, u18 ({ref})", res)
     return _save(fig, out / f"{name}_deformation.png")
+
+
+def _path_frame(d: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Start point, unit direction and unit left normal of the desired straight segment [m]."""
+    p0 = np.array([d["xCD"][0], d["yCD"][0]])
+    p1 = np.array([d["xCD"][-1], d["yCD"][-1]])
+    u = p1 - p0
+    n = float(np.linalg.norm(u))
+    u = u / n if n > 0 else np.array([1.0, 0.0])
+    return p0, u, np.array([-u[1], u[0]])
+
+
+def plot_path(res: RunResult, out: pathlib.Path, name: str) -> pathlib.Path:
+    """Fig. 17: the mechanism at three instants with the desired and actual paths, and the path
+    in the segment's frame with the deviation magnified (sub-mm against a 0.5 m motion)."""
+    d = res.signals()
+    t = d["t"]
+    fig, (ax, dev) = plt.subplots(2, 1, figsize=(8, 8.5), height_ratios=(2.2, 1),
+                                  layout="constrained")
+    ax.plot(d["xCD"] * MM, d["yCD"] * MM, "k--", lw=1.0, label="desired C_D", zorder=3)
+    ax.plot(d["xC"] * MM, d["yC"] * MM, lw=1.4, label="C (FMU, elastic)", zorder=4)
+    poses = [0, len(t) // 2, len(t) - 1]
+    shades = ("0.7", "0.5", "0.3")
+    try:
+        from fmu_build.model.kinematics import joint_positions
+
+        for n, (k, grey) in enumerate(zip(poses, shades, strict=True)):
+            jp = joint_positions(np.array([d["true_q1"][k], d["true_q2"][k]]))
+            pts = np.array([jp[p] for p in "ABCDE"]) * MM
+            ax.plot(pts[:, 0], pts[:, 1], "o-", color=grey, lw=1, ms=3, zorder=2,
+                    label="mechanism (rigid links) at the marked t" if n == 0 else None)
+            ax.annotate(f"t = {t[k]:.2f} s", pts[2], xytext=(0, 8), textcoords="offset points",
+                        ha="center", fontsize=8, color="0.2")
+            if n == 0:
+                for p, (x, y) in zip("ABCDE", pts, strict=True):
+                    if p in "AE":
+                        ax.annotate(f"{p} (motor)", (x, y), xytext=(0, -12),
+                                    textcoords="offset points", ha="center", fontsize=7,
+                                    color="0.3")
+    except Exception:  # a failed run may end at an unassemblable pose
+        pass
+    ax.set_aspect("equal")
+    ax.set(xlabel="x [mm]", ylabel="y [mm]", title="mechanism scale")
+    lo, hi = ax.get_ylim()
+    ax.set_ylim(lo - 0.25 * (hi - lo), hi + 0.05 * (hi - lo))  # room for the legend below
+    ax.legend(fontsize=8, loc="lower center")
+    ax.grid(alpha=0.3)
+    # the same paths in the segment's frame: along (mm) vs perpendicular deviation (magnified)
+    p0, u, nrm = _path_frame(d)
+    cd = np.stack([d["xCD"], d["yCD"]], axis=1) - p0
+    c = np.stack([d["xC"], d["yC"]], axis=1) - p0
+    dev.plot(cd @ u * MM, cd @ nrm * MM, "k--", lw=1.0, label="desired C_D")
+    dev.plot(c @ u * MM, c @ nrm * MM, lw=1.2, label="C (FMU, elastic)")
+    for k, grey in zip(poses, shades, strict=True):
+        dev.plot(c[k] @ u * MM, c[k] @ nrm * MM, "o", color=grey, ms=5, mec="k", mew=0.5)
+        dev.annotate(f"t = {t[k]:.2f} s", (c[k] @ u * MM, c[k] @ nrm * MM), xytext=(4, 4),
+                     textcoords="offset points", fontsize=7, color="0.3")
+    dev.set(xlabel="distance along the desired segment [mm]",
+            ylabel="deviation across it [mm]\n(+: left of the motion)",
+            title="the same paths with the deviation across the segment magnified "
+                  "(different axis scales)")
+    dev.title.set_fontsize(9)
+    dev.legend(fontsize=8, loc="best")
+    dev.grid(alpha=0.3)
+    suptitle(fig, "End-effector path (paper Fig. 17)", res)
+    return _save(fig, out / f"{name}_path.png")
 
 
 def plot_cartesian(res: RunResult, out: pathlib.Path, name: str) -> dict[str, pathlib.Path]:
     """Fig. 17 (path), 18 (joint pos/vel/acc), 20 (u1, u18), 21 (end-effector error)."""
     d = res.signals()
     t = d["t"]
-    files = {}
-    fig, ax = plt.subplots(figsize=(7, 4))
-    ax.plot(d["xCD"] * 1e3, d["yCD"] * 1e3, "k--", label="desired C_D")
-    ax.plot(d["xC"] * 1e3, d["yC"] * 1e3, label="C (FMU, elastic)")
-    try:
-        from fmu_build.model.kinematics import joint_positions
-
-        for k in (0, len(t) // 2, len(t) - 1):
-            jp = joint_positions(np.array([d["true_q1"][k], d["true_q2"][k]]))
-            pts = np.array([jp["A"], jp["B"], jp["C"], jp["D"], jp["E"]]) * 1e3
-            ax.plot(pts[:, 0], pts[:, 1], "o-", color="0.6", lw=1, ms=3)
-    except Exception:  # a failed run may end at an unassemblable pose
-        pass
-    ax.set_aspect("equal")
-    ax.set(xlabel="x [mm]", ylabel="y [mm]", title="End-effector path (paper Fig. 17)")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    files["png_path"] = _save(fig, out / f"{name}_path.png")
-    fig, axs = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
+    files = {"png_path": plot_path(res, out, name)}
+    fig, axs = plt.subplots(3, 2, figsize=(11, 8.5), sharex=True, layout="constrained")
     qd_true = {q: d[f"true_qd{j + 1}"] for j, q in enumerate(("q1", "q2"))}
     for j, q in enumerate(("q1", "q2")):
         acc = np.gradient(qd_true[q], t) if t.size > 2 else np.zeros_like(t)
@@ -167,25 +439,34 @@ def plot_cartesian(res: RunResult, out: pathlib.Path, name: str) -> dict[str, pa
                 (d[f"qd{j + 1}D"] * DEG, qd_true[q] * DEG, "deg/s"),
                 (d[f"qdd{j + 1}D"] * DEG, acc * DEG, "deg/s^2"))
         for i, (ref, act, unit) in enumerate(rows):
-            axs[i, j].plot(t, ref, "k--", label="planned")
-            axs[i, j].plot(t, act, lw=0.9, label="actual")
-            axs[i, j].set_ylabel(f"{['', 'd/dt ', 'd2/dt2 '][i]}{q} [{unit}]")
-            axs[i, j].grid(alpha=0.3)
-        axs[0, j].legend(fontsize=8)
+            a = axs[i, j]
+            a.plot(t, ref, "k--", label="planned")
+            a.plot(t, act, lw=0.9, color="C0", label="actual")
+            lim, clipped = robust_limits([ref], [act])
+            a.set_ylim(*lim)
+            a.set_ylabel(f"{['', 'd/dt ', 'd2/dt2 '][i]}{q} [{unit}]")
+            a.grid(alpha=0.3)
+            mark_events(a, res)
+            if clipped:
+                n = mark_clipped(a, t, act, lim, "C0", label=None)
+                (h,) = a.plot([], [], "^", color="C0", ms=4, ls="none",
+                              label=f"actual beyond the axis\n({n} samples, clipped)")
+                a.legend(handles=[h], fontsize=7, loc="best")
+            elif i == 0:
+                a.legend(fontsize=8, loc="best")
         axs[2, j].set_xlabel("t [s]")
-    fig.suptitle("Planned and actual joint motion (paper Fig. 18, 24)\n" + _title(res),
-                 fontsize=9)
+    suptitle(fig, "Planned and actual joint motion (paper Fig. 18, 24); actual acceleration "
+             "= finite difference of the crank velocity", res)
     files["png_joints"] = _save(fig, out / f"{name}_joints.png")
     files["png_deformation"] = _plot_deformation(res, out, name, "paper Fig. 20")
-    fig, ax = plt.subplots(figsize=(8, 3.5))
-    ax.plot(t, d["ee_error"] * 1e3, label="||C - C_D|| (tracking)")
-    ax.plot(t, d["path_error"] * 1e3, label="distance to the segment (path)")
+    fig, ax = plt.subplots(figsize=(8, 3.8), layout="constrained")
+    ax.plot(t, d["ee_error"] * MM, label="||C - C_D|| (tracking)")
+    ax.plot(t, d["path_error"] * MM, label="distance to the segment (path)")
     ax.axhline(0.6, color="k", ls=":", lw=0.8, label="paper: 0.6 mm")
-    _mark_motion_end(ax, res)
-    ax.set(xlabel="t [s]", ylabel="error [mm]",
-           title=f"End-effector error, T = {res.settings.T:g} s, order {res.settings.order} "
-                 "(paper Fig. 21)")
-    ax.legend(fontsize=8)
+    mark_events(ax, res)
+    ax.set(xlabel="t [s]", ylabel="error [mm]")
+    suptitle(fig, "End-effector error (paper Fig. 21)", res)
+    ax.legend(fontsize=8, loc="best")
     ax.grid(alpha=0.3)
     files["png_ee_error"] = _save(fig, out / f"{name}_ee_error.png")
     return files
@@ -203,19 +484,21 @@ def plot_run(res: RunResult, out: pathlib.Path, name: str) -> dict[str, pathlib.
 
 def plot_lookahead(with_la: RunResult, without: RunResult, path: pathlib.Path) -> pathlib.Path:
     """Fig. 10: q1 and q2 tracking with and without reference lookahead."""
-    fig, axs = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    fig, axs = plt.subplots(2, 2, figsize=(11, 7), sharex=True, layout="constrained")
     for j, q in enumerate(("q1", "q2")):
         for res, label, style in ((with_la, "lookahead", "-"), (without, "no lookahead", "-.")):
             d = res.signals()
             axs[0, j].plot(d["t"], d[f"true_{q}"] * DEG, style, label=label)
-            axs[1, j].plot(d["t"], (d[f"{q}D"] - d[f"true_{q}"]) * 1e3, style, label=label)
+            axs[1, j].plot(d["t"], (d[f"{q}D"] - d[f"true_{q}"]) * MRAD, style, label=label)
         d = with_la.signals()
         axs[0, j].plot(d["t"], d[f"{q}D"] * DEG, "k--", lw=0.8, label=f"{q}D")
         axs[0, j].set_ylabel(f"{q} [deg]")
         axs[1, j].set_ylabel(f"{q}D - {q} [mrad]")
         axs[1, j].set_xlabel("t [s]")
         for a in axs[:, j]:
+            mark_events(a, with_la)
             a.grid(alpha=0.3)
-            a.legend(fontsize=8)
-    fig.suptitle("Reference tracking with and without lookahead (paper Fig. 10)", fontsize=10)
+            a.legend(fontsize=8, loc="best")
+    fig.suptitle("Reference tracking with and without lookahead (paper Fig. 10)",
+                 fontsize=10)
     return _save(fig, path)
