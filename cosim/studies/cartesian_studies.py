@@ -211,37 +211,53 @@ def _accel(r: RunRecord, j: int) -> np.ndarray:
 
 def order_render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyResult:
     """Fig. 23-24 analogue: e(t); reference and actual joint velocities and accelerations."""
+    from matplotlib.lines import Line2D
+
     cfgs = _cfgs(records)
-    fig, ax = figure(len(cfgs), 3, w=13.0, h=3.0)
+    fig, ax = figure(len(cfgs), 3, w=13.0, h=3.2)
     rows, data = [], []
     for i, c in enumerate(cfgs):
+        colours = []
         for r in sorted(by_tag(records, config=c), key=lambda r: r.spec.tags["order"]):
             o = r.spec.tags["order"]
             s = r.signals
             (ln,) = ax[i, 0].plot(s["t"], MM * s["ee_error"], label=f"order {o}")
             col = ln.get_color()
+            colours.append((o, col))
             for j in (1, 2):
                 ls = "-" if j == 1 else "--"
-                ax[i, 1].plot(s["t"], s[f"qd{j}D"], ls, color=col, lw=1.2,
-                              label=f"q{j}D' order {o}")
+                ax[i, 1].plot(s["t"], s[f"qd{j}D"], ls, color=col, lw=1.4)
                 ax[i, 1].plot(s["t"], s[f"true_qd{j}"], ls, color=col, lw=0.4, alpha=0.6)
-                ax[i, 2].plot(s["t"], s[f"qdd{j}D"], ls, color=col, lw=1.2,
-                              label=f"q{j}D'' order {o}")
+                ax[i, 2].plot(s["t"], s[f"qdd{j}D"], ls, color=col, lw=1.4)
                 ax[i, 2].plot(s["t"], _accel(r, j), ls, color=col, lw=0.4, alpha=0.5)
             peak_v = _peak(s["qd1D"], s["qd2D"])
             peak_a = _peak(s["qdd1D"], s["qdd2D"])
             rows.append(_row(r, "order") + [num(peak_v), num(peak_a)])
             data.append({**_data(r, "order"), "peak_qd_ref": peak_v, "peak_qdd_ref": peak_a})
-        lim = 2.0 * max(_peak(r.signals["qdd1D"]) for r in by_tag(records, config=c))
+        lim = 2.0 * max(_peak(r.signals["qdd1D"], r.signals["qdd2D"])
+                        for r in by_tag(records, config=c))
         if math.isfinite(lim) and lim > 0:
             ax[i, 2].set_ylim(-lim, lim)
-        for j, name in enumerate(("e [mm]", "joint velocities: ref. (thick), actual (thin) "
-                                  "[rad/s]", "joint accel.: ref. (thick), actual (thin, "
-                                  "clipped) [rad/s²]")):
+            n_out = sum(int(np.sum(np.abs(_accel(r, j)) > lim))
+                        for r in by_tag(records, config=c) for j in (1, 2))
+            if n_out:
+                ax[i, 2].text(0.01, 0.02, f"actual clipped at ±{lim:.3g} rad/s² "
+                              f"(2x the reference peak): {n_out} samples beyond",
+                              transform=ax[i, 2].transAxes, fontsize=7,
+                              bbox={"fc": "white", "ec": "none", "alpha": 0.8})
+        for j, name in enumerate(("e [mm]", "joint velocity [rad/s]",
+                                  "joint acceleration [rad/s²]")):
             ax[i, j].set_title(f"{name}, {c} design", fontsize=9)
             ax[i, j].set_xlabel("t [s]")
-            ax[i, j].legend(fontsize=6, ncol=2)
             ax[i, j].grid(alpha=0.3)
+        ax[i, 0].legend(fontsize=7)
+        # one key for both joint panels: colour = order, style = joint, width = ref./actual
+        key = [Line2D([], [], color=col, lw=1.4, label=f"order {o}") for o, col in colours]
+        key += [Line2D([], [], color="k", ls="-", lw=1.0, label="q1 (solid)"),
+                Line2D([], [], color="k", ls="--", lw=1.0, label="q2 (dashed)"),
+                Line2D([], [], color="0.3", lw=1.6, label="reference (thick)"),
+                Line2D([], [], color="0.3", lw=0.5, label="actual (thin)")]
+        ax[i, 1].legend(handles=key, fontsize=6, ncol=2, loc="lower right")
     path = save(fig, fig_dir / "study_interpolation_order.png")
     table = markdown_table(["config", "order", "status"] + HEADER +
                            ["peak ref. q' [rad/s]", "peak ref. q'' [rad/s²]"], rows)

@@ -68,10 +68,79 @@ class Study:
     render: Callable[[list[RunRecord], pathlib.Path, str], StudyResult]
 
 
+#: Growth rule of a completed run: the windows' length as a fraction of the test, the ratio of
+#: the envelopes (last window / the one before) above which the run counts as growing, and the
+#: share of the signal's whole-run peak the last window must reach to count at all.
+GROWTH_WINDOW = 0.2
+GROWTH_RATIO = 1.5
+GROWTH_FLOOR = 0.1
+
+
+def motion_end_of(t: np.ndarray, q1D: np.ndarray, q2D: np.ndarray) -> float:
+    """Time [s] after which the joint reference no longer moves (the start if it never does)."""
+    moving = np.flatnonzero((np.abs(np.diff(q1D)) + np.abs(np.diff(q2D))) > 0.0)
+    return float(t[moving[-1] + 1]) if moving.size else float(t[0]) if t.size else 0.0
+
+
+def envelope_growth(t: np.ndarray, y: np.ndarray, motion_end: float,
+                    window: float = GROWTH_WINDOW) -> float:
+    """Ratio of max|y| over the last window of the record to max|y| over the window before it.
+
+    The windows are ``window`` times the record's length, shortened to half of the time after
+    ``motion_end`` if that is shorter (so both lie after the motion, where a stable loop decays).
+    NaN if there are fewer than 2 samples per window; ``inf`` if the earlier window is all zero
+    and the last is not.
+    """
+    if t.size < 4:
+        return math.nan
+    t1 = float(t[-1])
+    w = min(window * (t1 - float(t[0])), 0.5 * (t1 - max(motion_end, float(t[0]))))
+    last = (t > t1 - w) & (t <= t1)
+    prev = (t > t1 - 2 * w) & (t <= t1 - w)
+    if w <= 0 or last.sum() < 2 or prev.sum() < 2:
+        return math.nan
+    a, b = float(np.max(np.abs(y[last]))), float(np.max(np.abs(y[prev])))
+    if b == 0.0:
+        return math.inf if a > 0.0 else 1.0
+    return a / b
+
+
+def growth_signals(r: RunRecord) -> dict[str, np.ndarray]:
+    """The signals the growth rule watches [rad]: joint error ||q_D - q|| and u1, u18."""
+    s = r.signals
+    return {"||q_D - q||": joint_error(r), "u1": s["true_u1"], "u18": s["true_u18"]}
+
+
+def growth(r: RunRecord, ratio: float = GROWTH_RATIO,
+           floor: float = GROWTH_FLOOR) -> tuple[str, float] | None:
+    """``(signal, envelope ratio)`` of the fastest-growing watched signal of a completed run if
+    it grows (:func:`envelope_growth` above ``ratio``, with the last window's envelope at least
+    ``floor`` times the signal's whole-run peak), else None."""
+    s = r.signals
+    if not r.ok or s.get("t") is None or s["t"].size < 4:
+        return None
+    t = s["t"]
+    me = motion_end_of(t, s["q1D"], s["q2D"])
+    worst: tuple[str, float] | None = None
+    for name, y in growth_signals(r).items():
+        g = envelope_growth(t, y, me)
+        peak = float(np.max(np.abs(y)))
+        w = min(GROWTH_WINDOW * (t[-1] - t[0]), 0.5 * (t[-1] - max(me, t[0])))
+        tail = float(np.max(np.abs(y[t > t[-1] - w]))) if w > 0 else 0.0
+        if math.isfinite(g) and g > ratio and tail >= floor * peak and (
+                worst is None or g > worst[1]):
+            worst = (name, g)
+    return worst
+
+
 def status_cell(r: RunRecord) -> str:
-    """``ok`` or ``diverged @ t`` (the time the run was stopped)."""
+    """``ok``, ``bounded but growing`` (a completed run whose error or vibration is still
+    growing at the end, :func:`growth`), or ``diverged @ t`` (the time the run was stopped)."""
     if r.ok:
-        return "ok"
+        g = growth(r)
+        if g is None:
+            return "ok"
+        return f"*bounded but growing* ({g[0]} x{g[1]:.1f})"
     if r.status == "error":
         return "error"
     return f"**{r.failure or 'failed'} @ {r.t_end:.3f} s**"
@@ -108,14 +177,47 @@ def one(records: list[RunRecord], **tags: Any) -> RunRecord:
 
 
 def plot_signal(ax: Any, r: RunRecord, y: np.ndarray, label: str, **kw: Any) -> None:
-    """Plot ``y`` against the record's time; a failed run ends with an ``x`` at its stop."""
+    """Plot ``y`` against the record's time; a failed run ends with an ``x`` at its stop and is
+    labelled ``(diverged)``, a completed run whose watched signals still grow (:func:`growth`)
+    is labelled ``(<signal> growing)``."""
     t = r.signals.get("t", np.zeros(0))
     n = min(t.size, y.size)
     if n == 0:
         return
-    (line,) = ax.plot(t[:n], y[:n], label=label + ("" if r.ok else " (diverged)"), **kw)
+    g = growth(r) if r.ok else None
+    suffix = " (diverged)" if not r.ok else f" ({g[0]} growing)" if g else ""
+    (line,) = ax.plot(t[:n], y[:n], label=label + suffix, **kw)
     if not r.ok:
         ax.plot(t[n - 1], y[n - 1], "x", color=line.get_color(), ms=8)
+
+
+#: Distinct line styles cycled with the qualitative colours of :func:`series_styles`.
+LINESTYLES = ("-", "--", "-.", ":")
+
+
+def series_styles(n: int, linestyles: bool = True) -> list[dict[str, Any]]:
+    """Plot keywords for ``n`` ordered series: up to 10 get distinct qualitative colours
+    (``tab10``), with cycled line styles if ``linestyles`` (leave them off for signals that
+    oscillate faster than a dash), so neighbours never look alike; more get a sequential
+    colour map (``viridis``), where neighbours are meant to be close."""
+    import matplotlib
+
+    if n <= 10:
+        cols = matplotlib.colormaps["tab10"].colors
+        return [{"color": cols[i], "ls": LINESTYLES[i % len(LINESTYLES)] if linestyles else "-"}
+                for i in range(n)]
+    cmap = matplotlib.colormaps["viridis"]
+    return [{"color": cmap(i / max(1, n - 1)), "ls": "-"} for i in range(n)]
+
+
+def integer_axes(ax: Any, x: bool = True, y: bool = True) -> None:
+    """Only integer ticks on the chosen axes (horizons are counts of samples)."""
+    from matplotlib.ticker import MaxNLocator
+
+    if x:
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    if y:
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
 
 
 def joint_error(r: RunRecord) -> np.ndarray:

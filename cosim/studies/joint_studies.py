@@ -16,12 +16,15 @@ from cosim.studies.common import (
     by_tag,
     configs_for,
     figure,
+    growth,
+    integer_axes,
     joint_error,
     markdown_table,
     num,
     one,
     plot_signal,
     save,
+    series_styles,
     settings,
     status_cell,
 )
@@ -122,25 +125,25 @@ def control_horizon_specs(size: str) -> list[RunSpec]:
 
 def _horizon_figure(records: list[RunRecord], key: str, fig_path: pathlib.Path,
                     fixed_text: str) -> tuple[pathlib.Path, list[str]]:
-    import matplotlib.cm as cm
-
     cfgs = sorted({r.spec.tags["config"] for r in records}, key=list(CONFIGS).index)
-    fig, ax = figure(len(cfgs), 3, w=13.0, h=2.8)
+    fig, ax = figure(len(cfgs), 3, w=13.0, h=2.9)
     for i, c in enumerate(cfgs):
         rs = sorted(by_tag(records, config=c), key=lambda r: r.spec.tags[key])
-        vals = [r.spec.tags[key] for r in rs]
+        vals = sorted({r.spec.tags[key] for r in records})  # same style per value in each row
+        styles = dict(zip(vals, series_styles(len(vals), linestyles=False), strict=True))
         for r in rs:
             v = r.spec.tags[key]
-            col = cm.viridis((v - min(vals)) / max(1, max(vals) - min(vals)))
             s = r.signals
-            plot_signal(ax[i, 0], r, MRAD * joint_error(r), f"{key}={v}", color=col, lw=1)
-            plot_signal(ax[i, 1], r, MRAD * s["true_u1"], f"{key}={v}", color=col, lw=1)
-            plot_signal(ax[i, 2], r, MRAD * s["true_u18"], f"{key}={v}", color=col, lw=1)
+            # runs that diverge or grow fill the panel with a band: under the decaying ones
+            kw = {**styles[v], "lw": 0.9, "zorder": 2 if r.ok and growth(r) is None else 1}
+            plot_signal(ax[i, 0], r, MRAD * joint_error(r), f"{key}={v}", **kw)
+            plot_signal(ax[i, 1], r, MRAD * s["true_u1"], f"{key}={v}", **kw)
+            plot_signal(ax[i, 2], r, MRAD * s["true_u18"], f"{key}={v}", **kw)
         for j, name in enumerate(("||qD - q|| [mrad]", "u1 [mrad]", "u18 [mrad]")):
             ax[i, j].set_title(f"{name}, {c} design, {fixed_text}", fontsize=9)
             ax[i, j].grid(alpha=0.3)
             ax[i, j].set_xlabel("t [s]")
-        ax[i, 0].legend(fontsize=6, ncol=2)
+        ax[i, 0].legend(fontsize=6, ncol=2 if len(rs) <= 10 else 3)
     return save(fig, fig_path), cfgs
 
 
@@ -334,6 +337,7 @@ def _map_panel(fig: object, a: object, cells: dict[tuple[int, int], float], done
         if best:
             a.plot(best[0], best[1], "r*", ms=12)
     fig.colorbar(im, ax=a, label=label)
+    integer_axes(a)
     a.set_xlabel("Hp")
     a.set_ylabel("Hc")
     a.set_title(title, fontsize=9)

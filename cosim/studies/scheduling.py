@@ -73,6 +73,15 @@ PER_SCENARIO = {"joint": ["fixed", "path5", "path5-ref", "path5-interp", "ltv", 
                               "path5-ff"]}
 OBS_STD = (1e-5, 1e-6)
 
+#: Line of each variant in the figure: path5 wide and underneath, LTV dashed on top of it
+#: (the two nearly coincide), so both stay visible.
+LINE_STYLES: dict[str, dict[str, Any]] = {
+    "fixed": {"color": "C0", "lw": 1.0, "zorder": 2},
+    "path5": {"color": "C1", "lw": 2.6, "alpha": 0.8, "zorder": 1},
+    "ltv": {"color": "C2", "lw": 1.1, "ls": "--", "zorder": 3},
+    "path5-ff": {"color": "C3", "lw": 1.1, "ls": "-.", "zorder": 2},
+}
+
 
 def specs(size: str) -> list[RunSpec]:
     """Every run; ``reduced``: fixed and path5 on the joint test with the 1e-6 rad tuning."""
@@ -127,13 +136,12 @@ def _row(r: RunRecord) -> list[str]:
 def render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyResult:
     """Figure: joint error (joint test, 1e-6 rad) and end-effector error (straight line);
     table of every run; text with the comparison and the choice."""
-    fig, ax = figure(2, 2, h=3.0)
-    panels = [("joint", 1e-6, 0, "||q_D - q|| [mrad], joint test, obs. std 1e-6 rad"),
-              ("joint", 1e-5, 1, "||q_D - q|| [mrad], joint test, obs. std 1e-5 rad"),
-              ("cartesian", 1e-5, 2, "e = ||C - C_D|| [mm], straight line, 1e-5 rad"),
-              ("cartesian", 1e-6, 3, "e = ||C - C_D|| [mm], straight line, 1e-6 rad")]
-    for sc, std, k, title in panels:
-        a = ax[k // 2, k % 2]
+    fig, ax = figure(2, 2, h=3.2)
+    # rows = test, columns = observer tuning, the same in both rows
+    panels = [(sc, std, i, j) for i, sc in enumerate(("joint", "cartesian"))
+              for j, std in enumerate(OBS_STD)]
+    for sc, std, i, j in panels:
+        a = ax[i, j]
         for v in ("fixed", "path5", "ltv") + (("path5-ff",) if sc == "cartesian" else ()):
             rs = by_tag(records, scenario=sc, variant=v, std=std, wide=False)
             if not rs:
@@ -141,8 +149,10 @@ def render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyR
             r = rs[0]
             y = MRAD * joint_error(r) if sc == "joint" else MM * r.signals.get(
                 "ee_error", np.zeros(0))
-            plot_signal(a, r, y, v, lw=1.0)
-        a.set_title(title, fontsize=9)
+            plot_signal(a, r, y, v, **LINE_STYLES[v])
+        what = ("||q_D - q|| [mrad], joint test" if sc == "joint" else
+                "e = ||C - C_D|| [mm], straight line")
+        a.set_title(f"{what}, obs. std {std:g} rad", fontsize=9)
         a.set_xlabel("t [s]")
         a.grid(alpha=0.3)
         if a.lines:
@@ -168,8 +178,10 @@ def render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyR
                                                 "latency_cpu_p999")},
                      "ee_peak_t": t_pk, "ee_peak": e_pk, "ee_peak_rigid": rig})
     ours = _ours(rows)
-    notes = ["Figure: fixed (paper), path5 (chosen), LTV and (straight line) path5-ff; x marks "
-             "where a run diverged and was stopped.",
+    notes = ["Figure: rows = test, columns = the observer's measurement-noise std; fixed "
+             "(paper), path5 (chosen, wide line), LTV (dashed, drawn over path5: where only one "
+             "shows they coincide) and (straight line) path5-ff; x marks where a run diverged "
+             "and was stopped.",
              "Variants: " + "; ".join(f"**{k}** {v[1]}" for k, v in VARIANTS.items()) + ".",
              "Latency: CPU time per step of schedule selection + observer + MPC inside the "
              "co-simulation at Hp = 10 (the master's `t_controller_cpu`); the benchmark at "
