@@ -39,11 +39,12 @@ TITLE_SIZE = 9
 _FLOAT = re.compile(r"(?<![\w.])[-+]?\d+\.\d+(?:[eE][-+]?\d+)?(?![\w])")
 
 
-def format_numbers(text: str, digits: int = 4) -> str:
-    """``text`` with every decimal literal rounded to ``digits`` significant digits.
+def format_numbers(text: str, digits: int = 10) -> str:
+    """``text`` with the binary floating-point noise removed from its decimal literals.
 
-    Messages quote times as Python prints them (``0.9110000000000007``); this turns them into
-    ``0.911``. Integers and literals already as short are left alone.
+    Messages quote times as Python prints them (``0.9110000000000007``); each literal is
+    rounded to ``digits`` significant digits and its trailing zeros dropped, which gives
+    ``0.911`` and leaves a meaningful ``1.0093`` alone. Integers and exponents are kept.
     """
     def short(m: re.Match[str]) -> str:
         s = m.group(0)

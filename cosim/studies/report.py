@@ -11,7 +11,14 @@ from typing import Any
 
 from cosim.settings import ROOT
 from cosim.studies import STUDIES
-from cosim.studies.common import CONFIGS, StudyResult
+from cosim.studies.common import (
+    CONFIGS,
+    GROWTH_FLOOR,
+    GROWTH_RATIO,
+    GROWTH_WINDOW,
+    StudyResult,
+    growth,
+)
 from cosim.studies.runner import RunRecord, RunSpec, RunStats, run_specs
 
 DOCS = ROOT / "docs"
@@ -42,8 +49,10 @@ def run_study(name: str, size: str = "full", fig_dir: pathlib.Path = FIG_DIR,
 def _section(res: StudyResult, md_dir: pathlib.Path, records: list[RunRecord]) -> str:
     fig = res.figure.relative_to(md_dir) if res.figure.is_relative_to(md_dir) else res.figure
     n_fail = sum(not r.ok for r in records)
+    n_grow = sum(growth(r) is not None for r in records)
+    grow = f", {n_grow} completed but bounded and growing" if n_grow else ""
     lines = [f"## {res.title}", "", f"`python -m cosim study {res.name}` — {len(records)} runs, "
-             f"{n_fail} did not complete.", "", f"![{res.name}]({fig})", ""]
+             f"{n_fail} did not complete{grow}.", "", f"![{res.name}]({fig})", ""]
     lines += [f"*{n}*" for n in res.notes] + [""]
     lines += [res.table, "", f"**Paper.** {res.paper}", "", f"**Ours.** {res.ours}", ""]
     return "\n".join(lines)
@@ -98,6 +107,15 @@ def run_report(size: str = "full", md_path: pathlib.Path = DOCS / "results.md",
         "plots and hatched cells in maps; their figures of merit are left out (—). The "
         "scheduled configuration is run beside it so the trends can be compared on a stable "
         "loop.",
+        "",
+        "A run that completes is **ok**, or *bounded but growing* when what its plot shows "
+        "is still growing at the end: the envelope (max |x|) of the joint error ||q_D − q||, "
+        f"u1 or u18 over the last {GROWTH_WINDOW:.0%} of the test exceeds {GROWTH_RATIO:g} "
+        f"times its envelope over the {GROWTH_WINDOW:.0%} before (both windows after the end "
+        "of the motion: halves of the time after it if that is shorter) and reaches "
+        f"{GROWTH_FLOOR:.0%} of that signal's peak over the run. The status names the signal "
+        "and the ratio; the figures of merit of such a run are kept (it did not diverge within "
+        "the test), but they would grow with a longer test.",
         "",
         "Units: k1, k2 (paper Eq. 30) and u1, u18 in mrad (residual RMS after the motion in "
         "µrad), end-effector error e = ||C − C_D|| in mm. \"frozen ρ\" is the spectral radius "
