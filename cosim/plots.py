@@ -153,7 +153,7 @@ def mark_events(ax: plt.Axes, res: RunResult, motion_end: bool = True,
     line, into the empty margin after the last sample. Call after the data is drawn."""
     t_stop = stop_time(res)
     me = res.meta.get("motion_end")
-    if motion_end and me is not None and (res.ok or me < t_stop):
+    if motion_end and me is not None and me < t_stop:
         ax.axvline(me, color="k", lw=0.7, ls=":")
         _vline_label(ax, me, f"end of motion ({me:g} s)", "k",
                      _free_end(ax, me) if where == "auto" else where, "right")
@@ -361,14 +361,33 @@ def _plot_deformation(res: RunResult, out: pathlib.Path, name: str, ref: str) ->
     return _save(fig, out / f"{name}_deformation.png")
 
 
-def _path_frame(d: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Start point, unit direction and unit left normal of the desired straight segment [m]."""
-    p0 = np.array([d["xCD"][0], d["yCD"][0]])
-    p1 = np.array([d["xCD"][-1], d["yCD"][-1]])
+def _path_frame(res: RunResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Start point, unit direction and unit left normal of the desired straight segment [m]
+    (from the settings, so a run stopped early keeps the frame of its whole path)."""
+    s = res.settings
+    p0, p1 = np.array([s.C0_x, s.C0_y]), np.array([s.Cf_x, s.Cf_y])
     u = p1 - p0
     n = float(np.linalg.norm(u))
     u = u / n if n > 0 else np.array([1.0, 0.0])
     return p0, u, np.array([-u[1], u[0]])
+
+
+def _group_close(points: np.ndarray, tol: float) -> list[list[int]]:
+    """Indices of ``points`` (n, 2) grouped so that each group lies within ``tol`` of its
+    first member (for one label per group instead of labels printed over each other)."""
+    groups: list[list[int]] = []
+    for i, p in enumerate(points):
+        for g in groups:
+            if np.linalg.norm(p - points[g[0]]) < tol:
+                g.append(i)
+                break
+        else:
+            groups.append([i])
+    return groups
+
+
+def _times(ts: list[float]) -> str:
+    return "t = " + ", ".join(f"{x:.2f}" for x in ts) + " s"
 
 
 def plot_path(res: RunResult, out: pathlib.Path, name: str) -> pathlib.Path:
@@ -385,21 +404,27 @@ def plot_path(res: RunResult, out: pathlib.Path, name: str) -> pathlib.Path:
     try:
         from fmu_build.model.kinematics import joint_positions
 
+        tips = []
         for n, (k, grey) in enumerate(zip(poses, shades, strict=True)):
             jp = joint_positions(np.array([d["true_q1"][k], d["true_q2"][k]]))
             pts = np.array([jp[p] for p in "ABCDE"]) * MM
+            tips.append(pts[2])
             ax.plot(pts[:, 0], pts[:, 1], "o-", color=grey, lw=1, ms=3, zorder=2,
                     label="mechanism (rigid links) at the marked t" if n == 0 else None)
-            ax.annotate(f"t = {t[k]:.2f} s", pts[2], xytext=(0, 8), textcoords="offset points",
-                        ha="center", fontsize=8, color="0.2")
             if n == 0:
                 for p, (x, y) in zip("ABCDE", pts, strict=True):
                     if p in "AE":
                         ax.annotate(f"{p} (motor)", (x, y), xytext=(0, -12),
                                     textcoords="offset points", ha="center", fontsize=7,
                                     color="0.3")
+        for g in _group_close(np.array(tips), 40.0):
+            ax.annotate(_times([t[poses[i]] for i in g]), tips[g[0]], xytext=(0, 8),
+                        textcoords="offset points", ha="center", fontsize=8, color="0.2")
     except Exception:  # a failed run may end at an unassemblable pose
         pass
+    if not res.ok:
+        ax.plot(d["xC"][-1] * MM, d["yC"][-1] * MM, "x", color=STOP_COLOR, ms=9, mew=2,
+                zorder=5, label=f"C where the run stopped ({stop_time(res):.3f} s)")
     ax.set_aspect("equal")
     ax.set(xlabel="x [mm]", ylabel="y [mm]", title="mechanism scale")
     lo, hi = ax.get_ylim()
@@ -407,15 +432,23 @@ def plot_path(res: RunResult, out: pathlib.Path, name: str) -> pathlib.Path:
     ax.legend(fontsize=8, loc="lower center")
     ax.grid(alpha=0.3)
     # the same paths in the segment's frame: along (mm) vs perpendicular deviation (magnified)
-    p0, u, nrm = _path_frame(d)
+    p0, u, nrm = _path_frame(res)
     cd = np.stack([d["xCD"], d["yCD"]], axis=1) - p0
     c = np.stack([d["xC"], d["yC"]], axis=1) - p0
+    along, across = c @ u * MM, c @ nrm * MM
     dev.plot(cd @ u * MM, cd @ nrm * MM, "k--", lw=1.0, label="desired C_D")
-    dev.plot(c @ u * MM, c @ nrm * MM, lw=1.2, label="C (FMU, elastic)")
+    dev.plot(along, across, lw=1.2, label="C (FMU, elastic)")
     for k, grey in zip(poses, shades, strict=True):
-        dev.plot(c[k] @ u * MM, c[k] @ nrm * MM, "o", color=grey, ms=5, mec="k", mew=0.5)
-        dev.annotate(f"t = {t[k]:.2f} s", (c[k] @ u * MM, c[k] @ nrm * MM), xytext=(4, 4),
-                     textcoords="offset points", fontsize=7, color="0.3")
+        dev.plot(along[k], across[k], "o", color=grey, ms=5, mec="k", mew=0.5)
+    span = max(float(np.ptp(along)), 1e-9)
+    for g in _group_close(np.stack([along[poses], across[poses] * 0.0], axis=1), 0.05 * span):
+        dev.annotate(_times([t[poses[i]] for i in g]), (along[poses[g[0]]],
+                     across[poses[g[0]]]), xytext=(4, 6), textcoords="offset points",
+                     fontsize=7, color="0.2",
+                     bbox={"fc": "white", "ec": "none", "alpha": 0.7, "pad": 0.5})
+    if not res.ok:
+        dev.plot(along[-1], across[-1], "x", color=STOP_COLOR, ms=9, mew=2, zorder=5,
+                 label=f"stopped at {stop_time(res):.3f} s")
     dev.set(xlabel="distance along the desired segment [mm]",
             ylabel="deviation across it [mm]\n(+: left of the motion)",
             title="the same paths with the deviation across the segment magnified "
@@ -451,7 +484,8 @@ def plot_cartesian(res: RunResult, out: pathlib.Path, name: str) -> dict[str, pa
             if clipped:
                 n = mark_clipped(a, t, act, lim, "C0", label=None)
                 (h,) = a.plot([], [], "^", color="C0", ms=4, ls="none",
-                              label=f"actual beyond the axis\n({n} samples, clipped)")
+                              label=f"actual beyond the axis\n({n} sample{'s' if n > 1 else ''}, "
+                                    "clipped)")
                 a.legend(handles=[h], fontsize=7, loc="best")
             elif i == 0:
                 a.legend(fontsize=8, loc="best")
