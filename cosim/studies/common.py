@@ -82,24 +82,31 @@ def motion_end_of(t: np.ndarray, q1D: np.ndarray, q2D: np.ndarray) -> float:
     return float(t[moving[-1] + 1]) if moving.size else float(t[0]) if t.size else 0.0
 
 
-def envelope_growth(t: np.ndarray, y: np.ndarray, motion_end: float,
-                    window: float = GROWTH_WINDOW) -> float:
-    """Ratio of max|y| over the last window of the record to max|y| over the window before it.
-
-    The windows are ``window`` times the record's length, shortened to half of the time after
-    ``motion_end`` if that is shorter (so both lie after the motion, where a stable loop decays).
-    NaN if there are fewer than 2 samples per window; ``inf`` if the earlier window is all zero
-    and the last is not.
-    """
+def growth_windows(t: np.ndarray, motion_end: float,
+                   window: float = GROWTH_WINDOW) -> tuple[np.ndarray, np.ndarray] | None:
+    """(last, previous) boolean masks of ``t`` [s]: the last ``window`` of the record's length
+    and the one before it, shortened to half of the time after ``motion_end`` if that is
+    shorter (so both lie after the motion, where a stable loop decays). None if either window
+    holds fewer than 2 samples."""
     if t.size < 4:
-        return math.nan
-    t1 = float(t[-1])
-    w = min(window * (t1 - float(t[0])), 0.5 * (t1 - max(motion_end, float(t[0]))))
+        return None
+    t0, t1 = float(t[0]), float(t[-1])
+    w = min(window * (t1 - t0), 0.5 * (t1 - max(motion_end, t0)))
+    if w <= 0:
+        return None
     last = (t > t1 - w) & (t <= t1)
     prev = (t > t1 - 2 * w) & (t <= t1 - w)
-    if w <= 0 or last.sum() < 2 or prev.sum() < 2:
+    return (last, prev) if last.sum() >= 2 and prev.sum() >= 2 else None
+
+
+def envelope_growth(t: np.ndarray, y: np.ndarray, motion_end: float,
+                    window: float = GROWTH_WINDOW) -> float:
+    """Ratio of max|y| over the last window (:func:`growth_windows`) to max|y| over the one
+    before; NaN without windows, ``inf`` if the earlier window is all zero and the last not."""
+    win = growth_windows(t, motion_end, window)
+    if win is None:
         return math.nan
-    a, b = float(np.max(np.abs(y[last]))), float(np.max(np.abs(y[prev])))
+    a, b = (float(np.max(np.abs(y[m]))) for m in win)
     if b == 0.0:
         return math.inf if a > 0.0 else 1.0
     return a / b
@@ -122,11 +129,12 @@ def growth(r: RunRecord, ratio: float = GROWTH_RATIO,
     t = s["t"]
     me = motion_end_of(t, s["q1D"], s["q2D"])
     worst: tuple[str, float] | None = None
+    win = growth_windows(t, me)
+    if win is None:
+        return None
     for name, y in growth_signals(r).items():
         g = envelope_growth(t, y, me)
-        peak = float(np.max(np.abs(y)))
-        w = min(GROWTH_WINDOW * (t[-1] - t[0]), 0.5 * (t[-1] - max(me, t[0])))
-        tail = float(np.max(np.abs(y[t > t[-1] - w]))) if w > 0 else 0.0
+        tail, peak = float(np.max(np.abs(y[win[0]]))), float(np.max(np.abs(y)))
         if math.isfinite(g) and g > ratio and tail >= floor * peak and (
                 worst is None or g > worst[1]):
             worst = (name, g)
