@@ -27,7 +27,7 @@ from cosim.settings import (
 )
 
 if TYPE_CHECKING:
-    from cosim.master import RunResult
+    from cosim.result import RunResult
 
 #: Exit codes (see the module docstring).
 EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -69,6 +69,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--name", help="file name stem (default: the scenario)")
     r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--cache", metavar="DIR", default=None,
+                   help="serve the run from, and store it into, the run cache DIR (e.g. "
+                        "build/run-cache); default: always run, store nothing")
     d = sub.add_parser("demo", help="run joint (with and without lookahead) and cartesian")
     d.add_argument("--out", default="results")
     sub.add_parser("settings", help="list the settings and their defaults")
@@ -113,20 +116,24 @@ def _write(res: RunResult, place, name: str, plots: bool) -> dict[str, pathlib.P
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    """``run``: validate settings and outputs, run, write files, print the summary."""
-    from cosim.master import run
-    from cosim.outputs import Reservation
+    """``run``: validate settings and outputs, run (through the runner), write files, print the
+    summary."""
+    from cosim.outputs import Reservation, summary_text
+    from cosim.runner import run_one
     from cosim.stop import StopRequest
 
     s = _settings_from(args.scenario, args.sets, args.config)
     name = s.scenario if args.name is None else args.name
     with Reservation(args.out, [name]) as place, StopRequest().on_signals() as stop:
-        res = run(s, progress=not args.quiet, stop=stop)
+        res, cached = run_one(s, args.cache, progress=not args.quiet, stop=stop)
         files = _write(res, place, name, not args.no_plots)
     if res.status == "interrupted":
         print(_interrupted_line(res, files), file=sys.stderr)
         return EXIT_INTERRUPTED
-    print(res.summary())
+    print(summary_text(res))
+    if cached:
+        print(f"   (from the run cache {args.cache}: the timing figures are those of the run "
+              "that was stored)")
     if files:
         print(f"   files: {', '.join(str(p) for p in files.values())}")
     if not res.ok:
@@ -139,9 +146,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     """``demo``: joint with/without lookahead and cartesian into ``--out``."""
-    from cosim.master import run
-    from cosim.outputs import Reservation
+    from cosim.outputs import Reservation, summary_text
     from cosim.plots import plot_lookahead
+    from cosim.runner import run_one
     from cosim.stop import StopRequest
 
     t0 = time.perf_counter()
@@ -156,13 +163,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
             StopRequest().on_signals() as stop:
         out = place.out
         for name, s in settings:
-            res = run(s, progress=True, stop=stop)
+            res, _ = run_one(s, progress=True, stop=stop)
             files = _write(res, place, name, True)
             if res.status == "interrupted":
                 print(_interrupted_line(res, files), file=sys.stderr)
                 return EXIT_INTERRUPTED
             results[name] = res
-            print(res.summary())
+            print(summary_text(res))
             if not res.ok:
                 worst = EXIT_RUN_FAILED
         note = "no lookahead comparison: a joint run recorded too little"

@@ -1,4 +1,4 @@
-"""Pose-scheduled prediction and observer models (issue 9): the linear model follows the pose.
+"""Pose-scheduled prediction and observer models: the linear model follows the pose.
 
 The paper designs once, at one pose. Here the models of the observer and of the MPC's
 prediction are taken from a table of designs precomputed at poses (:class:`PoseTable`), in one
@@ -25,8 +25,8 @@ same way whatever the linearization point ``x_e`` of the frame is
 frame of the controller's initial design and only matrices change: the estimate cannot jump.
 
 What is done before the run and what per step: the condensed MPC laws (Hessian and
-unconstrained gain, :class:`~pycontroller.mpc.Law`) of every design, or of every step along the
-reference (LTV), are computed in :meth:`ModelScheduler.prepare`; a step only blends a few
+unconstrained gain, :class:`~pycontroller.condensing.Law`) of every design, or of every step
+along the reference (LTV), are computed in :meth:`ModelScheduler.prepare`; a step only blends a few
 matrices (observer ``A, B, K``; laws) and installs them, ~20-40 µs. Re-condensing on line
 (:meth:`CondensedMpc.set_prediction`) costs ~1 ms at Hp = 20 with numpy, over the budget.
 """
@@ -39,9 +39,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pycontroller.condensing import Law, blend_laws
 from pycontroller.controller import Controller, ControllerSettings, Design
-from pycontroller.linear_model import Array, LinearModel
-from pycontroller.mpc import Law, blend_laws
+from pycontroller.linear_model import Array, LinearModel, output_slices
 
 MODES = ("nearest", "interpolated", "ltv")
 SOURCES = ("estimate", "reference")
@@ -171,17 +171,18 @@ def quasi_static_outputs(linear: LinearModel, qdd: Array) -> Array:
     """Outputs ``y - y_e`` (p,) of the quasi-static deformation for joint accelerations
     ``qdd`` (2,) [rad/s^2] at the model's pose: the elastic coordinates ``u`` and torques
     that give ``udd = 0``, ``qdd`` at rest (``0 = F_acc,u u + G_acc tau`` on the elastic rows,
-    ``qdd`` on the rigid ones; velocities and damping neglected). Entries 0, 1 are u1, u18
-    [rad]; the q entries are 0."""
-    n = linear.n_states
-    nz = n // 2                      # second-order coordinates [u (nz - 2); q (2)]
-    nu = nz - 2
-    M = np.hstack([linear.F[:nz, nz:nz + nu], linear.G[:nz]])
-    rhs = np.zeros(nz)
-    rhs[nu:] = qdd
+    ``qdd`` on the rigid ones; velocities and damping neglected). The gauge entries are
+    rotations [rad]; the q entries are 0. Needs the model's state layout."""
+    lay = linear.layout
+    if lay is None:
+        raise ValueError("the quasi-static outputs need a linear model with a state layout")
+    zd, u = lay.zd, lay.u                   # acceleration rows, elastic position columns
+    M = np.hstack([linear.F[zd, u], linear.G[zd]])
+    rhs = np.zeros(lay.n_z)
+    rhs[lay.qd] = qdd                       # rows of the crank accelerations in zdd
     sol = np.linalg.solve(M, rhs)
-    x = np.zeros(n)
-    x[nz:nz + nu] = sol[:nu]
+    x = np.zeros(lay.n_x)
+    x[u] = sol[:lay.n_u]
     return linear.H @ x
 
 
@@ -202,7 +203,7 @@ class ModelScheduler:
         sched = ModelScheduler(table, "ltv", "estimate", q_ref=q_D)   # q_D: (N, 2) [rad]
         sched.prepare(ctrl)
         for k in range(N):
-            d = sched.select(k, k * Ts, ctrl.x_hat[-2:], q_D[k])
+            d = sched.select(k, k * Ts, ctrl.q_hat, q_D[k])
             if d is not None:
                 ctrl.use_design(d)
             tau, info = ctrl.step(...)
@@ -272,15 +273,13 @@ class ModelScheduler:
             for k in range(N):
                 lin = self.table.designs[self.table.nearest(self.q_ref[k])].linear
                 ff[k] = quasi_static_outputs(lin, self.qdd_ref[min(k, len(self.qdd_ref) - 1)])
-            ff[:, 2:] = 0.0          # only the deformation channels get a feedforward
+            layout = self.table.designs[0].linear.layout
+            assert layout is not None
+            ff[:, output_slices(layout)[1]] = 0.0  # only the gauge channels get a feedforward
             ff[N:] = ff[:L] if self.periodic else ff[N - 1]
             self._ff = ff
         if self.mode in ("nearest", "interpolated"):
-            self._laws = []
-            for d in self.table.designs:
-                prep = mpc.prepare(d.model)
-                self._laws.append(Law(prep["_Pdw"], prep["_Lunc"], prep.get("_Kf"),
-                                      prep.get("_Th_soft")))
+            self._laws = [mpc.prepare(d.model).law for d in self.table.designs]
         else:
             assert self.q_ref is not None
             Hp = ctrl.settings.mpc.Hp

@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 
 from cosim.cli import main
-from cosim.master import RunResult
 from cosim.outputs import OutputError, Reservation, read_csv, summary_text, write_run
 from cosim.recorder import Recorder
+from cosim.result import RunResult
 from cosim.settings import DEFAULT_FMU, Settings
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent

@@ -2,8 +2,7 @@
 closed-loop runs, each study with a figure and a table, collected into ``results.md`` (under
 ``build/studies/``; ``docs/results.md`` with ``--docs``).
 
-- :mod:`cosim.studies.cache`    run cache keyed by settings + FMU SHA-256 + code version.
-- :mod:`cosim.studies.runner`   ``ProcessPoolExecutor`` runner with a tqdm bar.
+- runs go through :mod:`cosim.runner` (parallel, with the run cache :mod:`cosim.cache`).
 - :mod:`cosim.studies.joint_studies`, :mod:`cosim.studies.cartesian_studies`  the studies.
 - :mod:`cosim.studies.report`   ``run_study``, ``run_report`` (results.md + figures).
 
