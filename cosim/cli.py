@@ -89,7 +89,11 @@ def _settings_from(scenario: str, sets: list[str], config: str | None):
     if "scenario" in values and values["scenario"] != scenario:
         raise SettingsError(f"scenario given twice: {scenario!r} and {values['scenario']!r}")
     values["scenario"] = scenario
-    return make_settings(values)
+    s = make_settings(values)
+    from cosim.control import check_schedule_size
+
+    check_schedule_size(s)  # needs the sampled reference: not part of make_settings
+    return s
 
 
 def _rows(res: RunResult) -> int:

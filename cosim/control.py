@@ -23,6 +23,7 @@ how many outputs) comes from :func:`fmu_build.model.layout.layout_for`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from functools import lru_cache
 from typing import TYPE_CHECKING, Protocol
@@ -157,6 +158,45 @@ def path_poses(q_ref: Array, step: float) -> Array:
     if np.linalg.norm(q_ref[-1] - poses[-1]) > 0.25 * step:
         poses.append(q_ref[-1])
     return np.array(poses)
+
+
+def design_count(s: Settings) -> int:
+    """Number of controller designs the schedule of ``s`` builds before the first step."""
+    if s.schedule == "fixed":
+        return 1
+    keep = ("scenario", "duration", "Ts", "dq1_deg", "dq2_deg", "ramp_time", "T", "order",
+            "C0_x", "C0_y", "Cf_x", "Cf_y", "schedule", "schedule_step_deg")
+    return _design_count(dataclasses.replace(Settings(), **{k: getattr(s, k) for k in keep}))
+
+
+@lru_cache(maxsize=256)
+def _design_count(s: Settings) -> int:
+    """:func:`design_count` of settings that differ from the defaults only where the reference
+    poses and the schedule are concerned (cached: the cartesian reference costs ~0.2 s)."""
+    from cosim.scenarios import build
+
+    sc = build(s)
+    q_ref = sc.q_D[:sc.n_steps + 1]
+    step = math.radians(s.schedule_step_deg)
+    if s.schedule == "grid":
+        n = 1
+        for j in range(2):  # the grid's size without building it (it may be huge)
+            span = float(q_ref[:, j].max() - q_ref[:, j].min())
+            n *= max(1, int(math.ceil(span / step - 1e-9))) + 1 if span > 0 else 1
+        return n
+    return len(path_poses(q_ref, step))
+
+
+def check_schedule_size(s: Settings) -> None:
+    """Raise ``SettingsError`` if the schedule of ``s`` would build more than
+    ``cosim.settings.MAX_DESIGNS`` designs (checked before anything runs)."""
+    from cosim.settings import MAX_DESIGNS, SettingsError
+
+    n = design_count(s)
+    if n > MAX_DESIGNS:
+        raise SettingsError(f"schedule={s.schedule} with schedule_step_deg = "
+                            f"{s.schedule_step_deg:g} needs {n} designs, more than the limit "
+                            f"of {MAX_DESIGNS}: use a larger schedule_step_deg")
 
 
 def build_schedule(s: Settings, q_ref: Array, qdd_ref: Array | None = None) -> DesignSchedule:

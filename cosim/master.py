@@ -154,6 +154,7 @@ def run(settings: Settings, progress: bool = False,
         :class:`RunResult` (status ``"failed"`` or ``"interrupted"`` with the partial record).
     """
     validate(settings)
+    control.check_schedule_size(settings)
     s = settings
     t_setup = time.perf_counter()
     sc = build(s)

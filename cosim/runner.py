@@ -184,7 +184,7 @@ def compute(s: Settings, key: str, fmu: str, columns: Sequence[str] | None,
     t0 = time.perf_counter()
     if fmu_sha256(s.fmu) != fmu:
         raise FmuChangedError("the FMU changed since the batch started; run it again")
-    res = run(s, progress=progress, stop=stop)
+    res = run(s, progress=progress) if stop is None else run(s, progress=progress, stop=stop)
     if res.status == "interrupted":
         return None, res
     used = res.meta.get("fmu", {}).get("sha256")
@@ -336,7 +336,8 @@ def run_one(s: Settings, cache_dir: str | pathlib.Path | None = None,
         errors, interrupts) propagate and nothing is stored.
     """
     if cache_dir is None or s.realtime:
-        return run(s, progress=progress, stop=stop), False
+        return (run(s, progress=progress) if stop is None else
+                run(s, progress=progress, stop=stop)), False
     cdir = pathlib.Path(cache_dir)
     cache.remove_temporaries(cdir)
     key = cache.run_key(s)

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cosim.settings import Settings
+from cosim.settings import Settings, default_duration
 from cosim.trajectories import (
     Array,
     impulse_end,
@@ -57,13 +57,6 @@ class Scenario:
         s = np.zeros((self.q_D.shape[0], 4))
         s[:, 2:] = self.q_D
         return s
-
-
-def default_duration(s: Settings) -> float:
-    """Scenario default test length [s]: observer 1, joint 1, cartesian T + 0.2."""
-    if s.duration >= 0:
-        return s.duration
-    return s.T + 0.2 if s.scenario == "cartesian" else 1.0
 
 
 def build(s: Settings) -> Scenario:

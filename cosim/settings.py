@@ -282,6 +282,14 @@ def _close_matches(name: str) -> str:
     return f" (did you mean {', '.join(m)}?)" if m else ""
 
 
+def default_duration(s: Settings) -> float:
+    """Test length of ``s`` [s]: ``duration``, or the scenario's default when it is < 0
+    (observer 1, joint 1, cartesian T + 0.2)."""
+    if s.duration >= 0:
+        return s.duration
+    return s.T + 0.2 if s.scenario == "cartesian" else 1.0
+
+
 def _fail(name: str, problem: str, value: Any) -> SettingsError:
     return SettingsError(f"setting {name!r} {problem}, got {value!r}")
 
@@ -292,9 +300,10 @@ def validate(s: Settings, check_fmu: bool = True) -> None:
     Checks every field against its own :class:`Allowed` values, then the relations between
     fields: ``Hc <= Hp``; ``w_tau`` or ``w_dtau`` > 0 (strictly convex QP); a duration of at
     least one step and at most :data:`MAX_STEPS`; a non-empty k2 window; the joint test's poses,
-    the fixed design's pose and the cartesian end points can be assembled (elbow-out); a design
-    schedule of at most :data:`MAX_DESIGNS` designs; with ``check_fmu``, that the FMU file
-    exists.
+    the fixed design's pose and the cartesian line can be assembled (elbow-out); with
+    ``check_fmu``, that the FMU file exists. The size of a design schedule (at most
+    :data:`MAX_DESIGNS`) needs the sampled reference: ``cosim.control.check_schedule_size``,
+    which the command line and ``cosim.master.run`` call before anything runs.
     """
     for name, f in FIELDS.items():
         allowed = f.metadata.get("allowed")
@@ -310,8 +319,6 @@ def validate(s: Settings, check_fmu: bool = True) -> None:
                             "w_dtau > 0 to be strictly convex")
     if 0 <= s.duration < s.Ts:
         raise SettingsError(f"duration {s.duration} s is shorter than one step Ts = {s.Ts} s")
-    from cosim.scenarios import default_duration
-
     steps = default_duration(s) / s.Ts
     if steps > MAX_STEPS:
         raise SettingsError(f"duration {default_duration(s):g} s at Ts = {s.Ts:g} s is "
@@ -319,12 +326,6 @@ def validate(s: Settings, check_fmu: bool = True) -> None:
     if s.k2_end <= s.k2_start:
         raise SettingsError(f"k2 window [{s.k2_start}, {s.k2_end}] s is empty")
     _check_poses(s)
-    if s.schedule != "fixed":
-        n = design_count(s)
-        if n > MAX_DESIGNS:
-            raise SettingsError(f"schedule={s.schedule} with schedule_step_deg = "
-                                f"{s.schedule_step_deg:g} needs {n} designs, more than the "
-                                f"limit of {MAX_DESIGNS}: use a larger schedule_step_deg")
     if check_fmu:
         try:
             found = pathlib.Path(s.fmu).is_file()
@@ -397,34 +398,6 @@ def _line_problem(x0: float, y0: float, xf: float, yf: float) -> str | None:
             return (f"cartesian line ({x0:g}, {y0:g}) -> ({xf:g}, {yf:g}) m leaves the "
                     f"workspace at {f:.0%} of the way: {exc}")
     return None
-
-
-def design_count(s: Settings) -> int:
-    """Number of controller designs the schedule of ``s`` builds before the first step."""
-    if s.schedule == "fixed":
-        return 1
-    keep = ("scenario", "duration", "Ts", "dq1_deg", "dq2_deg", "ramp_time", "T", "order",
-            "C0_x", "C0_y", "Cf_x", "Cf_y", "schedule", "schedule_step_deg")
-    return _design_count(dataclasses.replace(Settings(), **{k: getattr(s, k) for k in keep}))
-
-
-@functools.lru_cache(maxsize=256)
-def _design_count(s: Settings) -> int:
-    """:func:`design_count` of settings that differ from the defaults only where the reference
-    poses and the schedule are concerned (cached: the cartesian reference costs ~0.2 s)."""
-    from cosim.control import path_poses
-    from cosim.scenarios import build
-
-    sc = build(s)
-    q_ref = sc.q_D[:sc.n_steps + 1]
-    step = math.radians(s.schedule_step_deg)
-    if s.schedule == "grid":
-        n = 1
-        for j in range(2):  # the grid's size without building it (it may be huge)
-            span = float(q_ref[:, j].max() - q_ref[:, j].min())
-            n *= max(1, int(math.ceil(span / step - 1e-9))) + 1 if span > 0 else 1
-        return n
-    return len(path_poses(q_ref, step))
 
 
 def _flatten(d: dict[str, Any], out: dict[str, Any]) -> None:

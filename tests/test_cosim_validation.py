@@ -21,7 +21,6 @@ from cosim.settings import (
     Allowed,
     Settings,
     SettingsError,
-    design_count,
     make_settings,
     validate,
 )
@@ -128,7 +127,7 @@ def test_design_count_is_the_number_the_schedule_builds(schedule: str, scenario:
                                                          step: float) -> None:
     """The limit counts the designs without building them: same count as the pose lists the
     schedule is built from."""
-    from cosim.control import grid_poses, path_poses
+    from cosim.control import design_count, grid_poses, path_poses
     from cosim.scenarios import build
 
     s = Settings(scenario=scenario, schedule=schedule, schedule_step_deg=step)
@@ -212,6 +211,8 @@ def test_fmu_load_failure_is_a_run_failure_and_leaves_no_files(
 def test_validation_is_cheap_for_the_default_and_bounded_for_schedules() -> None:
     """Validation runs for every settings object of a study: it must not build designs."""
     import time
+
+    from cosim.control import design_count
 
     t0 = time.perf_counter()
     for _ in range(20):

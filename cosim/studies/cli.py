@@ -55,14 +55,15 @@ def output_paths(args: argparse.Namespace) -> tuple[pathlib.Path, pathlib.Path]:
     """
     from cosim.studies import report
 
-    if args.docs and args.reduced:
+    docs = getattr(args, "docs", False)  # (a Namespace built by hand may lack it)
+    if docs and args.reduced:
         raise SettingsError("--docs writes the committed report: not with --reduced")
     if args.jobs is not None and args.jobs < 1:
         raise SettingsError(f"--jobs must be >= 1, got {args.jobs}")
-    base = report.DOCS if args.docs else BUILD_DIRS["reduced" if args.reduced else "full"]
+    base = report.DOCS if docs else BUILD_DIRS["reduced" if args.reduced else "full"]
     md = pathlib.Path(args.out) if getattr(args, "out", None) else base / "results.md"
-    fig_dir = pathlib.Path(args.fig_dir) if args.fig_dir else (
-        report.FIG_DIR if args.docs else md.parent / "figures")
+    fig_dir = pathlib.Path(args.fig_dir) if getattr(args, "fig_dir", None) else (
+        report.FIG_DIR if docs else md.parent / "figures")
     return md, fig_dir
 
 
