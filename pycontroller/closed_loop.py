@@ -9,7 +9,7 @@ or any other model, e.g. a linearization at another pose) is linear. Loop state
     w(k)    = w(k-1) + L_x xa(k|k) + L_w w(k-1)          (regulation, T = 0)
     x(k+1)  = Ap x(k) + Bp w(k)
 
-Its spectral radius decides stability of the frozen loop (conventions: "Known behaviour").
+Its spectral radius decides stability of the frozen loop (docs/controller.md).
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def closed_loop_matrix(ctrl: Controller, plant: DiscreteModel | None = None) -> 
     Aa, Ba, Ca = model.A, model.B, model.C
     K = ctrl.observer.kf.K
     n, na, m = p.n_states, model.n_aug, p.n_inputs
-    L = ctrl.mpc._Lunc_first  # (m, na + m + Hp nz)
+    L = ctrl.mpc.first_move_gain  # (m, na + m + Hp nz)
     Lx, Lw = L[:, :na], L[:, na:na + m]
     IKC = np.eye(na) - K @ Ca
     # xa(k) = Xx x + Xa xa(k-1) + Xw w(k-1)
