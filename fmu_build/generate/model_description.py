@@ -124,7 +124,8 @@ held constant over each communication step. FMI 2.0 co-simulation; the integrato
 the FMU.</p>
 <h2>Integrator</h2>
 <p>Linearly implicit Rosenbrock methods with the stage matrix reduced to the second-order
-structure, M + h&gamma;C + (h&gamma;)<sup>2</sup>K (one 20&times;20 LU per substep), optionally
+structure, M + h&gamma;C + (h&gamma;)<sup>2</sup>K (one {info['n_z']}&times;{info['n_z']} LU per
+substep), optionally
 with the stages solved as the index-1 DAE in (z, dz/dt, d<sup>2</sup>z/dt<sup>2</sup>) (no
 Cholesky per stage). Default: RODAS5P in the DAE form with error control (integrator_tol =
 {fv.DEFAULT_TOL:g}; substeps between integrator_hmin = {fv.DEFAULT_HMIN:g} s and

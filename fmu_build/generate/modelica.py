@@ -38,6 +38,7 @@ import casadi as ca
 from fmu_build import interface as fv
 from fmu_build.generate.c_code import parse_elements
 from fmu_build.model import formulations
+from fmu_build.model.layout import DEFAULT_LAYOUT, layout_of
 from fmu_build.model.mesh import DEFAULT_ELEMENTS, Mesh
 from fmu_build.model.params import PARAM_NAMES
 from fmu_build.model.symbolic import build_model
@@ -358,6 +359,8 @@ def generate_text(elements: tuple[int, ...] = DEFAULT_ELEMENTS,
         variables = fv.variables(fv.model_info(tuple(elements)))
     sm = build_model(tuple(elements))
     mesh = sm.mesh
+    g1, g2 = (i + 1 for i in layout_of(mesh).gauge_u)  # 1-based Modelica indices of the gauges
+    alias = DEFAULT_LAYOUT.gauge_names[1]  # the tip output's name on the default mesh
     n_u, n_z, n_x = mesh.n_u, mesh.n_z, mesh.n_x
     n_p = len(PARAM_NAMES)
     x_port = Port("x", n_x, "states [ud; qd1; qd2; u; q1; q2]")
@@ -444,13 +447,13 @@ def generate_text(elements: tuple[int, ...] = DEFAULT_ELEMENTS,
         "\"crank angle q1 (link 1, A-B)\";",
         f"{i2}output Real q2(unit=\"rad\", start=q2_start, fixed=true) "
         "\"crank angle q2 (link 4, E-D)\";",
-        f"{i2}output Real u1(unit=\"rad\") "
-        "\"elastic rotation at the tip (B end) of link 1 (strain gauge 1, = u[1])\";",
-        f"{i2}output Real u{n_u}(unit=\"rad\") "
-        f"\"elastic rotation at the tip (D end) of link 4 (strain gauge 2, = u[{n_u}])\";",
+        f"{i2}output Real u{g1}(unit=\"rad\") "
+        f"\"elastic rotation at the tip (B end) of link 1 (strain gauge 1, = u[{g1}])\";",
+        f"{i2}output Real u{g2}(unit=\"rad\") "
+        f"\"elastic rotation at the tip (D end) of link 4 (strain gauge 2, = u[{g2}])\";",
     ]
-    if n_u != 18:
-        plant.append(f"{i2}output Real u18(unit=\"rad\") \"alias of u{n_u}\";")
+    if alias != f"u{g2}":
+        plant.append(f"{i2}output Real {alias}(unit=\"rad\") \"alias of u{g2}\";")
     plant += [
         f"{i2}output Real xC(unit=\"m\") "
         "\"end effector (joint C) x position, elastic displacement included\";",
@@ -486,11 +489,11 @@ def generate_text(elements: tuple[int, ...] = DEFAULT_ELEMENTS,
     plant += [
         f"{i2}der(q1) = qd1;",
         f"{i2}der(q2) = qd2;",
-        f"{i2}u1 = u[1];",
-        f"{i2}u{n_u} = u[{n_u}];",
+        f"{i2}u{g1} = u[{g1}];",
+        f"{i2}u{g2} = u[{g2}];",
     ]
-    if n_u != 18:
-        plant.append(f"{i2}u18 = u[{n_u}];")
+    if alias != f"u{g2}":
+        plant.append(f"{i2}{alias} = u[{g2}];")
     plant += [
         f"{i2}C = {F}outputs(x, p);",
         f"{i2}xC = C[1];",
