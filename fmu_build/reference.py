@@ -12,8 +12,11 @@ import hashlib
 import pathlib
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+
+from fmu_build.model.layout import N_Q
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -69,7 +72,7 @@ class Reference:
     @property
     def n_u(self) -> int:
         """Number of elastic DOFs."""
-        return (self.x.shape[1] - 4) // 2
+        return (self.x.shape[1] - 2 * N_Q) // 2
 
 
 def _breaks(t_end: float) -> list[float]:
@@ -81,15 +84,20 @@ def _breaks(t_end: float) -> list[float]:
     return sorted(pts)
 
 
-def compute_reference(elements: tuple[int, ...] = (1, 2, 2, 1), formulation: str = "erls",
-                      t_end: float = T_END, dt: float = DT, rtol: float = 1e-10) -> Reference:
-    """Solve the impulse test from home at rest with Radau (tolerances documented inline)."""
+def impulse_breaks(t_end: float) -> list[float]:
+    """Times [s] in [0, t_end] where the impulse torques switch (with 0 and t_end), sorted."""
+    return _breaks(t_end)
+
+
+def solve_impulse(plant: Any, x0: np.ndarray, t_end: float = T_END, dt: float = DT,
+                  params: Any = None, rtol: float = 1e-10) -> np.ndarray:
+    """States (n + 1, n_x) on the grid k dt, k = 0..n, of ``plant`` driven by the impulse
+    torques from ``x0``: scipy Radau between the switching times, the torque held in each."""
     from scipy.integrate import solve_ivp
 
-    from fmu_build.model.plant import Plant
+    from fmu_build.model.params import DEFAULT_PARAMS
 
-    plant = Plant(elements, formulation, compiled=True)
-    x0 = plant.state()
+    params = DEFAULT_PARAMS if params is None else params
     n_z = plant.n_z
     # Absolute tolerances per state: displacements are ~1e-5 m / rad, velocities ~1e-2..1e0;
     # atol far below the bar (1e-6 rad, 2 um) so that rtol governs.
@@ -99,21 +107,32 @@ def compute_reference(elements: tuple[int, ...] = (1, 2, 2, 1), formulation: str
     n = int(round(t_end / dt))
     t_grid = np.arange(n + 1) * dt
     xs = np.empty((n + 1, plant.n_x))
-    xs[0] = x0
-    t0 = time.perf_counter()
+    xs[0] = x = np.asarray(x0, dtype=float)
     br = _breaks(t_end)
-    x = x0
     for a, b in zip(br[:-1], br[1:], strict=True):
         tau = np.array(impulse_torque(0.5 * (a + b)))
         idx = np.nonzero((t_grid > a + 1e-12) & (t_grid <= b + 1e-12))[0]
-        sol = solve_ivp(lambda _t, y, tau=tau: plant.rhs(y, tau),
+        sol = solve_ivp(lambda _t, y, tau=tau: plant.rhs(y, tau, params),
                         (a, b), x, method="Radau", rtol=rtol, atol=atol,
-                        jac=lambda _t, y, tau=tau: plant.jacobian(y, tau),
+                        jac=lambda _t, y, tau=tau: plant.jacobian(y, tau, params),
                         t_eval=t_grid[idx], dense_output=False)
         if not sol.success:
             raise RuntimeError(f"reference failed on [{a}, {b}]: {sol.message}")
         xs[idx] = sol.y.T
         x = sol.y[:, -1]
+    return xs
+
+
+def compute_reference(elements: tuple[int, ...] = (1, 2, 2, 1), formulation: str = "erls",
+                      t_end: float = T_END, dt: float = DT, rtol: float = 1e-10) -> Reference:
+    """Solve the impulse test from home at rest with Radau (tolerances documented inline)."""
+    from fmu_build.model.plant import Plant
+
+    plant = Plant(elements, formulation, compiled=True)
+    t0 = time.perf_counter()
+    xs = solve_impulse(plant, plant.state(), t_end, dt, rtol=rtol)
+    n = int(round(t_end / dt))
+    t_grid = np.arange(n + 1) * dt
     secs = time.perf_counter() - t0
     C = np.array([plant.end_effector(xi) for xi in xs])
     return Reference(t_grid, xs, C, secs)
@@ -126,11 +145,11 @@ def cached_reference(elements: tuple[int, ...] = (1, 2, 2, 1), formulation: str 
     cache_dir.mkdir(parents=True, exist_ok=True)
     h = hashlib.sha256()
     here = pathlib.Path(__file__).resolve().parent
-    for name in ("symbolic.py", "plant.py", "beam.py", "kinematics.py", "mesh.py", "params.py",
-                 "fmu_reference.py"):
-        p = here / name
-        if p.exists():
-            h.update(p.read_bytes())
+    # the model definition (every module of fmu_build/model, the formulations included) and
+    # this file
+    for p in sorted((here / "model").rglob("*.py")) + [pathlib.Path(__file__).resolve()]:
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
     h.update(repr((tuple(elements), formulation)).encode())
     f = cache_dir / f"impulse_{formulation}_{'_'.join(map(str, elements))}_{h.hexdigest()[:12]}.npz"
     if f.exists():

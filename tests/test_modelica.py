@@ -50,14 +50,15 @@ import rumoca
 from fmu_support import fmu_dir, fmu_path, initialize, make_slave, model_description, run_impulse
 
 from fmu_build.generate import modelica as modelica_gen
+from fmu_build.model.layout import DEFAULT_LAYOUT
 from fmu_build.model.params import DEFAULT_PARAMS, Params
 from fmu_build.reference import Reference, cached_reference
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 MODEL_FILE = ROOT / "modelica" / "FlexibleFiveBar.mo"
-N_U = 18
+N_U = DEFAULT_LAYOUT.n_u
 #: Indices into the reference state x = [ud; qd; u; q] of the compared outputs.
-COLUMNS = {"q1": 2 * N_U + 2, "q2": 2 * N_U + 3, "u1": N_U + 2, "u18": 2 * N_U + 1}
+COLUMNS = dict(zip(DEFAULT_LAYOUT.output_names, DEFAULT_LAYOUT.y_index.tolist(), strict=True))
 
 RUMOCA_RTOL, RUMOCA_ATOL = 1e-8, 1e-10
 T_END, DT = 1.0, 1e-3
@@ -403,27 +404,11 @@ VARIANT_START = {"q1_start": 2.90, "q2_start": 0.25, "qd1_start": 0.5, "qd2_star
 def _radau(formulation: str, params: Params, x0: np.ndarray, t_end: float
            ) -> dict[str, np.ndarray]:
     """scipy Radau (rtol 1e-10, as fmu_build.reference) of the impulse test from x0."""
-    from scipy.integrate import solve_ivp
-
     from fmu_build.model.plant import Plant
-    from fmu_build.reference import impulse_torque
+    from fmu_build.reference import solve_impulse
 
     plant = Plant(formulation=formulation, compiled=True)
-    n = int(round(t_end / DT))
-    t_grid = np.arange(n + 1) * DT
-    breaks = sorted({0.0, t_end, *(t for t in (0.01, 0.02, 0.03) if t < t_end)})
-    atol = np.r_[np.full(plant.n_z, 1e-10), np.full(plant.n_z, 1e-13)]
-    xs = np.empty((n + 1, plant.n_x))
-    xs[0] = x = x0
-    for a, b in zip(breaks[:-1], breaks[1:], strict=True):
-        tau = np.array(impulse_torque(0.5 * (a + b)))
-        idx = np.nonzero((t_grid > a + 1e-12) & (t_grid <= b + 1e-12))[0]
-        sol = solve_ivp(lambda _t, y, tau=tau: plant.rhs(y, tau, params), (a, b), x,
-                        method="Radau", rtol=1e-10, atol=atol, t_eval=t_grid[idx],
-                        jac=lambda _t, y, tau=tau: plant.jacobian(y, tau, params))
-        assert sol.success, sol.message
-        xs[idx] = sol.y.T
-        x = sol.y[:, -1]
+    xs = solve_impulse(plant, x0, t_end, DT, params)
     out = {k: xs[:, c] for k, c in COLUMNS.items()}
     C = np.array([plant.end_effector(xi, params) for xi in xs])
     out["xC"], out["yC"] = C[:, 0], C[:, 1]
