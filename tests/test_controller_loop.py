@@ -111,7 +111,8 @@ def test_closed_loop_linear_analysis_matches_simulation(home, plant) -> None:
 
 def test_matlab_weight_convention_tracks_tighter_than_unsquared(home, plant) -> None:
     """Squared weights (Q/R ratio 9e8 instead of 3e4) track the joint ramps more tightly:
-    measured k1 = 7.3 mrad vs 13.3 mrad on the linear model (conventions: ~2x lag)."""
+    measured k1 = 7.3 mrad vs 13.3 mrad on the linear model (the known ~2x lag of unsquared
+    weights, docs/controller.md)."""
     from pycontroller.linear_loop import joint_ramp_setpoint
 
     sp = joint_ramp_setpoint(plant.y_e, np.deg2rad([45.0, 30.0]), 0.5)

@@ -90,7 +90,7 @@ def test_observability_check_rejects_q_output_integrators(home: LinearModel) -> 
     auto = augment(dm, DisturbanceSettings(output_integrators="auto"))
     assert auto.output_idx == (0, 1) and auto.input_idx == (0, 1)
     # independent confirmation: with q integrators the filter Riccati equation has no
-    # stabilizing solution (conventions, "Known behaviour")
+    # stabilizing solution (docs/controller.md, known behaviour)
     A, B, C = _build(dm, (0, 1, 2, 3), (0, 1))
     from pycontroller.disturbance import AugmentedModel
 

@@ -56,7 +56,7 @@ def test_cartesian_reference_follows_the_paper() -> None:
     assert np.allclose(sc.C_D[0], [-0.1, 0.46]) and np.allclose(sc.C_D[1000], [0.4, 0.46])
     assert np.allclose(sc.C_D[:, 1], 0.46)
     assert np.allclose(sc.q_D[500], home_q(), atol=1e-9)
-    # IK consistent with FK, and each crank sweeps about 79 deg (conventions)
+    # IK consistent with FK, and each crank sweeps about 79 deg (docs/cosim.md)
     for k in (0, 333, 777, 1000):
         assert np.allclose(forward_kinematics(sc.q_D[k]), sc.C_D[k], atol=1e-12)
     sweep = np.rad2deg(np.abs(sc.q_D[1000] - sc.q_D[0]))
@@ -95,7 +95,7 @@ def test_observer_impulses() -> None:
 def test_torque_noise_statistics_and_seeding() -> None:
     s = make_settings({"torque_noise": True, "seed": 3}, check_fmu=False)
     tau, meas = noise_sequences(s, 200_000)
-    var = s.torque_psd / s.Ts  # conventions: variance = PSD / Ts = 0.1 N^2 m^2
+    var = s.torque_psd / s.Ts  # torque noise: variance = PSD / Ts = 0.1 N^2 m^2
     # sample variance of n normal draws: relative standard error sqrt(2/n) = 0.3 %
     assert np.allclose(tau.var(axis=0), var, rtol=0.015)
     assert abs(np.corrcoef(tau.T)[0, 1]) < 0.01  # independent motors

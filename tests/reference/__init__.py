@@ -1,8 +1,8 @@
 """Independent reference implementations for the flexible five-bar test suite.
 
-These modules are written from the project conventions (``conventions.md``) and the model
-specification (``model-spec.md``) only, without reading or importing ``fmu_build``; the test
-suite compares the main model against them.
+These modules are written from the model as docs/model.md states it (geometry, parameters,
+DOF numbering, kinematics, element matrices) only, without reading or importing ``fmu_build``;
+the test suite compares the main model against them.
 
 Modules
 -------
@@ -10,7 +10,7 @@ rigid_fivebar
     Rigid five-bar of four uniform slender bars, dependent coordinates with Lagrange
     multipliers (index-1 DAE), forward/inverse kinematics, reduced inertia, energy.
 kinematics_closed_form
-    Closed-form velocity kinematics of model-spec.md section 1 (A_c, Theta, gamma).
+    Closed-form velocity kinematics (docs/model.md, "Kinematics": A_c, Theta, gamma).
 beam_textbook
     Textbook Euler-Bernoulli planar frame element, analytic cantilever frequencies, an FE
     cantilever solver and a planar-frame modal solver for the five-bar at a frozen pose.

@@ -17,7 +17,7 @@ Cantilever theory: ``cos(bL) cosh(bL) = -1``, ``omega_n = (b_n L)^2 sqrt(EI / (m
 Five-bar frame at a frozen pose: the flexible five-bar with the rigid motion frozen is a planar
 frame (revolute joints at B, C, D share translations, keep separate rotations; pins at A, E).
 :func:`fivebar_frame` assembles it with the textbook elements and numbers the free dofs as in
-model-spec.md section 2, so its matrices can be compared entry by entry with the model's
+docs/model.md ("DOF numbering"), so its matrices can be compared entry by entry with the model's
 K_uu, M_uu (global frame), and :func:`fivebar_rigid_S` gives the rigid nodal field S for the
 cranks-free linearization mass ``[Z S]^T M [Z S]``.
 """
@@ -59,7 +59,7 @@ CANTILEVER_BETA_L: tuple[float, ...] = (1.8751040687, 4.6940911330, 7.8547574382
 
 @dataclass(frozen=True)
 class BeamSection:
-    """Section and material (conventions.md, Table II): E (Pa), I (m^4), A (m^2), mbar (kg/m)."""
+    """Section and material (the paper's Table II): E (Pa), I (m^4), A (m^2), mbar (kg/m)."""
 
     E: float = 200e9
     I: float = 1.08e-10
@@ -260,7 +260,8 @@ _LINK_ENDS = (("A", "B"), ("B", "C"), ("C", "D"), ("E", "D"))
 
 
 def _spec_labels(mesh: tuple[int, int, int, int]) -> list[str]:
-    """Free dof labels in model-spec.md section 2 order, then the six constrained ones."""
+    """Free dof labels in the order of docs/model.md ("DOF numbering"), then the six
+    constrained ones."""
     n1, n2, n3, n4 = mesh
 
     def interior(k: int, n: int) -> list[str]:

@@ -1,6 +1,6 @@
-"""Closed-form five-bar kinematics, transcribed directly from model-spec.md section 1.
+"""Closed-form five-bar kinematics, written from the formulas of docs/model.md ("Kinematics").
 
-Notation of the spec: ``J = [[0, -1], [1, 0]]``, ``e(theta) = (cos theta, sin theta)``.
+Notation: ``J = [[0, -1], [1, 0]]``, ``e(theta) = (cos theta, sin theta)``.
 
 * Loop closure: ``B = L1 e1``, ``D = E + L4 e4``, ``d = D - B``, ``rho = |d|``, ``dh = d / rho``,
   ``a = (L2^2 - L3^2 + rho^2) / (2 rho)``, ``h = sqrt(L2^2 - a^2)``,

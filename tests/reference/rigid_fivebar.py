@@ -1,6 +1,6 @@
 """Rigid five-bar reference: four uniform slender bars, dependent coordinates, Lagrange multipliers.
 
-Geometry (conventions.md): ground pivots A = (0, 0) and E = (0.3, 0); links 1: A->B, 2: B->C,
+Geometry (docs/model.md): ground pivots A = (0, 0) and E = (0.3, 0); links 1: A->B, 2: B->C,
 3: C->D, 4: E->D with lengths L = (0.3, 0.6, 0.6, 0.3) m. Each link k is a uniform slender bar,
 m_k = mbar * L_k, centroidal inertia I_k = m_k L_k^2 / 12, centre of mass at mid-length.
 Working mode "elbow-out": B left of the directed line A->C, D right of the directed line E->C,
@@ -69,10 +69,10 @@ __all__ = [
 ]
 
 HOME_C: FloatArray = np.array([0.15, 0.46])
-"""Home end-effector position C (m), conventions.md."""
+"""Home end-effector position C (m), as docs/model.md states it."""
 
 HOME_Q: FloatArray = np.array([2.950359, 0.191234])
-"""Home crank angles (rad) quoted in conventions.md (6 decimals)."""
+"""Home crank angles (rad) as docs/model.md quotes them (6 decimals)."""
 
 
 @dataclass(frozen=True)
