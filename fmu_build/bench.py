@@ -137,13 +137,12 @@ def c_harness_timing(settings: list[tuple[str, int, float, int, int, float]],
 
     import fmpy
 
-    from fmu_build.package.build import C_DIR, HARNESS_DIR, find_compiler
+    from fmu_build.package.build import C_DIR, HARNESS_DIR, find_compiler, linked_objects
 
-    obj_dir = ROOT / "build" / "obj" / model
     gen_dir = ROOT / "build" / "gen" / model
-    objs = sorted(str(p) for p in obj_dir.glob("*.o"))
+    objs = [str(p) for p in linked_objects(model, "linux64", ROOT / "build")]
     if not objs:
-        return [f"(no objects in {obj_dir}: run python -m fmu_build first)"]
+        return [f"(no linux64 objects of {model} built: run python -m fmu_build first)"]
     exe = ROOT / "build" / "bench" / "ffb_harness"
     exe.parent.mkdir(parents=True, exist_ok=True)
     fmi = pathlib.Path(fmpy.__file__).parent / "c-code"

@@ -1,19 +1,25 @@
 """Build the FlexibleFiveBar FMI 2.0 co-simulation FMU.
 
-Usage: ``python -m fmu_build [--elements 1,2,2,1] [--out dist]``
+Usage: ``python -m fmu_build [--elements 1,2,2,1] [--out dist] [--no-win64]``
 
 Steps: generate the model's C code from the symbolic definition
-(``fmu_build.generate.c_code``), write
-``modelDescription.xml`` and ``ffb_fmu_config.h``, compile the generated and the hand-written C
-(``fmu_build/runtime``) with gcc into ``binaries/linux64/<id>.so``, copy the sources (so that other
-platforms can compile the FMU from ``sources/``), add a documentation page and zip everything
-into ``<out>/<id>.fmu``. The FMI 2.0 headers are taken from the installed fmpy package.
+(``fmu_build.generate.c_code``), write ``modelDescription.xml`` and ``ffb_fmu_config.h``,
+compile the generated and the hand-written C (``fmu_build/runtime``) for every available
+platform (linux64 with gcc; win64 with the mingw-w64 cross compiler when it is on PATH,
+:mod:`fmu_build.package.toolchain`) through one compile cache (:mod:`fmu_build.package.objects`),
+link and check ``binaries/<platform>/<id>.so|.dll``, copy the sources (so that other platforms
+can compile the FMU from ``sources/``), add a documentation page and zip everything
+reproducibly into ``<out>/<id>.fmu``: the same sources give the same bytes (no wall-clock date;
+see :func:`source_date_epoch`). The FMI 2.0 headers are taken from the installed fmpy package.
+Nothing is installed: a missing tool is an error (gcc) or a skip (mingw-w64) that says what to
+install. Environment: ``CC``, ``FFB_WIN64_CC``, ``FFB_NO_WIN64``, ``FFB_REQUIRE_WIN64``,
+``SOURCE_DATE_EPOCH``.
 """
 
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
+import dataclasses
 import hashlib
 import html
 import json
@@ -29,6 +35,14 @@ from typing import Any
 from xml.sax.saxutils import quoteattr
 
 from fmu_build import interface as fv
+from fmu_build.package import toolchain
+from fmu_build.package.objects import Source, compile_objects, link
+from fmu_build.package.toolchain import (  # noqa: F401  (re-exported: the build's public API)
+    BuildError,
+    Target,
+    find_compiler,
+    fmi_headers_dir,
+)
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 PKG_DIR = pathlib.Path(__file__).resolve().parents[1]
@@ -37,43 +51,55 @@ HARNESS_DIR = PKG_DIR / "harness"
 #: Hand-written runtime sources (compiled with warnings as errors).
 RUNTIME_SOURCES = ("fmi2_ffb.c", "ffb_integrator.c", "ffb_linalg.c", "ffb_model_glue.c")
 RUNTIME_HEADERS = ("ffb_integrator.h", "ffb_linalg.h", "ffb_model_glue.h", "ffb_vr.h")
-CFLAGS_RUNTIME = ("-std=c99", "-O3", "-fPIC", "-fvisibility=hidden", "-Wall", "-Wextra",
-                  "-Werror", "-pedantic")
-#: Generated code: -O2, except very large files where gcc -O2 takes minutes for no gain in
-#: what matters (the Jacobian of the consistent formulation, evaluated once per step).
-CFLAGS_GENERATED = ("-std=c99", "-fPIC", "-fvisibility=hidden", "-DCASADI_SYMBOL_EXPORT=",
-                    "-w")
-LARGE_SOURCE = 1_000_000
-
-
-class BuildError(RuntimeError):
-    """A build step failed; the message says which and why."""
+#: What the FMU is built from, relative to the repository root: without SOURCE_DATE_EPOCH the
+#: FMU's date is the time of the last commit that changed one of these.
+DATE_INPUTS = ("fmu_build", "pyproject.toml", "constraints.txt")
+#: Unix permissions of every file in the FMU archive.
+ZIP_MODE = 0o644
+#: The earliest time a zip entry can hold (1980-01-01T00:00:00Z).
+ZIP_EPOCH_MIN = 315532800
 
 
 def _log(msg: str) -> None:
     print(f"[fmu_build] {msg}", flush=True)
 
 
-def fmi_headers_dir() -> pathlib.Path:
-    """Directory of the FMI 2.0 headers shipped with fmpy."""
-    try:
-        import fmpy
-    except ImportError as exc:  # pragma: no cover - fmpy is a dependency
-        raise BuildError("fmpy is not installed: it provides the FMI 2.0 headers") from exc
-    d = pathlib.Path(fmpy.__file__).parent / "c-code"
-    if not (d / "fmi2Functions.h").is_file():
-        raise BuildError(f"FMI 2.0 headers not found in {d}")
-    return d
+def source_date_epoch() -> tuple[int, str]:
+    """The FMU's date (seconds since 1970, UTC) and where it comes from.
+
+    ``SOURCE_DATE_EPOCH`` when set (the reproducible-builds convention); otherwise the commit
+    time of the last git commit that changed :data:`DATE_INPUTS`; without git, the newest
+    modification time among those files. Never the wall clock: the same sources give the
+    same FMU, byte for byte.
+    """
+    env = os.environ.get("SOURCE_DATE_EPOCH", "").strip()
+    if env:
+        if not env.isdigit():
+            raise BuildError(f"SOURCE_DATE_EPOCH={env!r} is not a number of seconds since "
+                             "1970-01-01 (a non-negative integer)")
+        return int(env), "SOURCE_DATE_EPOCH"
+    git = shutil.which("git")
+    if git is not None:
+        try:
+            res = subprocess.run([git, "log", "-1", "--format=%ct", "--", *DATE_INPUTS],
+                                 cwd=ROOT, capture_output=True, text=True, timeout=60,
+                                 check=False)
+            if res.returncode == 0 and res.stdout.strip().isdigit():
+                return int(res.stdout.strip()), "last commit of the build inputs"
+        except (OSError, subprocess.TimeoutExpired):
+            pass
+    newest = 0.0
+    for name in DATE_INPUTS:
+        p = ROOT / name
+        files = [p] if p.is_file() else [f for f in p.rglob("*") if f.is_file()
+                                         and "__pycache__" not in f.parts]
+        newest = max([newest, *(f.stat().st_mtime for f in files)])
+    return int(newest), "newest build input file"
 
 
-def find_compiler() -> str:
-    """Path of the C compiler (``$CC`` or gcc)."""
-    cc = os.environ.get("CC", "gcc")
-    path = shutil.which(cc)
-    if path is None:
-        raise BuildError(f"C compiler '{cc}' not found: install gcc (e.g. apt-get install gcc) "
-                         "or set CC")
-    return path
+def iso_date(epoch: int) -> str:
+    """``YYYY-MM-DDThh:mm:ssZ`` (the form of generationDateAndTime)."""
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(epoch))
 
 
 def _guid(files: list[pathlib.Path], variables: list[fv.Variable]) -> str:
@@ -125,8 +151,8 @@ def _fmt(v: float | int) -> str:
 
 
 def model_description(info: dict[str, Any], variables: list[fv.Variable], guid: str,
-                      sources: list[str]) -> str:
-    """The FMI 2.0 modelDescription.xml text."""
+                      sources: list[str], generation_date: str) -> str:
+    """The FMI 2.0 modelDescription.xml text (``generation_date``: :func:`iso_date`)."""
     mid = info["model_name"]
     index = {}
     for k, v in enumerate(variables, start=1):
@@ -139,7 +165,7 @@ def model_description(info: dict[str, Any], variables: list[fv.Variable], guid: 
         'description="Nonlinear flexible five-bar mechanism (ERLS finite elements, '
         f'{info["n_u"]} elastic + 2 rigid DOFs, mesh {",".join(map(str, info["elements"]))})" '
         'generationTool="fmu_build (CasADi code generation + hand-written C runtime)" '
-        f'generationDateAndTime="{time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}" '
+        f'generationDateAndTime="{generation_date}" '
         'variableNamingConvention="structured" '
         f'numberOfEventIndicators="0">')
     L.append(f'  <CoSimulation modelIdentifier="{mid}" needsExecutionTool="false" '
@@ -254,68 +280,6 @@ the last good state.</p>
 """
 
 
-def _compile(cc: str, src: pathlib.Path, obj: pathlib.Path, flags: list[str],
-             tool: str = "compiler") -> None:
-    """Compile one C file; a failure or any warning is a :class:`BuildError`.
-    ``tool`` names the compiler in the messages (``"cross-compiler"`` for win64)."""
-    cmd = [cc, *flags, "-c", str(src), "-o", str(obj)]
-    res = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if res.returncode != 0:
-        verb = "cross-compiling" if tool == "cross-compiler" else "compiling"
-        raise BuildError(f"{verb} {src.name} failed:\n{' '.join(cmd)}\n{res.stderr}")
-    if res.stderr.strip():
-        raise BuildError(f"{tool} warnings in {src.name}:\n{res.stderr}")
-
-
-def _stamp(src: pathlib.Path, flags: list[str]) -> str:
-    return hashlib.sha256(src.read_bytes() + " ".join(flags).encode()).hexdigest()
-
-
-def compile_shared_library(cc: str, gen_dir: pathlib.Path, obj_dir: pathlib.Path,
-                           generated: list[str], out_so: pathlib.Path,
-                           extra_flags: tuple[str, ...] = (), jobs: int | None = None) -> None:
-    """Compile generated + runtime C into a shared library (objects cached by content hash)."""
-    inc = ["-I", str(gen_dir), "-I", str(C_DIR), "-I", str(fmi_headers_dir())]
-    obj_dir.mkdir(parents=True, exist_ok=True)
-    tasks: list[tuple[pathlib.Path, pathlib.Path, list[str]]] = []
-    for name in generated:
-        src = gen_dir / name
-        opt = "-O1" if src.stat().st_size > LARGE_SOURCE else "-O2"
-        tasks.append((src, obj_dir / (name[:-2] + ".o"),
-                      [*CFLAGS_GENERATED, opt, *extra_flags, *inc]))
-    for name in RUNTIME_SOURCES:
-        tasks.append((C_DIR / name, obj_dir / (name[:-2] + ".o"),
-                      [*CFLAGS_RUNTIME, *extra_flags, *inc]))
-    todo = []
-    for src, obj, flags in tasks:
-        stamp = obj.with_suffix(".stamp")
-        s = _stamp(src, flags)
-        if src.parent == C_DIR:
-            s += _stamp(gen_dir / "ffb_fmu_config.h", []) + _stamp(gen_dir / "ffb_model_info.h", [])
-            for h in RUNTIME_HEADERS:
-                s += _stamp(C_DIR / h, [])
-        if obj.exists() and stamp.exists() and stamp.read_text() == s:
-            continue
-        todo.append((src, obj, flags, stamp, s))
-    # largest first so that the long compilations start early
-    todo.sort(key=lambda t: -t[0].stat().st_size)
-    _log(f"compiling {len(todo)} of {len(tasks)} C files ({len(tasks) - len(todo)} cached)")
-    with concurrent.futures.ThreadPoolExecutor(max_workers=jobs or os.cpu_count() or 2) as ex:
-        futs = {ex.submit(_compile, cc, src, obj, flags): (src, stamp, s)
-                for src, obj, flags, stamp, s in todo}
-        for f in concurrent.futures.as_completed(futs):
-            src, stamp, s = futs[f]
-            f.result()
-            stamp.write_text(s)
-            _log(f"  compiled {src.name}")
-    out_so.parent.mkdir(parents=True, exist_ok=True)
-    objs = [str(obj) for _, obj, _ in tasks]
-    cmd = [cc, "-shared", "-fvisibility=hidden", *extra_flags, "-o", str(out_so), *objs, "-lm"]
-    res = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if res.returncode != 0:
-        raise BuildError(f"linking {out_so.name} failed:\n{' '.join(cmd)}\n{res.stderr}")
-
-
 def exported_symbols(so: pathlib.Path) -> list[str]:
     """Dynamic symbols defined by a shared library (via nm)."""
     nm = shutil.which("nm")
@@ -352,88 +316,162 @@ def generate_sources(elements: tuple[int, int, int, int], build_dir: pathlib.Pat
     return info, gen_dir, variables, guid
 
 
+def write_fmu_archive(stage: pathlib.Path, fmu: pathlib.Path, epoch: int) -> None:
+    """Zip ``stage`` into ``fmu`` reproducibly: entries sorted by name, every entry dated
+    ``epoch`` (clamped to the zip format's 1980 minimum), mode 0644, deflate level 9; written
+    to a temporary name and renamed into place."""
+    stamp = time.gmtime(max(epoch, ZIP_EPOCH_MIN))[:6]
+    files = sorted((f.relative_to(stage).as_posix(), f) for f in stage.rglob("*") if f.is_file())
+    tmp = fmu.with_name(f".{fmu.name}.{os.getpid()}.tmp")
+    try:
+        with zipfile.ZipFile(tmp, "w") as z:
+            for name, f in files:
+                zi = zipfile.ZipInfo(name, date_time=stamp)
+                zi.compress_type = zipfile.ZIP_DEFLATED
+                zi.create_system = 3  # Unix: external_attr holds the mode
+                zi.external_attr = (0o100000 | ZIP_MODE) << 16
+                z.writestr(zi, f.read_bytes(), compresslevel=9)
+        os.replace(tmp, fmu)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def linked_objects(model: str, platform: str = "linux64",
+                   build_dir: pathlib.Path = ROOT / "build") -> list[pathlib.Path]:
+    """The object files the last build of ``model`` linked into its ``platform`` binary, in
+    link order (for C masters linked with the FMU's code, e.g. ``fmu_build.bench``)."""
+    manifest = build_dir / "obj" / f"{model}.{platform}.objects"
+    if not manifest.is_file():
+        return []
+    return [pathlib.Path(p) for p in manifest.read_text().splitlines() if p]
+
+
+def _check_binary(target: Target, lib: pathlib.Path) -> str:
+    """Check what a linked binary exports (and, for win64, imports); a one-line summary."""
+    if target.platform == "win64":
+        from fmu_build.package import win64
+
+        exports = win64.check_dll(lib)
+        return (f"{len(exports)} exported fmi2 functions, imports "
+                f"{', '.join(win64.pe_imports(lib))}")
+    if shutil.which("nm") is None:
+        raise BuildError("nm not found: install binutils (it comes with gcc)")
+    syms = exported_symbols(lib)
+    bad = [s for s in syms if not s.startswith("fmi2")]
+    if bad:
+        raise BuildError(f"{lib.name} exports non-FMI symbols: {', '.join(bad[:10])}")
+    return f"{len(syms)} exported fmi2 symbols"
+
+
+@dataclasses.dataclass(frozen=True)
+class BuildResult:
+    """What a build produced: the FMU, its platforms, and the compile cache's work."""
+
+    fmu: pathlib.Path
+    platforms: tuple[str, ...]
+    compiled: int
+    cached: int
+    win64_skipped: str
+    date: str
+
+
 def build(elements: tuple[int, int, int, int] = (1, 2, 2, 1),
           out_dir: pathlib.Path = ROOT / "dist",
-          build_dir: pathlib.Path = ROOT / "build") -> pathlib.Path:
-    """Build the FMU; return the path of the .fmu file.
+          build_dir: pathlib.Path = ROOT / "build",
+          cache_dir: pathlib.Path | None = None, no_win64: bool = False) -> pathlib.Path:
+    """Build the FMU; return the path of the .fmu file (see :func:`build_fmu`)."""
+    return build_fmu(elements, out_dir, build_dir, cache_dir, no_win64).fmu
 
-    Concurrent builds (e.g. pytest-xdist workers) are serialized with a lock file in
-    ``build_dir``; the second one then finds every object cached.
+
+def build_fmu(elements: tuple[int, int, int, int] = (1, 2, 2, 1),
+              out_dir: pathlib.Path = ROOT / "dist",
+              build_dir: pathlib.Path = ROOT / "build",
+              cache_dir: pathlib.Path | None = None, no_win64: bool = False) -> BuildResult:
+    """Build the FMU for linux64, and win64 when the mingw-w64 cross compiler is on PATH.
+
+    Objects go to the compile cache ``cache_dir`` (default ``build_dir/cache``). Concurrent
+    builds (e.g. pytest-xdist workers) are serialized with a lock file in ``build_dir``; the
+    second one then finds every object cached.
     """
     import fcntl
 
+    # absolute: the compilers and the linker run in other directories
+    out_dir, build_dir = out_dir.resolve(), build_dir.resolve()
+    cache_dir = (cache_dir or build_dir / "cache").resolve()
     build_dir.mkdir(parents=True, exist_ok=True)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if not os.access(out_dir, os.W_OK):
+        raise BuildError(f"output directory {out_dir} is not writable")
     with open(build_dir / ".fmu_build.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         try:
-            return _build_locked(elements, out_dir, build_dir)
+            return _build_locked(elements, out_dir, build_dir, cache_dir, no_win64)
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 def _build_locked(elements: tuple[int, int, int, int], out_dir: pathlib.Path,
-                  build_dir: pathlib.Path) -> pathlib.Path:
+                  build_dir: pathlib.Path, cache_dir: pathlib.Path,
+                  no_win64: bool) -> BuildResult:
     t0 = time.perf_counter()
-    cc = find_compiler()
-    fmi_headers_dir()
+    targets = [toolchain.linux64()]
+    win, skipped = toolchain.win64(skip=no_win64)
+    if win is not None:
+        targets.append(win)
+    fmi = fmi_headers_dir()
+    epoch, origin = source_date_epoch()
+    date = iso_date(epoch)
     _log(f"generating model code for mesh {','.join(map(str, elements))}")
     info, gen_dir, variables, guid = generate_sources(elements, build_dir)
     mid = info["model_name"]
-    _log(f"{mid}: {info['n_u']} elastic DOFs, {info['n_x']} states, GUID {guid} "
-         f"({time.perf_counter() - t0:.1f} s)")
+    _log(f"{mid}: {info['n_u']} elastic DOFs, {info['n_x']} states, GUID {guid}, date {date} "
+         f"({origin}) ({time.perf_counter() - t0:.1f} s)")
     gen_c = list(info["sources"])
+    sources = ([Source(gen_dir / n, generated=True) for n in gen_c]
+               + [Source(C_DIR / n, generated=False) for n in RUNTIME_SOURCES])
+    compiled = compile_objects([(t, s) for t in targets for s in sources],
+                               [gen_dir, C_DIR, fmi], cache_dir, log=_log)
     stage = build_dir / "fmu" / mid
     if stage.exists():
         shutil.rmtree(stage)
-    so = stage / "binaries" / "linux64" / f"{mid}.so"
-    from fmu_build.package import (
-        win64 as win64,  # binaries/win64 (mingw-w64); FFB_NO_WIN64=1 skips it
-    )
-
-    # cross-compiled in a background thread, overlapping the linux64 compile
-    dll_job = (win64.start_dll(gen_dir, build_dir / "obj-win64" / mid, gen_c,
-                               stage / "binaries" / "win64" / f"{mid}.dll")
-               if win64.enabled() else None)
-    try:
-        compile_shared_library(cc, gen_dir, build_dir / "obj" / mid, gen_c, so)
-    finally:  # on failure, wait: the thread writes into build_dir, which the lock protects
-        if dll_job is not None:
-            concurrent.futures.wait([dll_job])
-    syms = exported_symbols(so)
-    bad = [s for s in syms if not s.startswith("fmi2")]
-    if bad:
-        raise BuildError(f"{so.name} exports non-FMI symbols: {', '.join(bad[:10])}")
-    _log(f"linked {so.relative_to(build_dir)} ({len(syms)} exported fmi2 symbols)")
-    if dll_job is not None:
-        dll_job.result()
+    for t in targets:
+        lib = stage / "binaries" / t.platform / t.binary_name(mid)
+        objs = [compiled.objects[(t.platform, s.path)] for s in sources]
+        link(t, objs, lib)
+        summary = _check_binary(t, lib)
+        manifest = build_dir / "obj" / f"{mid}.{t.platform}.objects"
+        manifest.parent.mkdir(parents=True, exist_ok=True)
+        manifest.with_suffix(".tmp").write_text("".join(f"{o}\n" for o in objs))
+        manifest.with_suffix(".tmp").replace(manifest)
+        _log(f"linked {lib.relative_to(build_dir)} ({lib.stat().st_size / 1e6:.1f} MB, "
+             f"{summary})")
+    if skipped:
+        print(f"[fmu_build] note: {skipped}", file=sys.stderr, flush=True)
     # sources/
     src_dir = stage / "sources"
     src_dir.mkdir(parents=True)
-    headers = [p.name for p in gen_dir.glob("*.h")]
+    headers = sorted(p.name for p in gen_dir.glob("*.h"))
     for n in gen_c + headers:
-        shutil.copy2(gen_dir / n, src_dir / n)
+        shutil.copyfile(gen_dir / n, src_dir / n)
     for n in (*RUNTIME_SOURCES, *RUNTIME_HEADERS):
-        shutil.copy2(C_DIR / n, src_dir / n)
+        shutil.copyfile(C_DIR / n, src_dir / n)
     source_list = list(RUNTIME_SOURCES) + gen_c
     (stage / "modelDescription.xml").write_text(
-        model_description(info, variables, guid, source_list))
+        model_description(info, variables, guid, source_list, date))
     (stage / "documentation").mkdir()
     (stage / "documentation" / "index.html").write_text(documentation_html(info, variables))
     (stage / "documentation" / "model_info.json").write_text(json.dumps(info, indent=2))
-    out_dir.mkdir(parents=True, exist_ok=True)
     fmu = out_dir / f"{mid}.fmu"
-    tmp = fmu.with_suffix(".fmu.tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
-        for f in sorted(stage.rglob("*")):
-            if f.is_file():
-                z.write(f, f.relative_to(stage).as_posix())
-    tmp.replace(fmu)
-    _log(f"wrote {fmu} ({fmu.stat().st_size / 1e6:.1f} MB) in {time.perf_counter() - t0:.1f} s")
-    return fmu
+    write_fmu_archive(stage, fmu, epoch)
+    platforms = tuple(t.platform for t in targets)
+    _log(f"wrote {fmu} ({fmu.stat().st_size / 1e6:.1f} MB, {' + '.join(platforms)}) in "
+         f"{time.perf_counter() - t0:.1f} s")
+    return BuildResult(fmu, platforms, compiled.compiled, compiled.cached, skipped, date)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Command line entry point."""
+    """Command line entry point: 0 on success; a failure is one line ``error: ...`` on stderr
+    and exit code 1 (2 for a bad argument)."""
     ap = argparse.ArgumentParser(prog="python -m fmu_build", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--elements", default="1,2,2,1",
@@ -442,11 +480,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="output directory of the .fmu (default dist/)")
     ap.add_argument("--build-dir", type=pathlib.Path, default=ROOT / "build",
                     help="directory for generated code and objects (default build/)")
+    ap.add_argument("--cache-dir", type=pathlib.Path, default=None,
+                    help="compile cache (default BUILD_DIR/cache)")
     ap.add_argument("--no-win64", action="store_true",
-                    help="skip the mingw-w64 cross-build of binaries/win64 (or FFB_NO_WIN64=1)")
+                    help=f"skip the win64 binary (or {toolchain.ENV_NO_WIN64}=1)")
     args = ap.parse_args(argv)
-    if args.no_win64:
-        os.environ["FFB_NO_WIN64"] = "1"
     from fmu_build.generate import c_code as codegen
 
     try:
@@ -455,10 +493,25 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     try:
-        build(elements, args.out, args.build_dir)
+        build_fmu(elements, args.out, args.build_dir, args.cache_dir, args.no_win64)
     except BuildError as exc:
+        msg = str(exc)
+        if exc.detail:
+            log = args.build_dir / "fmu_build-error.log"
+            try:
+                log.parent.mkdir(parents=True, exist_ok=True)
+                log.write_text(exc.detail)
+                msg += f" (full output in {log})"
+            except OSError:
+                pass
+        print(f"error: {msg}", file=sys.stderr)
+        return 1
+    except OSError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
     return 0
 
 
