@@ -6,6 +6,12 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 FMU    := dist/FlexibleFiveBar.fmu
 JOBS   ?= 2
+# The build uses mingw-w64 for the win64 binary when it is on PATH (FFB_NO_WIN64=1 skips it,
+# FFB_REQUIRE_WIN64=1 makes its absence an error). In CI (CI=true) it is required, and the
+# tests fail instead of skipping where a toolchain is missing (.ci/run installs them).
+ifeq ($(CI),true)
+export FFB_REQUIRE_WIN64 ?= 1
+endif
 
 .PHONY: demo test bench fmu pymodel modelica lint clean venv
 

@@ -54,8 +54,9 @@ from fmu_support import (
     run_impulse,
     vr,
 )
+from optional_tools import need
 
-from fmu_build.package import win64 as win64
+from fmu_build.package import toolchain, win64
 
 HARNESS_DIR = ROOT / "fmu_build" / "harness" / "win64"
 WINE_PREFIX = ROOT / "build" / "wine-prefix"
@@ -98,9 +99,9 @@ def wine_env() -> dict[str, str]:
     before (marker file) is reused.
     """
     wine = win64.find_wine()
-    if wine is None:
-        pytest.fail("wine is not installed: apt-get install -y wine64 (python -m fmu_build "
-                    "installs it when run as root)")
+    need(wine is not None, "wine",
+         "install it (Debian/Ubuntu: sudo apt-get install wine64 wine) to run the win64 binary")
+    assert wine is not None
     env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
     env.update(WINEPREFIX=str(WINE_PREFIX), WINEDEBUG="-all",
                WINEDLLOVERRIDES="mscoree,mshtml=")  # no Mono/Gecko install prompts
@@ -118,6 +119,26 @@ def wine_env() -> dict[str, str]:
     return env
 
 
+def _mingw() -> str:
+    """The mingw-w64 cross compiler (skips the test where it is absent)."""
+    cc = toolchain.find_mingw()
+    need(cc is not None, toolchain.MINGW_CC, toolchain.MINGW_HINT)
+    assert cc is not None
+    return cc
+
+
+@pytest.fixture(scope="session")
+def win64_dll(fmu_dir: pathlib.Path) -> pathlib.Path:
+    """The FMU's win64 binary; skips (fails under CI) when the FMU was built without it."""
+    dll = fmu_dir / "binaries" / "win64" / "FlexibleFiveBar.dll"
+    if not dll.is_file():
+        if os.environ.get(toolchain.ENV_NO_WIN64, "") not in ("", "0"):
+            need(False, "the win64 binary (FFB_NO_WIN64 is set)", "unset FFB_NO_WIN64")
+        need(False, f"the win64 binary ({toolchain.MINGW_CC} not found at build time)",
+             toolchain.MINGW_HINT)
+    return dll
+
+
 @pytest.fixture(scope="session")
 def harnesses() -> dict[str, pathlib.Path]:
     """The harness compiled for win64 (mingw-w64, static) and for linux64 (gcc), warning-free."""
@@ -127,7 +148,7 @@ def harnesses() -> dict[str, pathlib.Path]:
     out = _work_dir()
     inc = ["-I", str(fmi_headers_dir())]
     exe = out / "ffb_win_harness.exe"
-    res = _run_checked([win64.ensure_toolchain(), *WARN, *inc, "-static", "-o", str(exe),
+    res = _run_checked([_mingw(), *WARN, *inc, "-static", "-o", str(exe),
                         str(src)])
     assert not res.stderr.strip(), res.stderr
     native = out / "ffb_win_harness"
@@ -148,7 +169,7 @@ def _run_native(harness: pathlib.Path, so: pathlib.Path, fmu_dir: pathlib.Path,
 
 @pytest.fixture(scope="session")
 def trajectories(harnesses: dict[str, pathlib.Path], wine_env: dict[str, str],
-                 fmu_dir: pathlib.Path) -> Iterator[dict[str, Any]]:
+                 fmu_dir: pathlib.Path, win64_dll: pathlib.Path) -> Iterator[dict[str, Any]]:
     """Outputs of both binaries (rows = steps 1..1000, columns = OUTS), and the wine run time."""
     out = _work_dir()
     lin = _run_native(harnesses["linux64"], fmu_dir / "binaries" / "linux64" /
@@ -169,27 +190,30 @@ def _run_wine(harnesses: dict[str, pathlib.Path], wine_env: dict[str, str],
     return _read_csv(csv), res.stdout
 
 
-def test_fmu_ships_a_valid_win64_binary(fmu_path: pathlib.Path, fmu_dir: pathlib.Path) -> None:
+def test_fmu_ships_a_valid_win64_binary(fmu_path: pathlib.Path, fmu_dir: pathlib.Path,
+                                        win64_dll: pathlib.Path) -> None:
     from fmpy import supported_platforms
     from fmpy.validation import validate_fmu
 
     assert "binaries/win64/FlexibleFiveBar.dll" in zipfile.ZipFile(fmu_path).namelist()
     assert validate_fmu(str(fmu_path)) == []
     assert {"linux64", "win64", "c-code"} <= set(supported_platforms(str(fmu_path)))
-    dll = fmu_dir / "binaries" / "win64" / "FlexibleFiveBar.dll"
-    head = _run_checked([win64.MINGW_OBJDUMP, "-p", str(dll)]).stdout
+    objdump = toolchain.mingw_objdump(_mingw())
+    assert objdump is not None
+    head = _run_checked([objdump, "-p", str(win64_dll)]).stdout
     assert "file format pei-x86-64" in head and "(PE32+)" in head  # a 64-bit PE image
     characteristics = head.split("Characteristics", 1)[1].split("\n\n", 1)[0]
     assert "\tDLL" in characteristics  # ... that is a DLL
 
 
 def test_win64_exports_only_the_fmi_functions_and_needs_no_extra_dll(
-        fmu_dir: pathlib.Path) -> None:
+        fmu_dir: pathlib.Path, win64_dll: pathlib.Path) -> None:
     """Same export table as the linux64 .so (all 34 fmi2 functions, nothing else); imports only
     from DLLs every Windows has (no libgcc_s_seh-1.dll, libwinpthread-1.dll, ...)."""
     from fmu_build.package.build import exported_symbols
 
-    dll = fmu_dir / "binaries" / "win64" / "FlexibleFiveBar.dll"
+    _mingw()  # objdump
+    dll = win64_dll
     exports = win64.pe_exports(dll)
     assert exports == sorted(exported_symbols(fmu_dir / "binaries" / "linux64" /
                                               "FlexibleFiveBar.so"))
@@ -279,7 +303,7 @@ int main(int argc, char **argv) {
 
     d = _work_dir()
     _run_checked([find_compiler(), "-O2", "-o", str(d / "probe"), str(src), "-lm"])
-    _run_checked([win64.ensure_toolchain(), "-O2", "-static", "-o", str(d / "probe.exe"),
+    _run_checked([_mingw(), "-O2", "-static", "-o", str(d / "probe.exe"),
                   str(src)])
     _run_checked([str(d / "probe"), str(d / "probe_linux.bin")])
     _run_checked([wine_env["FFB_WINE"], str(d / "probe.exe"), _win_path(d / "probe_win.bin")],
@@ -297,7 +321,7 @@ def test_libm_is_the_whole_difference(trajectories: dict[str, Any], wine_env: di
     """mingw-w64's sin/cos differ from glibc's by a few ulp on a small fraction of arguments
     (sqrt, IEEE-exact, never); and the linux64 objects linked with sin/cos/sincos computed as
     mingw-w64 does reproduce the win64 trajectory bit for bit."""
-    from fmu_build.package.build import RUNTIME_SOURCES, find_compiler
+    from fmu_build.package.build import RUNTIME_SOURCES, find_compiler, linked_objects
 
     probe = _mingw_libm_vs_glibc(wine_env)
     print("mingw-w64 vs glibc (fraction differing, max ulp):", probe)
@@ -313,11 +337,13 @@ def test_libm_is_the_whole_difference(trajectories: dict[str, Any], wine_env: di
     if d.exists():
         shutil.rmtree(d)
     d.mkdir()
-    names = [n[:-2] for n in (*info["sources"], *RUNTIME_SOURCES)]
     with open(ROOT / "build" / ".fmu_build.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        for n in names:
-            shutil.copy2(ROOT / "build" / "obj" / info["model_name"] / f"{n}.o", d / f"{n}.o")
+        linked = linked_objects(info["model_name"], "linux64", ROOT / "build")
+        names = [f"{k:02d}" for k in range(len(linked))]
+        for n, o in zip(names, linked, strict=True):
+            shutil.copy2(o, d / f"{n}.o")
+    assert len(names) == len(info["sources"]) + len(RUNTIME_SOURCES)
     cc = find_compiler()
     objs = [str(d / f"{n}.o") for n in names]
     so = d / "FlexibleFiveBar.so"
@@ -376,29 +402,71 @@ def test_fmpy_source_build_reproduces_the_shipped_binary(fmu_dir: pathlib.Path,
     np.testing.assert_array_equal(outs[1], outs[0])
 
 
-def test_missing_cross_compiler_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Not root: a message naming the packages to install (as root the build runs apt-get)."""
-    from fmu_build.package.build import BuildError
+def _fake_installers(tmp_path: pathlib.Path) -> tuple[dict[str, str], pathlib.Path]:
+    """An environment whose PATH starts with apt-get, apt, dpkg and sudo that only record that
+    they were called (into the returned file)."""
+    fake = tmp_path / "fakebin"
+    fake.mkdir()
+    calls = tmp_path / "installer-calls.txt"
+    for name in ("apt-get", "apt", "dpkg", "sudo"):
+        p = fake / name
+        p.write_text(f'#!/bin/sh\necho "{name} $*" >> "{calls}"\nexit 1\n')
+        p.chmod(0o755)
+    env = dict(os.environ, PATH=f"{fake}{os.pathsep}{os.environ.get('PATH', '')}")
+    return env, calls
 
-    real_which = shutil.which
-    monkeypatch.setattr(win64.shutil, "which",
-                        lambda n: None if n in (win64.MINGW_CC, "wine", "wine64")
-                        else real_which(n))
-    monkeypatch.setattr(win64, "WINE64_LOADER", pathlib.Path("/nonexistent/wine64"))
-    monkeypatch.setattr(win64.os, "geteuid", lambda: 1000)
-    with pytest.raises(BuildError) as exc:
-        win64.ensure_toolchain()
-    msg = str(exc.value)
-    assert "x86_64-w64-mingw32-gcc and wine not found" in msg
-    assert "apt-get install -y mingw-w64 wine64 wine" in msg and "--no-win64" in msg
+
+def _build_cli(env: dict[str, str], out: pathlib.Path) -> subprocess.CompletedProcess[str]:
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "fmu_build", "--out", str(out)],
+                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=900,
+                          check=False)
+
+
+def test_missing_cross_compiler_skips_the_win64_binary_in_one_line(
+        tmp_path: pathlib.Path) -> None:
+    """Without mingw-w64 (hidden by naming a compiler that does not exist) the build installs
+    nothing, builds the linux64 FMU and says in one line that the DLL was skipped and how to
+    get it."""
+    env, calls = _fake_installers(tmp_path)
+    env[toolchain.ENV_WIN64_CC] = "no-such-mingw-gcc-ffb"
+    for k in (toolchain.ENV_NO_WIN64, toolchain.ENV_REQUIRE_WIN64):
+        env.pop(k, None)
+    res = _build_cli(env, tmp_path / "out")
+    assert res.returncode == 0, res.stderr
+    assert not calls.exists(), calls.read_text()
+    notes = [ln for ln in (res.stdout + res.stderr).splitlines() if "win64" in ln
+             and "skipped" in ln]
+    assert len(notes) == 1, res.stdout + res.stderr
+    assert "no-such-mingw-gcc-ffb not found" in notes[0] and "apt-get install mingw-w64" in notes[0]
+    names = zipfile.ZipFile(tmp_path / "out" / "FlexibleFiveBar.fmu").namelist()
+    assert "binaries/linux64/FlexibleFiveBar.so" in names
+    assert not any(n.startswith("binaries/win64") for n in names)
+
+
+def test_required_win64_toolchain_missing_is_a_one_line_error(tmp_path: pathlib.Path) -> None:
+    env, calls = _fake_installers(tmp_path)
+    env.update({toolchain.ENV_WIN64_CC: "no-such-mingw-gcc-ffb", toolchain.ENV_REQUIRE_WIN64: "1"})
+    env.pop(toolchain.ENV_NO_WIN64, None)
+    res = _build_cli(env, tmp_path / "out")
+    assert res.returncode == 1
+    assert not calls.exists()
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+    assert "no-such-mingw-gcc-ffb not found" in lines[0] and "FFB_REQUIRE_WIN64=1" in lines[0]
+    assert not (tmp_path / "out" / "FlexibleFiveBar.fmu").exists()
 
 
 def test_no_win64_option_builds_without_it(tmp_path: pathlib.Path) -> None:
     import sys
 
+    env = {k: v for k, v in os.environ.items() if k != toolchain.ENV_REQUIRE_WIN64}
     res = subprocess.run([sys.executable, "-m", "fmu_build", "--no-win64", "--out",
-                          str(tmp_path)], capture_output=True, text=True, cwd=ROOT, timeout=600)
+                          str(tmp_path)], capture_output=True, text=True, cwd=ROOT, timeout=900,
+                         env=env, check=False)
     assert res.returncode == 0, res.stderr
+    assert "win64 binary skipped (--no-win64)" in res.stderr
     names = zipfile.ZipFile(tmp_path / "FlexibleFiveBar.fmu").namelist()
     assert "binaries/linux64/FlexibleFiveBar.so" in names
     assert not any(n.startswith("binaries/win64") for n in names)

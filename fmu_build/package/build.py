@@ -316,11 +316,17 @@ def generate_sources(elements: tuple[int, int, int, int], build_dir: pathlib.Pat
     return info, gen_dir, variables, guid
 
 
+def zip_date_time(epoch: int) -> tuple[int, int, int, int, int, int]:
+    """The zip entry time of ``epoch``: (year, month, day, hour, minute, even second), UTC."""
+    t = time.gmtime(max(epoch, ZIP_EPOCH_MIN))
+    return (t.tm_year, t.tm_mon, t.tm_mday, t.tm_hour, t.tm_min, t.tm_sec - t.tm_sec % 2)
+
+
 def write_fmu_archive(stage: pathlib.Path, fmu: pathlib.Path, epoch: int) -> None:
     """Zip ``stage`` into ``fmu`` reproducibly: entries sorted by name, every entry dated
-    ``epoch`` (clamped to the zip format's 1980 minimum), mode 0644, deflate level 9; written
-    to a temporary name and renamed into place."""
-    stamp = time.gmtime(max(epoch, ZIP_EPOCH_MIN))[:6]
+    ``epoch`` (clamped to the zip format's 1980 minimum, rounded down to its 2 s resolution),
+    mode 0644, deflate level 9; written to a temporary name and renamed into place."""
+    stamp = zip_date_time(epoch)
     files = sorted((f.relative_to(stage).as_posix(), f) for f in stage.rglob("*") if f.is_file())
     tmp = fmu.with_name(f".{fmu.name}.{os.getpid()}.tmp")
     try:
