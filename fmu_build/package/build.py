@@ -54,6 +54,8 @@ RUNTIME_HEADERS = ("ffb_integrator.h", "ffb_linalg.h", "ffb_model_glue.h", "ffb_
 #: What the FMU is built from, relative to the repository root: without SOURCE_DATE_EPOCH the
 #: FMU's date is the time of the last commit that changed one of these.
 DATE_INPUTS = ("fmu_build", "pyproject.toml", "constraints.txt")
+#: The compile cache every build uses unless told otherwise.
+DEFAULT_CACHE = ROOT / "build" / "cache"
 #: Unix permissions of every file in the FMU archive.
 ZIP_MODE = 0o644
 #: The earliest time a zip entry can hold (1980-01-01T00:00:00Z).
@@ -395,7 +397,8 @@ def build_fmu(elements: tuple[int, int, int, int] = (1, 2, 2, 1),
               cache_dir: pathlib.Path | None = None, no_win64: bool = False) -> BuildResult:
     """Build the FMU for linux64, and win64 when the mingw-w64 cross compiler is on PATH.
 
-    Objects go to the compile cache ``cache_dir`` (default ``build_dir/cache``). Concurrent
+    Objects go to the compile cache ``cache_dir`` (default ``build/cache`` of the repository,
+    whatever ``build_dir``: one store for every build). Concurrent
     builds (e.g. pytest-xdist workers) are serialized with a lock file in ``build_dir``; the
     second one then finds every object cached.
     """
@@ -403,7 +406,7 @@ def build_fmu(elements: tuple[int, int, int, int] = (1, 2, 2, 1),
 
     # absolute: the compilers and the linker run in other directories
     out_dir, build_dir = out_dir.resolve(), build_dir.resolve()
-    cache_dir = (cache_dir or build_dir / "cache").resolve()
+    cache_dir = (cache_dir or DEFAULT_CACHE).resolve()
     build_dir.mkdir(parents=True, exist_ok=True)
     out_dir.mkdir(parents=True, exist_ok=True)
     if not os.access(out_dir, os.W_OK):
@@ -487,7 +490,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--build-dir", type=pathlib.Path, default=ROOT / "build",
                     help="directory for generated code and objects (default build/)")
     ap.add_argument("--cache-dir", type=pathlib.Path, default=None,
-                    help="compile cache (default BUILD_DIR/cache)")
+                    help="compile cache shared by all builds (default build/cache)")
     ap.add_argument("--no-win64", action="store_true",
                     help=f"skip the win64 binary (or {toolchain.ENV_NO_WIN64}=1)")
     args = ap.parse_args(argv)
