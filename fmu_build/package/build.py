@@ -407,6 +407,9 @@ def build_fmu(elements: tuple[int, int, int, int] = (1, 2, 2, 1),
     # absolute: the compilers and the linker run in other directories
     out_dir, build_dir = out_dir.resolve(), build_dir.resolve()
     cache_dir = (cache_dir or DEFAULT_CACHE).resolve()
+    for d, what in ((out_dir, "output"), (build_dir, "build")):
+        if d.exists() and not d.is_dir():
+            raise BuildError(f"{what} directory {d} exists and is not a directory")
     build_dir.mkdir(parents=True, exist_ok=True)
     out_dir.mkdir(parents=True, exist_ok=True)
     if not os.access(out_dir, os.W_OK):
