@@ -35,7 +35,7 @@ from typing import Any
 from xml.sax.saxutils import quoteattr
 
 from fmu_build import interface as fv
-from fmu_build.package import toolchain
+from fmu_build.package import toolchain, win64
 from fmu_build.package.objects import Source, compile_objects, link
 from fmu_build.package.toolchain import (  # noqa: F401  (re-exported: the build's public API)
     BuildError,
@@ -357,8 +357,6 @@ def linked_objects(model: str, platform: str = "linux64",
 def _check_binary(target: Target, lib: pathlib.Path) -> str:
     """Check what a linked binary exports (and, for win64, imports); a one-line summary."""
     if target.platform == "win64":
-        from fmu_build.package import win64
-
         exports = win64.check_dll(lib)
         return (f"{len(exports)} exported fmi2 functions, imports "
                 f"{', '.join(win64.pe_imports(lib))}")
@@ -427,7 +425,7 @@ def _build_locked(elements: tuple[int, int, int, int], out_dir: pathlib.Path,
                   no_win64: bool) -> BuildResult:
     t0 = time.perf_counter()
     targets = [toolchain.linux64()]
-    win, skipped = toolchain.win64(skip=no_win64)
+    win, skipped = toolchain.find_win64(skip=no_win64)
     if win is not None:
         targets.append(win)
     fmi = fmi_headers_dir()

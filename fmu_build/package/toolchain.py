@@ -152,7 +152,7 @@ def win64_target(cc: str) -> Target:
     return Target("win64", cc, WIN64_RUNTIME, WIN64_GENERATED, WIN64_LINK, ".dll")
 
 
-def win64(skip: bool = False) -> tuple[Target | None, str]:
+def find_win64(skip: bool = False) -> tuple[Target | None, str]:
     """The win64 target, or None and the one-line reason it is skipped.
 
     ``skip`` (``--no-win64``) or ``FFB_NO_WIN64=1`` skips it on purpose. A missing cross
