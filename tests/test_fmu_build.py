@@ -95,7 +95,7 @@ def _extra_parameter() -> Any:
 
 
 def test_a_parameter_added_to_the_table_reaches_xml_fmu_and_modelica(
-        fmu_path: pathlib.Path, tmp_path: pathlib.Path) -> None:
+        fmu_dir: pathlib.Path, tmp_path: pathlib.Path) -> None:
     """One new row in a copy of the interface table: it appears in modelDescription.xml, the
     compiled FMU gets and sets it (default from the table, range checked), and the Modelica
     model declares it. Nothing else is edited."""
@@ -115,10 +115,11 @@ def test_a_parameter_added_to_the_table_reaches_xml_fmu_and_modelica(
         RUNTIME_SOURCES,
         find_compiler,
         fmi_headers_dir,
+        linked_objects,
     )
 
     mid = "FlexibleFiveBar"
-    built = ROOT / "build" / "fmu" / mid
+    built = fmu_dir
     info = json.loads((built / "documentation" / "model_info.json").read_text())
     variables = [*fv.variables(info), _extra_parameter()]
     gen = tmp_path / "gen"
@@ -135,13 +136,14 @@ def test_a_parameter_added_to_the_table_reaches_xml_fmu_and_modelica(
         subprocess.run([cc, *CFLAGS_RUNTIME, *inc, "-c", str(src), "-o", str(obj)], check=True)
         objs.append(str(obj))
     # the generated model functions are unchanged: reuse the build's objects
-    objs += [str(ROOT / "build" / "obj" / mid / (s[:-2] + ".o")) for s in info["sources"]
-             if s not in fmu_tables.TABLE_SOURCES]
+    linked = dict(zip([*info["sources"], *RUNTIME_SOURCES], linked_objects(mid), strict=True))
+    objs += [str(linked[s]) for s in info["sources"] if s not in fmu_tables.TABLE_SOURCES]
     unzip = tmp_path / "fmu"
     so = unzip / "binaries" / "linux64" / f"{mid}.so"
     so.parent.mkdir(parents=True)
     subprocess.run([cc, "-shared", "-o", str(so), *objs, "-lm"], check=True)
-    xml = model_description(info, variables, guid, [*RUNTIME_SOURCES, *info["sources"]])
+    xml = model_description(info, variables, guid, [*RUNTIME_SOURCES, *info["sources"]],
+                            "2000-01-01T00:00:00Z")
     (unzip / "modelDescription.xml").write_text(xml)
 
     md = read_model_description(str(unzip / "modelDescription.xml"))

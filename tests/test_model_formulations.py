@@ -6,6 +6,7 @@ dispatch and enumeration, the FMU's XML and the Modelica model, with nothing els
 from __future__ import annotations
 
 import ctypes
+import json
 import pathlib
 import shutil
 import subprocess
@@ -72,10 +73,10 @@ def test_third_formulation_through_the_c_dispatch(three: tuple[str, ...], fmu_di
     from fmu_build.generate import fmu_tables
     from fmu_build.generate.c_code import generate
     from fmu_build.model.symbolic import C_FORMULATION_FUNCTIONS, symbolic_model
-    from fmu_build.package.build import C_DIR, find_compiler
+    from fmu_build.package.build import C_DIR, RUNTIME_SOURCES, find_compiler, linked_objects
 
     mid = "FlexibleFiveBar"
-    built = ROOT / "build" / "gen" / mid
+    built = fmu_dir / "sources"  # the FMU's own generated headers
     gen = tmp_path / "gen"
     new_fns = tuple(f"erls_nogyro_{w}" for w in C_FORMULATION_FUNCTIONS)
     info = generate(gen, (1, 2, 2, 1), new_fns)
@@ -94,8 +95,10 @@ def test_third_formulation_through_the_c_dispatch(three: tuple[str, ...], fmu_di
         subprocess.run([cc, "-std=c99", "-O1", "-fPIC", *warn, "-I", str(gen), "-I", str(C_DIR),
                         "-c", str(src), "-o", str(obj)], check=True)
         objs.append(str(obj))
-    objs += [str(ROOT / "build" / "obj" / mid / (h[:-2] + ".o")) for h in old
-             if (ROOT / "build" / "obj" / mid / (h[:-2] + ".o")).exists()]
+    built_info = json.loads((fmu_dir / "documentation" / "model_info.json").read_text())
+    linked = dict(zip([*built_info["sources"], *RUNTIME_SOURCES], linked_objects(mid),
+                      strict=True))
+    objs += [str(linked[h[:-2] + ".c"]) for h in old if h[:-2] + ".c" in linked]
     so = tmp_path / "libglue.so"
     subprocess.run([cc, "-shared", "-o", str(so), *objs, "-lm"], check=True)
     lib = ctypes.CDLL(str(so))

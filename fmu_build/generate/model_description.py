@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import html
-import time
 from typing import Any
 from xml.sax.saxutils import quoteattr
 
@@ -18,8 +17,9 @@ def _fmt(v: float | int) -> str:
 
 
 def model_description(info: dict[str, Any], variables: list[fv.Variable], guid: str,
-                      sources: list[str]) -> str:
-    """The FMI 2.0 modelDescription.xml text."""
+                      sources: list[str], generation_date: str) -> str:
+    """The FMI 2.0 modelDescription.xml text (``generation_date``: ISO 8601 UTC, see
+    :func:`fmu_build.package.build.iso_date`)."""
     mid = info["model_name"]
     index = {}
     for k, v in enumerate(variables, start=1):
@@ -32,7 +32,7 @@ def model_description(info: dict[str, Any], variables: list[fv.Variable], guid: 
         'description="Nonlinear flexible five-bar mechanism (ERLS finite elements, '
         f'{info["n_u"]} elastic + 2 rigid DOFs, mesh {",".join(map(str, info["elements"]))})" '
         'generationTool="fmu_build (CasADi code generation + hand-written C runtime)" '
-        f'generationDateAndTime="{time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}" '
+        f'generationDateAndTime="{generation_date}" '
         'variableNamingConvention="structured" '
         f'numberOfEventIndicators="0">')
     L.append(f'  <CoSimulation modelIdentifier="{mid}" needsExecutionTool="false" '
