@@ -111,12 +111,12 @@ def test_a_parameter_added_to_the_table_reaches_xml_fmu_and_modelica(
     from fmu_build.generate.modelica import generate_text
     from fmu_build.package.build import (
         C_DIR,
-        CFLAGS_RUNTIME,
         RUNTIME_SOURCES,
         find_compiler,
         fmi_headers_dir,
         linked_objects,
     )
+    from fmu_build.package.toolchain import linux64
 
     mid = "FlexibleFiveBar"
     built = fmu_dir
@@ -133,7 +133,8 @@ def test_a_parameter_added_to_the_table_reaches_xml_fmu_and_modelica(
     for name in (*RUNTIME_SOURCES, *fmu_tables.TABLE_SOURCES):
         src = C_DIR / name if name in RUNTIME_SOURCES else gen / name
         obj = tmp_path / (name[:-2] + ".o")
-        subprocess.run([cc, *CFLAGS_RUNTIME, *inc, "-c", str(src), "-o", str(obj)], check=True)
+        subprocess.run([cc, *linux64().runtime_flags, *inc, "-c", str(src), "-o", str(obj)],
+                       check=True)
         objs.append(str(obj))
     # the generated model functions are unchanged: reuse the build's objects
     linked = dict(zip([*info["sources"], *RUNTIME_SOURCES], linked_objects(mid), strict=True))

@@ -80,11 +80,12 @@ def test_third_formulation_through_the_c_dispatch(three: tuple[str, ...], fmu_di
     gen = tmp_path / "gen"
     new_fns = tuple(f"erls_nogyro_{w}" for w in C_FORMULATION_FUNCTIONS)
     info = generate(gen, (1, 2, 2, 1), new_fns)
-    old = sorted(p.name for p in built.glob("ffb_*.h") if p.name not in (
-        "ffb_model.h", "ffb_enums.h", "ffb_vr.h", "ffb_impulse.h", "ffb_fmu_config.h"))
+    built_info = json.loads((fmu_dir / "documentation" / "model_info.json").read_text())
+    # headers of the model functions the FMU was built with (erls, consistent, outputs, ...)
+    old = [s[:-2] + ".h" for s in built_info["sources"] if s not in fmu_tables.TABLE_SOURCES]
     for name in old:
         shutil.copy2(built / name, gen / name)
-    headers = sorted({*old, *(s[:-2] + ".h" for s in info["sources"])} - {"ffb_model_info.h"})
+    headers = sorted({*old, *(s[:-2] + ".h" for s in info["sources"])})
     (gen / "ffb_model.h").write_text("".join(f'#include "{h}"\n' for h in headers))
     (gen / "ffb_enums.h").write_text(fmu_tables.enums_header())
     cc = find_compiler()
@@ -95,7 +96,6 @@ def test_third_formulation_through_the_c_dispatch(three: tuple[str, ...], fmu_di
         subprocess.run([cc, "-std=c99", "-O1", "-fPIC", *warn, "-I", str(gen), "-I", str(C_DIR),
                         "-c", str(src), "-o", str(obj)], check=True)
         objs.append(str(obj))
-    built_info = json.loads((fmu_dir / "documentation" / "model_info.json").read_text())
     linked = dict(zip([*built_info["sources"], *RUNTIME_SOURCES], linked_objects(mid),
                       strict=True))
     objs += [str(linked[h[:-2] + ".c"]) for h in old if h[:-2] + ".c" in linked]

@@ -6,7 +6,7 @@ name and bytes, and the name and bytes of every header it includes with ``#inclu
 followed recursively. Objects live in ``<cache>/<key[:2]>/<key>.o``; linux64 and win64, every
 mesh and every build directory use the same store, so switching back and forth recompiles
 nothing, and a change recompiles exactly the files that see it (a runtime header: the runtime
-files that include it; the GUID in ``ffb_fmu_config.h``: only ``fmi2_ffb.c``).
+files that include it; the GUID in ``ffb_fmu_config.h``: only the FMI glue that includes it).
 
 Compilers run in the source's directory on its bare file name, so no absolute path reaches an
 object file: the same sources give byte-identical objects wherever they are compiled.
