@@ -3,12 +3,16 @@
 A realistic closed loop on the linearized plant (no FMU): the joint-space test's moves
 (q1 +45 deg, q2 +30 deg in 0.5 s, hold 0.5 s, then back), repeated, with
 encoder/strain-gauge noise (1e-5 rad), torque bounds |tau| <= 1.5 N m and increment bounds
-|dtau| <= 0.2 N m per sample (active in about half of the steps). Three runs: nominal; with the
-paper's torque noise of PSD 1e-4 (sigma 0.316 N m per sample, constraints active nearly every
-step); nominal with osqp forced on every step (no unconstrained shortcut). Prints the median and
-99.9th percentile of the compute time per step (wall clock and thread CPU time) and the
-deadline misses at 1 kHz (steps whose compute time exceeds Ts). Two more runs with the
-models following the pose: nearest design along the path, and LTV prediction.
+|dtau| <= 0.2 N m per sample (active in about half of the steps). Runs: nominal (constrained
+steps by the exact active-set method); the same loop with the constrained steps sent to osqp,
+at the default and at tight tolerances; the paper's torque noise of PSD 1e-4 (sigma 0.316 N m
+per sample, constraints active nearly every step); nominal with osqp forced on every step (no
+unconstrained shortcut); and the models following the pose: nearest design along the path,
+and LTV prediction. Prints the median and 99.9th percentile of the compute time per step
+(thread CPU time, next to the bounds, and wall clock), the deadline misses at 1 kHz (steps
+whose compute time exceeds Ts), the machine's load average, and on every constrained step the
+deviation of the applied move from an independent exact solve of the same QP (qpOASES,
+:mod:`pycontroller.qp_reference`).
 
 Run: ``python -m pycontroller.bench [--steps 10000] [--Hp 20] [--Hc 10]``.
 """
@@ -29,9 +33,14 @@ from pycontroller.controller import Controller, ControllerSettings
 from pycontroller.linear_model import Array, LinearModel, output_slices
 from pycontroller.mpc_settings import MpcSettings
 from pycontroller.prediction import discretize
+from pycontroller.qp_reference import ReferenceQp
 
-TARGET_P999 = 0.5e-3
-"""Target for the 99.9th percentile [s] with Hp = 20, Hc = 10."""
+TARGET_MEDIAN = 25e-6
+"""Bound on the median CPU time per step [s] at Hp = 20, Hc = 10 (fixed and nearest design)."""
+TARGET_P999 = 150e-6
+"""Bound on the 99.9th percentile of the CPU time per step [s] (same runs)."""
+TARGET_DEVIATION = 1e-6
+"""Bound on the deviation of a constrained step's move from the exact optimum [N m]."""
 
 
 @dataclass(frozen=True)
@@ -50,6 +59,9 @@ class BenchResult:
     qp_steps: int
     fallbacks: int
     k1: float
+    solver_calls: int
+    dev_max: float
+    dev_p99: float
 
 
 def back_and_forth(y_e: Array, Ts: float = 1.0e-3, layout: StateLayout = DEFAULT_LAYOUT):
@@ -78,12 +90,14 @@ def back_and_forth(y_e: Array, Ts: float = 1.0e-3, layout: StateLayout = DEFAULT
 class _StepStats:
     """Per-step figures of one benchmark loop: latency, CPU time, osqp use, fallbacks, k1."""
 
-    def __init__(self, steps: int) -> None:
+    def __init__(self, steps: int, reference: ReferenceQp | None = None) -> None:
         self.lat = np.empty(steps)
         self.cpu = np.empty(steps)
         self.qp = 0
         self.fb = 0
         self.k1 = 0.0
+        self.reference = reference
+        self.dev: list[float] = []
 
     def record(self, k: int, lat: float, cpu: float, info, joint_error: float) -> None:  # noqa: ANN001
         """Store step ``k``: wall and CPU time [s], the controller's StepInfo, ||q_D - q|| [rad]."""
@@ -95,21 +109,36 @@ class _StepStats:
             self.fb += 1
         self.k1 = max(self.k1, joint_error)
 
-    def result(self, label: str, Ts: float) -> BenchResult:
+    def check(self, ctrl: Controller, tau: Array, info) -> None:  # noqa: ANN001
+        """On a constrained step, the deviation [N m] of the applied torque ``tau`` from the
+        one of an exact solve of the step's QP (untimed)."""
+        if self.reference is None or info.status == "unconstrained" or not info.ok:
+            return
+        mpc = ctrl.mpc
+        qp = mpc.hard_bound_qp()
+        x_ref, _ = self.reference.solve(qp.P, qp.q, qp.A, qp.b)
+        base = ctrl.observer.model.base
+        tau_ref = base.tau_e + qp.w_prev_dev + mpc.clip_first_move(x_ref, qp.w_prev_dev)
+        self.dev.append(float(np.abs(tau - tau_ref).max()))
+
+    def result(self, label: str, Ts: float, solver_calls: int) -> BenchResult:
         """The figures as a :class:`BenchResult` (deadline misses counted against ``Ts``)."""
         lat, cpu = self.lat, self.cpu
+        dev = np.array(self.dev) if self.dev else np.full(1, np.nan)
         return BenchResult(label, lat.size, float(np.median(cpu)), float(np.percentile(cpu, 99.9)),
                            float(np.median(lat)), float(np.percentile(lat, 99.0)),
                            float(np.percentile(lat, 99.9)), float(lat.max()),
-                           int(np.sum(lat > Ts)), self.qp, self.fb, self.k1)
+                           int(np.sum(lat > Ts)), self.qp, self.fb, self.k1, solver_calls,
+                           float(dev.max()), float(np.percentile(dev, 99.0)))
 
 
 def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: str,
         force_qp: bool = False, torque_psd: float = 0.0, seed: int = 0,
-        disable_gc: bool = True) -> BenchResult:
+        disable_gc: bool = True, reference: ReferenceQp | None = None) -> BenchResult:
     """Closed loop of ``steps`` steps; the timed span is ``Controller.step`` only.
 
     ``torque_psd``: torque-noise PSD [N^2 m^2 s] (variance PSD / Ts per sample).
+    ``reference``: exact solver for the deviation of the constrained steps' moves.
     """
     plant = discretize(linear, settings.Ts)
     layout = linear.layout if linear.layout is not None else DEFAULT_LAYOUT
@@ -126,7 +155,7 @@ def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: st
     A, B, C = plant.A, plant.B, plant.C
     torque_std = np.sqrt(torque_psd / settings.Ts)
     meas_std = np.array(settings.noise.measurement_std)
-    stats = _StepStats(steps)
+    stats = _StepStats(steps, reference)
     tau_prev = None
     if disable_gc:
         gc.collect()
@@ -140,17 +169,19 @@ def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: st
             tau, info = ctrl.step(y, win, tau_prev)
             stats.record(k, time.perf_counter() - t0, time.thread_time() - c0, info,
                          float(np.linalg.norm(x[q_x] - win[0, q_y])))
+            stats.check(ctrl, tau, info)
             w = tau + torque_std * rng.standard_normal(2)
             x = plant.x_e + A @ (x - plant.x_e) + B @ w
             tau_prev = tau
     finally:
         if disable_gc:
             gc.enable()
-    return stats.result(label, settings.Ts)
+    return stats.result(label, settings.Ts, ctrl.mpc.solver_calls)
 
 
 def run_scheduled(settings: ControllerSettings, steps: int, label: str, mode: str,
-                  step_deg: float = 5.0, seed: int = 0, disable_gc: bool = True) -> BenchResult:
+                  step_deg: float = 5.0, seed: int = 0, disable_gc: bool = True,
+                  reference: ReferenceQp | None = None) -> BenchResult:
     """The same loop with the models following the pose (``pycontroller.scheduling``).
 
     Designs every ``step_deg`` along the back-and-forth path; ``mode`` as in
@@ -183,7 +214,7 @@ def run_scheduled(settings: ControllerSettings, steps: int, label: str, mode: st
     x = base.x_e.copy()
     rng = np.random.default_rng(seed)
     meas_std = np.array(settings.noise.measurement_std)
-    stats = _StepStats(steps)
+    stats = _StepStats(steps, reference)
     tau_prev = None
     if disable_gc:
         gc.collect()
@@ -200,13 +231,14 @@ def run_scheduled(settings: ControllerSettings, steps: int, label: str, mode: st
             tau, info = ctrl.step(y, win, tau_prev)
             stats.record(k, time.perf_counter() - t0, time.thread_time() - c0, info,
                          float(np.linalg.norm(x[q_x] - win[0, q_y])))
+            stats.check(ctrl, tau, info)
             i = table.nearest(x[q_x])
             x = table.A[i][:n_x, :n_x] @ x + table.B[i][:n_x] @ tau
             tau_prev = tau
     finally:
         if disable_gc:
             gc.enable()
-    return stats.result(label, settings.Ts)
+    return stats.result(label, settings.Ts, ctrl.mpc.solver_calls)
 
 
 def bench_settings(Hp: int = 20, Hc: int = 10) -> ControllerSettings:
@@ -216,25 +248,63 @@ def bench_settings(Hp: int = 20, Hc: int = 10) -> ControllerSettings:
     return ControllerSettings(mpc=mpc)
 
 
+def with_solver(settings: ControllerSettings, tight: bool) -> ControllerSettings:
+    """``settings`` with every constrained step sent to osqp; ``tight``: eps 1e-9, polishing,
+    4000 iterations, instead of the defaults."""
+    mpc = replace(settings.mpc, qp_method="solver")
+    if tight:
+        mpc = replace(mpc, eps_abs=1e-9, eps_rel=1e-9, polishing=True, max_iter=4000)
+    return replace(settings, mpc=mpc)
+
+
+def _us(x: float) -> str:
+    return f"{x * 1e6:7.1f} us"
+
+
 def format_result(r: BenchResult) -> str:
-    """One line of figures in microseconds."""
-    return (f"{r.label:<28s} median {r.median * 1e6:7.1f} us  p99 {r.p99 * 1e6:7.1f} us  "
-            f"p99.9 {r.p999 * 1e6:7.1f} us  max {r.worst * 1e6:8.1f} us  "
-            f"misses@1kHz {r.misses:4d}/{r.steps}  osqp steps {r.qp_steps:5d}  "
-            f"fallbacks {r.fallbacks}")
+    """One line of wall-clock figures in microseconds."""
+    return (f"{r.label:<34s} median {_us(r.median)}  p99 {_us(r.p99)}  "
+            f"p99.9 {_us(r.p999)}  max {r.worst * 1e6:8.1f} us  "
+            f"misses@1kHz {r.misses:4d}/{r.steps}")
+
+
+def format_cpu(r: BenchResult, bounded: bool) -> str:
+    """One line of CPU-time figures, with the bounds where they apply."""
+    def fig(x: float, bound: float) -> str:
+        if not bounded:
+            return _us(x)
+        return f"{_us(x)} (<= {bound * 1e6:.0f}: {'met' if x <= bound else 'NOT met'})"
+
+    return (f"{r.label:<34s} median {fig(r.cpu_median, TARGET_MEDIAN)}  "
+            f"p99.9 {fig(r.cpu_p999, TARGET_P999)}  k1 {r.k1 * 1e3:6.2f} mrad")
+
+
+def format_qp(r: BenchResult) -> str:
+    """Constrained steps, osqp calls, fallbacks and the deviation from the exact optimum."""
+    dev = (f"worst {r.dev_max:.1e} N m (<= {TARGET_DEVIATION:.0e}: "
+           f"{'met' if r.dev_max <= TARGET_DEVIATION else 'NOT met'}), p99 {r.dev_p99:.1e}"
+           if np.isfinite(r.dev_max) else "no constrained step")
+    return (f"{r.label:<34s} constrained {r.qp_steps:5d}  osqp calls {r.solver_calls:5d}  "
+            f"fallbacks {r.fallbacks}  deviation from exact: {dev}")
+
+
+def _load() -> str:
+    return " ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Command line entry point; returns 0 (with ``--strict``: 1 if the wall-clock p99.9 of
-    the nominal run misses the target)."""
+    """Command line entry point; returns 0 (with ``--strict``: 1 if a CPU-time bound of the
+    nominal or nearest-design run, or the deviation bound, is missed)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=10_000)
     ap.add_argument("--Hp", type=int, default=20)
     ap.add_argument("--Hc", type=int, default=10)
     ap.add_argument("--keep-gc", action="store_true",
                     help="leave Python's cyclic garbage collector on during the loop")
+    ap.add_argument("--no-reference", action="store_true",
+                    help="skip the exact reference solves of the constrained steps")
     ap.add_argument("--strict", action="store_true",
-                    help="exit with status 1 if the p99.9 target is missed")
+                    help="exit with status 1 if a bound is missed")
     args = ap.parse_args(argv)
     from pycontroller.linear_model import plant_model
 
@@ -244,35 +314,42 @@ def main(argv: list[str] | None = None) -> int:
           f"linearized plant at home, joint-space moves back and forth, measurement noise, "
           f"|tau| <= 1.5 N m, |dtau| <= 0.2 N m; {platform.processor() or platform.machine()}, "
           f"python {platform.python_version()}, gc {'on' if args.keep_gc else 'off'}")
-    print(f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())} "
-          f"on {os.cpu_count()} CPUs (wall-clock tails include preemption by other processes)")
+    print(f"load average before: {_load()} on {os.cpu_count()} CPUs (wall-clock tails "
+          f"include preemption by other processes; the bounds apply to the CPU time)")
     gc_off = not args.keep_gc
-    results = [
-        run(linear, s, args.steps, "nominal", disable_gc=gc_off),
-        run(linear, s, args.steps, "torque noise PSD 1e-4", torque_psd=1e-4,
-            disable_gc=gc_off),
-        run(linear, s, args.steps, "nominal, osqp every step", force_qp=True,
-            disable_gc=gc_off),
-        run_scheduled(s, args.steps, "scheduled: nearest (path 5)", "nearest",
-                      disable_gc=gc_off),
-        run_scheduled(s, args.steps, "scheduled: LTV (path 5)", "ltv", disable_gc=gc_off),
+    nd = args.Hc * 2
+    ref = None if args.no_reference else ReferenceQp(nd, 4 * nd)
+    kw = {"disable_gc": gc_off, "reference": ref}
+    bounded = [
+        run(linear, s, args.steps, "nominal", **kw),
+        run_scheduled(s, args.steps, "scheduled: nearest (path 5)", "nearest", **kw),
     ]
+    others = [
+        run(linear, with_solver(s, False), args.steps, "nominal, osqp (default eps)", **kw),
+        run(linear, with_solver(s, True), args.steps, "nominal, osqp tight (eps 1e-9)", **kw),
+        run(linear, s, args.steps, "torque noise PSD 1e-4", torque_psd=1e-4, **kw),
+        run(linear, with_solver(s, False), args.steps, "nominal, osqp every step",
+            force_qp=True, disable_gc=gc_off),
+        run_scheduled(s, args.steps, "scheduled: LTV (path 5)", "ltv", **kw),
+    ]
+    results = bounded + others
+    print(f"load average after: {_load()}")
+    print("CPU time per step (time.thread_time, excludes preemption):")
+    for r in bounded:
+        print("  " + format_cpu(r, True))
+    for r in others:
+        print("  " + format_cpu(r, False))
     print("wall clock per step (time.perf_counter):")
     for r in results:
         print("  " + format_result(r))
-    print("CPU time per step (time.thread_time, excludes preemption):")
+    print("constrained steps:")
     for r in results:
-        print(f"  {r.label:<28s} median {r.cpu_median * 1e6:7.1f} us  "
-              f"p99.9 {r.cpu_p999 * 1e6:7.1f} us  k1 {r.k1 * 1e3:6.2f} mrad")
-    ok = results[0].p999 <= TARGET_P999
-    ok_cpu = results[0].cpu_p999 <= TARGET_P999
-    print(f"target p99.9 <= {TARGET_P999 * 1e3:.1f} ms, nominal run: wall clock "
-          f"{'met' if ok else 'NOT met'}, CPU time {'met' if ok_cpu else 'NOT met'}")
-    for r in results[3:]:
-        print(f"  {r.label}: CPU time p99.9 {r.cpu_p999 * 1e6:.0f} us "
-              f"({'met' if r.cpu_p999 <= TARGET_P999 else 'NOT met'}), wall clock p99.9 "
-              f"{r.p999 * 1e6:.0f} us")
-    return 0 if ok or not args.strict else 1
+        print("  " + format_qp(r))
+    ok = all(r.cpu_median <= TARGET_MEDIAN and r.cpu_p999 <= TARGET_P999 for r in bounded)
+    ok_dev = ref is None or all(r.dev_max <= TARGET_DEVIATION for r in bounded)
+    print(f"bounds (nominal and nearest design, CPU time): "
+          f"{'met' if ok else 'NOT met'}; deviation: {'met' if ok_dev else 'NOT met'}")
+    return 0 if (ok and ok_dev) or not args.strict else 1
 
 
 if __name__ == "__main__":

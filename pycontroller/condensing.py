@@ -136,12 +136,16 @@ class Law:
             ``dW = Lunc [xa; w(k-1); T]`` (Eq. 29); the QP's linear term is ``-Pdw Lunc v``.
         Kf: (Hp ns, na + m) free response of the softly bounded outputs, Th_soft: (Hp ns,
             Hc m) their forced response; None without soft bounds.
+        Pinv: (Hc m, Hc m) ``Pdw^-1``, for the exact solver of the hard-bounded QP
+            (:mod:`pycontroller.active_set`); None when not formed (e.g. a blend of laws: the
+            MPC then inverts ``Pdw`` on the first constrained step).
     """
 
     Pdw: Array
     Lunc: Array
     Kf: Array | None = None
     Th_soft: Array | None = None
+    Pinv: Array | None = None
 
 
 def blend_laws(laws: list[Law], weights: Array) -> Law:
@@ -189,7 +193,8 @@ def condensed_law(pred: Prediction, cost: CostTerms,
     # numpy's solver: scipy's bundled OpenBLAS takes ~20 ms for this 20 x 128 solve on a busy
     # 2-core machine
     Lunc = -np.linalg.solve(Pdw, Kq)
+    Pinv = np.linalg.inv(Pdw)
     if soft_rows is None:
-        return Law(Pdw=Pdw, Lunc=Lunc), Kq
+        return Law(Pdw=Pdw, Lunc=Lunc, Pinv=Pinv), Kq
     Kf = np.hstack([pred.Psi[soft_rows], pred.Upsilon[soft_rows]])
-    return Law(Pdw=Pdw, Lunc=Lunc, Kf=Kf, Th_soft=Th[soft_rows]), Kq
+    return Law(Pdw=Pdw, Lunc=Lunc, Kf=Kf, Th_soft=Th[soft_rows], Pinv=Pinv), Kq

@@ -22,6 +22,7 @@ observer's and the MPC's model (~0.05 ms) without a jump in the estimate.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field, replace
 
@@ -35,6 +36,8 @@ from pycontroller.observer import KalmanObserver, NoiseSettings, steady_state_ga
 from pycontroller.prediction import TS_DEFAULT, discretize
 from pycontroller.qp_data import PreparedModel
 from pycontroller.reference import ReferenceShaper, approach_factor
+
+_clock = time.perf_counter
 
 
 @dataclass(frozen=True)
@@ -145,10 +148,13 @@ class Controller:
             self.mpc.set_model(design.model)
         self.design = design
 
-    def set_observer_model(self, A: Array, B: Array, K: Array) -> None:
+    def set_observer_model(self, A: Array, B: Array, K: Array,
+                           fused: tuple[Array, Array] | None = None) -> None:
         """Observer model of another pose, in the current frame (~µs): augmented
-        ``A`` (na, na), ``B`` (na, m) and gain ``K`` (na, p). The estimate is untouched."""
-        self.observer.set_matrices(A, B, K)
+        ``A`` (na, na), ``B`` (na, m) and gain ``K`` (na, p), optionally with their
+        precomputed fused step matrices (:meth:`KalmanObserver.set_matrices`). The estimate
+        is untouched."""
+        self.observer.set_matrices(A, B, K, fused)
 
     def set_prediction(self, A_seq: Array, B_seq: Array) -> None:
         """Time-varying prediction over the horizon (LTV MPC): step ``k+i`` uses
@@ -205,32 +211,39 @@ class Controller:
         Raises:
             ValueError: non-finite ``y_meas`` or ``tau_applied_prev`` (nothing is updated).
         """
-        t0 = time.perf_counter()
-        y_arr = np.asarray(y_meas, dtype=float)
-        if not np.all(np.isfinite(y_arr)):
+        t0 = _clock()
+        y_arr = y_meas if type(y_meas) is np.ndarray else np.asarray(y_meas, dtype=float)
+        # (a finite sum means finite entries; the elementwise test only when it is not)
+        if not math.isfinite(y_arr.sum()) and not np.all(np.isfinite(y_arr)):
             raise ValueError(f"non-finite measurement y = {y_arr}; the estimate is left as it was")
-        if tau_applied_prev is not None and not np.all(np.isfinite(tau_applied_prev)):
+        if tau_applied_prev is not None and not math.isfinite(np.sum(tau_applied_prev)) \
+                and not np.all(np.isfinite(tau_applied_prev)):
             raise ValueError(f"non-finite applied torque {tau_applied_prev}")
-        if tau_applied_prev is None and self.observer.started:
+        observer = self.observer
+        if tau_applied_prev is None and observer.started:
             tau_applied_prev = self._tau_prev
-        xa = self.observer.step(y_arr, tau_applied_prev)
-        t1 = time.perf_counter()
-        base = self.observer.model.base
+        xa = observer.step(y_arr, tau_applied_prev)
+        t1 = _clock()
+        base = observer.model.base
         if tau_applied_prev is not None:
             self._tau_prev = np.asarray(tau_applied_prev, dtype=float)
-        z_now = (y_arr if self.settings.mpc.reference_from == "measurement"
-                 else self.observer.z_estimate())
+        if self.shaper.lam > 0.0:
+            z_now = (y_arr if self.settings.mpc.reference_from == "measurement"
+                     else observer.z_estimate())
+        else:
+            z_now = None
         if self._ref_offset is not None:
             reference = _with_offset(np.asarray(reference, dtype=float), self._ref_offset)
-        r = self.shaper(reference, z_now)
-        T_dev = r - base.y_e
+        mpc = self.mpc
+        T_dev = self.shaper(reference, z_now, out=mpc.reference_view())
+        T_dev -= base.y_e
         w_prev_dev = self._tau_prev - base.tau_e
-        res = self.mpc.solve(xa, w_prev_dev, T_dev)
+        res = mpc.solve(xa, w_prev_dev, T_dev)
         tau = base.tau_e + w_prev_dev + res.dtau
         self._tau_prev = tau
-        t2 = time.perf_counter()
+        t2 = _clock()
         info = StepInfo(res.status, not res.status.startswith("fallback"), res.iterations,
-                        res.slack, t1 - t0, t2 - t1, t2 - t0, self.observer.kf.y[:, 0].copy())
+                        res.slack, t1 - t0, t2 - t1, t2 - t0, observer.innovation.copy())
         return tau, info
 
 

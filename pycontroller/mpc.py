@@ -32,6 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pycontroller.active_set import ActiveSetQp
 from pycontroller.condensing import CostTerms, Law, condense_ltv, condensed_law
 from pycontroller.disturbance import AugmentedModel
 from pycontroller.linear_model import Array
@@ -43,6 +44,40 @@ from pycontroller.qp_solver import QpSolver, QpStatus
 #: Tags of :attr:`MoveResult.status` for the solver outcomes whose move is applied.
 _APPLIED = {QpStatus.SOLVED: "solved", QpStatus.SOLVED_INACCURATE: "solved_inaccurate",
             QpStatus.MAX_ITER: "suboptimal"}
+
+#: The slack of a step without soft bounds (shared, read-only).
+_NO_SLACK = np.zeros(0)
+_NO_SLACK.flags.writeable = False
+
+
+def hard_bound_rows(Lam: Array, Hc: int, m: int) -> Array:
+    """The hard bounds as one-sided rows over ``[dW; w(k-1)]`` (4 Hc m, Hc m + m): increments
+    ``dW <= dtau_max``, torques ``Lambda_{0..Hc-1} dW + w(k-1) <= tau_max``, then the same
+    two negated for the lower bounds (right-hand sides: :meth:`CondensedMpc.hard_bound_rhs`)."""
+    nd = Hc * m
+    upper = np.zeros((2 * nd, nd + m))
+    upper[:nd, :nd] = np.eye(nd)
+    upper[nd:, :nd] = Lam[:nd]
+    upper[nd:, nd:] = np.tile(np.eye(m), (Hc, 1))
+    return np.vstack([upper, -upper])
+
+
+@dataclass(frozen=True)
+class HardBoundQp:
+    """The hard-bounded QP of one step over the moves dW (Hc m,):
+    ``min 1/2 dW' P dW + q' dW`` subject to ``A dW <= b``.
+
+    Attributes:
+        P: (nd, nd). q: (nd,). A: (4 nd, nd) rows of :func:`hard_bound_rows`. b: (4 nd,)
+        right-hand sides at this step's ``w(k-1)`` (infinite where unbounded).
+        w_prev_dev: (m,) the step's previous torque deviation [N m].
+    """
+
+    P: Array
+    q: Array
+    A: Array
+    b: Array
+    w_prev_dev: Array
 
 
 @dataclass
@@ -97,10 +132,33 @@ class CondensedMpc:
         self._solver_ready = False
         self._last_was_qp = False
         self._v = np.zeros(self.na + m + s.Hp * nz)  # [xa; w_prev; T] work vector
+        self._T_view = self._v[self.na + m:].reshape(s.Hp, nz)
         self._prepared: PreparedModel | None = None
         self._law = Law(np.zeros((0, 0)), np.zeros((0, 0)))
         self._Kq = self._Kq_eta = self._Lunc_first = np.zeros((0, 0))
         self._matrices_stale = False
+        nd = self.nd
+        # hard bounds as rows over [dW; w(k-1)]: the gate and the exact solver
+        self._rows = hard_bound_rows(self.cost.Lam, self.Hc, m)
+        self._b4 = np.zeros(4 * nd)
+        self._dwx = np.zeros(nd + m)       # [dW_unc; w(k-1)]
+        self._s4 = np.zeros(4 * nd)
+        self._e4 = np.zeros(4 * nd)        # excess of each row at dW_unc
+        self._exact: ActiveSetQp | None = None
+        self.solver_calls = 0
+        """Steps that went to the QP solver (osqp by default) since construction."""
+        # the exact solver's rows: the torque rows of the first move are parallel to its
+        # increment rows (both bound dW_0), so each pair is one row with the tighter bound
+        # (its excess is the larger one)
+        first_tor = np.r_[nd:nd + m, 3 * nd:3 * nd + m]
+        first_inc = np.r_[0:m, 2 * nd:2 * nd + m]
+        self._keep = np.setdiff1d(np.arange(4 * nd), first_tor)
+        self._par_inc, self._par_tor = first_inc, first_tor
+        self._par_pos = np.searchsorted(self._keep, first_inc)
+        self._er = np.zeros(self._keep.size)
+        if self.ns == 0 and s.qp_method == "active_set":
+            self._exact = ActiveSetQp(self._rows[self._keep, :nd],
+                                      shift=self._shift_map() if s.warm_shift else None)
         self.set_model(model)
 
     # ----------------------------------------------------------------- model
@@ -123,6 +181,7 @@ class CondensedMpc:
             raise ValueError("prepared data belongs to another CondensedMpc")
         self._prepared = prepared
         self._install_law(prepared.law, prepared.Kq)
+        self._b4[:] = self.hard_bound_rhs(prepared)
         if not self._solver_ready:
             self.qp.P.data[:] = prepared.Pdata
             self.qp.A.data[:] = prepared.Adata
@@ -169,7 +228,8 @@ class CondensedMpc:
         law = self._law
         return Law(law.Pdw.copy(), law.Lunc.copy(),
                    None if law.Kf is None else law.Kf.copy(),
-                   None if law.Th_soft is None else law.Th_soft.copy())
+                   None if law.Th_soft is None else law.Th_soft.copy(),
+                   None if law.Pinv is None else law.Pinv.copy())
 
     def set_law(self, law: Law) -> None:
         """Install a condensed law (from :meth:`law_for`, or a blend of laws, see
@@ -187,6 +247,31 @@ class CondensedMpc:
     def set_prediction(self, A_seq: Array, B_seq: Array) -> None:
         """:meth:`set_law` of :meth:`law_for` ``(A_seq, B_seq)``."""
         self.set_law(self.law_for(A_seq, B_seq))
+
+    def _shift_map(self) -> tuple[Array, Array]:
+        """Warm start of the exact solver one step later: row ``i`` of the reduced rows is
+        taken active if its source row (the same bound one move later, the last move its own)
+        or, for the merged first-move rows, the first-move torque row's source was."""
+        nd, m, Hc = self.nd, self.m, self.Hc
+        full = np.arange(4 * nd).reshape(4, Hc, m)
+        src_full = np.concatenate([full[:, 1:], full[:, -1:]], axis=1).reshape(-1)
+        pos = np.full(4 * nd, self._keep.size)      # full row -> reduced row (or none)
+        pos[self._keep] = np.arange(self._keep.size)
+        src1 = pos[src_full[self._keep]]
+        src2 = np.full(self._keep.size, self._keep.size)
+        src2[self._par_pos] = pos[src_full[self._par_tor]]
+        return src1, src2
+
+    def hard_bound_rhs(self, prepared: PreparedModel) -> Array:
+        """Right-hand sides (4 Hc m,) of :func:`hard_bound_rows` in ``prepared``'s frame
+        (infinite where unbounded) [N m]."""
+        nd, Hc = self.nd, self.Hc
+        b = np.empty(4 * nd)
+        b[:nd] = self.qp.dmax_t
+        b[nd:2 * nd] = np.tile(prepared.tau_max_dev, Hc)
+        b[2 * nd:3 * nd] = -self.qp.dmin_t
+        b[3 * nd:] = -np.tile(prepared.tau_min_dev, Hc)
+        return b
 
     def _install_law(self, law: Law, Kq: Array) -> None:
         assert self._prepared is not None
@@ -226,8 +311,14 @@ class CondensedMpc:
         na, m = self.na, self.m
         v[:na] = xa
         v[na:na + m] = w_prev_dev
-        v[na + m:] = T_dev.ravel()
+        if T_dev is not self._T_view:
+            v[na + m:] = T_dev.ravel()
         return v
+
+    def reference_view(self) -> Array:
+        """(Hp, nz) view of the reference-deviation part of the step's work vector: a caller
+        may write ``T_dev`` there and pass the view to :meth:`solve` (saves a copy)."""
+        return self._T_view
 
     def linear_term(self, xa: Array, w_prev_dev: Array, T_dev: Array) -> Array:
         """QP linear term over dW, (nd,), for ``xa`` (na,), ``w_prev_dev`` (m,), ``T_dev``
@@ -271,19 +362,88 @@ class CondensedMpc:
         """Optimal increments for the estimate ``xa`` (na,), the previous torque deviation
         ``w_prev_dev`` (m,) [N m] and reference deviations ``T_dev`` (Hp, nz).
 
+        The unconstrained optimum (Eq. 29) is returned when it meets every constraint
+        (``unconstrained_shortcut``); otherwise the exact active-set method solves the
+        hard-bounded QP (``qp_method="active_set"``, no soft bounds), else the QP solver.
+        ``force_qp`` sends every step to the QP solver.
+
         Never returns NaN: on solver failure the increment is the one that brings the previous
         torque inside the torque bounds (``status`` starts with ``"fallback"``).
         """
-        s, nd, m = self.settings, self.nd, self.m
         v = self._load(xa, w_prev_dev, T_dev)
-        xw = v[:self.na + m]
-        if not np.all(np.isfinite(v)):  # a diverged estimate or a bad reference
+        if not np.isfinite(v.sum()):  # a diverged estimate or a bad reference
             return self._fallback(w_prev_dev, "fallback:non-finite input", 0)
-        if s.unconstrained_shortcut and not force_qp:
+        if self.ns:
+            return self._solve_soft(v, w_prev_dev, force_qp)
+        nd, m = self.nd, self.m
+        dwx, e4 = self._dwx, self._e4
+        dW = dwx[:nd]
+        np.dot(self._law.Lunc, v, out=dW)
+        dwx[nd:] = w_prev_dev
+        np.dot(self._rows, dwx, out=self._s4)
+        np.subtract(self._s4, self._b4, out=e4)
+        if force_qp:
+            return self._solve_qp(v, w_prev_dev)
+        if self.settings.unconstrained_shortcut and e4.max() <= 0.0:
+            self._last_was_qp = False
+            return MoveResult(dW[:m].copy(), dW.copy(), "unconstrained", 0, _NO_SLACK)
+        exact = self._exact
+        if exact is None:
+            return self._solve_qp(v, w_prev_dev)
+        law = self._law
+        if not exact.use(law):
+            exact.set_hessian_inverse(law.Pinv if law.Pinv is not None
+                                      else np.linalg.inv(law.Pdw), owner=law)
+        er = self._er
+        np.take(e4, self._keep, out=er)
+        er[self._par_pos] = np.maximum(e4[self._par_inc], e4[self._par_tor])
+        x = exact.solve(dW, er)
+        if x is None:
+            return self._solve_qp(v, w_prev_dev)
+        self._last_was_qp = False
+        return MoveResult(self._clip_first(x, w_prev_dev), x, "solved", exact.iterations,
+                          _NO_SLACK)
+
+    def hard_bound_qp(self) -> HardBoundQp:
+        """The hard-bounded QP of the last :meth:`solve` (for checks against an independent
+        solver; soft bounds are not included). Its linear term is ``-Pdw Lunc v``, the law's
+        own."""
+        nd, na, m = self.nd, self.na, self.m
+        law, v = self._law, self._v
+        w_prev = v[na:na + m].copy()
+        return HardBoundQp(P=law.Pdw, q=-law.Pdw @ (law.Lunc @ v), A=self._rows[:, :nd],
+                           b=self._b4 - self._rows[:, nd:] @ w_prev, w_prev_dev=w_prev)
+
+    def clip_first_move(self, dW: Array, w_prev_dev: Array) -> Array:
+        """The first move (m,) of ``dW`` clipped to the increment, then the torque bounds."""
+        return self._clip_first(dW, w_prev_dev)
+
+    def _clip_first(self, dW: Array, w_prev_dev: Array) -> Array:
+        """The first move of ``dW`` clipped to the hard bounds (exactly, after rounding)."""
+        prep = self._prepared
+        assert prep is not None
+        d0 = np.maximum(dW[:self.m], self._dmin)
+        np.minimum(d0, self._dmax, out=d0)
+        w = w_prev_dev + d0
+        np.maximum(w, prep.tau_min_dev, out=w)
+        np.minimum(w, prep.tau_max_dev, out=w)
+        return np.subtract(w, w_prev_dev, out=d0)
+
+    def _solve_soft(self, v: Array, w_prev_dev: Array, force_qp: bool) -> MoveResult:
+        """A step of an MPC with soft output bounds: the shortcut, else the QP solver."""
+        if self.settings.unconstrained_shortcut and not force_qp:
             dW = self._law.Lunc @ v
-            if self._feasible(dW, w_prev_dev, xw):
+            if self._feasible(dW, w_prev_dev, v[:self.na + self.m]):
                 self._last_was_qp = False
-                return MoveResult(dW[:m].copy(), dW, "unconstrained", 0, np.zeros(self.ns))
+                return MoveResult(dW[:self.m].copy(), dW, "unconstrained", 0,
+                                  np.zeros(self.ns))
+        return self._solve_qp(v, w_prev_dev)
+
+    def _solve_qp(self, v: Array, w_prev_dev: Array) -> MoveResult:
+        """The step through the QP solver (osqp by default), warm started."""
+        s, nd, m = self.settings, self.nd, self.m
+        self.solver_calls += 1
+        xw = v[:self.na + m]
         prep = self._prepared
         assert prep is not None
         if self._matrices_stale:
@@ -306,9 +466,8 @@ class CondensedMpc:
         if finite and tag is not None:
             dW = prep.Tw @ x[:nd]
             # exact hard bounds on the applied move (the solver meets them to eps_abs only)
-            d0 = np.clip(dW[:m], self._dmin, self._dmax)
-            d0 = np.clip(w_prev_dev + d0, prep.tau_min_dev, prep.tau_max_dev) - w_prev_dev
-            return MoveResult(d0, dW, tag, res.iterations, np.array(x[nd:]))
+            return MoveResult(self._clip_first(dW, w_prev_dev), dW, tag, res.iterations,
+                              np.array(x[nd:]))
         return self._fallback(w_prev_dev, f"fallback:{res.status.value}", res.iterations)
 
     def _fallback(self, w_prev_dev: Array, status: str, iters: int) -> MoveResult:

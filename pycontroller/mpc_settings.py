@@ -33,8 +33,15 @@ class MpcSettings:
         lookahead: use the future set-points s(k+i) (True) or hold s(k) over the horizon.
         reference_from: ``"estimate"`` (z from the observer) or ``"measurement"`` (y(k)) for the
             error epsilon(k) of Eq. 10.
-        unconstrained_shortcut: skip osqp when the unconstrained optimum (Eq. 29) satisfies
-            every constraint; it is then the QP's optimum (convex problem).
+        unconstrained_shortcut: skip the QP solve when the unconstrained optimum (Eq. 29)
+            satisfies every constraint; it is then the QP's optimum (convex problem).
+        qp_method: how a step with an active constraint is solved: ``"active_set"`` (default:
+            the exact active-set method of :mod:`pycontroller.active_set` on the hard-bounded
+            QP; with soft output bounds, or if it finds no optimal set, the QP solver below)
+            or ``"solver"`` (always the QP solver, osqp by default). Measured in
+            docs/controller.md.
+        warm_shift: the exact method starts from the previous step's active set shifted by
+            one move (the horizon recedes), instead of the set as it was.
         qp_variables: what osqp solves for (the cost and the solution are the same):
             ``"increments"`` (dW, Eq. 15), ``"torques"`` (``eta_j = w(k+j) - w(k-1)``: torque
             bounds become plain variable bounds, increment bounds a bidiagonal block) or
@@ -70,6 +77,8 @@ class MpcSettings:
     lookahead: bool = True
     reference_from: str = "estimate"
     unconstrained_shortcut: bool = True
+    qp_method: str = "active_set"
+    warm_shift: bool = False
     qp_variables: str = "torques"
     eps_abs: float = 1.0e-5
     eps_rel: float = 1.0e-5
@@ -108,6 +117,8 @@ class MpcSettings:
             raise ValueError("T_ref must be >= 0")
         if self.qp_variables not in ("increments", "torques", "whitened"):
             raise ValueError("qp_variables must be 'increments', 'torques' or 'whitened'")
+        if self.qp_method not in ("active_set", "solver"):
+            raise ValueError("qp_method must be 'active_set' or 'solver'")
         if self.reference_from not in ("estimate", "measurement"):
             raise ValueError("reference_from must be 'estimate' or 'measurement'")
         if min(self.w_dtau) <= 0 and min(self.w_tau) <= 0:

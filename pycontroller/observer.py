@@ -12,8 +12,10 @@ Time convention, one call per control period ``k``::
     update:   xa(k|k)   = xa(k|k-1) + K (y(k) - y_e - C xa(k|k-1))
 
 Steady-state mode (default, the paper's asymptotic estimator): ``K`` from the a-priori
-covariance of ``scipy.linalg.solve_discrete_are``, then ``predict_steadystate`` /
-``update_steadystate``. Time-varying mode: filterpy's full ``predict`` / ``update``.
+covariance of ``scipy.linalg.solve_discrete_are``; the step is filterpy's
+``predict_steadystate`` then ``update_steadystate``, computed as one fused product
+(:func:`fused_step_matrix`) on the filter's own state vector, ``kf.x`` and the innovation
+``kf.y`` updated in place. Time-varying mode: filterpy's full ``predict`` / ``update``.
 
 Noise model (all variances per sample at ``Ts``):
 
@@ -178,6 +180,30 @@ def steady_state_gain(model: AugmentedModel, noise: NoiseSettings) -> tuple[Arra
     return K, P
 
 
+def fused_step_matrix(A: Array, B: Array, C: Array, K: Array, predict: bool = True) -> Array:
+    """The steady-state step as one product: ``[x(k|k); y - C x(k|k-1)] = W [x; u; z]``.
+
+    ``x(k|k) = (I - K C)(A x + B u) + K z`` and the innovation ``z - C (A x + B u)``, with
+    ``x = x(k-1|k-1)`` (na,), ``u`` the applied input deviation (m,) and ``z = y - y_e`` (p,).
+    Without the predict (first step) ``A = I``, ``B = 0``.
+
+    Returns:
+        W: (na + p, na + m + p).
+    """
+    na, m, p = A.shape[0], B.shape[1], C.shape[0]
+    if not predict:
+        A, B = np.eye(na), np.zeros((na, m))
+    IKC = np.eye(na) - K @ C
+    W = np.empty((na + p, na + m + p))
+    W[:na, :na] = IKC @ A
+    W[:na, na:na + m] = IKC @ B
+    W[:na, na + m:] = K
+    W[na:, :na] = -C @ A
+    W[na:, na:na + m] = -C @ B
+    W[na:, na + m:] = np.eye(p)
+    return W
+
+
 class KalmanObserver:
     """Kalman observer on a filterpy ``KalmanFilter``; absolute estimates, swappable model.
 
@@ -196,6 +222,11 @@ class KalmanObserver:
         self.time_varying = bool(time_varying)
         na, p, m = model.n_aug, model.C.shape[0], model.B.shape[1]
         self.kf = KalmanFilter(dim_x=na, dim_z=p, dim_u=m)
+        # steady-state work vector [x; u; z] and output [x(k|k); innovation]; kf.x and kf.y
+        # are views into them
+        self._xi = np.zeros(na + m + p)
+        self._out = np.zeros(na + p)
+        self._W = self._W0 = np.zeros((na + p, na + m + p))
         self._model = model
         self._install(model, gain)
         self.kf.P = self._P_ss.copy()
@@ -214,6 +245,25 @@ class KalmanObserver:
         self._x_e = model.base.x_e
         self._tau_e = model.base.tau_e.reshape(-1, 1)
         self._y_e = model.base.y_e.reshape(-1, 1)
+        self._tau_e1 = model.base.tau_e
+        self._y_e1 = model.base.y_e
+        self._set_fused(model.A, model.B, K)
+
+    def _set_fused(self, A: Array, B: Array, K: Array) -> None:
+        C = self._model.C
+        self._W = fused_step_matrix(A, B, C, K)
+        self._W0 = fused_step_matrix(A, B, C, K, predict=False)
+
+    def _bind_state(self, x: Array) -> None:
+        """Make ``x`` (na, 1) the estimate: copied into the work vector (steady-state mode,
+        ``kf.x`` a view of it) or given to the filter (time-varying mode)."""
+        if self.time_varying:
+            self.kf.x = x
+            return
+        na = self._model.n_aug
+        self._xi[:na] = x[:, 0]
+        self.kf.x = self._xi[:na].reshape(na, 1)
+        self.kf.y = self._out[na:].reshape(-1, 1)
 
     @property
     def model(self) -> AugmentedModel:
@@ -236,7 +286,7 @@ class KalmanObserver:
             x[:n, 0] = np.asarray(x0, dtype=float) - self._x_e
         if disturbances is not None:
             x[n:, 0] = disturbances
-        self.kf.x = x
+        self._bind_state(x)
         self.kf.P = self._P_ss.copy() if P0 is None else np.array(P0, dtype=float)
         self._started = False
 
@@ -247,6 +297,8 @@ class KalmanObserver:
         skipped (the estimate is taken as ``x(k|k-1)``). Returns the (na,) deviation estimate
         ``xa(k|k)`` (a view: copy it to keep it).
         """
+        if not self.time_varying:
+            return self._step_fused(y, tau_prev)
         kf = self.kf
         if self._started and tau_prev is not None:
             self._u[:, 0] = tau_prev
@@ -262,6 +314,25 @@ class KalmanObserver:
         else:
             kf.update_steadystate(z)
         return kf.x[:, 0]
+
+    def _step_fused(self, y: Array, tau_prev: Array | None) -> Array:
+        """The steady-state step: one product with :func:`fused_step_matrix`."""
+        xi, out = self._xi, self._out
+        na, m = self._model.n_aug, self._tau_e1.size
+        np.subtract(y, self._y_e1, out=xi[na + m:])
+        if self._started and tau_prev is not None:
+            np.subtract(tau_prev, self._tau_e1, out=xi[na:na + m])
+            np.dot(self._W, xi, out=out)
+        else:
+            np.dot(self._W0, xi, out=out)
+        self._started = True
+        xi[:na] = out[:na]
+        return xi[:na]
+
+    @property
+    def innovation(self) -> Array:
+        """(p,) innovation ``y(k) - y_hat(k|k-1)`` of the last step (a view)."""
+        return self.kf.y[:, 0]
 
     @property
     def x_dev(self) -> Array:
@@ -282,7 +353,8 @@ class KalmanObserver:
         """(p,) estimated outputs ``y_e + C xa`` (absolute, including output disturbances)."""
         return self._y_e[:, 0] + self._model.C @ self.kf.x[:, 0]
 
-    def set_matrices(self, A: Array, B: Array, K: Array) -> None:
+    def set_matrices(self, A: Array, B: Array, K: Array,
+                     fused: tuple[Array, Array] | None = None) -> None:
         """Swap the transition, input and gain matrices in the current frame.
 
         The estimate is not touched at all (same ``x_e``, ``tau_e``, ``y_e``, same state
@@ -293,6 +365,8 @@ class KalmanObserver:
 
         Args:
             A: (na, na) augmented transition. B: (na, m). K: (na, p) gain.
+            fused: the steady-state step's :func:`fused_step_matrix` of ``(A, B, C, K)``
+                with and without the predict, if precomputed (else formed here, ~10 us).
         """
         na, p, m = self._model.n_aug, self._model.C.shape[0], self._model.B.shape[1]
         if A.shape != (na, na) or B.shape != (na, m) or K.shape != (na, p):
@@ -300,6 +374,10 @@ class KalmanObserver:
                              f"{A.shape}, {B.shape}, {K.shape}")
         kf = self.kf
         kf.F, kf.B, kf.K = A, B, K
+        if fused is None:
+            self._set_fused(A, B, K)
+        else:
+            self._W, self._W0 = fused
         if self.time_varying:
             n = self._model.n_plant
             Bp = B[:n]
@@ -340,5 +418,5 @@ class KalmanObserver:
         P_new = self._P_ss.copy()
         if self.time_varying:
             P_new[np.ix_(keep_new, keep_new)] = P_old[np.ix_(keep_old, keep_old)]
-        self.kf.x = x_new
+        self._bind_state(x_new)
         self.kf.P = P_new

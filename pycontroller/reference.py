@@ -35,25 +35,33 @@ class ReferenceShaper:
         self._decay = (self.lam ** np.arange(1, Hp + 1))[:, None]  # (Hp, 1)
         self._r = np.empty((Hp, nz))
 
-    def __call__(self, window: Array, z_now: Array) -> Array:
+    def __call__(self, window: Array, z_now: Array | None,
+                 out: Array | None = None) -> Array:
         """Reference block for set-point window ``window`` and current ``z_now`` (nz,).
 
         ``window``: (nz,) current set-point s(k), or (L, nz) with row i = s(k+i); rows
-        beyond L-1 repeat the last one. Returns the internal (Hp, nz) buffer (absolute units).
+        beyond L-1 repeat the last one. ``z_now`` may be None when the approach factor is 0
+        (it is not used then). Returns ``out`` (Hp, nz) if given, else the internal buffer
+        (absolute units).
         """
-        w = np.asarray(window, dtype=float)
+        w = window if type(window) is np.ndarray else np.asarray(window, dtype=float)
         if w.ndim == 1:
             w = w[None, :]
         if w.ndim != 2 or w.shape[1] != self.nz or w.shape[0] < 1:
             raise ValueError(f"reference window must be (nz,) or (L, nz) with nz={self.nz}")
-        r = self._r
+        r = self._r if out is None else out
         s0 = w[0]
-        if self.lookahead and w.shape[0] > 1:
-            L = min(w.shape[0] - 1, self.Hp)
+        Hp = self.Hp
+        if self.lookahead and w.shape[0] > Hp:
+            r[:] = w[1:Hp + 1]
+        elif self.lookahead and w.shape[0] > 1:
+            L = w.shape[0] - 1
             r[:L] = w[1:L + 1]
             r[L:] = w[L]
         else:
             r[:] = s0
         if self.lam > 0.0:
+            if z_now is None:
+                raise ValueError("the reference approach (T_ref > 0) needs z_now")
             r -= self._decay * (s0 - z_now)[None, :]
         return r

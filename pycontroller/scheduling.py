@@ -42,6 +42,7 @@ import numpy as np
 from pycontroller.condensing import Law, blend_laws
 from pycontroller.controller import Controller, ControllerSettings, Design
 from pycontroller.linear_model import Array, LinearModel, output_slices
+from pycontroller.observer import fused_step_matrix
 
 MODES = ("nearest", "interpolated", "ltv")
 SOURCES = ("estimate", "reference")
@@ -141,6 +142,18 @@ class PoseTable:
         e2 = r2 - t * d[:, 1]
         j = int(np.argmin(e1 * e1 + e2 * e2))
         return np.array([j, j + 1]), np.array([1.0 - t[j], t[j]])
+
+    @functools.cached_property
+    def fused(self) -> tuple[Array, Array]:
+        """The observer's fused steady-state step matrices of each design, with and without
+        the predict (:func:`~pycontroller.observer.fused_step_matrix`): (P, na + p, na + m + p)
+        each."""
+        C = self.designs[0].model.C
+        W = np.stack([fused_step_matrix(A, B, C, K) for A, B, K in zip(self.A, self.B, self.K,
+                                                                        strict=True)])
+        W0 = np.stack([fused_step_matrix(A, B, C, K, predict=False)
+                       for A, B, K in zip(self.A, self.B, self.K, strict=True)])
+        return W, W0
 
     @functools.cached_property
     def _segments(self) -> tuple[Array, Array, Array]:
@@ -254,6 +267,7 @@ class ModelScheduler:
         self._ff: Array | None = None
         self.observer_blend = bool(observer_blend)
         self._laws: list[Law] = []
+        self._fused: tuple[Array, Array] | None = None
 
     def prepare(self, ctrl: Controller) -> None:
         """Bind to ``ctrl`` and precompute what the mode needs before the run: the condensed
@@ -278,6 +292,8 @@ class ModelScheduler:
             ff[:, output_slices(layout)[1]] = 0.0  # only the gauge channels get a feedforward
             ff[N:] = ff[:L] if self.periodic else ff[N - 1]
             self._ff = ff
+        if not ctrl.settings.observer_time_varying:
+            self._fused = self.table.fused
         if self.mode in ("nearest", "interpolated"):
             self._laws = [mpc.prepare(d.model).law for d in self.table.designs]
         else:
@@ -290,6 +306,10 @@ class ModelScheduler:
                 q = np.vstack([self.q_ref, np.repeat(self.q_ref[-1:], Hp, axis=0)])
             A_ref, B_ref = self.table.along(q)
             self._laws = [mpc.law_for(A_ref[j:j + Hp], B_ref[j:j + Hp]) for j in range(N)]
+
+    def _fused_at(self, i: int) -> tuple[Array, Array] | None:
+        f = self._fused
+        return None if f is None else (f[0][i], f[1][i])
 
     def select(self, k: int, t: float, q_hat: Array, q_ref: Array) -> Design | None:
         """Update the bound controller for step ``k`` (time ``t`` [s]). Always returns None
@@ -314,7 +334,7 @@ class ModelScheduler:
             t_ = self.table
             # same result as use_design(designs[i]) (frame invariance), ~2 µs instead of
             # ~50 µs: osqp gets the new P values only on the next step that calls it
-            ctrl.set_observer_model(t_.A[i], t_.B[i], t_.K[i])
+            ctrl.set_observer_model(t_.A[i], t_.B[i], t_.K[i], self._fused_at(i))
             ctrl.mpc.set_law(self._laws[i])
             self.current = i
             self.swaps += 1
@@ -328,7 +348,7 @@ class ModelScheduler:
         else:
             i = int(idx[int(np.argmax(w))]) if self.mode == "interpolated" else t_.nearest(q)
             if i != self.current:
-                ctrl.set_observer_model(t_.A[i], t_.B[i], t_.K[i])
+                ctrl.set_observer_model(t_.A[i], t_.B[i], t_.K[i], self._fused_at(i))
                 self.current = i
         if self.mode == "interpolated":
             ctrl.mpc.set_law(blend_laws([self._laws[i] for i in idx], w))

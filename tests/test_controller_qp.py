@@ -141,8 +141,9 @@ class _CountingSolver:
 
 def test_mpc_reaches_the_solver_only_through_the_protocol(design: Design) -> None:
     """Any QpSolver can stand behind the MPC: a wrapper sees setup once, a matrix update on a
-    model change, and gives the same moves as the default solver."""
-    s = MpcSettings(tau_min=(-0.2, -0.2), tau_max=(0.2, 0.2))
+    model change, and gives the same moves as the default solver (``qp_method="solver"``:
+    every constrained step goes to the solver)."""
+    s = MpcSettings(tau_min=(-0.2, -0.2), tau_max=(0.2, 0.2), qp_method="solver")
     wrapped = _CountingSolver(OsqpSolver(**s.solver_settings()))
     a = CondensedMpc(design.model, s, solver=wrapped)
     b = CondensedMpc(design.model, s)
