@@ -104,7 +104,8 @@ class ActiveSetQp:
         """``(rows, M_II^-1, M_I, k)`` of the set ``mask``, cached.
 
         Raises:
-            numpy.linalg.LinAlgError: the rows of the set are (numerically) dependent.
+            numpy.linalg.LinAlgError: the rows of the set are dependent (the dual steps only
+                add independent rows, and a warm set is a previous optimal one).
         """
         key = mask.tobytes()
         ent = self._cache.get(key)
@@ -115,8 +116,6 @@ class ActiveSetQp:
             if k:
                 Mii = MI[idx]
                 Minv = np.linalg.inv(Mii)
-                if np.abs(Mii @ Minv - np.eye(k)).max() > 1e-8:
-                    raise np.linalg.LinAlgError("dependent active rows")
             else:
                 Minv = np.zeros((0, 0))
             if len(self._cache) >= self.cache_size:

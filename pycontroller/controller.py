@@ -216,9 +216,12 @@ class Controller:
         # (a finite sum means finite entries; the elementwise test only when it is not)
         if not math.isfinite(y_arr.sum()) and not np.all(np.isfinite(y_arr)):
             raise ValueError(f"non-finite measurement y = {y_arr}; the estimate is left as it was")
-        if tau_applied_prev is not None and not math.isfinite(np.sum(tau_applied_prev)) \
-                and not np.all(np.isfinite(tau_applied_prev)):
-            raise ValueError(f"non-finite applied torque {tau_applied_prev}")
+        if tau_applied_prev is not None:
+            if type(tau_applied_prev) is not np.ndarray:
+                tau_applied_prev = np.asarray(tau_applied_prev, dtype=float)
+            if not math.isfinite(tau_applied_prev.sum()) and \
+                    not np.all(np.isfinite(tau_applied_prev)):
+                raise ValueError(f"non-finite applied torque {tau_applied_prev}")
         observer = self.observer
         if tau_applied_prev is None and observer.started:
             tau_applied_prev = self._tau_prev
