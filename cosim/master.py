@@ -14,9 +14,12 @@ Per step ``k`` (time ``t_k = k Ts``, ``k = 0..N``):
 
 Everything is recorded (``cosim.recorder``). A failure (FMU discard/error, divergence, controller
 exception or repeated solver fallbacks) ends the run with ``status = "failed"`` and a message;
-the rows recorded so far are kept. :func:`run` never raises for a failure of the run itself,
-only for bad settings (``SettingsError``) before anything runs and for errors of the machine
-(``cosim.result.ENVIRONMENT_ERRORS``, interrupts), which are not outcomes of the simulation.
+the rows recorded so far are kept. A stop request (``cosim.stop.StopRequest``, set by SIGINT or
+SIGTERM while installed) is checked once per step, before the row is recorded, and ends the run
+with ``status = "interrupted"`` (not an outcome of the simulation: never cached). :func:`run`
+never raises for a failure of the run itself, only for bad settings (``SettingsError``) before
+anything runs and for errors of the machine (``cosim.result.ENVIRONMENT_ERRORS``), which are not
+outcomes of the simulation.
 
 Every state index and DOF count comes from the plant's
 :class:`~fmu_build.model.layout.StateLayout` (:func:`plant_layout`).
@@ -38,6 +41,7 @@ from cosim.recorder import Recorder
 from cosim.result import ENVIRONMENT_ERRORS, RunResult
 from cosim.scenarios import Scenario, build
 from cosim.settings import Settings, settings_hash, to_dict, validate
+from cosim.stop import StopRequest
 from cosim.trajectories import Array
 from fmu_build.model.layout import StateLayout, layout_for
 from fmu_build.model.mesh import DEFAULT_ELEMENTS
@@ -136,18 +140,21 @@ def _pace(deadline: float) -> bool:
 
 
 def run(settings: Settings, progress: bool = False,
-        schedule: control.DesignSchedule | None = None) -> RunResult:
+        schedule: control.DesignSchedule | None = None,
+        stop: StopRequest | None = None) -> RunResult:
     """Run one co-simulation; a pure function of ``settings`` (the noise is seeded).
 
     Args:
         settings: validated :class:`Settings` (raises ``SettingsError`` otherwise).
         progress: show a tqdm progress bar.
         schedule: design schedule overriding ``settings.schedule`` (e.g. a test's own).
+        stop: checked once per step; when set, the run ends with status ``"interrupted"``.
 
     Returns:
-        :class:`RunResult` (status ``"failed"`` with the partial record on a run failure).
+        :class:`RunResult` (status ``"failed"`` or ``"interrupted"`` with the partial record).
     """
     validate(settings)
+    control.check_schedule_size(settings)
     s = settings
     t_setup = time.perf_counter()
     sc = build(s)
@@ -189,7 +196,7 @@ def run(settings: Settings, progress: bool = False,
             from tqdm import tqdm
 
             bar = tqdm(total=N, desc=f"{s.scenario}", unit="step", mininterval=0.25,
-                       leave=False)
+                       leave=False, disable=None)  # stderr, terminals only; cleared on close
         tau_prev: Array | None = None
         design_index = 0
         gc_was = gc.isenabled()
@@ -198,6 +205,9 @@ def run(settings: Settings, progress: bool = False,
         try:
             for k in range(N + 1):
                 t = float(sc.t[k])
+                if stop:
+                    raise RunFailureError("interrupted", f"interrupted by {stop.signal_name} " + (
+                        f"at t = {t:.3f} s" if k else "before the first step"))
                 y, C, x = plant.read()
                 y_m = y + meas_noise[k]
                 rec.set(k, "t", t)
@@ -286,7 +296,8 @@ def run(settings: Settings, progress: bool = False,
             if gc_was:
                 gc.enable()
     except RunFailureError as exc:
-        status, failure, message = "failed", exc.kind, str(exc)
+        status = "interrupted" if exc.kind == "interrupted" else "failed"
+        failure, message = exc.kind, str(exc)
     except FmuError as exc:
         status, failure, message = "failed", "fmu", str(exc)
     finally:

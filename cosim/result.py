@@ -38,7 +38,9 @@ class RunResult:
 
     Attributes:
         settings: the settings of the run (``cosim.settings.Settings``).
-        status: ``"ok"`` or ``"failed"`` (:data:`STATUSES`).
+        status: ``"ok"`` or ``"failed"`` (:data:`STATUSES`), or ``"interrupted"`` when a stop
+            request (SIGINT/SIGTERM, ``cosim.stop``) ended the run: not an outcome of the
+            simulation, never cached (``failure`` is then ``"interrupted"`` too).
         failure: failure kind (:data:`FAILURES`) or None. message: human-readable outcome.
         columns: recorded signal names (``t`` first). data: (rows, columns) array.
         merit: figures of merit. meta: versions, FMU hash, wall times, real-time figures.

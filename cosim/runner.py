@@ -44,6 +44,7 @@ from cosim.fmu_plant import fmu_sha256
 from cosim.master import plant_layout, run
 from cosim.result import ENVIRONMENT_ERRORS, RunResult
 from cosim.settings import Settings, from_dict, to_dict
+from cosim.stop import StopRequest
 from fmu_build.model.layout import StateLayout
 
 
@@ -166,12 +167,15 @@ def loop_diagnostics(s: Settings) -> dict[str, float]:
 
 
 def compute(s: Settings, key: str, fmu: str, columns: Sequence[str] | None,
-            progress: bool = False) -> tuple[cache.Entry, RunResult]:
+            progress: bool = False, stop: StopRequest | None = None
+            ) -> tuple[cache.Entry | None, RunResult]:
     """Run ``s`` and make its cache entry (nothing is stored here).
 
     Args:
         s: settings. key: its cache key. fmu: the FMU's SHA-256 the key was made with.
         columns: signals to keep (None: all). progress: tqdm bar over the steps.
+        stop: stop request checked once per step (``cosim.stop``); an interrupted run has no
+            entry (None): it is not an outcome of the simulation.
 
     Raises:
         FmuChangedError: the FMU file is not the one of ``fmu`` (before or after the run).
@@ -180,7 +184,9 @@ def compute(s: Settings, key: str, fmu: str, columns: Sequence[str] | None,
     t0 = time.perf_counter()
     if fmu_sha256(s.fmu) != fmu:
         raise FmuChangedError("the FMU changed since the batch started; run it again")
-    res = run(s, progress=progress)
+    res = run(s, progress=progress) if stop is None else run(s, progress=progress, stop=stop)
+    if res.status == "interrupted":
+        return None, res
     used = res.meta.get("fmu", {}).get("sha256")
     if used is not None and used != fmu:
         raise FmuChangedError("the FMU changed during the run; run it again")
@@ -213,6 +219,7 @@ def _worker(settings: dict[str, Any], key: str, fmu: str, cache_dir: str | None,
     """
     try:
         entry, _ = compute(from_dict(settings, check_fmu=True), key, fmu, columns)
+        assert entry is not None  # (no stop request in a worker: never interrupted)
         if cache_dir is None:
             return {"entry": entry}
         cache.store(pathlib.Path(cache_dir), entry)
@@ -314,25 +321,30 @@ def run_specs(specs: Sequence[RunSpec], cache_dir: str | pathlib.Path | None = N
 
 
 def run_one(s: Settings, cache_dir: str | pathlib.Path | None = None,
-            progress: bool = False) -> tuple[RunResult, bool]:
+            progress: bool = False, stop: StopRequest | None = None
+            ) -> tuple[RunResult, bool]:
     """One run in this process, every signal recorded.
 
     Args:
         s: validated settings. cache_dir: run cache to serve from and store into (None: always
-            compute, store nothing). progress: tqdm bar over the steps.
+            compute, store nothing). progress: tqdm bar over the steps. stop: stop request
+            checked once per step (SIGINT/SIGTERM, ``cosim.stop``); an interrupted run
+            (status ``"interrupted"``) is returned and never stored.
 
     Returns:
         (the run's result, True if it came from the cache). Exceptions of the run (environment
         errors, interrupts) propagate and nothing is stored.
     """
     if cache_dir is None or s.realtime:
-        return run(s, progress=progress), False
+        return (run(s, progress=progress) if stop is None else
+                run(s, progress=progress, stop=stop)), False
     cdir = pathlib.Path(cache_dir)
     cache.remove_temporaries(cdir)
     key = cache.run_key(s)
     e = cache.load(cdir, key, None)
     if e is not None:
         return e.result(s), True
-    entry, res = compute(s, key, fmu_sha256(s.fmu), None, progress)
-    cache.store(cdir, entry)
+    entry, res = compute(s, key, fmu_sha256(s.fmu), None, progress, stop)
+    if entry is not None:
+        cache.store(cdir, entry)
     return res, False
