@@ -166,11 +166,16 @@ class ActiveSetQp:
             if k == 0 or nu_i.min() >= 0.0:
                 break
             mask[idx[nu_i < 0.0]] = False
+        ec = self._en
+        np.subtract(e, y[k:k + self.r], out=ec)
+        if ec.max() <= tol:  # the warm set is optimal: the common case
+            self._warm[:] = mask
+            self.nu = nu_i
+            self.active = idx
+            return x_u - y[k + self.r:]
         nu = self._nu
         nu[:] = 0.0
         nu[idx] = nu_i
-        ec = self._en
-        np.subtract(e, y[k:k + self.r], out=ec)
         y0 = y
         # dual active-set steps (Goldfarb-Idnani): add the most violated row
         for _ in range(self.max_iter):
