@@ -28,6 +28,7 @@ of ``P`` and ``Aq``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -371,7 +372,7 @@ class CondensedMpc:
         torque inside the torque bounds (``status`` starts with ``"fallback"``).
         """
         v = self._load(xa, w_prev_dev, T_dev)
-        if not np.isfinite(v.sum()):  # a diverged estimate or a bad reference
+        if not math.isfinite(v.sum()):  # a diverged estimate or a bad reference
             return self._fallback(w_prev_dev, "fallback:non-finite input", 0)
         if self.ns:
             return self._solve_soft(v, w_prev_dev, force_qp)
