@@ -6,8 +6,12 @@ rebuild take seconds); the Radau reference of the impulse test is cached under b
 
 from __future__ import annotations
 
+import concurrent.futures
+import hashlib
+import os
 import pathlib
 import shutil
+import subprocess
 import tempfile
 from collections.abc import Iterator
 from typing import Any
@@ -128,3 +132,71 @@ def run_impulse(s: Any, vr: dict[str, int], n: int, k0: int = 0, dt: float = 1e-
         s.doStep(t, (k + 1) * dt - t)
         out[i] = s.getReal(ovr)
     return out
+
+
+#: Sanitizers of the C tests. GCC's -fsanitize=undefined leaves out float-cast-overflow (a
+#: double too large for the integer it is converted to), so it is named here.
+SANITIZE = ["-fsanitize=address,undefined,float-cast-overflow,float-divide-by-zero",
+            "-fno-omit-frame-pointer", "-fno-sanitize-recover=all"]
+
+
+def _compile_cached(cc: str, src: pathlib.Path, obj: pathlib.Path, flags: list[str],
+                    deps: list[pathlib.Path]) -> None:
+    stamp = obj.with_suffix(".stamp")
+    key = hashlib.sha256(b"".join(p.read_bytes() for p in (src, *deps))
+                         + " ".join(flags).encode()).hexdigest()
+    if obj.exists() and stamp.exists() and stamp.read_text() == key:
+        return
+    res = subprocess.run([cc, *flags, "-c", str(src), "-o", str(obj)], capture_output=True,
+                         text=True)
+    assert res.returncode == 0, f"compiling {src.name} failed:\n{res.stderr}"
+    stamp.write_text(key)
+
+
+def build_sanitized(fmu_dir: pathlib.Path, driver: str) -> pathlib.Path:
+    """The C master ``fmu_build/harness/linux/<driver>`` linked statically with the FMU's own
+    ``sources/`` (what an importer gets), everything instrumented with ``SANITIZE``.
+
+    float-divide-by-zero applies to the hand-written runtime and the drivers, where a division
+    by zero is a bug; the generated model code is built without it (CasADi's code may divide by
+    zero on purpose where a result is not used). Objects are cached by content under
+    build/asan/<worker>.
+    """
+    import fmpy
+
+    from fmu_build.package.build import C_DIR, HARNESS_DIR, RUNTIME_SOURCES, find_compiler
+
+    cc = find_compiler()
+    gen = fmu_dir / "sources"
+    out = ROOT / "build" / "asan" / os.environ.get("PYTEST_XDIST_WORKER", "main")
+    out.mkdir(parents=True, exist_ok=True)
+    fmi = pathlib.Path(fmpy.__file__).parent / "c-code"
+    inc = ["-I", str(gen), "-I", str(C_DIR), "-I", str(fmi)]
+    headers = sorted(gen.glob("*.h"))
+    generated_san = [f.replace(",float-divide-by-zero", "") for f in SANITIZE]
+    jobs = []
+    for src in sorted(p for p in gen.glob("ffb_*.c") if p.name not in RUNTIME_SOURCES):
+        # generated code: instrumented, -O0 keeps the compile of the large Jacobians short
+        jobs.append((src, out / (src.stem + ".o"), [*generated_san, "-O0", "-w", *inc]))
+    for name in (*RUNTIME_SOURCES, driver):
+        src = gen / name if name in RUNTIME_SOURCES else HARNESS_DIR / "linux" / name
+        jobs.append((src, out / (pathlib.Path(name).stem + ".o"),
+                     [*SANITIZE, "-O1", "-g", "-std=c99", "-D_POSIX_C_SOURCE=199309L", "-Wall",
+                      "-Wextra", "-Werror", *inc]))
+    with concurrent.futures.ThreadPoolExecutor(max_workers=os.cpu_count() or 2) as ex:
+        list(ex.map(lambda j: _compile_cached(cc, *j, headers), jobs))
+    exe = out / (pathlib.Path(driver).stem + "_asan")
+    subprocess.run([cc, *SANITIZE, "-o", str(exe), *[str(j[1]) for j in jobs], "-lm"],
+                   check=True, capture_output=True, text=True)
+    syms = subprocess.run(["nm", str(exe)], capture_output=True, text=True).stdout
+    assert "__asan_init" in syms and "__ubsan_handle" in syms  # really instrumented
+    return exe
+
+
+def run_sanitized(exe: pathlib.Path, *args: str,
+                  timeout: float) -> subprocess.CompletedProcess[str]:
+    """Runs a sanitized driver; any sanitizer report ends it with a non-zero exit code."""
+    env = dict(os.environ, ASAN_OPTIONS="detect_leaks=1:halt_on_error=1:abort_on_error=0",
+               UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1")
+    return subprocess.run([str(exe), *args], capture_output=True, text=True, env=env,
+                          timeout=timeout)

@@ -12,6 +12,7 @@
  */
 #include "ffb_integrator.h"
 
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -574,8 +575,24 @@ static const char *ffb_integ_reason(int rc)
     case FFB_INTEG_OUT_OF_RANGE:
         return "an elastic displacement exceeds 1 m or 1 rad (outside the model's validity: "
                "divergence or absurd load)";
+    case FFB_INTEG_WORK_LIMIT: return "maximum work per step reached";
+    case FFB_INTEG_WORKING_MODE:
+        return "the mechanism left the elbow-out working mode (sB <= 0 or sD >= 0, or B = D: "
+               "the cranks passed a singular pose)";
     default: return "unknown failure";
     }
+}
+
+/* The crank angles of x still describe the elbow-out working mode the run started in (the
+ * assembly indicators of the rigid kinematics: h2 > 0, sB > 0, sD < 0; see
+ * fmu_build/model/kinematics.py). Leaving it means passing a singular pose (B = D or the
+ * links 2-3 stretched), where the model's kinematics change branch. */
+static int ffb_check_working_mode(ffb_model_work *mw, const double *p, const double *x)
+{
+    double chk[3];
+    if (ffb_eval_assembly(mw, x + FFB_NZ + FFB_NU, p, chk) != 0) return FFB_INTEG_MODEL;
+    if (!(chk[0] > 0.0) || !(chk[1] > 0.0) || !(chk[2] < 0.0)) return FFB_INTEG_WORKING_MODE;
+    return FFB_INTEG_OK;
 }
 
 /* One substep of size h from x (Jacobian refresh and W factorization as configured); on
@@ -603,6 +620,8 @@ static int ffb_one_substep(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model
     } else {
         rc = ffb_substep(st, sc, mw, form, p, tau, x, h);
     }
+    if (rc != FFB_INTEG_OK) return rc;
+    rc = ffb_check_working_mode(mw, p, sc->xnew);
     if (rc != FFB_INTEG_OK) return rc;
     memcpy(x, sc->xnew, sizeof(double) * FFB_NX);
     return FFB_INTEG_OK;
@@ -633,8 +652,8 @@ static double ffb_err_norm(const ffb_integ_scratch *sc, double tol)
 /* Error-controlled substeps over H (RODAS methods, stiffly accurate: err = last stage). */
 static int ffb_advance_adaptive(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work *mw,
                                 int form, const double *p, const double *tau, double *x,
-                                double H, int restart, double *t_done, char *msg,
-                                size_t msg_len)
+                                double H, int restart, long *n_tried, double *t_done,
+                                char *msg, size_t msg_len)
 {
     const double expo = 1.0 / (double)sc->tab.order; /* embedded order + 1 */
     const double hmin = fmin(st->hmin, st->hmax);
@@ -648,6 +667,10 @@ static int ffb_advance_adaptive(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_
     while (t < H) {
         double hk = h, err;
         int last = 0;
+        if (++*n_tried > FFB_MAX_SUBSTEPS) {
+            rc = FFB_INTEG_WORK_LIMIT;
+            break;
+        }
         if (t + hk >= H * (1.0 - 1e-12)) {
             hk = H - t;
             last = 1;
@@ -671,7 +694,7 @@ static int ffb_advance_adaptive(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_
             if (!isfinite(err)) err = 1e6;
             h = hk * fmax(0.2, 0.9 * pow(err, -expo));
             if (h < hmin) h = hmin;
-            if (++nrej > 50 || h < 1e-12 * H) {
+            if (++nrej > 50 || h < 1e-12 * H || h < FFB_MIN_STEP) {
                 snprintf(msg, msg_len, "error control failed: step size %g too small at t + %g",
                          h, t);
                 *t_done = t;
@@ -679,11 +702,19 @@ static int ffb_advance_adaptive(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_
             }
             continue;
         }
+        nrej = 0; /* consecutive rejections */
         t = last ? H : t + hk;
         *t_done = t;
         hprop = hk * fmin(4.0, fmax(0.2, 0.9 * pow(fmax(err, 1e-10), -expo)));
         if (!last || hprop < h) h = hprop;
         if (h > st->hmax) h = st->hmax;
+    }
+    if (rc == FFB_INTEG_WORK_LIMIT) {
+        snprintf(msg, msg_len,
+                 "%s: %ld substeps (the maximum per call) advanced only to t + %g of H = %g; "
+                 "use a shorter communication step",
+                 ffb_integ_reason(rc), FFB_MAX_SUBSTEPS, t, H);
+        return rc;
     }
     if (rc != FFB_INTEG_OK) {
         snprintf(msg, msg_len, "%s at t + %g (h = %g)", ffb_integ_reason(rc), t, h);
@@ -703,14 +734,27 @@ int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work
 
     *t_done = 0.0;
     if (msg_len > 0) msg[0] = '\0';
-    if (!(H > 0.0) || !isfinite(H) || !(st->hmax > 0.0) || st->jac_interval < 0 ||
-        st->restart_levels < 0 || st->restart_levels > 20 || !(st->restart_dtau >= 0.0) ||
-        !(st->tol >= 0.0)) {
+    if (H > 0.0 && H < FFB_MIN_STEP) {
+        if (H < DBL_MIN) {
+            snprintf(msg, msg_len,
+                     "step size H = %g s is subnormal: too small to integrate (the smallest "
+                     "step is %g s)",
+                     H, FFB_MIN_STEP);
+        } else {
+            snprintf(msg, msg_len, "step size H = %g s is below the smallest step %g s", H,
+                     FFB_MIN_STEP);
+        }
+        return FFB_INTEG_BAD_SETTINGS;
+    }
+    if (!(H > 0.0) || !isfinite(H) || !(st->hmax >= FFB_MIN_STEP) || !isfinite(st->hmax) ||
+        st->jac_interval < 0 || st->restart_levels < 0 ||
+        st->restart_levels > FFB_MAX_RESTART_LEVELS || !(st->restart_dtau >= 0.0) ||
+        !(st->tol >= 0.0) || !isfinite(st->tol) || !(st->hmin >= 0.0) || !isfinite(st->hmin)) {
         snprintf(msg, msg_len,
                  "%s (H = %g, hmax = %g, jacobian_interval = %d, restart_levels = %d, "
-                 "restart_dtau = %g)",
+                 "restart_dtau = %g, tol = %g, hmin = %g)",
                  ffb_integ_reason(FFB_INTEG_BAD_SETTINGS), H, st->hmax, st->jac_interval,
-                 st->restart_levels, st->restart_dtau);
+                 st->restart_levels, st->restart_dtau, st->tol, st->hmin);
         return FFB_INTEG_BAD_SETTINGS;
     }
     if (sc->tab_method != st->method) {
@@ -724,13 +768,17 @@ int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work
     {
         /* equal substeps no longer than hmax (a relative slack avoids an extra step from
          * round-off, e.g. 1e-3 / 2.5e-4) */
-        const double r = H / st->hmax;
-        n = (long)ceil(r * (1.0 - 1e-12));
-        if (n < 1) n = 1;
-        if (n > 100000000L) {
-            snprintf(msg, msg_len, "too many substeps (H = %g, hmax = %g)", H, st->hmax);
+        const double r = ceil((H / st->hmax) * (1.0 - 1e-12));
+        /* compared as a double: the cast to long is done only once it is known to fit */
+        if (!(r <= (double)FFB_MAX_SUBSTEPS)) {
+            snprintf(msg, msg_len,
+                     "the step H = %g s needs %g substeps of integrator_hmax = %g s, more than "
+                     "the maximum of %ld per doStep: use a shorter communication step",
+                     H, r, st->hmax, FFB_MAX_SUBSTEPS);
             return FFB_INTEG_BAD_SETTINGS;
         }
+        n = (long)r;
+        if (n < 1) n = 1;
         h = H / (double)n;
     }
     /* A jump of the input excites the fast (1-8 kHz) modes; a transient that the regular
@@ -751,8 +799,9 @@ int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work
             return FFB_INTEG_BAD_SETTINGS;
         }
         if (restart) st->n_restarts += 1.0;
-        rc = ffb_advance_adaptive(st, sc, mw, form, p, tau, x, H, restart, t_done, msg,
-                                  msg_len);
+        long n_tried = 0;
+        rc = ffb_advance_adaptive(st, sc, mw, form, p, tau, x, H, restart, &n_tried, t_done,
+                                  msg, msg_len);
         if (rc != FFB_INTEG_OK) {
             ffb_integ_invalidate(st);
             return rc;

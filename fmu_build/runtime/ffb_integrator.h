@@ -49,8 +49,23 @@ enum {
     FFB_INTEG_SINGULAR = 3,     /* Newton (W) matrix singular */
     FFB_INTEG_MODEL = 4,        /* a generated model function reported failure */
     FFB_INTEG_BAD_SETTINGS = 5,
-    FFB_INTEG_OUT_OF_RANGE = 6  /* elastic displacement beyond the model's validity */
+    FFB_INTEG_OUT_OF_RANGE = 6, /* elastic displacement beyond the model's validity */
+    FFB_INTEG_WORK_LIMIT = 7,   /* FFB_MAX_SUBSTEPS substeps tried without reaching H */
+    FFB_INTEG_WORKING_MODE = 8  /* the cranks left the elbow-out working mode (or B = D) */
 };
+
+/* Maximum work of one ffb_integ_advance call (one fmi2DoStep): substeps tried, accepted or
+ * rejected, not counting the at most FFB_MAX_RESTART_LEVELS + 1 substeps of a graded start.
+ * A step that needs more with fixed substeps (H / hmax above it) is refused before any work;
+ * error control that reaches it stops at the last accepted substep (FFB_INTEG_WORK_LIMIT).
+ * At 35-115 us per substep (default mesh, RODAS5P-DAE, depending on the machine's load) that is
+ * 0.7-2.3 s of computation; with the default integrator_hmax of 1 ms it allows H up to 20 s. */
+#define FFB_MAX_SUBSTEPS 20000L
+#define FFB_MAX_RESTART_LEVELS 20
+
+/* Smallest communication step [s] the integrator takes: below it 1/h and the stage
+ * coefficients c_ij / h lose their meaning (and a subnormal h overflows 1/h). */
+#define FFB_MIN_STEP 1e-15
 
 /* Error control: velocities are weighted against positions with this frequency [rad/s]
  * (about the 170-190 Hz modes that dominate the error). */

@@ -112,7 +112,7 @@ static int run_steps(fmi2Component c, int k0, int k1, double dt, double *out)
 static int bench(int method, double hmax, int jac, int lev, double tol, int reps)
 {
     const int n = 1000;
-    double best = 1e30, q[6];
+    double best = 1e30, q[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
     int r;
     for (r = 0; r < reps; r++) {
         fmi2Component c = new_instance("bench", method, hmax, jac, lev, tol);
