@@ -75,10 +75,13 @@ class FmuRunner:
         s = self.slave()
         s.instantiate(loggingOn=False)
         try:
+            # tol = 0 in SETTINGS: fixed substeps (integrator_error_control = 0)
             s.setInteger([vr["integrator_method"], vr["jacobian_interval"], vr["formulation"],
-                          vr["integrator_restart_levels"]],
-                         [method, jac_interval, formulation, restart_levels])
-            s.setReal([vr["integrator_hmax"], vr["integrator_tol"]], [hmax, tol])
+                          vr["integrator_restart_levels"], vr["integrator_error_control"]],
+                         [method, jac_interval, formulation, restart_levels, int(tol > 0.0)])
+            s.setReal([vr["integrator_hmax"]], [hmax])
+            if tol > 0.0:
+                s.setReal([vr["integrator_tol"]], [tol])
             s.setupExperiment(startTime=0.0)
             s.enterInitializationMode()
             s.exitInitializationMode()
@@ -101,7 +104,8 @@ class FmuRunner:
                    secs, n)
 
 
-#: Settings compared by the benchmark: (label, method, hmax, jacobian_interval).
+#: Settings compared by the benchmark: (label, method, hmax, jacobian_interval,
+#: restart_levels, tol); tol = 0 stands for fixed substeps (integrator_error_control = 0).
 SETTINGS: tuple[tuple[str, int, float, int, int, float], ...] = (
     ("ROS34PW2 h=1ms J/step", 0, 1e-3, 1, 0, 0.0),
     ("ROS34PW2 h=0.25ms J/step", 0, 2.5e-4, 1, 0, 0.0),

@@ -37,6 +37,7 @@ DEFAULT_RESTART_LEVELS = 2
 DEFAULT_RESTART_DTAU = 0.1
 DEFAULT_TOL = 2e-8
 DEFAULT_HMIN = 1e-4
+DEFAULT_ERROR_CONTROL = 1
 
 # Value references.
 VR_Q1_START, VR_Q2_START, VR_QD1_START, VR_QD2_START = 20, 21, 22, 23
@@ -51,6 +52,7 @@ VR_HMIN = 73
 VR_N_SUBSTEPS, VR_N_REJECTED, VR_N_JACOBIANS = 80, 81, 82
 VR_U_BASE, VR_UD_BASE = 1000, 2000
 VRI_FORMULATION, VRI_METHOD, VRI_JAC_INTERVAL, VRI_RESTART_LEVELS = 0, 1, 2, 3
+VRI_ERROR_CONTROL = 4
 
 
 @dataclass
@@ -156,9 +158,9 @@ def variables(info: dict[str, Any]) -> list[Variable]:
                  "0 = every internal substep", "exact", DEFAULT_JAC_INTERVAL, None, {"min": 0},
                  source="integ.jac_interval"),
         Variable("integrator_hmax", VR_HMAX, "Real", "parameter", "fixed",
-                 "maximal internal step: each communication step H is split into ceil(H/hmax) "
-                 "equal substeps", "exact", DEFAULT_HMAX, "s", {"min": 0.0}, min_exclusive=True,
-                 source="integ.hmax"),
+                 "maximal internal step: with fixed substeps each communication step H is split "
+                 "into ceil(H/hmax) equal substeps (at most 20000 per step)", "exact",
+                 DEFAULT_HMAX, "s", {"min": 1e-8, "max": 1.0}, source="integ.hmax"),
         Variable("integrator_restart_levels", VRI_RESTART_LEVELS, "Integer", "parameter",
                  "fixed", "graded start after an input jump larger than integrator_restart_dtau: "
                  "the first substep is replaced by substeps down to h/2^L (0 = off)", "exact",
@@ -167,15 +169,20 @@ def variables(info: dict[str, Any]) -> list[Variable]:
         Variable("integrator_restart_dtau", VR_RESTART_DTAU, "Real", "parameter", "fixed",
                  "input jump that triggers the graded start (max over tau1, tau2)", "exact",
                  DEFAULT_RESTART_DTAU, "N.m", {"min": 0.0}, source="integ.restart_dtau"),
+        Variable("integrator_error_control", VRI_ERROR_CONTROL, "Integer", "parameter",
+                 "fixed", "1 = error-controlled substeps with integrator_tol (RODAS methods), "
+                 "0 = fixed substeps of at most integrator_hmax", "exact",
+                 DEFAULT_ERROR_CONTROL, None, {"min": 0, "max": 1},
+                 source="integ.error_control"),
         Variable("integrator_tol", VR_TOL, "Real", "parameter", "fixed",
-                 "error control of the substeps (RODAS methods): local error tolerance on "
-                 "positions (rates weighted by 1000 rad/s), substeps up to integrator_hmax; "
-                 "0 = fixed substeps", "exact", DEFAULT_TOL, None, {"min": 0.0},
+                 "error control of the substeps (integrator_error_control = 1): local error "
+                 "tolerance on positions (rates weighted by 1000 rad/s), substeps up to "
+                 "integrator_hmax", "exact", DEFAULT_TOL, None, {"min": 1e-14, "max": 1e-2},
                  source="integ.tol"),
         Variable("integrator_hmin", VR_HMIN, "Real", "parameter", "fixed",
                  "error control: smallest substep, a substep of this size is accepted whatever "
                  "its error estimate (bounds the cost after input jumps); 0 = no floor",
-                 "exact", DEFAULT_HMIN, "s", {"min": 0.0}, source="integ.hmin"),
+                 "exact", DEFAULT_HMIN, "s", {"min": 0.0, "max": 1.0}, source="integ.hmin"),
         Variable("tau1", VR_TAU1, "Real", "input", "continuous",
                  "motor torque on crank 1 (q1), held constant over a communication step", None,
                  0.0, "N.m", source="tau[0]"),

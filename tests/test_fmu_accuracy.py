@@ -49,8 +49,9 @@ def test_a_coarse_integrator_setting_fails_the_bar(fmu_dir, model_description, v
                                                    reference) -> None:
     """One 3rd-order step per 1 ms: the comparison is sensitive enough to reject it."""
     out = _run(fmu_dir, model_description, vr,
-               ints={vr["integrator_method"]: 0, vr["jacobian_interval"]: 1},
-               reals={vr["integrator_hmax"]: 1e-3, vr["integrator_tol"]: 0.0})
+               ints={vr["integrator_method"]: 0, vr["jacobian_interval"]: 1,
+                     vr["integrator_error_control"]: 0},
+               reals={vr["integrator_hmax"]: 1e-3})
     err = compare(reference, out[:, 0:2], out[:, 2], out[:, 3], out[:, 4:6])
     assert err["dq"] > BAR["dq"] and err["du1_rel"] > BAR["du1_rel"]
 
@@ -62,8 +63,9 @@ def test_w_method_is_insensitive_to_jacobian_freezing(fmu_dir, model_description
     errs = []
     for jac in (1, 5):
         out = _run(fmu_dir, model_description, vr,
-                   ints={vr["integrator_method"]: 0, vr["jacobian_interval"]: jac},
-                   reals={vr["integrator_hmax"]: 2.5e-4, vr["integrator_tol"]: 0.0})
+                   ints={vr["integrator_method"]: 0, vr["jacobian_interval"]: jac,
+                         vr["integrator_error_control"]: 0},
+                   reals={vr["integrator_hmax"]: 2.5e-4})
         errs.append(compare(reference, out[:, 0:2], out[:, 2], out[:, 3], out[:, 4:6]))
     assert errs[1]["du1_rel"] < 1.5 * errs[0]["du1_rel"]
     assert errs[1]["dq"] < 1.5 * errs[0]["dq"]
@@ -115,9 +117,9 @@ def test_noisy_input_accuracy_and_bounded_cost(fmu_dir, model_description, vr) -
     rng = np.random.default_rng(3)
     tau = 0.316 * rng.standard_normal((300, 2))
 
-    def run(reals):
+    def run(reals, ints=None):
         s = make_slave(fmu_dir, model_description)
-        initialize(s, reals=reals)
+        initialize(s, reals=reals, ints=ints)
         for k in range(300):
             s.setReal([vr["tau1"], vr["tau2"]], list(tau[k]))
             s.doStep(k * 1e-3, (k + 1) * 1e-3 - k * 1e-3)
@@ -128,7 +130,7 @@ def test_noisy_input_accuracy_and_bounded_cost(fmu_dir, model_description, vr) -
 
     q_ref, n_ref = run({vr["integrator_tol"]: 1e-10, vr["integrator_hmin"]: 0.0})
     q_def, n_def = run({})
-    q_fix, _ = run({vr["integrator_tol"]: 0.0, vr["integrator_hmax"]: 2e-4})
+    q_fix, _ = run({vr["integrator_hmax"]: 2e-4}, {vr["integrator_error_control"]: 0})
     assert np.max(np.abs(q_def - q_ref)) < 1e-6
     assert np.max(np.abs(q_fix - q_ref)) > np.max(np.abs(q_def - q_ref))
     # hmin = 0.1 ms: about H/hmin substeps per step at most (plus the end-of-step splits)

@@ -105,3 +105,29 @@ def test_leaving_the_elbow_out_working_mode_is_discarded_with_its_message(
     assert out["status"] == DISCARD, out
     assert any("left the elbow-out working mode" in m for m in out["messages"]), out
     assert out["finite"] and 0.0 < out["t_ok"] < 0.2, out
+
+
+@pytest.mark.parametrize("name,value", [
+    ("integrator_hmax", 1e-300), ("integrator_hmax", 0.0), ("integrator_hmax", 1e300),
+    ("integrator_tol", 0.0), ("integrator_tol", 1e-300), ("integrator_tol", 10.0),
+    ("integrator_hmin", -1e-3), ("integrator_hmin", 1e300)])
+def test_degenerate_integrator_settings_are_refused(fmu_dir, model_description, name,
+                                                    value) -> None:
+    out = _run(fmu_dir, model_description, reals={name: value})
+    assert out["stage"] == "init" and out["status"] == ERROR, out
+    assert any(name in m for m in out["messages"]), out
+
+
+def test_fixed_substeps_are_chosen_explicitly(fmu_dir, model_description) -> None:
+    """integrator_tol = 0 is no longer a switch to fixed substeps (a tolerance of 0 read as
+    "exact" silently gave one 1 ms substep): fixed substeps are integrator_error_control = 0."""
+    from fmu_support import initialize, run_impulse
+
+    vrs = {v.name: v.valueReference for v in model_description.modelVariables}
+    s = make_slave(fmu_dir, model_description)
+    initialize(s, reals={vrs["integrator_hmax"]: 2.5e-4},
+               ints={vrs["integrator_error_control"]: 0})
+    run_impulse(s, vrs, 10)
+    n_sub = s.getReal([vrs["integrator_substeps"]])[0]
+    s.freeInstance()
+    assert n_sub == 10 * 4 + 2  # 4 substeps per ms, the graded start adds 2 at the jump

@@ -8,6 +8,7 @@
  * the step, which the integrator (ffb_integrator.c) takes.
  */
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "ffb_fmu_model.h"
@@ -70,8 +71,10 @@ fmi2Status fmu_model_validate(fmu_instance *in, const char *fn)
     ffb_scratch *sc = ffb_sc(in);
     double chk[3];
     int rc;
-    if (s->integ.tol > 0.0 && !ffb_method_has_error_estimate(s->integ.method)) {
-        return fmu_fail(in, fn, "integrator_tol > 0 (error control) needs a RODAS method");
+    if (s->integ.error_control && !ffb_method_has_error_estimate(s->integ.method)) {
+        return fmu_fail(in, fn,
+                        "integrator_error_control = 1 (error control with integrator_tol) "
+                        "needs a RODAS method; set it to 0 for fixed substeps");
     }
     if (ffb_eval_assembly(&sc->mw, s->q_start, s->p, chk) != 0 || !ffb_all_finite(chk, 3)) {
         return fmu_fail(in, fn, "assembly check failed for q_start = (%g, %g)", s->q_start[0],
@@ -128,10 +131,72 @@ fmi2Status fmu_model_do_step(fmu_instance *in, double h, double *t_done, char *m
     return rc == FFB_INTEG_BAD_SETTINGS ? fmi2Error : fmi2Discard;
 }
 
-int fmu_model_state_plausible(const void *state)
+/* The state has no padding (every byte of a serialized state is a field that
+ * fmu_model_state_check validates): its size is the sum of its members'. */
+typedef char ffb_integ_state_has_no_padding
+    [sizeof(ffb_integ_state) == 8 * sizeof(int) + (8 + 4 * FFB_N_Z * FFB_N_Z + 6) * sizeof(double) +
+                                    (FFB_N_Z + FFB_N_Z % 2) * sizeof(int)
+         ? 1
+         : -1];
+typedef char ffb_state_has_no_padding
+    [sizeof(ffb_state) ==
+             sizeof(ffb_integ_state) +
+                 (FFB_N_X + 3 * FFB_N_Q + FFB_NP + FFB_N_SPARE_REAL + 1) * sizeof(double) +
+                 (2 + FFB_N_SPARE_INT + 1 + (FFB_N_SPARE_INT + 1) % 2) * sizeof(int)
+         ? 1
+         : -1];
+
+const char *fmu_model_state_check(fmu_instance *in, const void *state, int phase, char *buf,
+                                  size_t n)
 {
     const ffb_state *s = (const ffb_state *)state;
-    return ffb_all_finite(s->x, FFB_N_X) && ffb_all_finite(s->p, FFB_NP) &&
-           ffb_all_finite(s->tau, FFB_N_Q) && ffb_form_valid(s->formulation) &&
-           ffb_method_name(s->integ.method) != NULL;
+    const char *bad;
+    size_t k;
+    if (!ffb_all_finite(s->x, FFB_N_X) || !ffb_all_finite(s->tau, FFB_N_Q) ||
+        !ffb_all_finite(s->p, FFB_NP) || !ffb_all_finite(s->q_start, FFB_N_Q) ||
+        !ffb_all_finite(s->qd_start, FFB_N_Q) ||
+        !ffb_all_finite(s->spare_real, FFB_N_SPARE_REAL + 1)) {
+        snprintf(buf, n, "a state value, input or parameter is not finite");
+        return buf;
+    }
+    if (!ffb_form_valid(s->formulation) || !ffb_method_name(s->integ.method)) {
+        snprintf(buf, n, "formulation %d or integrator method %d unknown", s->formulation,
+                 s->integ.method);
+        return buf;
+    }
+    for (k = 0; k < sizeof(s->reserved) / sizeof(s->reserved[0]); k++) {
+        if (s->reserved[k] != 0) {
+            snprintf(buf, n, "reserved slot %d is %d, not 0", (int)k, s->reserved[k]);
+            return buf;
+        }
+    }
+    if (s->spare_int[FFB_N_SPARE_INT] != 0 || s->spare_real[FFB_N_SPARE_REAL] != 0.0) {
+        snprintf(buf, n, "the unused spare slots are not 0");
+        return buf;
+    }
+    bad = ffb_integ_state_check(&s->integ, buf, n);
+    if (bad) return bad;
+    for (k = 0; k < FFB_N_U; k++) {
+        if (fabs(s->x[FFB_X_U + k]) > FFB_U_LIMIT) {
+            snprintf(buf, n, "elastic DOF %d = %g is beyond the model's validity", (int)k + 1,
+                     s->x[FFB_X_U + k]);
+            return buf;
+        }
+    }
+    if (phase & (FMU_PH_STEP | FMU_PH_TERMINATED)) {
+        /* a running state: settings as fmi2ExitInitializationMode accepts them, the cranks in
+         * the elbow-out working mode */
+        double chk[3];
+        if (s->integ.error_control && !ffb_method_has_error_estimate(s->integ.method)) {
+            snprintf(buf, n, "error control with a method without an error estimate");
+            return buf;
+        }
+        if (ffb_eval_assembly(&ffb_sc(in)->mw, s->x + FFB_X_Q, s->p, chk) != 0 ||
+            !(chk[0] > 0.0) || !(chk[1] > 0.0) || !(chk[2] < 0.0)) {
+            snprintf(buf, n, "the crank angles (%g, %g) are outside the elbow-out working mode",
+                     s->x[FFB_X_Q], s->x[FFB_X_Q + 1]);
+            return buf;
+        }
+    }
+    return NULL;
 }

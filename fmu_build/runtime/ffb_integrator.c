@@ -324,6 +324,53 @@ static int ffb_tableau_init(ffb_tableau *t, int method)
 
 /* ---------------------------------------------------------------- state */
 
+const char *ffb_integ_state_check(const ffb_integ_state *st, char *buf, size_t n)
+{
+    const double stats[6] = {st->n_steps, st->n_feval, st->n_jac,
+                             st->n_lu,    st->n_restarts, st->n_rejected};
+    const size_t nm = (size_t)FFB_N_Z * FFB_N_Z;
+    int k;
+    if ((st->jac_valid != 0 && st->jac_valid != 1) || (st->w_valid != 0 && st->w_valid != 1) ||
+        (st->error_control != 0 && st->error_control != 1) || st->reserved != 0 ||
+        st->jac_age < 0) {
+        snprintf(buf, n, "integrator flags out of range (jacobian %d, factorization %d, age %d)",
+                 st->jac_valid, st->w_valid, st->jac_age);
+        return buf;
+    }
+    if (!ffb_all_finite(st->tau_prev, 2) || !isfinite(st->h_next) || !(st->h_next >= 0.0) ||
+        !isfinite(st->w_h) || !(st->w_h >= 0.0) || (st->w_valid && !(st->w_h > 0.0))) {
+        snprintf(buf, n, "integrator memory out of range (h_next %g, w_h %g)", st->h_next,
+                 st->w_h);
+        return buf;
+    }
+    if (!ffb_all_finite(st->M0, nm) || !ffb_all_finite(st->C0, nm) ||
+        !ffb_all_finite(st->K0, nm) || !ffb_all_finite(st->W, nm)) {
+        snprintf(buf, n, "the frozen Jacobian or its factorization is not finite");
+        return buf;
+    }
+    for (k = 0; k < 6; k++) {
+        if (!isfinite(stats[k]) || !(stats[k] >= 0.0)) {
+            snprintf(buf, n, "integrator statistic %d = %g is not a count", k, stats[k]);
+            return buf;
+        }
+    }
+    for (k = 0; k < FFB_N_Z; k++) {
+        const int lo = st->w_valid ? k : 0;
+        if (st->piv[k] < lo || st->piv[k] >= FFB_N_Z) {
+            snprintf(buf, n, "pivot index %d of row %d is outside %d..%d", st->piv[k], k, lo,
+                     FFB_N_Z - 1);
+            return buf;
+        }
+    }
+    for (k = FFB_N_Z; k < (int)(sizeof(st->piv) / sizeof(st->piv[0])); k++) {
+        if (st->piv[k] != 0) {
+            snprintf(buf, n, "spare pivot slot is %d, not 0", st->piv[k]);
+            return buf;
+        }
+    }
+    return NULL;
+}
+
 void ffb_integ_invalidate(ffb_integ_state *st)
 {
     st->jac_valid = 0;
@@ -733,7 +780,8 @@ int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work
     if (!(H > 0.0) || !isfinite(H) || !(st->hmax >= FFB_MIN_STEP) || !isfinite(st->hmax) ||
         st->jac_interval < 0 || st->restart_levels < 0 ||
         st->restart_levels > FFB_MAX_RESTART_LEVELS || !(st->restart_dtau >= 0.0) ||
-        !(st->tol >= 0.0) || !isfinite(st->tol) || !(st->hmin >= 0.0) || !isfinite(st->hmin)) {
+        (st->error_control && !(st->tol > 0.0)) || !isfinite(st->tol) || !(st->hmin >= 0.0) ||
+        !isfinite(st->hmin)) {
         snprintf(msg, msg_len,
                  "%s (H = %g, hmax = %g, jacobian_interval = %d, restart_levels = %d, "
                  "restart_dtau = %g, tol = %g, hmin = %g)",
@@ -776,9 +824,10 @@ int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work
     if (st->jac_interval >= 1 && (!st->jac_valid || st->jac_age >= st->jac_interval)) {
         rc = ffb_refresh_jacobian(st, sc, mw, form, p, tau, x);
     }
-    if (st->tol > 0.0 && rc == FFB_INTEG_OK) {
+    if (st->error_control && rc == FFB_INTEG_OK) {
         if (!ffb_method_has_error_estimate(sc->tab.method)) {
-            snprintf(msg, msg_len, "error control (integrator_tol > 0) needs a RODAS method");
+            snprintf(msg, msg_len,
+                     "error control (integrator_error_control = 1) needs a RODAS method");
             return FFB_INTEG_BAD_SETTINGS;
         }
         if (restart) st->n_restarts += 1.0;

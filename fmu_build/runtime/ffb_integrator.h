@@ -13,10 +13,10 @@
  * so one LU of an NZ x NZ matrix serves every stage and substep while h and J stay unchanged.
  * F itself is always evaluated exactly (mass matrix + Cholesky per stage).
  *
- * Settings: method; fixed substeps (tol = 0: each communication step H is split into
- * ceil(H/hmax) equal substeps) or error control (tol > 0, RODAS methods: the last stage
- * increment is the embedded error estimate; substeps between hmin and hmax); how often the
- * Jacobian is refreshed; a graded start after input jumps; optionally the DAE stage form
+ * Settings: method; fixed substeps (error_control = 0: each communication step H is split
+ * into ceil(H/hmax) equal substeps) or error control (error_control = 1, RODAS methods: the
+ * last stage increment is the embedded error estimate; substeps between hmin and hmax); how
+ * often the Jacobian is refreshed; a graded start after input jumps; optionally the DAE stage form
  * (residual f - M a per stage instead of M^-1 f, see ffb_integrator.c).
  * No global mutable state: everything lives in the structs below, owned by the caller.
  */
@@ -83,28 +83,34 @@ typedef struct {
 
 /* Settings and memory of the integrator that belong to the simulation state (plain data:
  * copied by fmi2GetFMUstate and serialized byte for byte). All zero is the state at rest with
- * no Jacobian and zero statistics. */
+ * no Jacobian and zero statistics. The members are ordered so that the struct has no padding
+ * (ints in pairs, then doubles, then the pivots; ffb_fmu_model.c checks the size): every byte
+ * of a serialized state belongs to a member that fmi2DeSerializeFMUstate validates. */
 typedef struct {
     int method;
-    int jac_interval;  /* 0: refresh J every substep; k >= 1: every k communication steps */
-    double hmax;       /* maximal internal step [s] */
+    int jac_interval;   /* 0: refresh J every substep; k >= 1: every k communication steps */
     int restart_levels; /* graded substeps after an input jump: 0 = off, L = down to h/2^L */
+    int jac_valid;
+    int jac_age;        /* communication steps since the last refresh */
+    int w_valid;
+    int error_control;  /* 1: error-controlled substeps with tol (RODAS methods), 0: fixed */
+    int reserved;       /* 0 (keeps the number of ints even) */
+    double hmax;         /* maximal internal step [s] */
     double restart_dtau; /* input jump [N.m] above which the graded start is used */
     double tau_prev[2];  /* input of the previous communication step */
-    double tol;          /* > 0: error-controlled substeps (RODAS methods), 0: fixed substeps */
+    double tol;          /* error control: local error tolerance */
     double h_next;       /* error control: proposed next substep (0 = none yet) */
     double hmin;         /* error control: smallest substep; a step at hmin is accepted */
-    int jac_valid;
-    int jac_age;       /* communication steps since the last refresh */
-    int w_valid;
-    double w_h;        /* step size the W factorization belongs to */
+    double w_h;          /* step size the W factorization belongs to */
     double M0[FFB_N_Z * FFB_N_Z];
     double C0[FFB_N_Z * FFB_N_Z];
     double K0[FFB_N_Z * FFB_N_Z];
     double W[FFB_N_Z * FFB_N_Z];
-    int piv[FFB_N_Z];
     /* statistics */
     double n_steps, n_feval, n_jac, n_lu, n_restarts, n_rejected;
+    /* row interchanges of the LU of W (LAPACK convention: row k was swapped with piv[k] >= k);
+     * one more slot when N_Z is odd keeps the size a multiple of 8 (it stays 0) */
+    int piv[FFB_N_Z + FFB_N_Z % 2];
 } ffb_integ_state;
 
 /* Scratch memory (not part of the state). */
@@ -133,8 +139,14 @@ typedef struct {
 /* Name of a method, or NULL for an unknown id. */
 const char *ffb_method_name(int method);
 
-/* 1 when the method has an embedded error estimate (error control, integrator_tol > 0). */
+/* 1 when the method has an embedded error estimate (needed by error control). */
 int ffb_method_has_error_estimate(int method);
+
+/* Checks the memory part of a restored state (the settings are checked against the variable
+ * table's ranges by the caller): flags 0/1, counters >= 0, every real finite, statistics
+ * >= 0, pivot indices in range (piv[k] in k..N_Z-1 while the factorization is valid, which makes
+ * the row interchanges a permutation), the spare slot 0. Returns NULL or why not (in buf). */
+const char *ffb_integ_state_check(const ffb_integ_state *st, char *buf, size_t n);
 
 /* Marks the frozen Jacobian stale (e.g. after a parameter or formulation change). */
 void ffb_integ_invalidate(ffb_integ_state *st);

@@ -12,6 +12,7 @@
  * FMU-state copies and their serialization are in fmu_state.c, logging in fmu_log.c.
  */
 #include <math.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "ffb_fmu_config.h"
@@ -19,11 +20,16 @@
 #include "fmu_model.h"
 #include "fmu_variables.h"
 
+/* Sets of states (FMI 2.0, section 4.2.4, co-simulation). stepInProgress and stepCanceled are
+ * never entered: fmi2DoStep does not return fmi2Pending. */
 #define PH_ALIVE                                                                              \
-    (FMU_PH_INSTANTIATED | FMU_PH_INIT | FMU_PH_STEP | FMU_PH_TERMINATED | FMU_PH_ERROR)
+    (FMU_PH_INSTANTIATED | FMU_PH_INIT | FMU_PH_STEP | FMU_PH_STEP_FAILED | FMU_PH_TERMINATED | \
+     FMU_PH_ERROR)
 #define PH_CONFIGURE (FMU_PH_INSTANTIATED | FMU_PH_INIT | FMU_PH_STEP)
-#define PH_READ (FMU_PH_INIT | FMU_PH_STEP | FMU_PH_TERMINATED | FMU_PH_ERROR)
-#define PH_AFTER_INIT (FMU_PH_STEP | FMU_PH_TERMINATED | FMU_PH_ERROR)
+#define PH_READ                                                                               \
+    (FMU_PH_INIT | FMU_PH_STEP | FMU_PH_STEP_FAILED | FMU_PH_TERMINATED | FMU_PH_ERROR)
+#define PH_AFTER_INIT (FMU_PH_STEP | FMU_PH_STEP_FAILED | FMU_PH_TERMINATED | FMU_PH_ERROR)
+#define PH_STATUS (FMU_PH_STEP | FMU_PH_STEP_FAILED | FMU_PH_TERMINATED)
 
 /* The state machine: in which states each FMI function may be called. */
 static const struct {
@@ -34,7 +40,7 @@ static const struct {
     [FMU_F_SETUP_EXPERIMENT] = {"fmi2SetupExperiment", FMU_PH_INSTANTIATED},
     [FMU_F_ENTER_INIT] = {"fmi2EnterInitializationMode", FMU_PH_INSTANTIATED},
     [FMU_F_EXIT_INIT] = {"fmi2ExitInitializationMode", FMU_PH_INIT},
-    [FMU_F_TERMINATE] = {"fmi2Terminate", FMU_PH_STEP},
+    [FMU_F_TERMINATE] = {"fmi2Terminate", FMU_PH_STEP | FMU_PH_STEP_FAILED},
     [FMU_F_RESET] = {"fmi2Reset", PH_ALIVE},
     [FMU_F_GET_REAL] = {"fmi2GetReal", PH_READ},
     [FMU_F_GET_INTEGER] = {"fmi2GetInteger", PH_READ},
@@ -54,22 +60,24 @@ static const struct {
     [FMU_F_SET_INPUT_DERIVATIVES] = {"fmi2SetRealInputDerivatives", PH_CONFIGURE},
     [FMU_F_GET_OUTPUT_DERIVATIVES] = {"fmi2GetRealOutputDerivatives", PH_AFTER_INIT},
     [FMU_F_DO_STEP] = {"fmi2DoStep", FMU_PH_STEP},
-    [FMU_F_CANCEL_STEP] = {"fmi2CancelStep", FMU_PH_STEP},
-    [FMU_F_GET_STATUS] = {"fmi2GetStatus", PH_AFTER_INIT},
-    [FMU_F_GET_REAL_STATUS] = {"fmi2GetRealStatus", PH_AFTER_INIT},
-    [FMU_F_GET_INTEGER_STATUS] = {"fmi2GetIntegerStatus", PH_AFTER_INIT},
-    [FMU_F_GET_BOOLEAN_STATUS] = {"fmi2GetBooleanStatus", PH_AFTER_INIT},
-    [FMU_F_GET_STRING_STATUS] = {"fmi2GetStringStatus", PH_AFTER_INIT},
+    [FMU_F_CANCEL_STEP] = {"fmi2CancelStep", 0}, /* stepInProgress only */
+    [FMU_F_GET_STATUS] = {"fmi2GetStatus", PH_STATUS},
+    [FMU_F_GET_REAL_STATUS] = {"fmi2GetRealStatus", PH_STATUS},
+    [FMU_F_GET_INTEGER_STATUS] = {"fmi2GetIntegerStatus", PH_STATUS},
+    [FMU_F_GET_BOOLEAN_STATUS] = {"fmi2GetBooleanStatus", PH_STATUS},
+    [FMU_F_GET_STRING_STATUS] = {"fmi2GetStringStatus", PH_STATUS},
 };
 
 const char *fmu_function_name(fmu_function f) { return fmu_calls[f].name; }
 
 int fmu_enter(fmu_instance *in, fmu_function f)
 {
+    int phase;
     if (!in) return 0;
-    if (!(in->sim.phase & fmu_calls[f].allowed)) {
-        fmu_fail(in, fmu_calls[f].name, "not allowed in state '%s'",
-                 fmu_phase_name(in->sim.phase));
+    phase = (in->sim.phase == FMU_PH_STEP && in->sim.discarded) ? FMU_PH_STEP_FAILED
+                                                                : in->sim.phase;
+    if (!(phase & fmu_calls[f].allowed)) {
+        fmu_fail(in, fmu_calls[f].name, "not allowed in state '%s'", fmu_phase_name(phase));
         return 0;
     }
     fmu_log(in, fmi2OK, FMU_CAT_CALLS, "%s", fmu_calls[f].name);
@@ -152,6 +160,33 @@ static fmi2Status fmu_check_parameters(fmu_instance *in, const char *fn)
         if (!fmu_in_range(v, value)) return fmu_range_error(in, fn, v, value);
     }
     return fmi2OK;
+}
+
+const char *fmu_check_table_values(const void *state, int check_ranges, char *buf, size_t n)
+{
+    size_t k;
+    for (k = 0; k < fmu_n_variables; k++) {
+        const fmu_variable *v = &fmu_variables[k];
+        const unsigned char *at = (const unsigned char *)state + v->offset;
+        double value;
+        if (v->computed >= 0) continue;
+        if (v->type == FMU_REAL) {
+            memcpy(&value, at, sizeof(value));
+        } else {
+            int iv;
+            memcpy(&iv, at, sizeof(iv));
+            value = (double)iv;
+        }
+        if (!isfinite(value)) {
+            snprintf(buf, n, "%s = %g is not finite", v->name, value);
+            return buf;
+        }
+        if (check_ranges && v->causality == FMU_PARAMETER && !fmu_in_range(v, value)) {
+            snprintf(buf, n, "parameter %s = %g is outside its range", v->name, value);
+            return buf;
+        }
+    }
+    return NULL;
 }
 
 /* ---------------------------------------------------------------- common functions */
@@ -285,6 +320,7 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c)
     if (!fmu_enter(in, FMU_F_ENTER_INIT)) return fmi2Error;
     in->sim.phase = FMU_PH_INIT;
     fmu_model_sync(in);
+    in->sim.has_values = 1;
     return fmi2OK;
 }
 
@@ -329,6 +365,13 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     const char *fn = fmu_function_name(FMU_F_GET_REAL);
     size_t i;
     if (!fmu_enter_access(in, FMU_F_GET_REAL, nvr, vr, value)) return fmi2Error;
+    if (!in->sim.has_values && nvr > 0) {
+        /* the error state of an instance that never reached initialization mode: its state
+         * holds no values (refused rather than answered with zeros that look valid) */
+        return fmu_refuse(in, fn,
+                          "no values to return: the instance failed before initialization "
+                          "(reset it or restore an FMU state)");
+    }
     if (in->sim.phase == FMU_PH_INIT) fmu_model_sync(in);
     for (i = 0; i < nvr; i++) {
         const fmu_variable *v = fmu_find_variable(FMU_REAL, vr[i]);

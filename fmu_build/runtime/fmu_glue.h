@@ -27,7 +27,10 @@ enum {
     FMU_PH_STEP = 1 << 2,
     FMU_PH_TERMINATED = 1 << 3,
     FMU_PH_ERROR = 1 << 4,
-    FMU_PH_FATAL = 1 << 5
+    FMU_PH_FATAL = 1 << 5,
+    /* stepFailed of the standard: FMU_PH_STEP after a discarded step (fmu_sim.discarded). Never
+     * stored in fmu_sim.phase; used in the masks of allowed states. */
+    FMU_PH_STEP_FAILED = 1 << 6
 };
 
 /* Log categories (bit k is fmu_log_categories[k]). */
@@ -43,14 +46,17 @@ enum {
 #define FMU_NAMELEN 256
 #define FMU_MSGLEN 512
 
-/* The simulation state the glue keeps for every model (plain data; part of an FMU state). */
+/* The simulation state the glue keeps for every model (plain data; part of an FMU state).
+ * Four ints, then doubles: no padding, every byte of it is validated on deserialization. */
 typedef struct {
-    int phase;
+    int phase;             /* one FMU_PH_* bit */
+    int stop_time_defined; /* 0 or 1 */
+    int discarded;         /* 0 or 1: a step was discarded (stepFailed) */
+    int has_values;        /* 0 or 1: the model state holds values a getter may return (set in
+                            * initialization mode; 0 after instantiation and fmi2Reset) */
     double time;
     double start_time;
     double stop_time;
-    int stop_time_defined;
-    int discarded;
     double last_successful_time;
 } fmu_sim;
 
@@ -72,6 +78,13 @@ void fmu_log(fmu_instance *in, fmi2Status st, unsigned cat, const char *fmt, ...
 void fmu_log_early(const fmi2CallbackFunctions *cb, const char *name, const char *fmt, ...);
 /* Logs "fn: message" as an error, puts the instance into the error state, returns fmi2Error. */
 fmi2Status fmu_fail(fmu_instance *in, const char *fn, const char *fmt, ...);
+/* Logs "fn: message" as an error and returns fmi2Error, leaving the instance as it was (for
+ * refused input that did not touch the instance, e.g. a corrupt serialized state). */
+fmi2Status fmu_refuse(fmu_instance *in, const char *fn, const char *fmt, ...);
+/* The parameters and inputs of state (a model state block) against the variable table: every
+ * value finite, and parameters inside their ranges when check_ranges. Returns NULL when they
+ * are, else a description of the first offending variable (in buf). */
+const char *fmu_check_table_values(const void *state, int check_ranges, char *buf, size_t n);
 /* Name of an instance state, for messages. */
 const char *fmu_phase_name(int phase);
 

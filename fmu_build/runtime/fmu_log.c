@@ -65,9 +65,22 @@ fmi2Status fmu_fail(fmu_instance *in, const char *fn, const char *fmt, ...)
     return fmi2Error;
 }
 
+fmi2Status fmu_refuse(fmu_instance *in, const char *fn, const char *fmt, ...)
+{
+    char buf[FMU_MSGLEN];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(buf, sizeof(buf), fmt, ap);
+    va_end(ap);
+    fmu_log(in, fmi2Error, FMU_CAT_ERROR, "%s: %s", fn, buf);
+    return fmi2Error;
+}
+
 const char *fmu_phase_name(int phase)
 {
     switch (phase) {
+    case FMU_PH_STEP_FAILED:
+        return "stepFailed (a step was discarded: reset the FMU or restore an FMU state)";
     case FMU_PH_INSTANTIATED: return "instantiated";
     case FMU_PH_INIT: return "initializationMode";
     case FMU_PH_STEP: return "slaveInitialized";

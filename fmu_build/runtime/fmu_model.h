@@ -42,8 +42,11 @@ int fmu_model_get_computed(fmu_instance *in, int k, double *value);
 fmi2Status fmu_model_do_step(fmu_instance *in, double h, double *t_done, char *msg,
                              size_t msg_len);
 
-/* Checks a state block restored from serialized bytes (after the sizes were checked).
- * Returns 1 when it is usable. */
-int fmu_model_state_plausible(const void *state);
+/* Checks a state block restored from serialized bytes (after the header, the glue's state and
+ * the table's values were checked; phase is the restored instance state). Returns NULL when
+ * every field is valid, else a description (in buf). in gives the scratch memory only: the
+ * instance is not changed. */
+const char *fmu_model_state_check(fmu_instance *in, const void *state, int phase, char *buf,
+                                  size_t n);
 
 #endif /* FMU_MODEL_H */

@@ -4,9 +4,15 @@
  *
  * Serialized layout: tag (16 bytes, zero padded), format version, size of fmu_sim, size of the
  * model state (uint32 little endian each), GUID (64 bytes, zero padded), then fmu_sim and the
- * model state as raw bytes. Deserialization checks every header field, then the restored
- * instance state and the model's own plausibility check.
+ * model state as raw bytes (neither has padding: every byte is a field). Deserialization
+ * compares the header byte for byte with the one this FMU writes, then validates every field
+ * of fmu_sim (state, flags, times), every value of the variable table (finite; parameters in
+ * range once initialized) and the rest of the model state (fmu_model_state_check). Anything
+ * else is refused with fmi2Error and a message, and the instance and the FMUstate being
+ * overwritten stay as they were.
  */
+#include <math.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "ffb_fmu_config.h"
@@ -14,7 +20,7 @@
 #include "fmu_model.h"
 
 #define FMU_STATE_MAGIC 0x464d5553u /* "FMUS" */
-#define FMU_SERIAL_VERSION 2u
+#define FMU_SERIAL_VERSION 3u
 #define FMU_SERIAL_TAG "FMI2-FMU-STATE"
 #define FMU_SER_TAGLEN 16
 #define FMU_SER_GUIDLEN 64
@@ -110,6 +116,19 @@ static unsigned long fmu_get_u32(const fmi2Byte *p)
            ((unsigned long)u[3] << 24);
 }
 
+/* The header of a serialized state of this FMU (FMU_SER_HEADER bytes). */
+static void fmu_header(fmi2Byte *p)
+{
+    memset(p, 0, FMU_SER_HEADER);
+    memcpy(p, FMU_SERIAL_TAG, strlen(FMU_SERIAL_TAG));
+    p += FMU_SER_TAGLEN;
+    fmu_put_u32(p, FMU_SERIAL_VERSION);
+    fmu_put_u32(p + 4, (unsigned long)sizeof(fmu_sim));
+    fmu_put_u32(p + 8, (unsigned long)fmu_model_state_size());
+    p += 12;
+    strncpy((char *)p, FMU_GUID, FMU_SER_GUIDLEN - 1);
+}
+
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
 {
     fmu_instance *in = (fmu_instance *)c;
@@ -140,19 +159,79 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
         return fmu_fail(in, fn, "buffer of %lu bytes is too small (%lu needed)",
                         (unsigned long)size, (unsigned long)fmu_serialized_size());
     }
-    memset(p, 0, FMU_SER_HEADER);
-    memcpy(p, FMU_SERIAL_TAG, strlen(FMU_SERIAL_TAG));
-    p += FMU_SER_TAGLEN;
-    fmu_put_u32(p, FMU_SERIAL_VERSION);
-    fmu_put_u32(p + 4, (unsigned long)sizeof(fmu_sim));
-    fmu_put_u32(p + 8, (unsigned long)fmu_model_state_size());
-    p += 12;
-    strncpy((char *)p, FMU_GUID, FMU_SER_GUIDLEN - 1);
-    p += FMU_SER_GUIDLEN;
+    fmu_header(p);
+    p += FMU_SER_HEADER;
     memcpy(p, &st->sim, sizeof(fmu_sim));
     p += sizeof(fmu_sim);
     memcpy(p, fmu_saved_model(st), fmu_model_state_size());
     return fmi2OK;
+}
+
+/* Printable form of untrusted bytes for a message: printable ASCII kept, anything else (and
+ * the backslash) as \xNN; stops at the first zero byte. */
+static void fmu_sanitize(const fmi2Byte *bytes, size_t n, char *out, size_t out_len)
+{
+    static const char hex[] = "0123456789abcdef";
+    size_t i, j = 0;
+    for (i = 0; i < n && bytes[i] != 0 && j + 5 < out_len; i++) {
+        const unsigned char ch = (unsigned char)bytes[i];
+        if (ch >= 0x20 && ch < 0x7f && ch != '\\') {
+            out[j++] = (char)ch;
+        } else {
+            out[j++] = '\\';
+            out[j++] = 'x';
+            out[j++] = hex[ch >> 4];
+            out[j++] = hex[ch & 15u];
+        }
+    }
+    out[j] = '\0';
+}
+
+/* The restored fmu_sim: every field in range and consistent. Returns NULL or why not. */
+static const char *fmu_check_sim(const fmu_sim *s, char *buf, size_t n)
+{
+    const double tol = 1e-9 * (1.0 + fabs(s->time));
+    if (!(s->phase & PH_STATE_OK) || (s->phase & (s->phase - 1)) != 0) {
+        snprintf(buf, n, "instance state %d is not one of the FMU's states", s->phase);
+        return buf;
+    }
+    if ((s->stop_time_defined != 0 && s->stop_time_defined != 1) ||
+        (s->discarded != 0 && s->discarded != 1) || (s->has_values != 0 && s->has_values != 1)) {
+        snprintf(buf, n, "flags out of range (stop time defined %d, discarded %d, values %d)",
+                 s->stop_time_defined, s->discarded, s->has_values);
+        return buf;
+    }
+    if (!isfinite(s->time) || !isfinite(s->start_time) || !isfinite(s->stop_time) ||
+        !isfinite(s->last_successful_time)) {
+        snprintf(buf, n, "a time is not finite");
+        return buf;
+    }
+    if (s->stop_time_defined && !(s->stop_time >= s->start_time)) {
+        snprintf(buf, n, "stop time %.17g before the start time %.17g", s->stop_time,
+                 s->start_time);
+        return buf;
+    }
+    if (s->phase & (FMU_PH_INIT | FMU_PH_STEP | FMU_PH_TERMINATED)) {
+        if (!s->has_values) {
+            snprintf(buf, n, "state '%s' without values", fmu_phase_name(s->phase));
+            return buf;
+        }
+    }
+    if (s->phase & (FMU_PH_STEP | FMU_PH_TERMINATED)) {
+        if (s->time < s->start_time - tol ||
+            (s->stop_time_defined && s->time > s->stop_time + tol) ||
+            s->last_successful_time != s->time) {
+            snprintf(buf, n,
+                     "time %.17g inconsistent with the start time %.17g, the stop time %.17g "
+                     "or the last successful time %.17g",
+                     s->time, s->start_time, s->stop_time, s->last_successful_time);
+            return buf;
+        }
+    } else if (s->discarded) {
+        snprintf(buf, n, "a discarded step in state '%s'", fmu_phase_name(s->phase));
+        return buf;
+    }
+    return NULL;
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
@@ -163,56 +242,63 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     const fmi2Byte *p = serializedState;
     fmu_saved *st, *fresh;
     fmu_sim sim;
-    char guid[FMU_SER_GUIDLEN];
+    fmi2Byte expect[FMU_SER_HEADER];
+    char why[FMU_MSGLEN];
+    const char *bad;
+    /* Every refusal below leaves the instance and *FMUstate as they were (fmu_refuse). */
     if (!fmu_enter(in, FMU_F_DESERIALIZE)) return fmi2Error;
     if (!serializedState || !FMUstate) {
-        return fmu_fail(in, fn, "serializedState or FMUstate pointer is NULL");
+        return fmu_refuse(in, fn, "serializedState or FMUstate pointer is NULL");
+    }
+    if (*FMUstate != NULL && ((fmu_saved *)*FMUstate)->magic != FMU_STATE_MAGIC) {
+        return fmu_refuse(in, fn, "the FMUstate to overwrite was not created by this FMU");
     }
     if (size != fmu_serialized_size()) {
-        return fmu_fail(in, fn, "serialized state has %lu bytes, expected %lu",
-                        (unsigned long)size, (unsigned long)fmu_serialized_size());
+        return fmu_refuse(in, fn, "serialized state has %lu bytes, expected %lu",
+                          (unsigned long)size, (unsigned long)fmu_serialized_size());
     }
-    if (memcmp(p, FMU_SERIAL_TAG, strlen(FMU_SERIAL_TAG)) != 0) {
-        return fmu_fail(in, fn, "not a serialized %s state", FMU_MODEL_IDENTIFIER);
+    /* the header as this FMU writes it, compared byte for byte (zero padding included) */
+    fmu_header(expect);
+    if (memcmp(p, expect, FMU_SER_TAGLEN) != 0) {
+        return fmu_refuse(in, fn, "not a serialized %s state", FMU_MODEL_IDENTIFIER);
     }
-    p += FMU_SER_TAGLEN;
-    if (fmu_get_u32(p) != FMU_SERIAL_VERSION) {
-        return fmu_fail(in, fn, "serialization version %lu is not supported (expected %u)",
-                        fmu_get_u32(p), FMU_SERIAL_VERSION);
+    if (memcmp(p + FMU_SER_TAGLEN, expect + FMU_SER_TAGLEN, 4) != 0) {
+        return fmu_refuse(in, fn, "serialization version %lu is not supported (expected %u)",
+                          fmu_get_u32(p + FMU_SER_TAGLEN), FMU_SERIAL_VERSION);
     }
-    if (fmu_get_u32(p + 4) != (unsigned long)sizeof(fmu_sim) ||
-        fmu_get_u32(p + 8) != (unsigned long)fmu_model_state_size()) {
-        return fmu_fail(in, fn, "serialized state has incompatible sizes (%lu + %lu bytes)",
-                        fmu_get_u32(p + 4), fmu_get_u32(p + 8));
+    if (memcmp(p + FMU_SER_TAGLEN + 4, expect + FMU_SER_TAGLEN + 4, 8) != 0) {
+        return fmu_refuse(in, fn, "serialized state has incompatible sizes (%lu + %lu bytes)",
+                          fmu_get_u32(p + FMU_SER_TAGLEN + 4),
+                          fmu_get_u32(p + FMU_SER_TAGLEN + 8));
     }
-    p += 12;
-    memcpy(guid, p, FMU_SER_GUIDLEN);
-    guid[FMU_SER_GUIDLEN - 1] = '\0';
-    if (strcmp(guid, FMU_GUID) != 0) {
-        return fmu_fail(in, fn, "serialized state belongs to another FMU (GUID %s)", guid);
+    p += FMU_SER_TAGLEN + 12;
+    if (memcmp(p, expect + FMU_SER_TAGLEN + 12, FMU_SER_GUIDLEN) != 0) {
+        char shown[4 * FMU_SER_GUIDLEN + 1];
+        fmu_sanitize(p, FMU_SER_GUIDLEN, shown, sizeof(shown));
+        return fmu_refuse(in, fn, "serialized state belongs to another FMU (GUID '%s', this is %s)",
+                          shown, FMU_GUID);
     }
     p += FMU_SER_GUIDLEN;
     memcpy(&sim, p, sizeof(fmu_sim));
     p += sizeof(fmu_sim);
-    if (!(sim.phase & PH_STATE_OK) || (sim.phase & (sim.phase - 1)) != 0) {
-        return fmu_fail(in, fn, "serialized state is corrupt (instance state %d)", sim.phase);
-    }
+    bad = fmu_check_sim(&sim, why, sizeof(why));
+    if (bad) return fmu_refuse(in, fn, "serialized state is corrupt: %s", bad);
     /* restore into a fresh copy first: a corrupt state leaves *FMUstate untouched */
     fresh = (fmu_saved *)in->cb.allocateMemory(1, sizeof(fmu_saved) + fmu_model_state_size());
-    if (!fresh) return fmu_fail(in, fn, "out of memory");
+    if (!fresh) return fmu_refuse(in, fn, "out of memory");
     memcpy(fmu_saved_model(fresh), p, fmu_model_state_size());
-    if (!fmu_model_state_plausible(fmu_saved_model(fresh))) {
+    bad = fmu_check_table_values(fmu_saved_model(fresh),
+                                 (sim.phase & (FMU_PH_STEP | FMU_PH_TERMINATED)) != 0, why,
+                                 sizeof(why));
+    if (!bad) bad = fmu_model_state_check(in, fmu_saved_model(fresh), sim.phase, why, sizeof(why));
+    if (bad) {
         in->cb.freeMemory(fresh);
-        return fmu_fail(in, fn, "serialized state is corrupt");
+        return fmu_refuse(in, fn, "serialized state is corrupt: %s", bad);
     }
     fresh->magic = FMU_STATE_MAGIC;
     fresh->sim = sim;
     st = (fmu_saved *)*FMUstate;
     if (st != NULL) {
-        if (st->magic != FMU_STATE_MAGIC) {
-            in->cb.freeMemory(fresh);
-            return fmu_fail(in, fn, "the FMUstate to overwrite was not created by this FMU");
-        }
         memcpy(st, fresh, sizeof(fmu_saved) + fmu_model_state_size());
         in->cb.freeMemory(fresh);
     } else {

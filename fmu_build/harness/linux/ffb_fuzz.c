@@ -29,9 +29,13 @@
 
 #include "fmi2Functions.h"
 
+#include "ffb_enums.h"
 #include "ffb_fmu_config.h"
+#include "ffb_fmu_model.h"
 #include "ffb_model_info.h"
 #include "ffb_vr.h"
+#include "fmu_glue.h"
+#include "fmu_variables.h"
 
 /* ---------------------------------------------------------------- logging and checks */
 
@@ -69,6 +73,13 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
 
 static const fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
 
+/* Default (start value) of a variable, from the generated variable table. */
+static double start_of(fmu_type type, fmi2ValueReference vr)
+{
+    const fmu_variable *v = fmu_find_variable(type, vr);
+    return v ? v->start : NAN;
+}
+
 #define EXPECT(cond, ...)                                                                     \
     do {                                                                                      \
         if (!(cond)) {                                                                        \
@@ -91,12 +102,12 @@ static uint64_t rnd(void)
 static int rndi(int n) { return (int)(rnd() % (uint64_t)n); }
 static double rndu(void) { return (double)(rnd() >> 11) * (1.0 / 9007199254740992.0); }
 
-static const fmi2ValueReference out_vr[6] = {FFB_VR_Q1, FFB_VR_Q2, FFB_VR_U1, FFB_VR_UTIP,
+static const fmi2ValueReference out_vr[6] = {FFB_VR_Q1, FFB_VR_Q2, FFB_VR_U1, FFB_VR_U18,
                                              FFB_VR_XC, FFB_VR_YC};
 
 static fmi2Component instantiate(const char *name)
 {
-    return fmi2Instantiate(name, fmi2CoSimulation, FFB_GUID, "", &callbacks, fmi2False,
+    return fmi2Instantiate(name, fmi2CoSimulation, FMU_GUID, "", &callbacks, fmi2False,
                            fmi2False);
 }
 
@@ -141,9 +152,12 @@ static int all_finite(const double *v, int n)
 
 /* ---------------------------------------------------------------- state fuzzing */
 
-/* The documented header of a serialized state (docs/fmu.md): tag (16 bytes), version, body
- * size, NX, NP (uint32 little-endian each), GUID (64 bytes, zero padded), then the body. */
-#define SER_HEADER (16 + 16 + 64)
+/* The documented header of a serialized state (docs/fmu.md): tag (16 bytes), version, the
+ * sizes of the instance state and of the model state (uint32 little-endian each), GUID (64
+ * bytes, zero padded), then the body: fmu_sim and ffb_state (fmu_glue.h, ffb_fmu_model.h). */
+#define SER_HEADER (16 + 12 + 64)
+#define SER_SIM SER_HEADER
+#define SER_STATE (SER_HEADER + sizeof(fmu_sim))
 
 typedef struct {
     fmi2Byte *buf;
@@ -153,18 +167,17 @@ typedef struct {
     double cont[6];    /* outputs after 3 more impulse steps from the state */
 } valid_state;
 
-static int make_valid_state(valid_state *v, int jac_interval, int method, double tol, int k)
+static int make_valid_state(valid_state *v, int jac_interval, int method, int error_control,
+                            int k)
 {
-    const fmi2ValueReference tolvr[1] = {FFB_VR_TOL};
     fmi2Component c = instantiate("source");
     fmi2FMUstate s = NULL;
-    const fmi2ValueReference ivr[2] = {FFB_VR_JAC_INTERVAL, FFB_VR_METHOD};
-    const fmi2Integer iv[2] = {jac_interval, method};
+    const fmi2ValueReference ivr[3] = {FFB_VRI_JACOBIAN_INTERVAL, FFB_VRI_INTEGRATOR_METHOD,
+                                       FFB_VRI_INTEGRATOR_ERROR_CONTROL};
+    const fmi2Integer iv[3] = {jac_interval, method, error_control};
     int rc = -1;
     if (!c) return -1;
-    if (fmi2SetInteger(c, ivr, 2, iv) != fmi2OK || fmi2SetReal(c, tolvr, 1, &tol) != fmi2OK) {
-        goto done;
-    }
+    if (fmi2SetInteger(c, ivr, 3, iv) != fmi2OK) goto done;
     if (initialize(c) != 0 || run_steps(c, 0, k, NULL) != 0) goto done;
     if (fmi2GetFMUstate(c, &s) != fmi2OK) goto done;
     if (fmi2SerializedFMUstateSize(c, s, &v->size) != fmi2OK) goto done;
@@ -205,6 +218,118 @@ static const char *const mut_names[N_MUT] = {"bit flips", "byte overwrite", "tru
                                              "extension", "crafted int32", "crafted real",
                                              "crafted header", "window swap", "crafted field"};
 
+
+static void put_int(fmi2Byte *buf, size_t off, int v) { memcpy(buf + off, &v, sizeof(v)); }
+static void put_dbl(fmi2Byte *buf, size_t off, double v) { memcpy(buf + off, &v, sizeof(v)); }
+static int get_int(const fmi2Byte *buf, size_t off)
+{
+    int v;
+    memcpy(&v, buf + off, sizeof(v));
+    return v;
+}
+
+#define SIM_AT(member) (SER_SIM + offsetof(fmu_sim, member))
+#define ST_AT(member) (SER_STATE + offsetof(ffb_state, member))
+
+/* A crafted value in one named field (offsets from the runtime's own headers). Returns 1 when
+ * the result is certainly invalid (by this driver's reading of the fields), -1 when it is
+ * certainly valid (it must be accepted), 0 when either may be. */
+static int g_field_case = -1;
+
+static int mutate_field(fmi2Byte *out)
+{
+    static const double non_finite[3] = {NAN, INFINITY, -INFINITY};
+    const double nf = non_finite[rndi(3)];
+    const int w_valid = get_int(out, ST_AT(integ.w_valid));
+    const int k = rndi(FFB_N_Z);
+    g_field_case = rndi(22);
+    switch (g_field_case) {
+    case 0: {
+        static const int bad[] = {0, 3, 6, 64, 128, -1, 1 << 20};
+        put_int(out, SIM_AT(phase), bad[rndi(7)]);
+        return 1;
+    }
+    case 1: put_int(out, SIM_AT(stop_time_defined), rndi(2) ? 2 : -1); return 1;
+    case 2: put_int(out, SIM_AT(discarded), rndi(2) ? 2 : -7); return 1;
+    case 3: put_int(out, SIM_AT(has_values), rndi(2) ? 2 : -1); return 1;
+    case 4: {
+        const size_t offs[4] = {SIM_AT(time), SIM_AT(start_time), SIM_AT(stop_time),
+                                SIM_AT(last_successful_time)};
+        put_dbl(out, offs[rndi(4)], nf);
+        return 1;
+    }
+    case 5: {
+        /* a stop time before the current time */
+        double t;
+        memcpy(&t, out + SIM_AT(time), sizeof(t));
+        put_int(out, SIM_AT(stop_time_defined), 1);
+        put_dbl(out, SIM_AT(stop_time), rndi(2) ? 0.5 * t : -1.0);
+        return 1;
+    }
+    case 6: {
+        /* a pivot out of range: beyond N_Z, negative, or below its row while W is valid */
+        const int vals[4] = {FFB_N_Z, -1, 100000000, k - 1};
+        const int which = rndi(w_valid && k > 0 ? 4 : 3);
+        put_int(out, ST_AT(integ.piv) + sizeof(int) * (size_t)k, vals[which]);
+        return 1;
+    }
+    case 7: {
+        /* the identity interchange sequence: valid (a wrong factorization is harmless) */
+        int j;
+        for (j = 0; j < FFB_N_Z; j++) put_int(out, ST_AT(integ.piv) + sizeof(int) * j, j);
+        return -1;
+    }
+    case 8:
+        put_int(out, rndi(2) ? ST_AT(integ.jac_valid) : ST_AT(integ.w_valid), rndi(2) ? 2 : -1);
+        return 1;
+    case 9: put_int(out, ST_AT(integ.jac_age), -1 - rndi(1000)); return 1;
+    case 10: {
+        static const int bad[] = {-1, FFB_N_METHODS, 1000, INT_MIN};
+        put_int(out, ST_AT(integ.method), bad[rndi(4)]);
+        return 1;
+    }
+    case 11: put_int(out, ST_AT(integ.restart_levels), rndi(2) ? -1 : 21); return 1;
+    case 12: put_int(out, ST_AT(formulation), rndi(2) ? FFB_N_FORMS : -1); return 1;
+    case 13: {
+        /* a non-finite real anywhere in the integrator memory */
+        const size_t offs[6] = {ST_AT(integ.hmax), ST_AT(integ.tol), ST_AT(integ.h_next),
+                                ST_AT(integ.w_h), ST_AT(integ.M0), ST_AT(integ.n_steps)};
+        size_t off = offs[rndi(6)];
+        if (off == ST_AT(integ.M0)) off += sizeof(double) * (size_t)rndi(4 * FFB_N_Z * FFB_N_Z);
+        put_dbl(out, off, nf);
+        return 1;
+    }
+    case 14: put_dbl(out, ST_AT(x) + sizeof(double) * (size_t)rndi(FFB_N_X), nf); return 1;
+    case 15: put_dbl(out, ST_AT(p) + sizeof(double) * (size_t)rndi(FFB_NP), nf); return 1;
+    case 16:
+        /* an elastic DOF beyond the model's validity */
+        put_dbl(out, ST_AT(x) + sizeof(double) * (size_t)(FFB_X_U + rndi(FFB_N_U)), 2.0);
+        return 1;
+    case 17:
+        /* the cranks in the elbow-in pose (outside the working mode) */
+        put_dbl(out, ST_AT(x) + sizeof(double) * FFB_X_Q, 0.45);
+        return 1;
+    case 18: {
+        /* a degenerate setting in a running state */
+        const size_t offs[3] = {ST_AT(integ.hmax), ST_AT(integ.hmin), ST_AT(integ.tol)};
+        put_dbl(out, offs[rndi(3)], rndi(2) ? -1.0 : 1e300);
+        return 1;
+    }
+    case 19: put_dbl(out, ST_AT(p), -1.0); return 1; /* E < 0 */
+    case 20: put_int(out, ST_AT(reserved), 1 + rndi(100)); return 1;
+    default: {
+        /* small changes of values and counters: valid */
+        double d;
+        const size_t off = ST_AT(x) + sizeof(double) * (size_t)(FFB_X_U + rndi(FFB_N_U));
+        memcpy(&d, out + off, sizeof(d));
+        put_dbl(out, off, d + 1e-9);
+        memcpy(&d, out + ST_AT(integ.n_steps), sizeof(d));
+        put_dbl(out, ST_AT(integ.n_steps), d + 1.0);
+        return -1;
+    }
+    }
+}
+
 /* Applies a random mutation of class m to a copy of v into out (capacity cap); returns the new
  * size. *must_refuse is set when the mutation certainly makes the state invalid. */
 static size_t mutate(const valid_state *v, int m, fmi2Byte *out, size_t cap, int *must_refuse)
@@ -239,7 +364,7 @@ static size_t mutate(const valid_state *v, int m, fmi2Byte *out, size_t cap, int
         break;
     }
     case MUT_INT32: {
-        static const int32_t vals[] = {-1, 0, 1, FFB_NZ, FFB_NZ - 1, FFB_NX, 100000000,
+        static const int32_t vals[] = {-1, 0, 1, FFB_N_Z, FFB_N_Z - 1, FFB_N_X, 100000000,
                                        INT32_MIN, INT32_MAX, 64, 3};
         off = SER_HEADER + 4 * ((size_t)rnd() % ((n - SER_HEADER) / 4));
         put_u32(out + off, (uint32_t)vals[rndi((int)(sizeof(vals) / sizeof(vals[0])))]);
@@ -254,19 +379,19 @@ static size_t mutate(const valid_state *v, int m, fmi2Byte *out, size_t cap, int
         break;
     }
     case MUT_HEADER: {
-        const int which = rndi(7);
+        const int which = rndi(6);
         if (which == 0) {
-            out[rndi(16)] ^= (fmi2Byte)(1 + rndi(255)); /* tag */
-        } else if (which <= 4) {
+            out[rndi(16)] ^= (fmi2Byte)(1 + rndi(255)); /* tag, its zero padding too */
+        } else if (which <= 3) {
             static const uint32_t vals[] = {0, 2, 0xffffffffu, 40, 14, 1u << 31, 7};
             put_u32(out + 16 + 4 * (which - 1), vals[rndi(7)] ^ (uint32_t)rndi(2));
             if (memcmp(out, v->buf, n) == 0) out[16 + 4 * (which - 1)] ^= 1; /* a change */
-        } else if (which == 5) {
+        } else if (which == 4) {
             /* the GUID replaced by bytes that are not text (not valid UTF-8 either) */
             const int len = 1 + rndi(63);
-            for (i = 0; i < (size_t)len; i++) out[32 + i] = (fmi2Byte)(0x80 + rndi(128));
+            for (i = 0; i < (size_t)len; i++) out[28 + i] = (fmi2Byte)(0x80 + rndi(128));
         } else {
-            out[32 + rndi(64)] ^= (fmi2Byte)(1 + rndi(255)); /* any GUID byte, padding too */
+            out[28 + rndi(64)] ^= (fmi2Byte)(1 + rndi(255)); /* any GUID byte, padding too */
         }
         *must_refuse = 1;
         break;
@@ -281,6 +406,7 @@ static size_t mutate(const valid_state *v, int m, fmi2Byte *out, size_t cap, int
         memcpy(out + b, tmp, len);
         break;
     }
+    case MUT_FIELD: *must_refuse = mutate_field(out); break;
     default: break;
     }
     return n;
@@ -299,13 +425,15 @@ static int fuzz_states(int n_cases, uint64_t seed)
     const fmi2Real tau0 = 0.0;
     double out[6];
 
+    const int def_method = (int)start_of(FMU_INTEGER, FFB_VRI_INTEGRATOR_METHOD);
+    const int def_jac = (int)start_of(FMU_INTEGER, FFB_VRI_JACOBIAN_INTERVAL);
+
     g_rng = seed ? seed : 1;
     memset(vs, 0, sizeof(vs));
     /* frozen Jacobian with its LU and pivots in the state; the default; the W-method */
-    if (make_valid_state(&vs[0], 1, FFB_DEFAULT_METHOD, FFB_DEFAULT_TOL, 25) != 0 ||
-        make_valid_state(&vs[1], FFB_DEFAULT_JAC_INTERVAL, FFB_DEFAULT_METHOD, FFB_DEFAULT_TOL,
-                         12) != 0 ||
-        make_valid_state(&vs[2], 3, 0, 0.0, 40) != 0 || !T || initialize(T) != 0 ||
+    if (make_valid_state(&vs[0], 1, def_method, 1, 25) != 0 ||
+        make_valid_state(&vs[1], def_jac, def_method, 1, 12) != 0 ||
+        make_valid_state(&vs[2], 3, 0, 0, 40) != 0 || !T || initialize(T) != 0 ||
         run_steps(T, 0, 5, NULL) != 0 || fmi2GetFMUstate(T, &sT) != fmi2OK ||
         fmi2GetFMUstate(T, &keep) != fmi2OK) {
         fprintf(stderr, "FAILED: setting up the valid states\n");
@@ -329,7 +457,7 @@ static int fuzz_states(int n_cases, uint64_t seed)
 
     for (i = 0; i < n_cases; i++) {
         const valid_state *v = &vs[rndi(3)];
-        const int m = rndi(N_MUT - 1);
+        const int m = rndi(N_MUT);
         int must_refuse, e0, bad0, overwrite = rndi(4) == 0;
         fmi2FMUstate s = NULL;
         fmi2Status rc;
@@ -345,6 +473,8 @@ static int fuzz_states(int n_cases, uint64_t seed)
                i, mut_names[m]);
         if (rc != fmi2OK) {
             counts[m][0]++;
+            EXPECT(must_refuse != -1, "case %d (%s): a valid state was refused", i,
+                   mut_names[m]);
             EXPECT(rc == fmi2Error, "case %d (%s): refused with status %d, not fmi2Error", i,
                    mut_names[m], (int)rc);
             EXPECT(g_log.n_errors > e0, "case %d (%s): refused without a message", i,
@@ -366,8 +496,8 @@ static int fuzz_states(int n_cases, uint64_t seed)
         }
         counts[m][1]++;
         n_accepted++;
-        EXPECT(!must_refuse, "case %d (%s): a certainly invalid state was accepted", i,
-               mut_names[m]);
+        EXPECT(must_refuse != 1, "case %d (%s, field case %d): a certainly invalid state was "
+               "accepted", i, mut_names[m], m == MUT_FIELD ? g_field_case : -1);
         EXPECT(fmi2SetFMUstate(T, s) == fmi2OK, "case %d (%s): accepted state cannot be set", i,
                mut_names[m]);
         {
@@ -390,23 +520,20 @@ static int fuzz_states(int n_cases, uint64_t seed)
             EXPECT(rc == fmi2OK || rc == fmi2Discard || rc == fmi2Error,
                    "case %d (%s): doStep status %d", i, mut_names[m], (int)rc);
             if (rc == fmi2OK) {
-                g_log.n_errors += 0;
                 EXPECT(fmi2GetReal(T, out_vr, 6, vals) == fmi2OK && all_finite(vals, 6),
                        "case %d (%s): outputs after a step", i, mut_names[m]);
             }
         }
         if (s != keep) fmi2FreeFMUstate(T, &s);
-        else fmi2Reset(T); /* keep was overwritten by a valid state: make a new one */
-        if (s == keep) {
-            keep = NULL;
-            EXPECT(initialize(T) == 0 && run_steps(T, 0, 5, NULL) == 0 &&
-                       fmi2GetFMUstate(T, &keep) == fmi2OK,
-                   "re-creating the kept state");
-        }
         EXPECT(fmi2SetFMUstate(T, sT) == fmi2OK, "restoring the target instance");
+        if (s == keep) {
+            /* keep was overwritten by the accepted state: overwrite it again with T's */
+            EXPECT(fmi2GetFMUstate(T, &keep) == fmi2OK, "re-creating the kept state");
+        }
     }
+    fflush(stderr);
     printf("state fuzz: %d cases, %d accepted, %d failures\n", n_cases, n_accepted, g_failures);
-    for (i = 0; i < N_MUT - 1; i++) {
+    for (i = 0; i < N_MUT; i++) {
         printf("  %-16s refused %5d accepted %5d\n", mut_names[i], counts[i][0], counts[i][1]);
     }
     fmi2FreeFMUstate(T, &sT);
@@ -512,9 +639,9 @@ static void refresh_q(fmi2Component c, model_state *m)
 }
 
 static const fmi2ValueReference real_readable[] = {
-    FFB_VR_Q1, FFB_VR_Q2, FFB_VR_U1, FFB_VR_UTIP, FFB_VR_XC, FFB_VR_YC, FFB_VR_QD1, FFB_VR_QD2,
-    FFB_VR_ENERGY, FFB_VR_TAU1, FFB_VR_TAU2, FFB_VR_HMAX, FFB_VR_TOL, FFB_VR_P0,
-    FFB_VR_Q1_START, FFB_VR_U_BASE, FFB_VR_UD_BASE + FFB_NU - 1, FFB_VR_N_SUBSTEPS};
+    FFB_VR_Q1, FFB_VR_Q2, FFB_VR_U1, FFB_VR_U18, FFB_VR_XC, FFB_VR_YC, FFB_VR_QD1, FFB_VR_QD2,
+    FFB_VR_ENERGY, FFB_VR_TAU1, FFB_VR_TAU2, FFB_VR_INTEGRATOR_HMAX, FFB_VR_INTEGRATOR_TOL,
+    FFB_VR_E, FFB_VR_Q1_START, FFB_VR_U_BASE, FFB_VR_UD_BASE + FFB_N_U - 1, FFB_VR_INTEGRATOR_SUBSTEPS};
 #define N_READABLE ((int)(sizeof(real_readable) / sizeof(real_readable[0])))
 
 /* One random call; returns 0, or -1 when the sequence cannot continue (instance freed). */
@@ -590,7 +717,7 @@ static void random_call(fmi2Component c, model_state *m, saved_state *saved, int
         }
         if (null_array) expect_ok = 0;
         rc = fmi2GetReal(c, null_array ? NULL : vr, nvr, rv);
-        if (legal && good && !null_array && m->state == S_ERROR) {
+        if (legal && good && !null_array && nvr > 0 && m->state == S_ERROR) {
             /* after an error: the last valid values, or a refusal; never a zeroed state */
             expect_ok = -1;
             if (rc == fmi2OK) {
@@ -612,8 +739,9 @@ static void random_call(fmi2Component c, model_state *m, saved_state *saved, int
         break;
     }
     case C_GETINT: {
-        static const fmi2ValueReference ivrs[4] = {FFB_VR_FORMULATION, FFB_VR_METHOD,
-                                                   FFB_VR_JAC_INTERVAL, FFB_VR_RESTART_LEVELS};
+        static const fmi2ValueReference ivrs[4] = {
+            FFB_VRI_FORMULATION, FFB_VRI_INTEGRATOR_METHOD, FFB_VRI_JACOBIAN_INTERVAL,
+            FFB_VRI_INTEGRATOR_RESTART_LEVELS};
         for (k = 0; k < (int)nvr; k++) vr[k] = ivrs[rndi(4)];
         if (!good) vr[0] = 77u, nvr = 1;
         rc = fmi2GetInteger(c, vr, nvr, iv);
@@ -636,7 +764,6 @@ static void random_call(fmi2Component c, model_state *m, saved_state *saved, int
     }
     case C_SETREAL: {
         /* good: inputs any time, parameters (their default values) before initialization */
-        static const double p_def[FFB_NP] = FFB_P_DEFAULTS;
         nvr = 1 + (size_t)rndi(2);
         for (k = 0; k < (int)nvr; k++) {
             if (m->state == S_STEP || rndi(2)) {
@@ -644,8 +771,8 @@ static void random_call(fmi2Component c, model_state *m, saved_state *saved, int
                 rv[k] = rndi(16) == 0 ? 1e6 : 2.0 * rndu() - 1.0; /* 1e6 N.m diverges */
             } else {
                 const int ip = rndi(FFB_NP);
-                vr[k] = (fmi2ValueReference)(FFB_VR_P0 + ip);
-                rv[k] = p_def[ip];
+                vr[k] = (fmi2ValueReference)(FFB_VR_E + ip);
+                rv[k] = start_of(FMU_REAL, vr[k]);
             }
         }
         if (!good) {
@@ -654,8 +781,8 @@ static void random_call(fmi2Component c, model_state *m, saved_state *saved, int
             case 1: vr[0] = FFB_VR_Q1; break;        /* an output */
             case 2: vr[0] = 99999u; break;           /* unknown */
             default:
-                vr[0] = FFB_VR_P0 + 4;               /* m: a parameter */
-                rv[0] = 0.282;
+                vr[0] = FFB_VR_M;                   /* a parameter */
+                rv[0] = start_of(FMU_REAL, FFB_VR_M);
                 if (m->state != S_STEP) vr[0] = 99998u;
                 break;
             }
@@ -664,14 +791,13 @@ static void random_call(fmi2Component c, model_state *m, saved_state *saved, int
         break;
     }
     case C_SETINT: {
-        static const fmi2ValueReference ivrs[4] = {FFB_VR_FORMULATION, FFB_VR_METHOD,
-                                                   FFB_VR_JAC_INTERVAL, FFB_VR_RESTART_LEVELS};
-        static const fmi2Integer defs[4] = {FFB_DEFAULT_FORMULATION, FFB_DEFAULT_METHOD,
-                                            FFB_DEFAULT_JAC_INTERVAL,
-                                            FFB_DEFAULT_RESTART_LEVELS};
+        static const fmi2ValueReference ivrs[4] = {
+            FFB_VRI_FORMULATION, FFB_VRI_INTEGRATOR_METHOD, FFB_VRI_JACOBIAN_INTERVAL,
+            FFB_VRI_INTEGRATOR_RESTART_LEVELS};
         const int which = rndi(4);
         vr[0] = ivrs[which];
-        iv[0] = good ? defs[which] : (rndi(2) || which == 2 ? -5 : 1000);
+        iv[0] = good ? (fmi2Integer)start_of(FMU_INTEGER, vr[0])
+                     : (rndi(2) || which == 2 ? -5 : 1000);
         nvr = 1;
         if (m->state == S_STEP) expect_ok = 0; /* fixed parameters */
         rc = fmi2SetInteger(c, vr, nvr, iv);
@@ -870,11 +996,11 @@ static int fuzz_calls(int n_seq, uint64_t seed)
         const int e0 = g_log.n_errors;
         EXPECT(fmi2Instantiate("x", fmi2CoSimulation, "{00000000}", "", &callbacks, 0, 0) ==
                    NULL, "wrong GUID accepted");
-        EXPECT(fmi2Instantiate("x", fmi2ModelExchange, FFB_GUID, "", &callbacks, 0, 0) == NULL,
+        EXPECT(fmi2Instantiate("x", fmi2ModelExchange, FMU_GUID, "", &callbacks, 0, 0) == NULL,
                "model exchange accepted");
         EXPECT(fmi2Instantiate("x", fmi2CoSimulation, NULL, "", &callbacks, 0, 0) == NULL,
                "NULL GUID accepted");
-        EXPECT(fmi2Instantiate("", fmi2CoSimulation, FFB_GUID, "", &callbacks, 0, 0) == NULL,
+        EXPECT(fmi2Instantiate("", fmi2CoSimulation, FMU_GUID, "", &callbacks, 0, 0) == NULL,
                "empty instance name accepted");
         EXPECT(g_log.n_errors == e0 + 4, "instantiation refusals not all logged");
     }
@@ -967,7 +1093,7 @@ static int bounds(void)
     EXPECT(rc == fmi2Error && g_log.n_errors > e0 && strstr(g_log.last, "maximum"),
            "doStep(0, 1e16): status %d", (int)rc);
     EXPECT(fmi2GetReal(c, out_vr, 6, q) == fmi2OK && all_finite(q, 6) &&
-               q[0] == FFB_START_Q1,
+               q[0] == start_of(FMU_REAL, FFB_VR_Q1_START),
            "after the refused huge step the state is the start state");
     fmi2FreeInstance(c);
     /* a legal but long step: more than the maximum work per call */
@@ -992,10 +1118,14 @@ static int bounds(void)
             double v;
             const char *name;
         } bad[] = {
-            {FFB_VR_HMAX, 1e-300, "integrator_hmax"}, {FFB_VR_HMAX, 0.0, "integrator_hmax"},
-            {FFB_VR_HMAX, 1e300, "integrator_hmax"},  {FFB_VR_TOL, 0.0, "integrator_tol"},
-            {FFB_VR_TOL, 1e-300, "integrator_tol"},   {FFB_VR_TOL, 10.0, "integrator_tol"},
-            {FFB_VR_HMIN, -1e-3, "integrator_hmin"},  {FFB_VR_HMIN, 1e300, "integrator_hmin"},
+            {FFB_VR_INTEGRATOR_HMAX, 1e-300, "integrator_hmax"},
+            {FFB_VR_INTEGRATOR_HMAX, 0.0, "integrator_hmax"},
+            {FFB_VR_INTEGRATOR_HMAX, 1e300, "integrator_hmax"},
+            {FFB_VR_INTEGRATOR_TOL, 0.0, "integrator_tol"},
+            {FFB_VR_INTEGRATOR_TOL, 1e-300, "integrator_tol"},
+            {FFB_VR_INTEGRATOR_TOL, 10.0, "integrator_tol"},
+            {FFB_VR_INTEGRATOR_HMIN, -1e-3, "integrator_hmin"},
+            {FFB_VR_INTEGRATOR_HMIN, 1e300, "integrator_hmin"},
         };
         size_t i;
         for (i = 0; i < sizeof(bad) / sizeof(bad[0]); i++) {
@@ -1015,6 +1145,7 @@ int main(int argc, char **argv)
 {
     const char *v = getenv("FFB_FUZZ_VERBOSE");
     g_verbose = v && v[0] == '1';
+    setvbuf(stdout, NULL, _IONBF, 0); /* the counts survive an exit by a sanitizer */
     if (argc >= 4 && strcmp(argv[1], "state") == 0) {
         return fuzz_states(atoi(argv[2]), (uint64_t)strtoull(argv[3], NULL, 10));
     }

@@ -89,13 +89,15 @@ static fmi2Component new_instance(const char *name, int method, double hmax, int
                                       fmi2False, fmi2False);
     if (!c) return NULL;
     if (method >= 0) {
-        const fmi2ValueReference ivr[3] = {FFB_VRI_INTEGRATOR_METHOD, FFB_VRI_JACOBIAN_INTERVAL,
-                                           FFB_VRI_INTEGRATOR_RESTART_LEVELS};
-        const fmi2Integer iv[3] = {method, jac, lev};
+        /* tol = 0: fixed substeps (integrator_error_control = 0) */
+        const fmi2ValueReference ivr[4] = {FFB_VRI_INTEGRATOR_METHOD, FFB_VRI_JACOBIAN_INTERVAL,
+                                           FFB_VRI_INTEGRATOR_RESTART_LEVELS,
+                                           FFB_VRI_INTEGRATOR_ERROR_CONTROL};
+        const fmi2Integer iv[4] = {method, jac, lev, tol > 0.0};
         const fmi2ValueReference rvr[2] = {FFB_VR_INTEGRATOR_HMAX, FFB_VR_INTEGRATOR_TOL};
         const fmi2Real rv[2] = {hmax, tol};
-        fmi2SetInteger(c, ivr, 3, iv);
-        fmi2SetReal(c, rvr, 2, rv);
+        fmi2SetInteger(c, ivr, 4, iv);
+        fmi2SetReal(c, rvr, tol > 0.0 ? 2 : 1, rv);
     }
     return c;
 }
@@ -264,19 +266,21 @@ static int check(void)
     fmi2Reset(c);
     /* the consistent formulation and the other integrators run too */
     {
-        const fmi2ValueReference ivr[2] = {FFB_VRI_FORMULATION, FFB_VRI_INTEGRATOR_METHOD};
+        const fmi2ValueReference ivr[3] = {FFB_VRI_FORMULATION, FFB_VRI_INTEGRATOR_METHOD,
+                                           FFB_VRI_INTEGRATOR_ERROR_CONTROL};
         const fmi2ValueReference tolvr[1] = {FFB_VR_INTEGRATOR_TOL};
-        const fmi2ValueReference fixvr[2] = {FFB_VR_INTEGRATOR_TOL, FFB_VR_INTEGRATOR_HMAX};
-        const fmi2Real fixv[2] = {0.0, 2e-4};
+        const fmi2ValueReference fixvr[1] = {FFB_VR_INTEGRATOR_HMAX};
+        const fmi2Real fixv[1] = {2e-4};
         const fmi2Real tolv[1] = {1e-8};
-        fmi2Integer iv[2];
+        fmi2Integer iv[3];
         int m;
         for (m = 0; m < FFB_N_METHODS; m++) {
             iv[0] = m % FFB_N_FORMS;
             iv[1] = m;
+            iv[2] = 0; /* fixed substeps */
             fmi2Reset(c);
-            EXPECT(fmi2SetInteger(c, ivr, 2, iv) == fmi2OK, "set formulation and method");
-            EXPECT(fmi2SetReal(c, fixvr, 2, fixv) == fmi2OK, "fixed substeps");
+            EXPECT(fmi2SetInteger(c, ivr, 3, iv) == fmi2OK, "set formulation and method");
+            EXPECT(fmi2SetReal(c, fixvr, 1, fixv) == fmi2OK, "fixed substeps");
             EXPECT(init(c) == 0, "init");
             EXPECT(run_steps(c, 0, 30, 1e-3, tmp) == 0, "run with another formulation/method");
             EXPECT(fabs(tmp[6 * 29] - ref[6 * 29]) < 1e-3, "plausible result");
