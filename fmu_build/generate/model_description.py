@@ -130,8 +130,10 @@ Cholesky per stage). Default: RODAS5P in the DAE form with error control (integr
 {fv.DEFAULT_TOL:g}; substeps between integrator_hmin = {fv.DEFAULT_HMIN:g} s and
 integrator_hmax = {fv.DEFAULT_HMAX:g} s, landing exactly on the communication points), the
 Jacobian at every substep, and a graded start after input jumps larger than
-integrator_restart_dtau. With integrator_tol = 0 each communication step H is split into
-ceil(H/integrator_hmax) equal substeps. Methods (parameter integrator_method):</p>
+integrator_restart_dtau. With integrator_error_control = 0 each communication step H is split
+into ceil(H/integrator_hmax) equal substeps. One fmi2DoStep does at most 20000 substeps: a longer
+step is refused (fixed substeps) or discarded at the last accepted substep (error control).
+Methods (parameter integrator_method):</p>
 <ul>{methods}</ul>
 <p>See docs/fmu.md in the project for the measurements behind the defaults.</p>
 <h2>Errors</h2>
