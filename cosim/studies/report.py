@@ -9,10 +9,17 @@ import pathlib
 import time
 from typing import Any
 
+from cosim.runner import RunRecord, RunSpec, RunStats, run_specs
 from cosim.settings import ROOT
 from cosim.studies import STUDIES
-from cosim.studies.common import CONFIGS, StudyResult
-from cosim.studies.runner import RunRecord, RunSpec, RunStats, run_specs
+from cosim.studies.common import (
+    CONFIGS,
+    GROWTH_FLOOR,
+    GROWTH_RATIO,
+    GROWTH_WINDOW,
+    StudyResult,
+    growth,
+)
 
 DOCS = ROOT / "docs"
 FIG_DIR = DOCS / "figures"
@@ -42,8 +49,10 @@ def run_study(name: str, size: str = "full", fig_dir: pathlib.Path = FIG_DIR,
 def _section(res: StudyResult, md_dir: pathlib.Path, records: list[RunRecord]) -> str:
     fig = res.figure.relative_to(md_dir) if res.figure.is_relative_to(md_dir) else res.figure
     n_fail = sum(not r.ok for r in records)
+    n_grow = sum(growth(r) is not None for r in records)
+    grow = f", {n_grow} completed but bounded and growing" if n_grow else ""
     lines = [f"## {res.title}", "", f"`python -m cosim study {res.name}` — {len(records)} runs, "
-             f"{n_fail} did not complete.", "", f"![{res.name}]({fig})", ""]
+             f"{n_fail} did not complete{grow}.", "", f"![{res.name}]({fig})", ""]
     lines += [f"*{n}*" for n in res.notes] + [""]
     lines += [res.table, "", f"**Paper.** {res.paper}", "", f"**Ours.** {res.ours}", ""]
     return "\n".join(lines)
@@ -67,8 +76,9 @@ def run_report(size: str = "full", md_path: pathlib.Path = DOCS / "results.md",
     results = {name: STUDIES[name].render(by_study[name], pathlib.Path(fig_dir), size)
                for name in STUDIES}
     wall = time.perf_counter() - t0
-    from cosim.studies import cache
-    from cosim.studies.cache import code_version, fmu_sha
+    from cosim import cache
+    from cosim.cache import code_version
+    from cosim.fmu_plant import fmu_sha256 as fmu_sha
 
     fmu = flat[0].settings.fmu
     cdir = pathlib.Path(cache_dir) if cache_dir is not None else cache.CACHE_DIR
@@ -99,6 +109,15 @@ def run_report(size: str = "full", md_path: pathlib.Path = DOCS / "results.md",
         "scheduled configuration is run beside it so the trends can be compared on a stable "
         "loop.",
         "",
+        "A run that completes is **ok**, or *bounded but growing* when what its plot shows "
+        "is still growing at the end: the envelope (max |x|) of the joint error ||q_D − q||, "
+        f"u1 or u18 over the last {GROWTH_WINDOW:.0%} of the test exceeds {GROWTH_RATIO:g} "
+        f"times its envelope over the {GROWTH_WINDOW:.0%} before (both windows after the end "
+        "of the motion: halves of the time after it if that is shorter) and reaches "
+        f"{GROWTH_FLOOR:.0%} of that signal's peak over the run. The status names the signal "
+        "and the ratio; the figures of merit of such a run are kept (it did not diverge within "
+        "the test), but they would grow with a longer test.",
+        "",
         "Units: k1, k2 (paper Eq. 30) and u1, u18 in mrad (residual RMS after the motion in "
         "µrad), end-effector error e = ||C − C_D|| in mm. \"frozen ρ\" is the spectral radius "
         "of the linear loop with the controller's design and the plant linearized at the "
@@ -106,7 +125,7 @@ def run_report(size: str = "full", md_path: pathlib.Path = DOCS / "results.md",
         "",
         f"Run: {datetime.datetime.now(datetime.UTC).strftime('%Y-%m-%d %H:%M UTC')}, "
         f"{len(flat)} runs requested, {stats.computed + stats.cached} distinct "
-        f"({stats.computed} computed, {stats.cached} from the cache `build/study-cache/`), "
+        f"({stats.computed} computed, {stats.cached} from the cache `build/run-cache/`), "
         f"report wall time {wall:.0f} s on {jobs or 'all'} worker processes; FMU SHA-256 "
         f"`{fmu_sha(fmu)[:12]}`, code version `{code_version()}`.",
         "",
