@@ -12,6 +12,7 @@
  */
 #include "ffb_integrator.h"
 
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -324,6 +325,53 @@ static int ffb_tableau_init(ffb_tableau *t, int method)
 
 /* ---------------------------------------------------------------- state */
 
+const char *ffb_integ_state_check(const ffb_integ_state *st, char *buf, size_t n)
+{
+    const double stats[6] = {st->n_steps, st->n_feval, st->n_jac,
+                             st->n_lu,    st->n_restarts, st->n_rejected};
+    const size_t nm = (size_t)FFB_N_Z * FFB_N_Z;
+    int k;
+    if ((st->jac_valid != 0 && st->jac_valid != 1) || (st->w_valid != 0 && st->w_valid != 1) ||
+        (st->error_control != 0 && st->error_control != 1) || st->reserved != 0 ||
+        st->jac_age < 0) {
+        snprintf(buf, n, "integrator flags out of range (jacobian %d, factorization %d, age %d)",
+                 st->jac_valid, st->w_valid, st->jac_age);
+        return buf;
+    }
+    if (!ffb_all_finite(st->tau_prev, 2) || !isfinite(st->h_next) || !(st->h_next >= 0.0) ||
+        !isfinite(st->w_h) || !(st->w_h >= 0.0) || (st->w_valid && !(st->w_h > 0.0))) {
+        snprintf(buf, n, "integrator memory out of range (h_next %g, w_h %g)", st->h_next,
+                 st->w_h);
+        return buf;
+    }
+    if (!ffb_all_finite(st->M0, nm) || !ffb_all_finite(st->C0, nm) ||
+        !ffb_all_finite(st->K0, nm) || !ffb_all_finite(st->W, nm)) {
+        snprintf(buf, n, "the frozen Jacobian or its factorization is not finite");
+        return buf;
+    }
+    for (k = 0; k < 6; k++) {
+        if (!isfinite(stats[k]) || !(stats[k] >= 0.0)) {
+            snprintf(buf, n, "integrator statistic %d = %g is not a count", k, stats[k]);
+            return buf;
+        }
+    }
+    for (k = 0; k < FFB_N_Z; k++) {
+        const int lo = st->w_valid ? k : 0;
+        if (st->piv[k] < lo || st->piv[k] >= FFB_N_Z) {
+            snprintf(buf, n, "pivot index %d of row %d is outside %d..%d", st->piv[k], k, lo,
+                     FFB_N_Z - 1);
+            return buf;
+        }
+    }
+    for (k = FFB_N_Z; k < (int)(sizeof(st->piv) / sizeof(st->piv[0])); k++) {
+        if (st->piv[k] != 0) {
+            snprintf(buf, n, "spare pivot slot is %d, not 0", st->piv[k]);
+            return buf;
+        }
+    }
+    return NULL;
+}
+
 void ffb_integ_invalidate(ffb_integ_state *st)
 {
     st->jac_valid = 0;
@@ -559,8 +607,24 @@ static const char *ffb_integ_reason(int rc)
     case FFB_INTEG_OUT_OF_RANGE:
         return "an elastic displacement exceeds 1 m or 1 rad (outside the model's validity: "
                "divergence or absurd load)";
+    case FFB_INTEG_WORK_LIMIT: return "maximum work per step reached";
+    case FFB_INTEG_WORKING_MODE:
+        return "the mechanism left the elbow-out working mode (sB <= 0 or sD >= 0, or B = D: "
+               "the cranks passed a singular pose)";
     default: return "unknown failure";
     }
+}
+
+/* The crank angles of x still describe the elbow-out working mode the run started in (the
+ * assembly indicators of the rigid kinematics: h2 > 0, sB > 0, sD < 0; see
+ * fmu_build/model/kinematics.py). Leaving it means passing a singular pose (B = D or the
+ * links 2-3 stretched), where the model's kinematics change branch. */
+static int ffb_check_working_mode(ffb_model_work *mw, const double *p, const double *x)
+{
+    double chk[3];
+    if (ffb_eval_assembly(mw, x + FFB_X_Q, p, chk) != 0) return FFB_INTEG_MODEL;
+    if (!(chk[0] > 0.0) || !(chk[1] > 0.0) || !(chk[2] < 0.0)) return FFB_INTEG_WORKING_MODE;
+    return FFB_INTEG_OK;
 }
 
 /* One substep of size h from x (Jacobian refresh and W factorization as configured); on
@@ -588,6 +652,8 @@ static int ffb_one_substep(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model
     } else {
         rc = ffb_substep(st, sc, mw, form, p, tau, x, h);
     }
+    if (rc != FFB_INTEG_OK) return rc;
+    rc = ffb_check_working_mode(mw, p, sc->xnew);
     if (rc != FFB_INTEG_OK) return rc;
     memcpy(x, sc->xnew, sizeof(double) * FFB_N_X);
     return FFB_INTEG_OK;
@@ -618,8 +684,8 @@ static double ffb_err_norm(const ffb_integ_scratch *sc, double tol)
 /* Error-controlled substeps over H (RODAS methods, stiffly accurate: err = last stage). */
 static int ffb_advance_adaptive(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work *mw,
                                 int form, const double *p, const double *tau, double *x,
-                                double H, int restart, double *t_done, char *msg,
-                                size_t msg_len)
+                                double H, int restart, long *n_tried, double *t_done,
+                                char *msg, size_t msg_len)
 {
     const double expo = 1.0 / (double)sc->tab.order; /* embedded order + 1 */
     const double hmin = fmin(st->hmin, st->hmax);
@@ -633,6 +699,10 @@ static int ffb_advance_adaptive(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_
     while (t < H) {
         double hk = h, err;
         int last = 0;
+        if (++*n_tried > FFB_MAX_SUBSTEPS) {
+            rc = FFB_INTEG_WORK_LIMIT;
+            break;
+        }
         if (t + hk >= H * (1.0 - 1e-12)) {
             hk = H - t;
             last = 1;
@@ -656,7 +726,7 @@ static int ffb_advance_adaptive(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_
             if (!isfinite(err)) err = 1e6;
             h = hk * fmax(0.2, 0.9 * pow(err, -expo));
             if (h < hmin) h = hmin;
-            if (++nrej > 50 || h < 1e-12 * H) {
+            if (++nrej > 50 || h < 1e-12 * H || h < FFB_MIN_STEP) {
                 snprintf(msg, msg_len, "error control failed: step size %g too small at t + %g",
                          h, t);
                 *t_done = t;
@@ -664,11 +734,19 @@ static int ffb_advance_adaptive(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_
             }
             continue;
         }
+        nrej = 0; /* consecutive rejections */
         t = last ? H : t + hk;
         *t_done = t;
         hprop = hk * fmin(4.0, fmax(0.2, 0.9 * pow(fmax(err, 1e-10), -expo)));
         if (!last || hprop < h) h = hprop;
         if (h > st->hmax) h = st->hmax;
+    }
+    if (rc == FFB_INTEG_WORK_LIMIT) {
+        snprintf(msg, msg_len,
+                 "%s: %ld substeps (the maximum per call) advanced only to t + %g of H = %g; "
+                 "use a shorter communication step",
+                 ffb_integ_reason(rc), FFB_MAX_SUBSTEPS, t, H);
+        return rc;
     }
     if (rc != FFB_INTEG_OK) {
         snprintf(msg, msg_len, "%s at t + %g (h = %g)", ffb_integ_reason(rc), t, h);
@@ -688,14 +766,28 @@ int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work
 
     *t_done = 0.0;
     if (msg_len > 0) msg[0] = '\0';
-    if (!(H > 0.0) || !isfinite(H) || !(st->hmax > 0.0) || st->jac_interval < 0 ||
-        st->restart_levels < 0 || st->restart_levels > 20 || !(st->restart_dtau >= 0.0) ||
-        !(st->tol >= 0.0)) {
+    if (H > 0.0 && H < FFB_MIN_STEP) {
+        if (H < DBL_MIN) {
+            snprintf(msg, msg_len,
+                     "step size H = %g s is subnormal: too small to integrate (the smallest "
+                     "step is %g s)",
+                     H, FFB_MIN_STEP);
+        } else {
+            snprintf(msg, msg_len, "step size H = %g s is below the smallest step %g s", H,
+                     FFB_MIN_STEP);
+        }
+        return FFB_INTEG_BAD_SETTINGS;
+    }
+    if (!(H > 0.0) || !isfinite(H) || !(st->hmax >= FFB_MIN_STEP) || !isfinite(st->hmax) ||
+        st->jac_interval < 0 || st->restart_levels < 0 ||
+        st->restart_levels > FFB_MAX_RESTART_LEVELS || !(st->restart_dtau >= 0.0) ||
+        (st->error_control && !(st->tol > 0.0)) || !isfinite(st->tol) || !(st->hmin >= 0.0) ||
+        !isfinite(st->hmin)) {
         snprintf(msg, msg_len,
                  "%s (H = %g, hmax = %g, jacobian_interval = %d, restart_levels = %d, "
-                 "restart_dtau = %g)",
+                 "restart_dtau = %g, tol = %g, hmin = %g)",
                  ffb_integ_reason(FFB_INTEG_BAD_SETTINGS), H, st->hmax, st->jac_interval,
-                 st->restart_levels, st->restart_dtau);
+                 st->restart_levels, st->restart_dtau, st->tol, st->hmin);
         return FFB_INTEG_BAD_SETTINGS;
     }
     if (sc->tab_method != st->method) {
@@ -709,13 +801,17 @@ int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work
     {
         /* equal substeps no longer than hmax (a relative slack avoids an extra step from
          * round-off, e.g. 1e-3 / 2.5e-4) */
-        const double r = H / st->hmax;
-        n = (long)ceil(r * (1.0 - 1e-12));
-        if (n < 1) n = 1;
-        if (n > 100000000L) {
-            snprintf(msg, msg_len, "too many substeps (H = %g, hmax = %g)", H, st->hmax);
+        const double r = ceil((H / st->hmax) * (1.0 - 1e-12));
+        /* compared as a double: the cast to long is done only once it is known to fit */
+        if (!(r <= (double)FFB_MAX_SUBSTEPS)) {
+            snprintf(msg, msg_len,
+                     "the step H = %g s needs %g substeps of integrator_hmax = %g s, more than "
+                     "the maximum of %ld per doStep: use a shorter communication step",
+                     H, r, st->hmax, FFB_MAX_SUBSTEPS);
             return FFB_INTEG_BAD_SETTINGS;
         }
+        n = (long)r;
+        if (n < 1) n = 1;
         h = H / (double)n;
     }
     /* A jump of the input excites the fast (1-8 kHz) modes; a transient that the regular
@@ -729,14 +825,16 @@ int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work
     if (st->jac_interval >= 1 && (!st->jac_valid || st->jac_age >= st->jac_interval)) {
         rc = ffb_refresh_jacobian(st, sc, mw, form, p, tau, x);
     }
-    if (st->tol > 0.0 && rc == FFB_INTEG_OK) {
+    if (st->error_control && rc == FFB_INTEG_OK) {
         if (!ffb_method_has_error_estimate(sc->tab.method)) {
-            snprintf(msg, msg_len, "error control (integrator_tol > 0) needs a RODAS method");
+            snprintf(msg, msg_len,
+                     "error control (integrator_error_control = 1) needs a RODAS method");
             return FFB_INTEG_BAD_SETTINGS;
         }
         if (restart) st->n_restarts += 1.0;
-        rc = ffb_advance_adaptive(st, sc, mw, form, p, tau, x, H, restart, t_done, msg,
-                                  msg_len);
+        long n_tried = 0;
+        rc = ffb_advance_adaptive(st, sc, mw, form, p, tau, x, H, restart, &n_tried, t_done,
+                                  msg, msg_len);
         if (rc != FFB_INTEG_OK) {
             ffb_integ_invalidate(st);
             return rc;
