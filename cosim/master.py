@@ -43,6 +43,7 @@ from cosim.scenarios import Scenario, build
 from cosim.settings import Settings, settings_hash, to_dict, validate
 from cosim.stop import StopRequest
 from cosim.trajectories import Array
+from fmu_build.model.formulations import index as formulation_index
 from fmu_build.model.layout import StateLayout, layout_for
 from fmu_build.model.mesh import DEFAULT_ELEMENTS
 
@@ -184,7 +185,7 @@ def run(settings: Settings, progress: bool = False,
     bar = None
     try:
         plant = FmuPlant(s.fmu, sc.q_start, plant_parameters(s),
-                         {"formulation": 1} if s.formulation == "consistent" else {}, s.Ts)
+                         {"formulation": formulation_index(s.formulation)}, s.Ts)
         if plant.n_u != lay.n_u:
             raise FmuError(f"{s.fmu} has {plant.n_u} elastic DOFs, the controller's model "
                            f"{lay.n_u} (mesh {','.join(map(str, lay.mesh.elements))}): build "

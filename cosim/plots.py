@@ -27,6 +27,7 @@ import matplotlib.transforms as mtransforms  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cosim.result import RunResult  # noqa: E402
+from cosim.settings import FORMULATIONS  # noqa: E402
 
 DEG = 180.0 / np.pi
 MRAD = 1e3  # rad -> mrad
@@ -98,7 +99,7 @@ def settings_text(res: RunResult) -> str:
         parts.append(f"torque noise PSD {s.torque_psd:g}")
     if s.meas_noise_std > 0:
         parts.append(f"meas. noise {s.meas_noise_std:g} rad")
-    if s.formulation != "erls":
+    if s.formulation != FORMULATIONS[0]:
         parts.append(f"{s.formulation} equations")
     return ", ".join(parts)
 

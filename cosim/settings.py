@@ -22,6 +22,8 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any
 
+from fmu_build.model.formulations import names as formulation_names
+
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 DEFAULT_FMU = ROOT / "dist" / "FlexibleFiveBar.fmu"
 
@@ -36,7 +38,8 @@ SCENARIOS: dict[str, str] = {
 
 SCHEDULES = ("fixed", "grid", "path", "ltv")
 WEIGHT_CONVENTIONS = ("matlab", "unsquared")
-FORMULATIONS = ("erls", "consistent")
+#: The FMU's formulations, from the model's registry (the first is the default).
+FORMULATIONS: tuple[str, ...] = formulation_names()
 SCHEDULE_SOURCES = ("estimate", "reference")
 INF = math.inf
 
@@ -191,7 +194,8 @@ class Settings:
     plant_m_scale: float = _f(1.0, "plant mass per length / nominal", POSITIVE)
     plant_alpha_scale: float = _f(1.0, "plant Rayleigh alpha / nominal", NON_NEGATIVE)
     plant_beta_scale: float = _f(1.0, "plant Rayleigh beta / nominal", NON_NEGATIVE)
-    formulation: str = _f("erls", "FMU equations: 'erls' (paper) or 'consistent'",
+    formulation: str = _f(FORMULATIONS[0], "FMU equations: " + ", ".join(
+                          f"'{n}'" for n in FORMULATIONS) + " (the first is the paper's)",
                           one_of(*FORMULATIONS))
     # noise
     torque_noise: bool = _f(False, "add white torque noise on each motor")
