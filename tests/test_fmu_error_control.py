@@ -8,6 +8,9 @@ Here the bounds are about 2x the measured values (measured: dq 2.1e-7 rad, du1 6
 deterministic), so an error norm off by a factor 2 or more fails. The substep count is bounded on
 both sides: with a fifth-order method the error per substep scales as h^5, so halving or
 doubling the count means the error estimate is off by a factor of about 30.
+
+Also the documented substep rules, exactly: fixed substeps are ceil(H/hmax) per step plus L after
+an input jump (graded start), and the error control restarts from hmax/2^L after a jump.
 """
 
 from __future__ import annotations
@@ -46,3 +49,48 @@ def test_default_accuracy_and_substeps_close_to_measurement(fmu_dir, model_descr
     assert 0.5 * SUBSTEPS <= n_sub <= 2.0 * SUBSTEPS, n_sub
     # rejections are the exception (input jumps of the impulses), not the rule
     assert n_rej <= 0.1 * n_sub, (n_rej, n_sub)
+
+
+def _substeps_per_step(s, vr, torques) -> list[int]:
+    """Accepted substeps in each 1 ms communication step, tau1 = ``torques[k]``."""
+    out, prev = [], 0.0
+    for k, t1 in enumerate(torques):
+        s.setReal([vr["tau1"]], [t1])
+        s.doStep(k * 1e-3, (k + 1) * 1e-3 - k * 1e-3)
+        n = s.getReal([vr["integrator_substeps"]])[0]
+        out.append(int(n - prev))
+        prev = n
+    return out
+
+
+def test_fixed_substeps_are_ceil_h_over_hmax_plus_the_graded_start(fmu_dir, model_description,
+                                                                   vr) -> None:
+    """integrator_tol = 0 (docs/fmu.md): each step H is split into ceil(H/hmax) equal substeps
+    (no extra one from round-off at H/hmax = 4 or 3), and after an input jump larger than
+    integrator_restart_dtau the first one is replaced by h/2^L, h/2^L, ..., h/2: L more."""
+    torques = [0.0] * 5 + [0.5] * 5 + [0.0] * 5   # jumps at steps 5 and 10
+    for hmax, n in ((2.5e-4, 4), (3e-4, 4), (1e-3 / 3, 3), (1e-3, 1), (1.5e-3, 1)):
+        for levels in (0, 3):
+            s = make_slave(fmu_dir, model_description)
+            initialize(s, reals={vr["integrator_tol"]: 0.0, vr["integrator_hmax"]: hmax},
+                       ints={vr["integrator_restart_levels"]: levels})
+            counts = _substeps_per_step(s, vr, torques)
+            s.freeInstance()
+            expected = [n + (levels if k in (5, 10) else 0) for k in range(len(torques))]
+            assert counts == expected, (hmax, levels, counts)
+
+
+def test_error_control_restarts_from_hmax_over_2_to_the_levels(fmu_dir, model_description,
+                                                               vr) -> None:
+    """Error control after an input jump starts from hmax/2^L (docs/fmu.md) and grows at most
+    4x per substep: with L = 20 and no floor (integrator_hmin = 0) the jump step needs at least
+    n substeps with (4^n - 1)/3 >= 2^20, i.e. n >= 11, while at rest before the jump the
+    controller has grown the substep to hmax (1 per step)."""
+    torques = [0.0] * 30 + [0.5]
+    s = make_slave(fmu_dir, model_description)
+    initialize(s, reals={vr["integrator_hmin"]: 0.0}, ints={vr["integrator_restart_levels"]: 20})
+    counts = _substeps_per_step(s, vr, torques)
+    s.freeInstance()
+    assert counts[25:30] == [1] * 5, counts
+    n_min = next(n for n in range(1, 40) if (4**n - 1) / 3 >= 2**20)
+    assert counts[30] >= n_min, counts
