@@ -51,16 +51,17 @@ def test_default_accuracy_and_substeps_close_to_measurement(fmu_dir, model_descr
     assert n_rej <= 0.1 * n_sub, (n_rej, n_sub)
 
 
-def _substeps_per_step(s, vr, torques) -> list[int]:
-    """Accepted substeps in each 1 ms communication step, tau1 = ``torques[k]``."""
-    out, prev = [], 0.0
+def _per_step(s, vr, torques) -> tuple[list[int], list[int]]:
+    """Accepted and rejected substeps in each 1 ms communication step, tau1 = ``torques[k]``."""
+    acc, rej, prev = [], [], (0.0, 0.0)
     for k, t1 in enumerate(torques):
         s.setReal([vr["tau1"]], [t1])
         s.doStep(k * 1e-3, (k + 1) * 1e-3 - k * 1e-3)
-        n = s.getReal([vr["integrator_substeps"]])[0]
-        out.append(int(n - prev))
-        prev = n
-    return out
+        n, r = s.getReal([vr["integrator_substeps"], vr["integrator_rejected"]])
+        acc.append(int(n - prev[0]))
+        rej.append(int(r - prev[1]))
+        prev = (n, r)
+    return acc, rej
 
 
 def test_fixed_substeps_are_ceil_h_over_hmax_plus_the_graded_start(fmu_dir, model_description,
@@ -74,7 +75,7 @@ def test_fixed_substeps_are_ceil_h_over_hmax_plus_the_graded_start(fmu_dir, mode
             s = make_slave(fmu_dir, model_description)
             initialize(s, reals={vr["integrator_tol"]: 0.0, vr["integrator_hmax"]: hmax},
                        ints={vr["integrator_restart_levels"]: levels})
-            counts = _substeps_per_step(s, vr, torques)
+            counts, _ = _per_step(s, vr, torques)
             s.freeInstance()
             expected = [n + (levels if k in (5, 10) else 0) for k in range(len(torques))]
             assert counts == expected, (hmax, levels, counts)
@@ -85,12 +86,22 @@ def test_error_control_restarts_from_hmax_over_2_to_the_levels(fmu_dir, model_de
     """Error control after an input jump starts from hmax/2^L (docs/fmu.md) and grows at most
     4x per substep: with L = 20 and no floor (integrator_hmin = 0) the jump step needs at least
     n substeps with (4^n - 1)/3 >= 2^20, i.e. n >= 11, while at rest before the jump the
-    controller has grown the substep to hmax (1 per step)."""
-    torques = [0.0] * 30 + [0.5]
-    s = make_slave(fmu_dir, model_description)
-    initialize(s, reals={vr["integrator_hmin"]: 0.0}, ints={vr["integrator_restart_levels"]: 20})
-    counts = _substeps_per_step(s, vr, torques)
-    s.freeInstance()
-    assert counts[25:30] == [1] * 5, counts
+    controller has grown the substep to hmax (1 per step). The point of the graded start is
+    that the controller does not first try a large substep across the jump and reject it: it
+    rejects fewer substeps than without it (L = 0; measured 0 vs 3 at 0.2 N m, 1 vs 4 at
+    0.5 N m)."""
     n_min = next(n for n in range(1, 40) if (4**n - 1) / 3 >= 2**20)
-    assert counts[30] >= n_min, counts
+    for jump in (0.2, 0.5):
+        torques = [0.0] * 30 + [jump]
+        rejected = {}
+        for levels in (20, 0):
+            s = make_slave(fmu_dir, model_description)
+            initialize(s, reals={vr["integrator_hmin"]: 0.0},
+                       ints={vr["integrator_restart_levels"]: levels})
+            counts, rej = _per_step(s, vr, torques)
+            s.freeInstance()
+            assert counts[25:30] == [1] * 5 and rej[25:30] == [0] * 5, (counts, rej)
+            rejected[levels] = rej[30]
+            if levels == 20:
+                assert counts[30] >= n_min, counts
+        assert rejected[20] < rejected[0], (jump, rejected)
