@@ -64,6 +64,25 @@ def _run(fmu: str, **values: Any) -> RunResult:
     return _CACHE[key]
 
 
+def test_recorded_states_follow_the_state_layout() -> None:
+    """The state and measurement columns are named from the plant's StateLayout, for any mesh:
+    the label at each index of x is the part of x the layout puts there."""
+    from cosim.recorder import Recorder, state_labels
+    from fmu_build.model.layout import layout_for
+
+    for lay in (layout_for((1, 2, 2, 1)), layout_for((2, 3, 3, 2))):
+        labels = state_labels(lay)
+        assert len(labels) == lay.n_x
+        x = np.arange(lay.n_x, dtype=float)
+        for i, j in enumerate(x[lay.u].astype(int)):
+            assert labels[j] == f"u{i + 1}" and labels[int(x[lay.ud][i])] == f"ud{i + 1}"
+        assert [labels[i] for i in range(lay.q.start, lay.q.stop)] == ["q1", "q2"]
+        assert [labels[i] for i in lay.gauge_x] == list(lay.gauge_names)
+        rec = Recorder(3, lay)
+        assert rec.groups["measured"] == [f"meas_{n}" for n in lay.output_names]
+        assert len(rec.groups["true_state"]) == len(rec.groups["estimate"]) == lay.n_x
+
+
 def test_joint_meets_bounds(fmu: str) -> None:
     res = _run(fmu, scenario="joint")
     assert violations(res, JOINT_BOUNDS) == []
@@ -211,14 +230,17 @@ def test_realtime_mode_paces_the_loop(fmu: str) -> None:
 def test_schedule_hook_swaps_designs_where_expected(fmu: str) -> None:
     """A custom schedule through ``run(..., schedule=)``: two designs (start and end pose),
     chosen by the set-point; the swap happens where q_D passes the midpoint (t = 0.25 s)."""
-    from cosim.control import NearestSchedule, controller_settings
+    from cosim.control import controller_settings, design_at
     from fmu_build.model.plant import home_q
+    from pycontroller.scheduling import ModelScheduler, PoseTable
 
     s = make_settings({"scenario": "joint", "duration": 0.6, "fmu": fmu,
                        "frozen_check": False})
     q0 = home_q()
     q1 = q0 + np.deg2rad([45.0, 30.0])
-    sched = NearestSchedule(np.array([q0, q1]), controller_settings(s), source="reference")
+    cs = controller_settings(s)
+    table = PoseTable.build(np.array([q0, q1]), lambda q: design_at(q, cs))
+    sched = ModelScheduler(table, "nearest", "reference")
     res = run(s, schedule=sched)
     assert res.ok and sched.swaps == 2  # the initial pick and one swap
     d = res.signals()
