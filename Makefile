@@ -40,7 +40,7 @@ bench: $(STAMP) fmu
 modelica: $(STAMP)
 	$(PY) -m fmu_build.generate.modelica --out modelica/FlexibleFiveBar.mo
 
-# Mutation test (not part of `make test`; about an hour on 2 cores, see docs/testing.md):
+# Mutation test (not part of `make test`; 11-23 min on the shared 2 cores, docs/testing.md):
 # each named edit of tests/mutation/mutants.toml in a scratch copy, rebuilt and tested.
 # `make mutate MUTATE_ARGS=--check` only verifies that every edit still applies.
 .PHONY: mutate
