@@ -46,6 +46,14 @@ bench: $(STAMP) fmu
 modelica: $(STAMP)
 	$(PY) -m fmu_build.generate.modelica --out modelica/FlexibleFiveBar.mo
 
+# Mutation test (not part of `make test`; 11-23 min on the shared 2 cores, docs/testing.md):
+# each named edit of tests/mutation/mutants.toml in a scratch copy, rebuilt and tested.
+# `make mutate MUTATE_ARGS=--check` only verifies that every edit still applies.
+.PHONY: mutate
+MUTATE_ARGS ?=
+mutate: $(STAMP)
+	$(PY) tests/mutation/run.py $(MUTATE_ARGS)
+
 lint: $(STAMP)
 	$(PY) -m ruff check .
 
