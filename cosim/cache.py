@@ -125,11 +125,24 @@ def _imports(path: pathlib.Path, module: str, is_package: bool) -> set[str]:
     return names
 
 
+def _loads_by_name(path: pathlib.Path) -> bool:
+    """Whether the module calls ``importlib.import_module`` (loads modules by name)."""
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Call):
+            f = node.func
+            if (isinstance(f, ast.Attribute) and f.attr == "import_module") or (
+                    isinstance(f, ast.Name) and f.id == "import_module"):
+                return True
+    return False
+
+
 def run_modules(root: pathlib.Path = ROOT, entry: str = RUN_ENTRY) -> dict[str, pathlib.Path]:
     """Every module of :data:`PACKAGES` a run can execute: the import closure of ``entry``.
 
     Static: the import statements of each reachable source file, in every scope, and the
-    parent packages of each module (``import a.b.c`` runs ``a`` and ``a.b`` first).
+    parent packages of each module (``import a.b.c`` runs ``a`` and ``a.b`` first). A module
+    that loads modules by name (``importlib.import_module``, e.g. the formulation registry)
+    brings in every module of its package.
 
     Returns:
         module name -> source file, sorted by name.
@@ -147,6 +160,10 @@ def run_modules(root: pathlib.Path = ROOT, entry: str = RUN_ENTRY) -> dict[str, 
         for imp in _imports(path, name, path.name == "__init__.py"):
             if imp.split(".")[0] in PACKAGES:
                 todo.append(imp)
+        if _loads_by_name(path):
+            # loads modules by name (a registry): every module of its package may run
+            pkg = name if path.name == "__init__.py" else ".".join(parts[:-1])
+            todo += [m for m in known if m.startswith(pkg + ".")]
     return {n: known[n] for n in sorted(seen)}
 
 

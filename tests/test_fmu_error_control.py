@@ -66,15 +66,16 @@ def _per_step(s, vr, torques) -> tuple[list[int], list[int]]:
 
 def test_fixed_substeps_are_ceil_h_over_hmax_plus_the_graded_start(fmu_dir, model_description,
                                                                    vr) -> None:
-    """integrator_tol = 0 (docs/fmu.md): each step H is split into ceil(H/hmax) equal substeps
-    (no extra one from round-off at H/hmax = 4 or 3), and after an input jump larger than
+    """integrator_error_control = 0 (docs/fmu.md): each step H is split into ceil(H/hmax) equal
+    substeps (no extra one from round-off at H/hmax = 4 or 3), and after an input jump larger than
     integrator_restart_dtau the first one is replaced by h/2^L, h/2^L, ..., h/2: L more."""
     torques = [0.0] * 5 + [0.5] * 5 + [0.0] * 5   # jumps at steps 5 and 10
     for hmax, n in ((2.5e-4, 4), (3e-4, 4), (1e-3 / 3, 3), (1e-3, 1), (1.5e-3, 1)):
         for levels in (0, 3):
             s = make_slave(fmu_dir, model_description)
-            initialize(s, reals={vr["integrator_tol"]: 0.0, vr["integrator_hmax"]: hmax},
-                       ints={vr["integrator_restart_levels"]: levels})
+            initialize(s, reals={vr["integrator_hmax"]: hmax},
+                       ints={vr["integrator_restart_levels"]: levels,
+                             vr["integrator_error_control"]: 0})
             counts, _ = _per_step(s, vr, torques)
             s.freeInstance()
             expected = [n + (levels if k in (5, 10) else 0) for k in range(len(torques))]

@@ -75,7 +75,7 @@ def test_every_parameter_is_validated_at_initialization(fmu_dir, model_descripti
         ok, errors, s = _init(fmu_dir, model_description, vr, name, value)
         s.freeInstance()
         assert not ok, f"{name} = {value} accepted"
-        words = "must be positive" if cls == "positive" else "must not be negative"
+        words = "must be positive" if cls == "positive" else "must be non-negative"
         assert any(name in m and words in m for m in errors), (name, value, errors)
     # the boundary value of a non-negative parameter and any value of a free one are accepted
     # and simulate

@@ -136,7 +136,7 @@ static fmi2Status fmu_range_error(fmu_instance *in, const char *fn, const fmu_va
     }
     if ((v->range & FMU_HAS_MIN) && v->min == 0.0) {
         return fmu_fail(in, fn, "%s%s = %g must be %s", what, v->name, value,
-                        (v->range & FMU_MIN_EXCLUSIVE) ? "positive" : "not negative");
+                        (v->range & FMU_MIN_EXCLUSIVE) ? "positive" : "non-negative");
     }
     if (v->range & FMU_HAS_MIN) {
         return fmu_fail(in, fn, "%s%s = %g must be %s %g", what, v->name, value,
