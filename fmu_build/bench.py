@@ -1,7 +1,7 @@
 """Benchmark of the FlexibleFiveBar FMU: real-time factor, cost per doStep, accuracy vs speed.
 
 ``python -m fmu_build.bench [--fmu dist/FlexibleFiveBar.fmu] [--quick]`` (``make bench``).
-Runs the impulse test of issue 3 (1 s in 1 ms doSteps, one instance, this process's core) for
+Runs the impulse test (1 s in 1 ms doSteps, one instance, this process's core) for
 the default integrator settings and a few alternatives, and compares each against the scipy
 Radau reference (``fmu_build.reference``).
 """

@@ -1,4 +1,4 @@
-"""Python reference for the FMU: the impulse test of issue 3 solved with scipy's Radau.
+"""Python reference for the FMU: the impulse test solved with scipy's Radau.
 
 The reference integrates the *same equations* (``fmu_build.model.plant.Plant.rhs``/``.jacobian``,
 evaluated through the same generated code) with ``solve_ivp(method="Radau", rtol=1e-10)``, the
@@ -20,7 +20,7 @@ from fmu_build.model.layout import N_Q
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
-#: Impulse test of the conventions (observer check): (t_start, t_end, tau1, tau2).
+#: Impulse test (the observer check of docs/cosim.md): (t_start, t_end, tau1, tau2).
 IMPULSES: tuple[tuple[float, float, float, float], ...] = (
     (0.000, 0.010, 0.5, 0.0),
     (0.020, 0.030, 0.0, -0.5),
@@ -182,5 +182,5 @@ def compare(ref: Reference, q: np.ndarray, u1: np.ndarray, utip: np.ndarray,
     }
 
 
-#: The accuracy bar of issue 3.
+#: The accuracy bar of the FMU against the reference (docs/fmu.md).
 BAR = {"dq": 1e-6, "du1_rel": 0.02, "dutip_rel": 0.02, "dC": 2e-6}

@@ -1,7 +1,7 @@
 # ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
-"""FMU against the Python reference (scipy Radau, rtol 1e-10) on the impulse test of issue 3.
+"""FMU against the Python reference (scipy Radau, rtol 1e-10) on the impulse test.
 
-The bar (issue 3): over 1 s in 1 ms communication steps, max |dq| <= 1e-6 rad, max |du1|,
+The bar (docs/fmu.md): over 1 s in 1 ms communication steps, max |dq| <= 1e-6 rad, max |du1|,
 |du18| <= 2 % of their peaks, max |dC| <= 2 um. The reference integrates the same generated
 equations (fmu_build.model.plant) with an independent, adaptive, fifth-order implicit method at a
 tolerance 1e4 times tighter than the bar, so the comparison measures the FMU's integrator.
@@ -111,7 +111,7 @@ def test_error_control_converges_with_the_tolerance(fmu_dir, model_description, 
 
 
 def test_noisy_input_accuracy_and_bounded_cost(fmu_dir, model_description, vr) -> None:
-    """Torque noise of the conventions (sigma 0.316 N.m, a jump at every step): the default
+    """Torque noise as docs/cosim.md defines it (sigma 0.316 N.m, a jump at every step): the default
     stays within 1e-6 rad of a much tighter run (tol 1e-10), while fixed 0.2 ms substeps are off
     by more (the jumps excite fast transients every step); integrator_hmin bounds the cost."""
     rng = np.random.default_rng(3)

@@ -17,7 +17,7 @@ Tolerances (over the 1 s test, 1 ms output grid):
   of a few local tolerances: 1e-7 rad on q1, q2, u1, u18 and 1e-7 m on C (C moves by L * dq,
   L < 1 m). Measured (rumoca 0.10.2): 3.8e-9 rad on q, 1.4e-9 rad on u.
 - FMU vs rumoca: the FMU's accuracy bar against the same reference is 1e-6 rad on q and
-  2 um on C (issue 3, tests/test_fmu_accuracy.py); its u error measures 1.4e-8 to 4.4e-8 rad at
+  2 um on C (tests/test_fmu_accuracy.py); its u error measures 1.4e-8 to 4.4e-8 rad at
   its default settings (the runtime's integrator changed while this was written) and we allow
   1e-6 rad (6000 times below the u1 peak of 6.4e-3 rad). The bounds are those plus rumoca's 1e-7.
 - The response is large compared with every bound (q swings by 0.25 rad, u1 peaks at 6.4e-3 rad),

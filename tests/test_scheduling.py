@@ -1,4 +1,4 @@
-"""Issue 9: prediction and observer models that follow the pose (pycontroller.scheduling).
+"""Prediction and observer models that follow the pose (pycontroller.scheduling).
 
 Linear-algebra properties on the real linearization (no FMU), the observer's consistency on a
 model change, and, on the FMU, the joint-space test the fixed design cannot hold.
@@ -270,10 +270,11 @@ def fmu() -> str:
 
 
 def test_scheduled_controller_holds_the_joint_test_the_fixed_one_loses(fmu: str) -> None:
-    """Joint-space test on the FMU with a 1e-6 rad observer measurement std (the conventions'
-    'known behaviour'): the fixed home design diverges before the end (its frozen loop at the
-    end pose has spectral radius ~1.008), the LTV-scheduled one completes with k2 below
-    0.5 mrad (the fixed design with the default std reaches 0.92 mrad; scheduled ~0.1)."""
+    """Joint-space test on the FMU with a 1e-6 rad observer measurement std (a known behaviour
+    of the paper's controller, docs/controller.md): the fixed home design diverges before the
+    end (its frozen loop at the end pose has spectral radius ~1.008), the LTV-scheduled one
+    completes with k2 below 0.5 mrad (the fixed design with the default std reaches 0.92 mrad;
+    scheduled ~0.1)."""
     from cosim.master import run
     from cosim.settings import make_settings
 

@@ -1,4 +1,4 @@
-"""Studies (issue 6): the reduced version of every study end to end, trends that the physics
+"""Studies: the reduced version of every study end to end, trends that the physics
 and the paper both support, divergence handling, and the run cache.
 
 The reduced report is computed once per test session into a directory shared by the pytest-xdist

@@ -4,8 +4,8 @@ Local element DOFs (u1, v1, phi1, u2, v2, phi2): axial displacement, transverse 
 rotation at each end. Shape functions: linear axial, cubic Hermite transverse. All integrals are
 computed by 6-point Gauss-Legendre quadrature, exact for the polynomial degrees involved (<= 6).
 
-Matrices (model-spec.md, section 3), with N the 2x6 shape matrix, J = [[0,-1],[1,0]] and
-Jh = blockdiag(J, 0, J, 0):
+Matrices (docs/model.md, "Element and link matrices"), with N the 2x6 shape matrix,
+J = [[0,-1],[1,0]] and Jh = blockdiag(J, 0, J, 0):
 
 - ``M  = int mbar N^T N dx`` (consistent mass),
 - ``K  = int EA Na'^T Na' + EI Nt''^T Nt'' dx`` (stiffness),

@@ -13,7 +13,7 @@ import numpy as np
 
 from fmu_build.model.params import DEFAULT_PARAMS, Params
 
-#: Home end-effector position [m] (conventions.md): the default linearization point.
+#: Home end-effector position [m] (docs/model.md): the default linearization point.
 HOME_C: tuple[float, float] = (0.15, 0.46)
 
 

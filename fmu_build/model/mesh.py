@@ -1,7 +1,7 @@
 """Finite-element mesh of the five-bar and the numbering of the elastic DOFs.
 
 Free elastic vector ``u`` (1-based names u1..un), ordered along the chain A->B->C->D, link 4 last
-(model-spec.md, section 2)::
+(docs/model.md, "DOF numbering")::
 
     theta_B(1), [link-1 interior nodes (x, y, theta) A->B], x_B, y_B, theta_B(2),
     [link-2 interior], theta_C(2), x_C, y_C, theta_C(3), [link-3 interior], theta_D(3),

@@ -1,4 +1,4 @@
-"""Physical parameters of the flexible five-bar (paper, Table II; conventions.md).
+"""Physical parameters of the flexible five-bar (paper, Table II; docs/model.md).
 
 The parameter *vector* ``p`` (shape (14,)) is the order used by every generated function:
 ``[E, J, a, b, m, L1, L2, L3, L4, L5, alpha, beta, gx, gy]``.
@@ -41,7 +41,7 @@ N_PARAMS = len(PARAM_NAMES)
 
 @dataclass(frozen=True)
 class Params:
-    """Physical parameters; defaults are the paper's Table II (conventions.md).
+    """Physical parameters; defaults are the paper's Table II (docs/model.md).
 
     Attributes:
         E: Young's modulus [Pa].

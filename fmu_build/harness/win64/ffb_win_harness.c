@@ -200,7 +200,7 @@ static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
 
 static void impulse(double t, double *tau)
 {
-    /* the test of issue 3, as fmu_build.reference.impulse_torque */
+    /* the impulse test, as fmu_build.reference.impulse_torque */
     tau[0] = (t < 0.010 - 1e-12) ? 0.5 : 0.0;
     tau[1] = (t >= 0.020 - 1e-12 && t < 0.030 - 1e-12) ? -0.5 : 0.0;
 }
