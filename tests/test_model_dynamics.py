@@ -136,7 +136,7 @@ def test_linearization_equals_finite_difference_jacobian(formulation: str, plant
         e = np.zeros(nx)
         e[i] = h
         Jfd[:, i] = (pl.rhs(x0 + e, [0, 0]) - pl.rhs(x0 - e, [0, 0])) / (2 * h)
-    # central differences: error O(h^2 f''') ~ 1e-9 relative; 1e-6 is the issue's bound
+    # central differences: error O(h^2 f''') ~ 1e-9 relative; 1e-6 is the bound docs/model.md states
     rel = np.abs(lin.F - Jfd).max() / np.abs(lin.F).max()
     assert rel < 1e-6, rel
     # G: response to a unit torque
