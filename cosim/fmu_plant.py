@@ -20,9 +20,8 @@ import numpy as np
 
 from cosim.result import ENVIRONMENT_ERRORS
 from cosim.trajectories import Array
+from fmu_build.model.layout import DEFAULT_LAYOUT, StateLayout
 
-#: Measured outputs, in the controller's order y = [u1, u18, q1, q2].
-MEASURED = ("u1", "u18", "q1", "q2")
 #: Nominal parameters set on the instance when scaled (name -> settings scale field).
 SCALED_PARAMS = {"E": "plant_E_scale", "m": "plant_m_scale", "alpha": "plant_alpha_scale",
                  "beta": "plant_beta_scale"}
@@ -70,6 +69,8 @@ class FmuPlant:
         path: FMU file. q_start: (2,) start pose [rad]. params: parameter name -> value set
             on the instance (plant mismatch), e.g. ``{"E": 1.6e11}``. integers: Integer
             parameters, e.g. ``{"formulation": 1}``. Ts: communication step [s].
+        layout: state layout of the FMU's mesh (names of the measured outputs and the state
+            variables); the default mesh's when not given.
     """
 
     path: str
@@ -77,6 +78,7 @@ class FmuPlant:
     params: dict[str, float] = field(default_factory=dict)
     integers: dict[str, int] = field(default_factory=dict)
     Ts: float = 1e-3
+    layout: StateLayout = DEFAULT_LAYOUT
 
     def __post_init__(self) -> None:
         from fmpy import extract, read_model_description
@@ -93,11 +95,14 @@ class FmuPlant:
             raise FmuError(f"cannot read {p}: {exc}") from exc
         self.vr: dict[str, int] = {v.name: v.valueReference for v in self.md.modelVariables}
         self.n_u = sum(1 for v in self.md.modelVariables if v.name.startswith("u["))
-        n = self.n_u
-        # full state in the paper's order x = [ud1..udn, qd1, qd2, u1..un, q1, q2]
-        self.state_names = ([f"ud[{i + 1}]" for i in range(n)] + ["qd1", "qd2"]
-                            + [f"u[{i + 1}]" for i in range(n)] + ["q1", "q2"])
-        for name in (*MEASURED, "tau1", "tau2", "xC", "yC", *self.state_names):
+        if self.n_u != self.layout.n_u:
+            raise FmuError(f"{p} has {self.n_u} elastic DOFs, the controller's model "
+                           f"{self.layout.n_u} (mesh "
+                           f"{','.join(map(str, self.layout.mesh.elements))}): build the FMU "
+                           "for that mesh")
+        self.measured = self.layout.output_names
+        self.state_names = list(self.layout.fmu_state_names())
+        for name in (*self.measured, "tau1", "tau2", "xC", "yC", *self.state_names):
             if name not in self.vr:
                 raise FmuError(f"{p} has no variable {name!r}: not the FlexibleFiveBar FMU?")
         if self.md.coSimulation is None:
@@ -112,7 +117,7 @@ class FmuPlant:
         except Exception as exc:  # fmpy raises plain exceptions (illegal paths, no binary)
             shutil.rmtree(self._dir, ignore_errors=True)
             raise FmuError(f"cannot load {p}: {exc}") from exc
-        self._vr_y = [self.vr[n] for n in MEASURED]
+        self._vr_y = [self.vr[n] for n in self.measured]
         self._vr_tau = [self.vr["tau1"], self.vr["tau2"]]
         self._vr_C = [self.vr["xC"], self.vr["yC"]]
         self._vr_x = [self.vr[nm] for nm in self.state_names]

@@ -184,12 +184,9 @@ def run(settings: Settings, progress: bool = False,
     t_loop = 0.0
     bar = None
     try:
+        # refuses an FMU whose mesh is not the controller's (different number of elastic DOFs)
         plant = FmuPlant(s.fmu, sc.q_start, plant_parameters(s),
-                         {"formulation": formulation_index(s.formulation)}, s.Ts)
-        if plant.n_u != lay.n_u:
-            raise FmuError(f"{s.fmu} has {plant.n_u} elastic DOFs, the controller's model "
-                           f"{lay.n_u} (mesh {','.join(map(str, lay.mesh.elements))}): build "
-                           "the FMU for that mesh")
+                         {"formulation": formulation_index(s.formulation)}, s.Ts, layout=lay)
         meta["fmu"] = plant.info()
         meta["plant_parameters"] = plant_parameters(s)
         meta["setup_seconds"] = time.perf_counter() - t_setup

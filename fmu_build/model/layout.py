@@ -125,6 +125,17 @@ class StateLayout:
         """Names ``u1..u<n_u>`` of the elastic DOFs."""
         return tuple(f"u{i + 1}" for i in range(self.n_u))
 
+    def fmu_state_names(self) -> tuple[str, ...]:
+        """The FMU's variable names of the state entries, in the order of ``x`` (n_x,)."""
+        names = [""] * self.n_x
+        for block, fmt in ((self.ud, "ud[{}]"), (self.u, "u[{}]")):
+            for i, k in enumerate(range(block.start, block.stop)):
+                names[k] = fmt.format(i + 1)
+        for block, stem in ((self.qd, "qd"), (self.q, "q")):
+            for i, k in enumerate(range(block.start, block.stop)):
+                names[k] = f"{stem}{i + 1}"
+        return tuple(names)
+
     # helpers -------------------------------------------------------------------------------
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(udot, qdot, u, q)`` views of a state ``x`` of shape (..., n_x)."""
