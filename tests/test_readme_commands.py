@@ -109,10 +109,12 @@ CASES = _cases()
 
 
 def _fresh_shell_env() -> dict[str, str]:
-    """The environment of a new shell: no active virtual environment."""
+    """The environment of a new user's shell: no active virtual environment, and none of the
+    CI's switches (CI, FFB_REQUIRE_WIN64 make an optional toolchain required: a user who
+    pastes ``--no-win64`` has not asked for that)."""
     venv_bin = str(pathlib.Path(sys.prefix) / "bin")
-    env = {k: v for k, v in os.environ.items() if k not in ("VIRTUAL_ENV", "PYTHONPATH",
-                                                             "PYTHONHOME")}
+    env = {k: v for k, v in os.environ.items() if k not in (
+        "VIRTUAL_ENV", "PYTHONPATH", "PYTHONHOME", "CI", "FFB_REQUIRE_WIN64")}
     env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep)
                                   if p and p != venv_bin and not p.startswith(str(ROOT)))
     env["MPLBACKEND"] = "Agg"
