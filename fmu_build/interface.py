@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from fmu_build.model.layout import DEFAULT_LAYOUT
+from fmu_build.model.params import PARAM_NAMES, PARAM_SIGNS
 
 #: Integrator methods (Integer parameter ``integrator_method``), id -> (name, description).
 METHODS: dict[int, tuple[str, str]] = {
@@ -105,11 +106,10 @@ def enumerations() -> tuple[Enumeration, ...]:
     )
 
 
-#: Sign constraints of the model parameters, by name: "positive" (> 0) or "nonnegative" (>= 0).
-PARAM_SIGN: dict[str, str] = {
-    **{n: "positive" for n in ("E", "J", "a", "b", "m", "L1", "L2", "L3", "L4", "L5")},
-    "alpha": "nonnegative", "beta": "nonnegative",
-}
+#: Sign constraints of the model parameters, by name (from :data:`PARAM_SIGNS`): "positive"
+#: (> 0) or "nonnegative" (>= 0); free parameters are not listed.
+PARAM_SIGN: dict[str, str] = {n: sign for n, sign in zip(PARAM_NAMES, PARAM_SIGNS, strict=True)
+                              if sign != "free"}
 
 
 def model_info(elements: tuple[int, ...]) -> dict[str, Any]:

@@ -36,6 +36,10 @@ PARAM_DESCRIPTIONS: tuple[str, ...] = (
     "gravity acceleration, x component (0 = horizontal plane)",
     "gravity acceleration, y component (0 = horizontal plane)",
 )
+#: Sign constraint of each entry: "positive" (> 0), "nonnegative" (>= 0) or "free"; every entry
+#: must be finite. The one statement of the valid parameter ranges: :class:`Params` and the
+#: FMU's interface table (``min`` attributes, runtime checks) both read it.
+PARAM_SIGNS: tuple[str, ...] = ("positive",) * 10 + ("nonnegative",) * 2 + ("free",) * 2
 N_PARAMS = len(PARAM_NAMES)
 
 
@@ -69,21 +73,15 @@ class Params:
             raise ValueError(f"L must hold 5 lengths (L1..L5), got {len(self.L)}")
         if len(self.g) != 2:
             raise ValueError(f"g must hold (gx, gy), got {self.g!r}")
-        for name in ("E", "J", "a", "b", "m"):
-            val = getattr(self, name)
-            if not (np.isfinite(val) and val > 0):
-                raise ValueError(f"parameter {name} must be positive and finite, got {val!r}")
-        for i, length in enumerate(self.L):
-            if not (np.isfinite(length) and length > 0):
-                raise ValueError(f"length L{i + 1} must be positive and finite, got {length!r}")
-        for name in ("alpha", "beta"):
-            val = getattr(self, name)
-            if not (np.isfinite(val) and val >= 0):
-                raise ValueError(f"damping {name} must be non-negative and finite, got {val!r}")
-        if not all(np.isfinite(self.g)):
-            raise ValueError(f"gravity must be finite, got {self.g!r}")
         vec = np.array([self.E, self.J, self.a, self.b, self.m, *self.L, self.alpha, self.beta,
                         *self.g], dtype=float)
+        for name, val, sign in zip(PARAM_NAMES, vec, PARAM_SIGNS, strict=True):
+            ok = np.isfinite(val) and {"positive": val > 0, "nonnegative": val >= 0,
+                                       "free": True}[sign]
+            if not ok:
+                need = {"positive": "positive and finite", "nonnegative":
+                        "non-negative and finite", "free": "finite"}[sign]
+                raise ValueError(f"parameter {name} must be {need}, got {float(val)!r}")
         vec.setflags(write=False)
         object.__setattr__(self, "_vec", vec)
 
