@@ -122,18 +122,14 @@ def _imports(path: pathlib.Path, module: str, is_package: bool) -> set[str]:
                 base = node.module or ""
             names.add(base)
             names.update(f"{base}.{a.name}" for a in node.names)  # submodules, if any
+        elif isinstance(node, ast.Call) and _is_import_module(node.func):
+            names.add(f"{here}.*")  # loads modules by name: any module of its package
     return names
 
 
-def _loads_by_name(path: pathlib.Path) -> bool:
-    """Whether the module calls ``importlib.import_module`` (loads modules by name)."""
-    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
-        if isinstance(node, ast.Call):
-            f = node.func
-            if (isinstance(f, ast.Attribute) and f.attr == "import_module") or (
-                    isinstance(f, ast.Name) and f.id == "import_module"):
-                return True
-    return False
+def _is_import_module(f: ast.expr) -> bool:
+    return ((isinstance(f, ast.Attribute) and f.attr == "import_module")
+            or (isinstance(f, ast.Name) and f.id == "import_module"))
 
 
 def run_modules(root: pathlib.Path = ROOT, entry: str = RUN_ENTRY) -> dict[str, pathlib.Path]:
@@ -158,12 +154,12 @@ def run_modules(root: pathlib.Path = ROOT, entry: str = RUN_ENTRY) -> dict[str, 
         todo += [".".join(parts[:i]) for i in range(1, len(parts))]
         path = known[name]
         for imp in _imports(path, name, path.name == "__init__.py"):
-            if imp.split(".")[0] in PACKAGES:
+            if imp.split(".")[0] not in PACKAGES:
+                continue
+            if imp.endswith(".*"):  # a registry: every module of that package may run
+                todo += [m for m in known if m.startswith(imp[:-1])]
+            else:
                 todo.append(imp)
-        if _loads_by_name(path):
-            # loads modules by name (a registry): every module of its package may run
-            pkg = name if path.name == "__init__.py" else ".".join(parts[:-1])
-            todo += [m for m in known if m.startswith(pkg + ".")]
     return {n: known[n] for n in sorted(seen)}
 
 

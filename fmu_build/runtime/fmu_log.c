@@ -53,26 +53,30 @@ void fmu_log(fmu_instance *in, fmi2Status st, unsigned cat, const char *fmt, ...
     va_end(ap);
 }
 
-fmi2Status fmu_fail(fmu_instance *in, const char *fn, const char *fmt, ...)
+/* "fn: message" logged as an error */
+static void fmu_log_error(fmu_instance *in, const char *fn, const char *fmt, va_list ap)
 {
     char buf[FMU_MSGLEN];
+    vsnprintf(buf, sizeof(buf), fmt, ap);
+    fmu_log(in, fmi2Error, FMU_CAT_ERROR, "%s: %s", fn, buf);
+}
+
+fmi2Status fmu_fail(fmu_instance *in, const char *fn, const char *fmt, ...)
+{
     va_list ap;
     va_start(ap, fmt);
-    vsnprintf(buf, sizeof(buf), fmt, ap);
+    fmu_log_error(in, fn, fmt, ap);
     va_end(ap);
-    fmu_log(in, fmi2Error, FMU_CAT_ERROR, "%s: %s", fn, buf);
     if (in->sim.phase != FMU_PH_FATAL) in->sim.phase = FMU_PH_ERROR;
     return fmi2Error;
 }
 
 fmi2Status fmu_refuse(fmu_instance *in, const char *fn, const char *fmt, ...)
 {
-    char buf[FMU_MSGLEN];
     va_list ap;
     va_start(ap, fmt);
-    vsnprintf(buf, sizeof(buf), fmt, ap);
+    fmu_log_error(in, fn, fmt, ap);
     va_end(ap);
-    fmu_log(in, fmi2Error, FMU_CAT_ERROR, "%s: %s", fn, buf);
     return fmi2Error;
 }
 
