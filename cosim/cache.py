@@ -3,7 +3,8 @@
 **Key** of a run (:func:`run_key`): SHA-256 (24 hex) of
 
 - ``settings_hash(s)``: every setting that changes the numbers (``cosim.settings``);
-- ``fmu_sha256(s.fmu)``: the FMU's content (a byte-identical rebuild keeps the key);
+- ``fmu_sha256(s.fmu)``: the content of the plant's FMU (``cosim.plant_fmu.resolve``: the file
+  of the run's plant mesh, one of several FMUs; a byte-identical rebuild keeps the key);
 - :func:`code_version`: the code that can change a result;
 - :data:`SCHEMA`: the layout of an entry.
 
@@ -203,6 +204,9 @@ def run_key(s: Settings, code: str | None = None) -> str:
     Args:
         s: the run's settings. code: code version (default: :func:`code_version`).
     """
+    from cosim.plant_fmu import resolve
+
+    s = resolve(s)  # the plant's FMU file (found or built), whose content is in the key
     blob = (f"{settings_hash(s)}|{fmu_sha256(s.fmu)}|{code or code_version()}|{SCHEMA}"
             .encode())
     return hashlib.sha256(blob).hexdigest()[:24]

@@ -33,15 +33,31 @@ import numpy as np
 from cosim.settings import Settings
 from fmu_build.model.layout import StateLayout, layout_for
 from fmu_build.model.linear import Array
+from fmu_build.model.mesh import DEFAULT_ELEMENTS
 
 if TYPE_CHECKING:  # pycontroller is imported lazily at run time (fast CLI start, --help)
+    from fmu_build.model.params import Params
     from pycontroller import Controller, ControllerSettings, Design, LinearModel
     from pycontroller.scheduling import ModelScheduler
 
 
+def model_elements(s: Settings) -> tuple[int, ...]:
+    """Mesh of the controller's design model (``model_elements``)."""
+    from cosim.settings import parse_mesh
+
+    return parse_mesh(s.model_elements)
+
+
+def plant_elements(s: Settings) -> tuple[int, ...]:
+    """Mesh of the plant (``plant_elements``; ``cosim.plant_fmu`` pairs the FMU with it)."""
+    from cosim.settings import parse_mesh
+
+    return parse_mesh(s.plant_elements)
+
+
 def state_layout(s: Settings) -> StateLayout:
-    """The state layout of the controller's model for ``s`` (the default mesh)."""
-    return layout_for()
+    """The state layout of the controller's model for ``s`` (``model_elements``)."""
+    return layout_for(model_elements(s))
 
 
 def controller_settings(s: Settings) -> ControllerSettings:
@@ -67,34 +83,50 @@ def controller_settings(s: Settings) -> ControllerSettings:
 
 
 @lru_cache(maxsize=512)
-def _linear(q1: float, q2: float) -> LinearModel:
+def _linear(q1: float, q2: float, elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> LinearModel:
     from pycontroller.linear_model import plant_model
 
-    return plant_model(np.array([q1, q2]))
+    return plant_model(np.array([q1, q2]), elements=elements)
 
 
-_DESIGNS: dict[tuple[float, float, str], Design] = {}
+_DESIGNS: dict[tuple[float, float, tuple[int, ...], str], Design] = {}
 
 
-def _design(q1: float, q2: float, csettings: ControllerSettings) -> Design:
+def _design(q1: float, q2: float, csettings: ControllerSettings,
+            elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> Design:
     from pycontroller import Design
 
-    key = (q1, q2, repr(csettings))  # (the settings hold a dict: not hashable themselves)
+    key = (q1, q2, elements, repr(csettings))  # (the settings hold a dict: not hashable)
     if key not in _DESIGNS:
         if len(_DESIGNS) > 512:
             _DESIGNS.clear()
-        _DESIGNS[key] = Design.build(_linear(q1, q2), csettings)
+        _DESIGNS[key] = Design.build(_linear(q1, q2, elements), csettings)
     return _DESIGNS[key]
 
 
-def linear_model_at(q: Array) -> LinearModel:
-    """Nominal linearization at pose ``q`` (2,) [rad] (cached per process)."""
-    return _linear(float(q[0]), float(q[1]))
+def linear_model_at(q: Array, elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> LinearModel:
+    """Nominal linearization at pose ``q`` (2,) [rad] of the mesh ``elements`` (cached per
+    process; the linearization at rest is the same for every formulation)."""
+    return _linear(float(q[0]), float(q[1]), tuple(elements))
 
 
-def design_at(q: Array, csettings: ControllerSettings) -> Design:
-    """Nominal design (ZOH, augmentation, Kalman gain) at ``q`` (cached per process)."""
-    return _design(float(q[0]), float(q[1]), csettings)
+def plant_linear_at(s: Settings, q: Array, params: Params | None = None) -> LinearModel:
+    """The plant's linearization at pose ``q`` (2,) [rad]: its mesh (``plant_elements``), and
+    ``params`` (default nominal; e.g. the run's plant mismatch). Its outputs are the gauges at
+    the plant's own nodes, the same physical points as the model's."""
+    if params is None:
+        return linear_model_at(q, plant_elements(s))
+    from pycontroller.linear_model import plant_model
+
+    return plant_model(np.asarray(q, dtype=float), params, plant_elements(s),
+                       s.plant_formulation)
+
+
+def design_at(q: Array, csettings: ControllerSettings,
+              elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> Design:
+    """Nominal design (ZOH, augmentation, Kalman gain) at ``q`` on the mesh ``elements``
+    (cached per process)."""
+    return _design(float(q[0]), float(q[1]), csettings, tuple(elements))
 
 
 def design_pose(s: Settings) -> Array:
@@ -232,7 +264,8 @@ def model_scheduler(s: Settings, q_ref: Array, qdd_ref: Array | None = None) -> 
     else:
         poses = path_poses(q_ref, step)
     axes = (np.unique(poses[:, 0]), np.unique(poses[:, 1])) if s.schedule == "grid" else None
-    table = PoseTable.build(poses, lambda q: design_at(q, cs),
+    mesh = model_elements(s)
+    table = PoseTable.build(poses, lambda q: design_at(q, cs, mesh),
                             "grid" if s.schedule == "grid" else "path", axes)
     mode = "ltv" if s.schedule == "ltv" else (
         "interpolated" if s.schedule_interpolate and s.schedule != "fixed" else "nearest")
@@ -244,18 +277,19 @@ def build_controller(s: Settings, q_start: Array) -> Controller:
     from pycontroller import Controller
 
     cs = controller_settings(s)
-    design = design_at(design_pose(s), cs)
+    design = design_at(design_pose(s), cs, model_elements(s))
     return Controller(design, cs, x0=state_layout(s).join(q=q_start))
 
 
 def frozen_spectral_radius(s: Settings, q_design: Array, q_plant: Array) -> float:
-    """Spectral radius of the unconstrained loop: controller designed at ``q_design``, plant
-    linearized at ``q_plant`` (both [rad]); > 1 means the frozen loop is unstable."""
+    """Spectral radius of the unconstrained loop: controller (model mesh) designed at
+    ``q_design``, the plant (its own mesh, :func:`plant_linear_at`) linearized at ``q_plant``
+    (both [rad]); > 1 means the frozen loop is unstable."""
     from pycontroller import Controller
     from pycontroller.closed_loop import closed_loop_matrix, spectral_radius
     from pycontroller.prediction import discretize
 
     cs = controller_settings(s)
-    ctrl = Controller(design_at(q_design, cs), cs)
-    plant = discretize(linear_model_at(q_plant), s.Ts)
+    ctrl = Controller(design_at(q_design, cs, model_elements(s)), cs)
+    plant = discretize(plant_linear_at(s, q_plant), s.Ts)
     return spectral_radius(closed_loop_matrix(ctrl, plant))

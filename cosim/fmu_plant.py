@@ -71,6 +71,8 @@ class FmuPlant:
             parameters, e.g. ``{"formulation": 1}``. Ts: communication step [s].
         layout: state layout of the FMU's mesh (names of the measured outputs and the state
             variables); the default mesh's when not given.
+        measured: the FMU variables read as ``y`` (4,), default ``layout.output_names``
+            (``cosim.plant_fmu.measured_names`` pairs them with a model of another mesh).
     """
 
     path: str
@@ -79,6 +81,7 @@ class FmuPlant:
     integers: dict[str, int] = field(default_factory=dict)
     Ts: float = 1e-3
     layout: StateLayout = DEFAULT_LAYOUT
+    measured: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         from fmpy import extract, read_model_description
@@ -100,7 +103,7 @@ class FmuPlant:
                            f"{self.layout.n_u} (mesh "
                            f"{','.join(map(str, self.layout.mesh.elements))}): build the FMU "
                            "for that mesh")
-        self.measured = self.layout.output_names
+        self.measured = tuple(self.measured or self.layout.output_names)
         self.state_names = list(self.layout.fmu_state_names())
         for name in (*self.measured, "tau1", "tau2", "xC", "yC", *self.state_names):
             if name not in self.vr:

@@ -21,8 +21,17 @@ never raises for a failure of the run itself, only for bad settings (``SettingsE
 anything runs and for errors of the machine (``cosim.result.ENVIRONMENT_ERRORS``), which are not
 outcomes of the simulation.
 
-Every state index and DOF count comes from the plant's
-:class:`~fmu_build.model.layout.StateLayout` (:func:`plant_layout`).
+**Plant and model.** The plant is the FMU of ``plant_elements`` / ``plant_formulation``
+(found or built by :func:`cosim.plant_fmu.resolve`, paired with the controller's model by
+:func:`cosim.plant_fmu.check_pairing` before anything runs); the observer and the MPC use the
+model mesh ``model_elements``. ``y`` is read from the plant's outputs at the model's gauge points
+(:func:`cosim.plant_fmu.measured_names`), and the recorded true state is the plant's state at
+the model's DOFs (:func:`fmu_build.model.layout.state_map`; NaN where the plant has no node at a
+model node), so every column has the same meaning as with a matched plant.
+
+Every state index and DOF count comes from a :class:`~fmu_build.model.layout.StateLayout`:
+the model's for the recorded columns (:func:`plant_layout` for the default settings), the
+plant's for the FMU's variables.
 """
 
 from __future__ import annotations
@@ -35,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from cosim import control, merit
+from cosim import control, merit, plant_fmu
 from cosim.fmu_plant import SCALED_PARAMS, FmuError, FmuPlant
 from cosim.recorder import Recorder
 from cosim.result import ENVIRONMENT_ERRORS, RunResult
@@ -44,7 +53,7 @@ from cosim.settings import Settings, settings_hash, to_dict, validate
 from cosim.stop import StopRequest
 from cosim.trajectories import Array
 from fmu_build.model.formulations import index as formulation_index
-from fmu_build.model.layout import StateLayout, layout_for
+from fmu_build.model.layout import StateLayout, layout_for, state_map
 from fmu_build.model.mesh import DEFAULT_ELEMENTS
 
 __all__ = ["RunFailureError", "RunResult", "run", "plant_layout"]
@@ -62,8 +71,8 @@ class RunFailureError(RuntimeError):
 
 
 def plant_layout() -> StateLayout:
-    """State layout of the plant of every run: the mesh the controller's model is built on (the
-    default 1,2,2,1 mesh; a run checks the FMU's number of elastic DOFs against it)."""
+    """State layout of the recorded columns with the default settings: the default 1,2,2,1
+    model mesh (a run's columns follow its ``model_elements``: ``RunResult.layout``)."""
     return layout_for(DEFAULT_ELEMENTS)
 
 
@@ -142,30 +151,44 @@ def _pace(deadline: float) -> bool:
 
 def run(settings: Settings, progress: bool = False,
         schedule: control.DesignSchedule | None = None,
-        stop: StopRequest | None = None) -> RunResult:
+        stop: StopRequest | None = None,
+        measured: tuple[str, ...] | None = None) -> RunResult:
     """Run one co-simulation; a pure function of ``settings`` (the noise is seeded).
 
     Args:
-        settings: validated :class:`Settings` (raises ``SettingsError`` otherwise).
+        settings: validated :class:`Settings` (raises ``SettingsError`` otherwise, also for a
+            plant the model cannot be paired with).
         progress: show a tqdm progress bar.
         schedule: design schedule overriding ``settings.schedule`` (e.g. a test's own).
         stop: checked once per step; when set, the run ends with status ``"interrupted"``.
+        measured: the FMU variables read as ``y`` (4,), overriding
+            :func:`cosim.plant_fmu.measured_names` (e.g. a test's wrong mapping).
 
     Returns:
-        :class:`RunResult` (status ``"failed"`` or ``"interrupted"`` with the partial record).
+        :class:`RunResult` (status ``"failed"`` or ``"interrupted"`` with the partial record);
+        its settings are the resolved ones (:func:`cosim.plant_fmu.resolve`).
     """
-    validate(settings)
+    validate(settings, check_fmu=False)
     control.check_schedule_size(settings)
-    s = settings
     t_setup = time.perf_counter()
+    s = plant_fmu.resolve(settings)
+    plant_lay = plant_fmu.check_pairing(s, measured)
+    lay = control.state_layout(s)  # the model's: the recorded columns
+    names = measured or plant_fmu.measured_names(plant_lay, lay)
+    x_map = state_map(plant_lay, lay)
+    x_all = bool(np.all(x_map >= 0))
+    x_take = np.maximum(x_map, 0)
     sc = build(s)
     N = sc.n_steps
-    lay = plant_layout()
     y_gauge, y_q = _output_positions(lay)
     g1, g2 = lay.gauge_names
     meta: dict[str, Any] = {"versions": versions(), "settings_hash": settings_hash(s),
                             "n_steps": N, "duration": float(sc.t[-1]),
-                            "mesh": list(lay.mesh.elements)}
+                            "mesh": list(lay.mesh.elements),
+                            "plant_mesh": list(plant_lay.mesh.elements),
+                            "model_mesh": list(lay.mesh.elements),
+                            "plant_formulation": s.plant_formulation,
+                            "measured_variables": list(names)}
     rec = Recorder(N + 1, lay)
     closed = sc.open_loop is None
     setpoints = sc.setpoints()
@@ -184,9 +207,9 @@ def run(settings: Settings, progress: bool = False,
     t_loop = 0.0
     bar = None
     try:
-        # refuses an FMU whose mesh is not the controller's (different number of elastic DOFs)
         plant = FmuPlant(s.fmu, sc.q_start, plant_parameters(s),
-                         {"formulation": formulation_index(s.formulation)}, s.Ts, layout=lay)
+                         {"formulation": formulation_index(s.plant_formulation)}, s.Ts,
+                         layout=plant_lay, measured=names)
         meta["fmu"] = plant.info()
         meta["plant_parameters"] = plant_parameters(s)
         meta["setup_seconds"] = time.perf_counter() - t_setup
@@ -206,7 +229,9 @@ def run(settings: Settings, progress: bool = False,
                 if stop:
                     raise RunFailureError("interrupted", f"interrupted by {stop.signal_name} " + (
                         f"at t = {t:.3f} s" if k else "before the first step"))
-                y, C, x = plant.read()
+                y, C, x_plant = plant.read()
+                # the plant's state at the model's DOFs (NaN where it has no such node)
+                x = x_plant[x_map] if x_all else np.where(x_map >= 0, x_plant[x_take], math.nan)
                 y_m = y + meas_noise[k]
                 rec.set(k, "t", t)
                 rec.put(k, "reference", (sc.q_D[k, 0], sc.q_D[k, 1], sc.qd_D[k, 0],

@@ -99,8 +99,10 @@ def settings_text(res: RunResult) -> str:
         parts.append(f"torque noise PSD {s.torque_psd:g}")
     if s.meas_noise_std > 0:
         parts.append(f"meas. noise {s.meas_noise_std:g} rad")
-    if s.formulation != FORMULATIONS[0]:
-        parts.append(f"{s.formulation} equations")
+    if s.plant_formulation != FORMULATIONS[0]:
+        parts.append(f"{s.plant_formulation} equations")
+    if s.plant_elements != s.model_elements:
+        parts.append(f"plant mesh {s.plant_elements}, model mesh {s.model_elements}")
     return ", ".join(parts)
 
 

@@ -34,12 +34,12 @@ import pathlib
 import time
 from collections.abc import Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
-from cosim import cache
+from cosim import cache, plant_fmu
 from cosim.fmu_plant import fmu_sha256
 from cosim.master import plant_layout, run
 from cosim.result import ENVIRONMENT_ERRORS, RunResult
@@ -138,8 +138,9 @@ def loop_diagnostics(s: Settings) -> dict[str, float]:
       schedule reaches at the end; > 1: this tuning is unstable there whatever the design).
     - ``rho_start_plant``: the run's design at the start pose against the plant *with the run's
       parameter scaling* at the start pose (plant mismatch; > 1: unstable from the start).
+
+    The design is on the model mesh, the plant linearized on its own (``plant_elements``).
     """
-    from dataclasses import replace
 
     from cosim import control
     from cosim.master import plant_parameters
@@ -147,22 +148,24 @@ def loop_diagnostics(s: Settings) -> dict[str, float]:
     from fmu_build.model.params import DEFAULT_PARAMS
     from pycontroller import Controller
     from pycontroller.closed_loop import closed_loop_matrix, spectral_radius
-    from pycontroller.linear_model import plant_model
     from pycontroller.prediction import discretize
 
     sc = build(s)
     q0, qe = sc.q_start, sc.q_D[sc.n_steps]
     cs = control.controller_settings(s)
 
+    mesh = control.model_elements(s)
+
     def rho(q_design: np.ndarray, plant: Any) -> float:
-        ctrl = Controller(control.design_at(q_design, cs), cs)
+        ctrl = Controller(control.design_at(q_design, cs, mesh), cs)
         return float(spectral_radius(closed_loop_matrix(ctrl, discretize(plant, s.Ts))))
 
-    out = {"rho_matched_end": rho(qe, control.linear_model_at(qe))}
+    out = {"rho_matched_end": rho(qe, control.plant_linear_at(s, qe))}
     pp = plant_parameters(s)
     q_d = control.design_pose(s) if s.schedule == "fixed" else q0
-    out["rho_start_plant"] = rho(q_d, plant_model(q0, replace(DEFAULT_PARAMS, **pp)) if pp
-                                 else control.linear_model_at(q0))
+    out["rho_start_plant"] = rho(q_d, control.plant_linear_at(s, q0, replace(DEFAULT_PARAMS,
+                                                                             **pp) if pp
+                                                              else None))
     return out
 
 
@@ -263,6 +266,8 @@ def run_specs(specs: Sequence[RunSpec], cache_dir: str | pathlib.Path | None = N
     cdir = pathlib.Path(cache_dir) if cache_dir is not None else cache.CACHE_DIR
     cache.remove_temporaries(cdir)
     cols = list(columns)
+    # the plant FMU of each run (found, or built once here, before any worker starts)
+    specs = [replace(sp, settings=plant_fmu.resolve(sp.settings)) for sp in specs]
     fmus = {sp.settings.fmu: fmu_sha256(sp.settings.fmu) for sp in specs}
     keys = [cache.run_key(sp.settings) for sp in specs]
     got: dict[str, cache.Entry | str] = {}
@@ -335,6 +340,7 @@ def run_one(s: Settings, cache_dir: str | pathlib.Path | None = None,
         (the run's result, True if it came from the cache). Exceptions of the run (environment
         errors, interrupts) propagate and nothing is stored.
     """
+    s = plant_fmu.resolve(s)
     if cache_dir is None or s.realtime:
         return (run(s, progress=progress) if stop is None else
                 run(s, progress=progress, stop=stop)), False

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from fmu_build.model.formulations import names as formulation_names
+from fmu_build.model.mesh import DEFAULT_ELEMENTS
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 DEFAULT_FMU = ROOT / "dist" / "FlexibleFiveBar.fmu"
@@ -114,6 +115,46 @@ NON_NEGATIVE = Allowed(lo=0.0)
 HALF_TURN = Allowed(lo=-180.0, hi=180.0)
 #: A horizon [samples].
 HORIZON = Allowed(lo=1, hi=200)
+#: Most beam elements per link of a mesh setting (a 4,4,4,4 plant has 48 elastic DOFs).
+MAX_ELEMENTS = 8
+#: The default mesh, as a setting.
+DEFAULT_MESH = ",".join(map(str, DEFAULT_ELEMENTS))
+
+
+def parse_mesh(text: str) -> tuple[int, int, int, int]:
+    """``"1,2,2,1"`` -> (1, 2, 2, 1): four integers in 1..:data:`MAX_ELEMENTS`.
+
+    Raises:
+        ValueError: anything else (the message says what is expected).
+    """
+    parts = str(text).replace(" ", "").split(",")
+    if len(parts) != 4 or not all(p.isdigit() for p in parts):
+        raise ValueError(f"must be four comma-separated integers n1,n2,n3,n4, got {text!r}")
+    vals = tuple(int(p) for p in parts)
+    if any(v < 1 or v > MAX_ELEMENTS for v in vals):
+        raise ValueError(f"must be four integers in 1..{MAX_ELEMENTS}, got {text!r}")
+    return vals  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class MeshAllowed(Allowed):
+    """A mesh ``n1,n2,n3,n4`` (:func:`parse_mesh`)."""
+
+    def describe(self, integer: bool = False) -> str:
+        """The accepted values in words."""
+        return f"four integers n1,n2,n3,n4 in 1..{MAX_ELEMENTS}"
+
+    def problem(self, value: Any) -> str | None:
+        """Why ``value`` is not a mesh, None if it is."""
+        try:
+            parse_mesh(value)
+        except ValueError as exc:
+            return str(exc).split(", got")[0]
+        return None
+
+
+#: A mesh setting.
+MESH = MeshAllowed()
 
 
 def _f(default: Any, help_: str, allowed: Allowed | None = None) -> Any:
@@ -194,9 +235,15 @@ class Settings:
     plant_m_scale: float = _f(1.0, "plant mass per length / nominal", POSITIVE)
     plant_alpha_scale: float = _f(1.0, "plant Rayleigh alpha / nominal", NON_NEGATIVE)
     plant_beta_scale: float = _f(1.0, "plant Rayleigh beta / nominal", NON_NEGATIVE)
-    formulation: str = _f(FORMULATIONS[0], "FMU equations: " + ", ".join(
-                          f"'{n}'" for n in FORMULATIONS) + " (the first is the paper's)",
-                          one_of(*FORMULATIONS))
+    # plant and controller model (docs/cosim.md, "Plant and controller model")
+    plant_elements: str = _f(DEFAULT_MESH, "plant mesh: beam elements per link n1,n2,n3,n4 "
+                                           f"(each 1..{MAX_ELEMENTS}); the FMU of that mesh is "
+                                           "found or built once (cosim.plant_fmu)", MESH)
+    plant_formulation: str = _f(FORMULATIONS[0], "plant (FMU) equations: " + ", ".join(
+                                f"'{n}'" for n in FORMULATIONS) + " (the first is the paper's)",
+                                one_of(*FORMULATIONS))
+    model_elements: str = _f(DEFAULT_MESH, "mesh of the controller's design model (observer "
+                                           "and MPC), n1,n2,n3,n4", MESH)
     # noise
     torque_noise: bool = _f(False, "add white torque noise on each motor")
     torque_psd: float = _f(1e-4, "torque-noise PSD [N^2 m^2 s]; variance PSD / Ts per sample",
@@ -272,6 +319,11 @@ def _coerce(name: str, value: Any) -> Any:
                 raise ValueError(value)
             return float(value)
         if tp is str:
+            if isinstance(FIELDS[name].metadata.get("allowed"), MeshAllowed):
+                try:  # one spelling per mesh (the settings hash keys runs by it)
+                    return ",".join(map(str, parse_mesh(str(value))))
+                except ValueError:
+                    return str(value)  # validate() says why
             return str(value)
     except (TypeError, ValueError, OverflowError):
         raise SettingsError(f"setting {name!r} must be of type {tp.__name__}, got "

@@ -161,3 +161,11 @@ def test_cache_returns_the_same_result_without_recomputing(tmp_path: pathlib.Pat
     c = a.replace(Hc=3)
     _, st3 = run_specs([RunSpec("a", a), RunSpec("c", c)], tmp_path, jobs=2, progress=False)
     assert (st3.computed, st3.cached) == (1, 1)
+
+
+def test_spillover_paper_design_diverges_on_the_refined_plant(reduced: dict[str, Any]) -> None:
+    """The paper's design completes the joint test on its own 1,2,2,1 plant and not on the
+    2,2,2,2 plant, whose frozen loop is unstable (spectral radius > 1.5)."""
+    rows = {r["plant"]: r for r in _rows(reduced, "spillover")}
+    assert rows["1,2,2,1"]["ok"] and rows["1,2,2,1"]["frozen_rho"] < 1.01
+    assert not rows["2,2,2,2"]["ok"] and rows["2,2,2,2"]["frozen_rho"] > 1.5

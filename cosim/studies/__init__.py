@@ -15,8 +15,10 @@ from cosim.studies.cartesian_studies import STUDIES as _CARTESIAN
 from cosim.studies.common import Study
 from cosim.studies.joint_studies import STUDIES as _JOINT
 from cosim.studies.scheduling import STUDIES as _SCHEDULING
+from cosim.studies.spillover import STUDIES as _SPILLOVER
 
 #: Every study by name, in report order.
-STUDIES: dict[str, Study] = {s.name: s for s in _JOINT + _CARTESIAN + _SCHEDULING}
+STUDIES: dict[str, Study] = {s.name: s for s in _JOINT + _CARTESIAN + _SCHEDULING
+                           + _SPILLOVER}
 
 __all__ = ["STUDIES", "Study"]

@@ -180,6 +180,24 @@ class StateLayout:
         return "\n".join(f"#define {prefix}{name} {value}" for name, value in rows) + "\n"
 
 
+def state_map(plant: StateLayout, model: StateLayout) -> np.ndarray:
+    """Where each state of ``model`` sits in a state of ``plant`` (another mesh of the same
+    mechanism): (model.n_x,) int indices into the plant's ``x``, -1 where the plant has no DOF
+    at that physical point (:meth:`Mesh.point`). ``x_model = x_plant[map]`` where map >= 0;
+    identity for equal meshes. On nested refinements (1,2,2,1 -> 2,2,2,2 -> 4,4,4,4) every
+    model DOF has its plant counterpart; the gauges and the crank angles always have."""
+    where = {plant.mesh.point(lab): i for i, lab in enumerate(plant.mesh.labels)}
+    u_map = [where.get(model.mesh.point(lab), -1) for lab in model.mesh.labels]
+    out = np.full(model.n_x, -1, dtype=int)
+    for p_block, m_block in ((plant.ud, model.ud), (plant.u, model.u)):
+        for j, i in enumerate(u_map):
+            if i >= 0:
+                out[m_block.start + j] = p_block.start + i
+    for p_block, m_block in ((plant.qd, model.qd), (plant.q, model.q)):
+        out[m_block] = np.arange(p_block.start, p_block.stop)
+    return out
+
+
 def layout_of(mesh: Mesh) -> StateLayout:
     """The state layout of ``mesh``."""
     gauge = (mesh.index(GAUGE_LABELS[0]), mesh.index(GAUGE_LABELS[1]))

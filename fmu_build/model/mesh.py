@@ -16,6 +16,7 @@ coordinates are not in ``u``. All displacements are in the global frame.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from fractions import Fraction
 
 DEFAULT_ELEMENTS: tuple[int, int, int, int] = (1, 2, 2, 1)
 #: Start point and end point name of each link (link frames run A->B, B->C, C->D, E->D).
@@ -69,6 +70,19 @@ class Mesh:
     def i_yC(self) -> int:
         """Index in ``u`` of the y displacement of the end effector C."""
         return self.index("y_C")
+
+    def point(self, label: str) -> tuple[str, ...]:
+        """Where the DOF ``label`` sits, independent of the mesh: (label,) for a joint DOF
+        (``x_B``, ``theta_B(1)``, ...), (kind, link, "j/n") in lowest terms for an interior
+        node, e.g. ``x_2.1`` of a 2-element link 2 and ``x_2.2`` of a 4-element one are both
+        ("x", "2", "1/2"): the midpoint of link 2. Two meshes' DOFs with the same point are the
+        same physical coordinate (every displacement is in the global frame)."""
+        kind, _, where = label.partition("_")
+        if "." not in where:
+            return (label,)
+        link, node = where.split(".")
+        f = Fraction(int(node), self.elements[int(link) - 1])
+        return (kind, link, f"{f.numerator}/{f.denominator}")
 
     def describe(self) -> list[tuple[str, str]]:
         """(name, description) for every free DOF, e.g. ("u1", "rotation of link 1 at B")."""

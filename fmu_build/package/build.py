@@ -36,6 +36,7 @@ from fmu_build import interface as fv
 from fmu_build.generate import fmu_tables
 from fmu_build.generate.model_description import documentation_html, model_description
 from fmu_build.package import toolchain, win64
+from fmu_build.package.inputs import DATE_INPUTS
 from fmu_build.package.objects import Source, compile_objects, link
 from fmu_build.package.toolchain import (  # noqa: F401  (re-exported: the build's public API)
     BuildError,
@@ -55,9 +56,6 @@ RUNTIME_SOURCES = ("fmi2_glue.c", "fmu_state.c", "fmu_log.c", "fmu_variables.c",
                    "ffb_fmu_model.c", "ffb_integrator.c", "ffb_linalg.c", "ffb_model_glue.c")
 RUNTIME_HEADERS = ("fmu_glue.h", "fmu_model.h", "fmu_variables.h", "ffb_fmu_model.h",
                    "ffb_integrator.h", "ffb_linalg.h", "ffb_model_glue.h")
-#: What the FMU is built from, relative to the repository root: without SOURCE_DATE_EPOCH the
-#: FMU's date is the time of the last commit that changed one of these.
-DATE_INPUTS = ("fmu_build", "pyproject.toml", "constraints.txt")
 #: The compile cache every build uses unless told otherwise.
 DEFAULT_CACHE = ROOT / "build" / "cache"
 #: Unix permissions of every file in the FMU archive.

@@ -89,6 +89,11 @@ def _env_flag(name: str) -> bool:
     return os.environ.get(name, "") not in ("", "0")
 
 
+def win64_disabled() -> bool:
+    """True if ``FFB_NO_WIN64`` asks to skip the win64 binary (any value but empty or 0)."""
+    return _env_flag(ENV_NO_WIN64)
+
+
 def fmi_headers_dir() -> pathlib.Path:
     """Directory of the FMI 2.0 headers shipped with fmpy."""
     try:

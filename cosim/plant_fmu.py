@@ -1,0 +1,335 @@
+"""The plant's FMU for a run: found for the plant mesh, or built once into a content-keyed cache,
+and paired with the controller's design model.
+
+- :func:`resolve` gives the settings a run actually uses: ``fmu`` the file of the plant mesh
+  (``plant_elements``) and ``plant_elements`` the mesh of that file. With the default ``fmu``
+  (``dist/FlexibleFiveBar.fmu``), a plant mesh other than that file's is taken from the cache
+  (:func:`ensure_fmu`, built there when missing). An ``fmu`` set to another file is used as it
+  is: its mesh is the plant's, and ``plant_elements``, if set as well, must name that mesh.
+- :func:`check_pairing` refuses, before anything runs, a plant the controller's model cannot be
+  paired with: other link lengths, or a missing output, input or state variable. The reason is
+  one line (:class:`~cosim.settings.SettingsError`).
+- :func:`measured_names` maps the model's measured outputs ``[gauge 1, gauge 2, q1, q2]`` to
+  the plant FMU's variables at the same physical points: the elastic rotations at the tip of
+  link 1 and of link 4 (``theta_B(1)``, ``theta_D(4)``: u1, u18 on the 1,2,2,1 mesh, u1, u48 on
+  4,4,4,4) and the crank angles.
+
+**FMU cache.** ``build/plant-fmus/<model name>-<key>/<model name>.fmu``, the key being the
+SHA-256 of what the build reads (:func:`fmu_key`): every file of the inputs the packaging dates
+the FMU by (``fmu_build.package.build.DATE_INPUTS``: the model definition, the generators, the
+C runtime, the packaging, the pinned versions), the mesh and the build options (the win64
+binary, ``FFB_NO_WIN64``). A build holds a lock file next to its directory, so two runs (or
+workers) asking for the same FMU build it once; the second finds it. ``build.json`` beside the
+FMU records the build's wall and CPU time and the machine load.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import fcntl
+import functools
+import hashlib
+import json
+import os
+import pathlib
+import time
+import zipfile
+from typing import Any
+
+from cosim.settings import DEFAULT_FMU, DEFAULT_MESH, ROOT, Settings, SettingsError, parse_mesh
+from fmu_build.model.layout import GAUGE_LABELS, StateLayout, layout_for
+from fmu_build.model.mesh import make_mesh
+
+#: Where built plant FMUs are kept.
+FMU_CACHE = ROOT / "build" / "plant-fmus"
+#: Member of the FMU archive that states its mesh and DOF numbering (written by fmu_build).
+MODEL_INFO = "documentation/model_info.json"
+#: Parameters that must be equal in the plant and the controller's model (the geometry: the
+#: trajectories, the kinematics and the linearization depend on them).
+GEOMETRY = ("L1", "L2", "L3", "L4", "L5")
+#: Relative difference of a geometry parameter that refuses a pairing.
+GEOMETRY_RTOL = 1e-12
+
+
+def _mesh_text(elements: tuple[int, ...]) -> str:
+    return ",".join(map(str, elements))
+
+
+def _file_version(path: str | os.PathLike[str]) -> tuple[str, int, int, int]:
+    p = pathlib.Path(path).resolve()
+    st = p.stat()
+    return str(p), st.st_ino, st.st_mtime_ns, st.st_size
+
+
+@functools.lru_cache(maxsize=32)
+def _model_info(path: str, ino: int, mtime_ns: int, size: int) -> dict[str, Any]:
+    del ino, mtime_ns, size  # the memo key: one file version
+    try:
+        with zipfile.ZipFile(path) as z:
+            raw = z.read(MODEL_INFO)
+    except KeyError:
+        raise SettingsError(f"{path} has no {MODEL_INFO}: not an FMU built by "
+                            "`python -m fmu_build`, its mesh is unknown") from None
+    except (zipfile.BadZipFile, OSError):
+        return {}  # not an archive: loading it fails the run (cosim.fmu_plant), as for any FMU
+    try:
+        info = json.loads(raw)
+        elements = tuple(int(e) for e in info["elements"])
+        labels = [str(d["label"]) for d in info["dofs"]]
+    except (ValueError, KeyError, TypeError) as exc:
+        raise SettingsError(f"{path}: {MODEL_INFO} does not state the mesh ({exc!r})") from None
+    return {"elements": elements, "labels": labels, "params": info.get("params", [])}
+
+
+def fmu_elements(path: str | os.PathLike[str]) -> tuple[int, ...] | None:
+    """The mesh (n1, n2, n3, n4) the FMU at ``path`` was built for (its ``model_info.json``);
+    None for a file that is not a zip archive (its load fails the run).
+
+    Raises:
+        SettingsError: an archive that does not state its mesh (not an FMU of this project).
+    """
+    return _model_info(*_file_version(path)).get("elements")
+
+
+def build_options() -> dict[str, Any]:
+    """The build options that make a different FMU: whether a win64 binary is wanted
+    (``FFB_NO_WIN64``)."""
+    from fmu_build.package.toolchain import win64_disabled
+
+    return {"win64": not win64_disabled()}
+
+
+@functools.lru_cache(maxsize=1)
+def _inputs_digest() -> str:
+    """SHA-256 of every file the FMU build reads from the repository (path and content)."""
+    from fmu_build.package.inputs import DATE_INPUTS
+
+    h = hashlib.sha256()
+    for name in DATE_INPUTS:
+        p = ROOT / name
+        files = [p] if p.is_file() else sorted(f for f in p.rglob("*") if f.is_file()
+                                               and "__pycache__" not in f.parts
+                                               and f.suffix != ".pyc")
+        for f in files:
+            h.update(f.relative_to(ROOT).as_posix().encode() + b"\0")
+            h.update(f.read_bytes())
+            h.update(b"\0")
+    return h.hexdigest()
+
+
+def fmu_key(elements: tuple[int, ...], options: dict[str, Any] | None = None) -> str:
+    """Content key (16 hex) of the FMU of ``elements``: the build's inputs, the mesh and
+    ``options`` (default :func:`build_options`)."""
+    opts = build_options() if options is None else options
+    blob = json.dumps({"inputs": _inputs_digest(), "elements": list(elements),
+                       "options": opts}, sort_keys=True).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def cached_fmu_path(elements: tuple[int, ...], cache_dir: pathlib.Path = FMU_CACHE
+                    ) -> pathlib.Path:
+    """Where the cache keeps the FMU of ``elements`` for the current sources and options."""
+    from fmu_build.model.mesh import DEFAULT_ELEMENTS
+
+    name = "FlexibleFiveBar" if tuple(elements) == DEFAULT_ELEMENTS else \
+        "FlexibleFiveBar_" + "_".join(map(str, elements))
+    return cache_dir / f"{name}-{fmu_key(elements)}" / f"{name}.fmu"
+
+
+def ensure_fmu(elements: tuple[int, ...], cache_dir: pathlib.Path = FMU_CACHE,
+               log: bool = True) -> pathlib.Path:
+    """The cached FMU of ``elements`` for the current sources, built when missing.
+
+    The build (``fmu_build.package.build.build_fmu``, ``FFB_NO_WIN64`` honoured) runs under an
+    exclusive lock on ``<dir>.lock``: concurrent callers wait and then find the FMU. Its wall
+    and CPU time and the load average are written to ``build.json`` beside it.
+    """
+    fmu = cached_fmu_path(tuple(elements), cache_dir)
+    if fmu.is_file():
+        return fmu
+    fmu.parent.parent.mkdir(parents=True, exist_ok=True)
+    with open(fmu.parent.with_suffix(".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            if fmu.is_file():  # built by another process while this one waited
+                return fmu
+            if log:
+                print(f"[cosim] building the plant FMU for mesh {_mesh_text(elements)} into "
+                      f"{fmu.parent} (once; later runs find it)", flush=True)
+            load = os.getloadavg()
+            t0, c0 = time.perf_counter(), _cpu_seconds()
+            built = build(tuple(elements), fmu.parent, not build_options()["win64"])
+            wall, cpu = time.perf_counter() - t0, _cpu_seconds() - c0
+            if built != fmu:
+                built.replace(fmu)
+            record = {"elements": list(elements), "wall_seconds": wall, "cpu_seconds": cpu,
+                      "win64": build_options()["win64"], "loadavg_before": list(load),
+                      "loadavg_after": list(os.getloadavg()), "key": fmu_key(elements)}
+            tmp = fmu.parent / f".build.json.{os.getpid()}.tmp"
+            tmp.write_text(json.dumps(record, indent=1))
+            tmp.replace(fmu.parent / "build.json")
+            return fmu
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def build(elements: tuple[int, ...], out_dir: pathlib.Path, no_win64: bool) -> pathlib.Path:
+    """Build the FMU of ``elements`` into ``out_dir`` with ``python -m fmu_build`` in a child
+    process (the run never imports the packaging); return its path.
+
+    Raises:
+        RuntimeError: the build failed (its last output lines are in the message).
+    """
+    import subprocess
+    import sys
+
+    from fmu_build.model.mesh import DEFAULT_ELEMENTS
+
+    cmd = [sys.executable, "-m", "fmu_build", "--elements", _mesh_text(elements), "--out",
+           str(out_dir)] + (["--no-win64"] if no_win64 else [])
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=False)
+    if res.returncode != 0:
+        tail = " | ".join((res.stderr or res.stdout).strip().splitlines()[-3:])
+        raise RuntimeError(f"building the plant FMU for mesh {_mesh_text(elements)} failed "
+                           f"(exit {res.returncode}): {tail}")
+    name = "FlexibleFiveBar" if tuple(elements) == DEFAULT_ELEMENTS else \
+        "FlexibleFiveBar_" + "_".join(map(str, elements))
+    return out_dir / f"{name}.fmu"
+
+
+def _cpu_seconds() -> float:
+    """CPU time of this process and its finished children (the compilers) [s]."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def build_record(fmu: str | os.PathLike[str]) -> dict[str, Any] | None:
+    """The ``build.json`` of a cached FMU (None for an FMU not built by the cache)."""
+    p = pathlib.Path(fmu).parent / "build.json"
+    try:
+        return json.loads(p.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _is_default_fmu(path: str) -> bool:
+    try:
+        return pathlib.Path(path).resolve() == DEFAULT_FMU.resolve()
+    except OSError:
+        return False
+
+
+def resolve(s: Settings, build: bool = True) -> Settings:
+    """The settings a run uses: ``fmu`` the plant's FMU file, ``plant_elements`` its mesh.
+
+    Args:
+        s: validated settings.
+        build: build a missing cached FMU (False: raise instead).
+
+    Raises:
+        SettingsError: ``fmu`` names a file of another mesh than ``plant_elements``, the file
+            cannot be read, or (``build`` False) the FMU of the mesh is not built yet.
+    """
+    wanted = parse_mesh(s.plant_elements)
+    default = _is_default_fmu(s.fmu)
+    exists = pathlib.Path(s.fmu).is_file()
+    if default and s.plant_elements != DEFAULT_MESH:
+        if exists and fmu_elements(s.fmu) == wanted:
+            return s
+        return _cached(s, wanted, build)
+    if not exists:
+        raise SettingsError(f"FMU not found at {s.fmu}: build it with "
+                            "`.venv/bin/python -m fmu_build` (or `make fmu`)")
+    has = fmu_elements(s.fmu)
+    if has is None or has == wanted:  # (None: not an archive, its load fails the run)
+        return s
+    if default:  # dist/FlexibleFiveBar.fmu rebuilt for another mesh: the cache has this one
+        return _cached(s, wanted, build)
+    if s.plant_elements != DEFAULT_MESH:
+        raise SettingsError(f"fmu {s.fmu} is the mesh {_mesh_text(has)}, plant_elements "
+                            f"is {s.plant_elements}: set one of them")
+    return dataclasses.replace(s, plant_elements=_mesh_text(has))
+
+
+def _cached(s: Settings, elements: tuple[int, ...], build: bool) -> Settings:
+    """``s`` with the cached FMU of ``elements`` (built when missing and ``build``)."""
+    fmu = cached_fmu_path(elements)
+    if not fmu.is_file():
+        if not build:
+            raise SettingsError(f"no FMU of the mesh {s.plant_elements} is built yet")
+        fmu = ensure_fmu(elements)
+    return dataclasses.replace(s, fmu=str(fmu))
+
+
+@functools.lru_cache(maxsize=32)
+def _description(path: str, ino: int, mtime_ns: int, size: int) -> dict[str, tuple[str, Any]]:
+    """Variable name -> (causality, start) of an FMU's modelDescription.xml."""
+    del ino, mtime_ns, size
+    from fmpy import read_model_description
+
+    try:
+        md = read_model_description(path)
+    except Exception as exc:  # fmpy raises plain exceptions for bad archives
+        raise SettingsError(f"cannot read the model description of {path}: {exc}") from None
+    return {v.name: (v.causality, v.start) for v in md.modelVariables}
+
+
+def measured_names(plant: StateLayout, model: StateLayout) -> tuple[str, str, str, str]:
+    """The plant FMU's variables the model's measured outputs ``[gauge 1, gauge 2, q1, q2]``
+    are read from: the plant's outputs at the model's gauge points (the same labels,
+    :data:`~fmu_build.model.layout.GAUGE_LABELS`, on every mesh), then q1, q2."""
+    names = []
+    for k in range(2):
+        label = model.mesh.labels[model.gauge_u[k]]
+        if label != GAUGE_LABELS[k] or plant.mesh.labels[plant.gauge_u[k]] != label:
+            raise SettingsError(f"gauge {k + 1} is not at {GAUGE_LABELS[k]} on both meshes")
+        names.append(plant.gauge_names[k])
+    return (names[0], names[1], "q1", "q2")
+
+
+def check_pairing(s: Settings, measured: tuple[str, ...] | None = None) -> StateLayout:
+    """Refuse (one-line :class:`SettingsError`) a plant FMU the controller's model cannot be
+    paired with; return the plant's state layout.
+
+    Checks, for resolved settings (:func:`resolve`): the FMU states the DOF numbering of its
+    mesh (as ``fmu_build.model.mesh`` numbers it); its link lengths equal the controller's
+    model's (:data:`GEOMETRY`); it has the measured outputs (``measured``, default
+    :func:`measured_names`), the torque inputs, the end effector and every state variable.
+    """
+    from fmu_build.model.params import DEFAULT_PARAMS, PARAM_NAMES
+
+    nominal = dict(zip(PARAM_NAMES, DEFAULT_PARAMS.vector(), strict=True))
+    elements = parse_mesh(s.plant_elements)
+    ver = _file_version(s.fmu)
+    info = _model_info(*ver)
+    plant = layout_for(elements)
+    if not info:  # not an archive: loading it fails the run, as for any broken FMU
+        return plant
+    if tuple(info["elements"]) != elements or list(info["labels"]) != \
+            list(make_mesh(elements).labels):
+        raise SettingsError(f"{s.fmu}: its DOF numbering is not the one of the mesh "
+                            f"{s.plant_elements} (built by other sources?)")
+    from cosim.control import state_layout
+
+    model = state_layout(s)
+    names = measured if measured is not None else measured_names(plant, model)
+    variables = _description(*ver)
+    for p in GEOMETRY:
+        ours = float(nominal[p])
+        theirs = variables.get(p, (None, None))[1]
+        if theirs is None:
+            raise SettingsError(f"{s.fmu} has no parameter {p}: cannot pair it")
+        if abs(float(theirs) - ours) > GEOMETRY_RTOL * abs(ours):
+            raise SettingsError(f"{s.fmu} has {p} = {float(theirs):g} m, the controller's "
+                                f"model {ours:g} m: other link lengths cannot be paired")
+    for n in names[:2]:
+        if variables.get(n, (None,))[0] != "output" and not n.startswith("u["):
+            raise SettingsError(f"{s.fmu} has no output {n!r} (a gauge of mesh "
+                                f"{s.plant_elements}): cannot pair it with the model")
+    needed = [*names, "tau1", "tau2", "xC", "yC", *plant.fmu_state_names()]
+    missing = [n for n in needed if n not in variables]
+    if missing:
+        raise SettingsError(f"{s.fmu} has no variable {missing[0]!r}"
+                            + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else "")
+                            + ": cannot pair it with the controller's model")
+    return plant
