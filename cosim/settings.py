@@ -357,9 +357,12 @@ def validate(s: Settings, check_fmu: bool = True) -> None:
     fields: ``Hc <= Hp``; ``w_tau`` or ``w_dtau`` > 0 (strictly convex QP); a duration of at
     least one step and at most :data:`MAX_STEPS`; a non-empty k2 window; the joint test's poses,
     the fixed design's pose and the cartesian line can be assembled (elbow-out); with
-    ``check_fmu``, that the FMU file exists. The size of a design schedule (at most
-    :data:`MAX_DESIGNS`) needs the sampled reference: ``cosim.control.check_schedule_size``,
-    which the command line and ``cosim.master.run`` call before anything runs.
+    ``check_fmu``, that the FMU file exists (with another ``plant_elements`` and the default
+    ``fmu``, the plant's FMU comes from ``cosim.plant_fmu``'s cache instead). The size of a
+    design schedule (at most :data:`MAX_DESIGNS`) needs the sampled reference:
+    ``cosim.control.check_schedule_size``, which the command line and ``cosim.master.run``
+    call before anything runs. The pairing of plant and model is checked when the run starts
+    (``cosim.plant_fmu.check_pairing``).
     """
     for name, f in FIELDS.items():
         allowed = f.metadata.get("allowed")
@@ -382,7 +385,8 @@ def validate(s: Settings, check_fmu: bool = True) -> None:
     if s.k2_end <= s.k2_start:
         raise SettingsError(f"k2 window [{s.k2_start}, {s.k2_end}] s is empty")
     _check_poses(s)
-    if check_fmu:
+    if check_fmu and not (s.plant_elements != DEFAULT_MESH and s.fmu == str(DEFAULT_FMU)):
+        # (another plant mesh with the default fmu: its FMU comes from cosim.plant_fmu's cache)
         try:
             found = pathlib.Path(s.fmu).is_file()
         except (OSError, ValueError):
