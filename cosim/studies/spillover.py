@@ -134,7 +134,7 @@ def _row(r: RunRecord) -> list[str]:
     return [tg["scenario"], tg["controller"], tg["formulation"], tg["plant"], status_cell(r),
             num(m.get("k1", math.nan) if r.ok else math.nan, MRAD), num(r.value("k2"), MRAD),
             num(r.value("ee_error_max"), MM), num(r.value("residual_rms_u1"), URAD),
-            num(r.value("residual_rms_u18"), URAD), num(frozen_rho(r), 1.0, 4)]
+            num(r.value("residual_rms_u18"), URAD), num(frozen_rho(r), 1.0, 5)]
 
 
 def render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyResult:
@@ -211,7 +211,8 @@ def _ours(rows: list[dict], gains: dict[str, float], eig: dict[str, complex]) ->
         for mesh in PLANTS[1:]:
             for form in FORMULATIONS:
                 r = _get(rows, scenario="joint", controller=ctl, plant=mesh, formulation=form)
-                fates.append(f"{mesh}/{form} {_fate(r)}")
+                if r is not None:
+                    fates.append(f"{mesh}/{form} {_fate(r)}")
         parts.append(f"Joint test, {ctl} controller on the refined plants: " + "; ".join(fates)
                      + ".")
     refined = [r for r in rows if r["controller"] == "paper" and r["plant"] != MODEL]
@@ -221,7 +222,7 @@ def _ours(rows: list[dict], gains: dict[str, float], eig: dict[str, complex]) ->
                  "refined-plant runs")
     ratio = {m: gains[m] / gains[MODEL] for m in PLANTS[1:]} if gains.get(MODEL) else {}
     parts.append(
-        " Why: the 1,2,2,1 model has almost no response at the Nyquist frequency (500 Hz at "
+        "Why: the 1,2,2,1 model has almost no response at the Nyquist frequency (500 Hz at "
         f"Ts = 1 ms): |G(z = -1)| from tau1 to u1 is {gains.get(MODEL, math.nan):.3g} rad/(N m), "
         "against " + ", ".join(f"{gains[m]:.3g} on {m} ({ratio[m]:.0f} times more)"
                                for m in PLANTS[1:] if m in ratio)
@@ -229,8 +230,9 @@ def _ours(rows: list[dict], gains: dict[str, float], eig: dict[str, complex]) ->
         "the paper's tuning (squared weights, an observer that trusts the gauges to 1e-5 rad) "
         "has a high loop gain. The dominant eigenvalue of its frozen loop at home is "
         + ", ".join(f"{eig[m].real:.3f}{eig[m].imag:+.3f}j on {m}" for m in PLANTS)
-        + ": on the refined plants a real eigenvalue below -1, the torque alternating sign "
-        "every step and growing.")
+        + (": on the refined plants a real eigenvalue below -1, the torque alternating sign "
+           "every step and growing." if all(eig[m].real < -1 and abs(eig[m].imag) < 1e-9
+                                             for m in PLANTS[1:]) else "."))
     pairs = [(_get(rows, scenario=sc, controller=c, plant=m, formulation=FORMULATIONS[0]),
               _get(rows, scenario=sc, controller=c, plant=m, formulation=f))
              for sc in SCENARIOS for c in CONTROLLERS for m in PLANTS for f in FORMULATIONS[1:]]
@@ -246,13 +248,21 @@ def _ours(rows: list[dict], gains: dict[str, float], eig: dict[str, complex]) ->
                   formulation=FORMULATIONS[0])
         m1 = _get(rows, scenario="cartesian", controller="detuned", plant=PLANTS[1],
                   formulation=FORMULATIONS[0])
-        line = (f" The detuned controller completes {ok} of its {len(det)} runs")
+        bad = [r for r in det if not r["ok"]]
+        line = f"The detuned controller completes {ok} of its {len(det)} runs"
         if m0 and m1 and m0["ok"] and m1["ok"]:
             line += (f"; on the straight line its max end-effector error is "
                      f"{m0['ee_error_max'] * MM:.3f} mm on the design mesh and "
-                     f"{m1['ee_error_max'] * MM:.3f} mm on 2,2,2,2")
-        parts.append(line + ": lowering the loop gain at high frequency (a slower observer) "
-                     "is what survives spillover, at the price of the paper's accuracy.")
+                     f"{m1['ee_error_max'] * MM:.3f} mm on 2,2,2,2 (the paper's 0.602 mm on "
+                     "its own plant)")
+        line += (". " + "; ".join(f"It diverges on the {r['scenario']} test against "
+                                  f"{r['plant']} at {r['t_end']:.2f} s (frozen ρ "
+                                  f"{r['frozen_rho']:.3f})" for r in bad) + "." if bad else ".")
+        parts.append(line + " A lower loop gain at high frequency (a slower observer, "
+                     "unsquared weights) is what it takes to survive the modes the design "
+                     "model lacks, at the price of accuracy" + (", and on the finest plant it "
+                                                                 "is not yet enough." if bad
+                                                                 else "."))
     return " ".join(parts)
 
 
