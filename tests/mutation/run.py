@@ -46,7 +46,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 LIST = pathlib.Path(__file__).resolve().parent / "mutants.toml"
 BUILDS = ("none", "pymodel", "fmu")
 #: Build caches copied into the scratch tree (objects, compiled model library, reference).
-CACHE_DIRS = ("build/pycompiled", "build/reference", "dist")
+CACHE_DIRS = ("build/pycompiled", "build/reference", "build/cache", "build/plant-fmus", "dist")
 FMU_REL = pathlib.Path("dist") / "FlexibleFiveBar.fmu"
 
 
