@@ -178,7 +178,8 @@ def build(elements: tuple[int, ...], out_dir: pathlib.Path, no_win64: bool) -> p
     process (the run never imports the packaging); return its path.
 
     Raises:
-        RuntimeError: the build failed (its last output lines are in the message).
+        SettingsError: the build failed (its last output lines are in the message, e.g. a
+            missing compiler).
     """
     import subprocess
     import sys
@@ -190,7 +191,7 @@ def build(elements: tuple[int, ...], out_dir: pathlib.Path, no_win64: bool) -> p
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=False)
     if res.returncode != 0:
         tail = " | ".join((res.stderr or res.stdout).strip().splitlines()[-3:])
-        raise RuntimeError(f"building the plant FMU for mesh {_mesh_text(elements)} failed "
+        raise SettingsError(f"building the plant FMU for mesh {_mesh_text(elements)} failed "
                            f"(exit {res.returncode}): {tail}")
     name = "FlexibleFiveBar" if tuple(elements) == DEFAULT_ELEMENTS else \
         "FlexibleFiveBar_" + "_".join(map(str, elements))
@@ -219,16 +220,17 @@ def _is_default_fmu(path: str) -> bool:
         return False
 
 
-def resolve(s: Settings, build: bool = True) -> Settings:
+def resolve(s: Settings, allow_build: bool = True) -> Settings:
     """The settings a run uses: ``fmu`` the plant's FMU file, ``plant_elements`` its mesh.
 
     Args:
         s: validated settings.
-        build: build a missing cached FMU (False: raise instead).
+        allow_build: build a missing cached FMU (False: raise instead).
 
     Raises:
         SettingsError: ``fmu`` names a file of another mesh than ``plant_elements``, the file
-            cannot be read, or (``build`` False) the FMU of the mesh is not built yet.
+            does not state its mesh, the FMU of the mesh cannot be built, or (``allow_build``
+            False) is not built yet.
     """
     wanted = parse_mesh(s.plant_elements)
     default = _is_default_fmu(s.fmu)
@@ -236,7 +238,7 @@ def resolve(s: Settings, build: bool = True) -> Settings:
     if default and s.plant_elements != DEFAULT_MESH:
         if exists and fmu_elements(s.fmu) == wanted:
             return s
-        return _cached(s, wanted, build)
+        return _cached(s, wanted, allow_build)
     if not exists:
         raise SettingsError(f"FMU not found at {s.fmu}: build it with "
                             "`.venv/bin/python -m fmu_build` (or `make fmu`)")
@@ -244,18 +246,18 @@ def resolve(s: Settings, build: bool = True) -> Settings:
     if has is None or has == wanted:  # (None: not an archive, its load fails the run)
         return s
     if default:  # dist/FlexibleFiveBar.fmu rebuilt for another mesh: the cache has this one
-        return _cached(s, wanted, build)
+        return _cached(s, wanted, allow_build)
     if s.plant_elements != DEFAULT_MESH:
         raise SettingsError(f"fmu {s.fmu} is the mesh {_mesh_text(has)}, plant_elements "
                             f"is {s.plant_elements}: set one of them")
     return dataclasses.replace(s, plant_elements=_mesh_text(has))
 
 
-def _cached(s: Settings, elements: tuple[int, ...], build: bool) -> Settings:
-    """``s`` with the cached FMU of ``elements`` (built when missing and ``build``)."""
+def _cached(s: Settings, elements: tuple[int, ...], allow_build: bool) -> Settings:
+    """``s`` with the cached FMU of ``elements`` (built when missing and ``allow_build``)."""
     fmu = cached_fmu_path(elements)
     if not fmu.is_file():
-        if not build:
+        if not allow_build:
             raise SettingsError(f"no FMU of the mesh {s.plant_elements} is built yet")
         fmu = ensure_fmu(elements)
     return dataclasses.replace(s, fmu=str(fmu))
