@@ -255,20 +255,26 @@ class Entry:
 
     @classmethod
     def of(cls, key: str, res: RunResult, info: dict[str, Any],
-           columns: Sequence[str] | None = None) -> Entry:
-        """Entry of a finished run; ``columns`` (default: all) selects the stored signals."""
+           columns: Sequence[str] | None = None,
+           sources: Sequence[str] | None = None) -> Entry:
+        """Entry of a finished run; ``columns`` (default: all) selects the stored signals,
+        each stored under its name and taken from the recorded column of the same position in
+        ``sources`` (default: the same names)."""
         if res.status not in STATUSES:
             raise ValueError(f"status {res.status!r} is not an outcome of the simulation")
         cols = list(res.columns) if columns is None else list(columns)
-        missing = [c for c in cols if c not in res.columns]
+        src = cols if sources is None else list(sources)
+        if len(src) != len(cols):
+            raise ValueError("one source column per stored column")
+        missing = [c for c in src if c not in res.columns]
         if missing:
             raise ValueError(f"the run recorded no column {missing[0]!r}")
-        idx = [res.columns.index(c) for c in cols]
+        idx = [res.columns.index(c) for c in src]
         doc = json.loads(json.dumps({"merit": res.merit, "meta": res.meta, "info": info},
                                     default=_json_default))
         return cls(key, res.status, res.failure, res.message, doc["merit"], doc["meta"],
                    doc["info"], tuple(cols), np.array(res.data[:, idx], dtype=np.float64),
-                   cols == list(res.columns))
+                   cols == list(res.columns) and src == cols)
 
 
 def _json_default(o: Any) -> Any:

@@ -206,7 +206,20 @@ def compute(s: Settings, key: str, fmu: str, columns: Sequence[str] | None,
         except Exception as exc:  # a diagnostic of the loop, not the run's result
             info["diagnostics_error"] = repr(exc)
     info["wall"] = time.perf_counter() - t0
-    return cache.Entry.of(key, res, info, columns), res
+    return cache.Entry.of(key, res, info, columns, gauge_sources(columns, res.layout)), res
+
+
+def gauge_sources(columns: Sequence[str] | None, layout: StateLayout) -> list[str] | None:
+    """The recorded columns the kept ``columns`` are taken from: the gauge signals under the
+    default mesh's names (``true_u1``, ``true_u18``, ...) come from the run's own gauge columns
+    (``true_u24`` on a 2,2,2,2 model), like the FMU's ``u18`` alias of the tip; so studies read
+    the gauges by one name whatever the model mesh. None for every column."""
+    if columns is None:
+        return None
+    rename = {f"{pre}{d}": f"{pre}{g}" for d, g in zip(plant_layout().gauge_names,
+                                                        layout.gauge_names, strict=True)
+              for pre in ("true_", "est_", "meas_")}
+    return [rename.get(c, c) for c in columns]
 
 
 def _error_text(exc: BaseException) -> str:

@@ -300,3 +300,35 @@ def test_cached_fmu_dir_is_removable(refined_fmu: pathlib.Path, tmp_path: pathli
     shutil.copyfile(refined_fmu, copy)
     res = run(make_settings({"fmu": str(copy), "duration": 0.01, **DETUNED}))
     assert res.ok and res.meta["plant_mesh"] == list(REFINED)
+
+
+# -------------------------------------------------------------------- studies and report --
+def test_a_study_runs_with_another_pairing(refined_fmu: pathlib.Path,
+                                           tmp_path: pathlib.Path) -> None:
+    """``study --set``: a study's runs take the pairing (here a refined model on the refined
+    plant); its compact records hold the gauges under the default names (true_u18 = the
+    run's tip gauge u24), so the renderers read the same signals on any model mesh."""
+    from cosim.studies.report import run_study
+
+    pairing = {"plant_elements": "2,2,2,2", "model_elements": "2,2,2,2"}
+    res, recs, stats = run_study("lookahead", "reduced", tmp_path / "fig", tmp_path / "cache",
+                                 jobs=1, progress=False, pairing=pairing)
+    assert stats.errors == [] and res.table and recs
+    r = recs[0]
+    assert r.spec.settings.model_elements == "2,2,2,2" and r.spec.settings.plant_elements == \
+        "2,2,2,2"
+    full = run(r.spec.settings)
+    d = full.signals()
+    n = r.signals["t"].size
+    assert "true_u24" in d and np.array_equal(r.signals["true_u18"], d["true_u24"][:n])
+    assert np.array_equal(r.signals["true_u1"], d["true_u1"][:n])
+
+
+def test_study_pairing_takes_only_the_pairing_settings() -> None:
+    from cosim.studies.common import with_pairing
+    from cosim.studies.report import study_specs
+
+    with pytest.raises(SettingsError, match="pairing settings"):
+        with_pairing(study_specs("lookahead", "reduced"), {"Hp": "5"})
+    own = study_specs("spillover", "reduced", {"plant_elements": "4,4,4,4"})
+    assert [sp.settings.plant_elements for sp in own] == ["1,2,2,1", "2,2,2,2"]

@@ -45,6 +45,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: cores)")
     p.add_argument("--cache", default=None, help="cache dir (default build/run-cache)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="plant/model pairing for every run (plant_elements, "
+                        "plant_formulation, model_elements; not with --docs)")
 
 
 def output_paths(args: argparse.Namespace) -> tuple[pathlib.Path, pathlib.Path]:
@@ -86,21 +89,26 @@ def main(args: argparse.Namespace) -> int:
     """Dispatch ``study``/``report``; prints the table (study) or the wall time (report).
 
     Returns 0, or :data:`EXIT_RUN_ERRORS` if any run errored (the runs are listed)."""
+    from cosim.settings import SettingsError, parse_assignments
     from cosim.studies import report
 
     size = "reduced" if args.reduced else "full"
     md, fig_dir = output_paths(args)
+    pairing = parse_assignments(getattr(args, "set", None) or [])
+    if pairing and getattr(args, "docs", False):
+        raise SettingsError("--docs writes the committed report of the paper's pairing: not "
+                            "with --set")
     cache = pathlib.Path(args.cache) if args.cache else None
     fig_dir.mkdir(parents=True, exist_ok=True)
     progress = not args.quiet and sys.stderr.isatty()  # a bar in a log file is noise
     if args.cmd == "study":
         res, recs, stats = report.run_study(args.name, size, fig_dir, cache, args.jobs,
-                                            progress)
+                                            progress, pairing)
         print(f"# {res.title}\n\n{res.table}\n\nPaper: {res.paper}\n\nOurs: {res.ours}\n")
         print(f"figure: {res.figure}; {stats.computed} runs computed, {stats.cached} cached, "
               f"{stats.wall:.1f} s")
         return _report_errors(stats.errors)
-    out = report.run_report(size, md, fig_dir, cache, args.jobs, progress)
+    out = report.run_report(size, md, fig_dir, cache, args.jobs, progress, pairing)
     st = out["stats"]
     print(f"{md} written; {st.computed} runs computed, {st.cached} cached; wall "
           f"{out['wall']:.1f} s")

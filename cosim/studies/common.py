@@ -66,6 +66,29 @@ class Study:
     section: str
     specs: Callable[[str], list[RunSpec]]
     render: Callable[[list[RunRecord], pathlib.Path, str], StudyResult]
+    #: The study chooses its plants and models itself (a pairing given to the report is not
+    #: applied to it).
+    own_pairing: bool = False
+
+
+#: Settings that choose the plant and the controller's model: ``--set`` of ``study``/``report``
+#: applies them to every run of the studies that do not choose them themselves.
+PAIRING_KEYS: tuple[str, ...] = ("plant_elements", "plant_formulation", "model_elements")
+
+
+def with_pairing(specs: list[RunSpec], pairing: dict[str, Any] | None) -> list[RunSpec]:
+    """``specs`` with the pairing settings ``pairing`` (keys of :data:`PAIRING_KEYS`) applied."""
+    from dataclasses import replace
+
+    from cosim.settings import SettingsError
+
+    if not pairing:
+        return specs
+    bad = [k for k in pairing if k not in PAIRING_KEYS]
+    if bad:
+        raise SettingsError(f"--set {bad[0]}: a study's runs only take the pairing settings "
+                            f"{', '.join(PAIRING_KEYS)}")
+    return [replace(sp, settings=make_settings(pairing, base=sp.settings)) for sp in specs]
 
 
 #: Growth rule of a completed run: the windows' length as a fraction of the test, the ratio of

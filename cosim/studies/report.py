@@ -20,28 +20,33 @@ from cosim.studies.common import (
     GROWTH_WINDOW,
     StudyResult,
     growth,
+    with_pairing,
 )
 
 DOCS = ROOT / "docs"
 FIG_DIR = DOCS / "figures"
 
 
-def study_specs(name: str, size: str = "full") -> list[RunSpec]:
-    """The runs of study ``name`` at ``size`` (``full`` or ``reduced``)."""
+def study_specs(name: str, size: str = "full",
+                pairing: dict[str, Any] | None = None) -> list[RunSpec]:
+    """The runs of study ``name`` at ``size`` (``full`` or ``reduced``), with the plant/model
+    ``pairing`` settings applied unless the study chooses its own (``Study.own_pairing``)."""
     if name not in STUDIES:
         raise KeyError(f"unknown study {name!r}; choose one of {', '.join(STUDIES)}")
-    return STUDIES[name].specs(size)
+    specs = STUDIES[name].specs(size)
+    return specs if STUDIES[name].own_pairing else with_pairing(specs, pairing)
 
 
 def run_study(name: str, size: str = "full", fig_dir: pathlib.Path = FIG_DIR,
               cache_dir: pathlib.Path | None = None, jobs: int | None = None,
-              progress: bool = True) -> tuple[StudyResult, list[RunRecord], RunStats]:
-    """Run (through the cache) and render one study.
+              progress: bool = True, pairing: dict[str, Any] | None = None
+              ) -> tuple[StudyResult, list[RunRecord], RunStats]:
+    """Run (through the cache) and render one study (``pairing``: see :func:`study_specs`).
 
     Returns:
         (the rendered result, the run records, the runner's counters).
     """
-    specs = study_specs(name, size)
+    specs = study_specs(name, size, pairing)
     records, stats = run_specs(specs, cache_dir, jobs, progress, desc=name)
     res = STUDIES[name].render(records, pathlib.Path(fig_dir), size)
     return res, records, stats
@@ -61,11 +66,13 @@ def _section(res: StudyResult, md_dir: pathlib.Path, records: list[RunRecord]) -
 
 def run_report(size: str = "full", md_path: pathlib.Path = DOCS / "results.md",
                fig_dir: pathlib.Path = FIG_DIR, cache_dir: pathlib.Path | None = None,
-               jobs: int | None = None, progress: bool = True) -> dict[str, Any]:
+               jobs: int | None = None, progress: bool = True,
+               pairing: dict[str, Any] | None = None) -> dict[str, Any]:
     """Every study: one pooled batch of runs (duplicates across studies computed once), then the
-    figures and ``md_path``. Returns counters and per-study results."""
+    figures and ``md_path``; ``pairing`` (plant/model settings) applied to every study that
+    does not choose its own. Returns counters and per-study results."""
     t0 = time.perf_counter()
-    specs = {name: st.specs(size) for name, st in STUDIES.items()}
+    specs = {name: study_specs(name, size, pairing) for name in STUDIES}
     flat = [sp for v in specs.values() for sp in v]
     records, stats = run_specs(flat, cache_dir, jobs, progress, desc="report")
     by_study: dict[str, list[RunRecord]] = {}
@@ -100,6 +107,10 @@ def run_report(size: str = "full", md_path: pathlib.Path = DOCS / "results.md",
         "",
     ]
     head += [f"- **{k}** — {v[1]}." for k, v in CONFIGS.items()]
+    if pairing:
+        head += ["", "Every study but the spillover one is run with " + ", ".join(
+            f"`{k}={v}`" for k, v in pairing.items()) + " (docs/cosim.md, \"Plant and "
+            "controller model\")."]
     head += [
         "",
         "The paper's configuration is designed once at home; on our plant it is not stable "

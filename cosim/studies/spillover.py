@@ -268,4 +268,4 @@ def _ours(rows: list[dict], gains: dict[str, float], eig: dict[str, complex]) ->
 
 #: The study, registered in ``cosim.studies.STUDIES``.
 STUDIES = [Study("spillover", "Spillover: refined and consistent plants", "beyond", specs,
-                 render)]
+                 render, own_pairing=True)]
