@@ -357,6 +357,11 @@ def summary_text(res: RunResult) -> str:
                  f" torque noise={f'PSD {s.torque_psd:g}' if s.torque_noise else 'off'}")
     if s.scenario == "cartesian":
         lines[-1] += f" T={s.T:g} s order={s.order}"
+    if meta.get("plant_mesh", meta.get("model_mesh")) != meta.get("model_mesh") or \
+            meta.get("plant_formulation", "erls") != "erls":
+        lines.append(f"   plant mesh {s.plant_elements} ({s.plant_formulation}, gauges "
+                     f"{', '.join(meta.get('measured_variables', [])[:2])}), controller's "
+                     f"model mesh {s.model_elements}")
     if s.scenario != "observer":
         lines.append(f"   k1 = {_fmt(m.get('k1'), 1e3, 'mrad')}   k2 = "
                      f"{_fmt(m.get('k2'), 1e3, 'mrad')}  (window {s.k2_start:g}-{s.k2_end:g} s)"
