@@ -13,7 +13,7 @@ ifeq ($(CI),true)
 export FFB_REQUIRE_WIN64 ?= 1
 endif
 
-.PHONY: demo test bench fmu pymodel modelica lint clean venv
+.PHONY: demo test bench fmu pymodel qpkernel modelica lint clean venv
 
 venv: $(STAMP)
 
@@ -28,17 +28,22 @@ fmu: $(STAMP)
 
 # The model functions compiled for fast numeric Python (reference solutions in the tests);
 # built once here so parallel test workers do not race to build it.
-pymodel: $(STAMP)
+pymodel: $(STAMP) qpkernel
 	$(PY) -c "from fmu_build.model.compiled import library; print('[pymodel]', library())"
 
-demo: $(STAMP) fmu
+# The MPC's constrained step in C (pycontroller/native/qp_kernel.c), built with the detected
+# compiler; without it the controller uses the numpy implementation of the same method.
+qpkernel: $(STAMP)
+	$(PY) -c "from pycontroller.qp_kernel import build; print('[qp kernel]', build())"
+
+demo: $(STAMP) fmu qpkernel
 	$(PY) -m cosim demo --out results
 
 test: $(STAMP) fmu pymodel
 	$(PY) -m ruff check .
 	$(PY) -m pytest -n $(JOBS) -q tests
 
-bench: $(STAMP) fmu
+bench: $(STAMP) fmu qpkernel
 	$(PY) -m cosim.bench
 
 # Regenerate the committed Modelica model after a change of the model definition

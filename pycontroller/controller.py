@@ -186,7 +186,8 @@ class Controller:
         layout = self.design.linear.layout
         if layout is None:
             raise ValueError("the controller's linear model has no state layout")
-        return self.observer.x_abs[layout.q]
+        obs = self.observer
+        return obs._x_e[layout.q] + obs.x_dev[layout.q]
 
     @property
     def disturbance_estimate(self) -> Array:

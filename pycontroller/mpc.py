@@ -40,6 +40,8 @@ from pycontroller.linear_model import Array
 from pycontroller.mpc_settings import MpcSettings
 from pycontroller.osqp_solver import OsqpSolver
 from pycontroller.qp_data import PreparedModel, QpStructure, matrix_values, prepare_model
+from pycontroller.qp_kernel import CompiledActiveSet
+from pycontroller.qp_kernel import load as load_kernel
 from pycontroller.qp_solver import QpSolver, QpStatus
 
 #: Tags of :attr:`MoveResult.status` for the solver outcomes whose move is applied.
@@ -157,10 +159,29 @@ class CondensedMpc:
         self._par_inc, self._par_tor = first_inc, first_tor
         self._par_pos = np.searchsorted(self._keep, first_inc)
         self._er = np.zeros(self._keep.size)
+        self._kernel: CompiledActiveSet | None = None
         if self.ns == 0 and s.qp_method == "active_set":
-            self._exact = ActiveSetQp(self._rows[self._keep, :nd],
-                                      shift=self._shift_map() if s.warm_shift else None)
+            shift = self._shift_map() if s.warm_shift else None
+            self._exact = ActiveSetQp(self._rows[self._keep, :nd], shift=shift)
+            if load_kernel() is not None:
+                self._kernel = CompiledActiveSet(self._rows, self._keep, self._par_pos,
+                                                 self._par_inc, self._par_tor, shift)
+                self._kernel.bind_w_prev(self._v[self.na:self.na + m])
         self.set_model(model)
+
+    @property
+    def exact_method(self) -> str:
+        """How constrained steps are solved: ``"compiled"`` (the C kernel of
+        :mod:`pycontroller.qp_kernel`), ``"numpy"`` (:mod:`pycontroller.active_set`), or
+        ``"solver"`` (osqp; also with soft bounds)."""
+        if self._exact is None:
+            return "solver"
+        return "compiled" if self._kernel is not None else "numpy"
+
+    def use_numpy_exact(self) -> None:
+        """Solve constrained steps with the numpy implementation of the exact method (the
+        reference of the compiled one); no effect without the exact method."""
+        self._kernel = None
 
     # ----------------------------------------------------------------- model
     def prepare(self, model: AugmentedModel) -> PreparedModel:
@@ -183,6 +204,9 @@ class CondensedMpc:
         self._prepared = prepared
         self._install_law(prepared.law, prepared.Kq)
         self._b4[:] = self.hard_bound_rhs(prepared)
+        if self._kernel is not None:
+            self._kernel.set_bounds(self._b4, self._dmin, self._dmax, prepared.tau_min_dev,
+                                    prepared.tau_max_dev)
         if not self._solver_ready:
             self.qp.P.data[:] = prepared.Pdata
             self.qp.A.data[:] = prepared.Adata
@@ -377,6 +401,9 @@ class CondensedMpc:
         if self.ns:
             return self._solve_soft(v, w_prev_dev, force_qp)
         nd, m = self.nd, self.m
+        kernel = self._kernel
+        if kernel is not None and not force_qp:
+            return self._solve_compiled(kernel, v, w_prev_dev)
         dwx, e4 = self._dwx, self._e4
         dW = dwx[:nd]
         np.dot(self._law.Lunc, v, out=dW)
@@ -404,6 +431,28 @@ class CondensedMpc:
         self._last_was_qp = False
         return MoveResult(self._clip_first(x, w_prev_dev), x, "solved", exact.iterations,
                           _NO_SLACK)
+
+    def _solve_compiled(self, kernel: CompiledActiveSet, v: Array,
+                        w_prev_dev: Array) -> MoveResult:
+        """The step through the C kernel: gate, exact solve, clipped first move; osqp only
+        when the kernel finds no optimum."""
+        law = self._law
+        dW = kernel.dW
+        np.dot(law.Lunc, v, out=dW)
+        if not kernel.use(law):
+            kernel.set_hessian_inverse(law.Pinv if law.Pinv is not None
+                                       else np.linalg.inv(law.Pdw), owner=law)
+        code = kernel.step()
+        if code == 0:
+            self._last_was_qp = False
+            if self.settings.unconstrained_shortcut:
+                return MoveResult(dW[:self.m].copy(), dW.copy(), "unconstrained", 0, _NO_SLACK)
+            return MoveResult(kernel.d0.copy(), dW.copy(), "solved", 0, _NO_SLACK)
+        if code == 1:
+            self._last_was_qp = False
+            return MoveResult(kernel.d0.copy(), kernel.x.copy(), "solved", kernel.iterations,
+                              _NO_SLACK)
+        return self._solve_qp(v, w_prev_dev)
 
     def hard_bound_qp(self) -> HardBoundQp:
         """The hard-bounded QP of the last :meth:`solve` (for checks against an independent

@@ -34,6 +34,7 @@ matrices (observer ``A, B, K``; laws) and installs them, ~20-40 µs. Re-condensi
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -107,9 +108,21 @@ class PoseTable:
         return cls.build(poses, lambda q: Design.build(plant_model(q), settings), kind, axes)
 
     def nearest(self, q: Array) -> int:
-        """Index of the pose nearest to ``q`` (2,) [rad] (Euclidean in joint space)."""
-        d = self.poses - np.asarray(q, dtype=float)[None, :]
-        return int(np.argmin(np.einsum("ij,ij->i", d, d)))
+        """Index of the pose nearest to ``q`` (2,) [rad] (Euclidean in joint space; the
+        first of equally near ones). A loop over Python floats: a few poses cost less than
+        one numpy call each step."""
+        q1, q2 = float(q[0]), float(q[1])
+        best, best_d = 0, math.inf
+        for i, (p1, p2) in enumerate(self._pose_list):
+            d1, d2 = p1 - q1, p2 - q2
+            d = d1 * d1 + d2 * d2
+            if d < best_d:
+                best, best_d = i, d
+        return best
+
+    @functools.cached_property
+    def _pose_list(self) -> list[tuple[float, float]]:
+        return [(float(a), float(b)) for a, b in self.poses]
 
     def weights(self, q: Array) -> tuple[Array, Array]:
         """Blending indices and weights (non-negative, summing to 1) at ``q`` (2,) [rad]."""

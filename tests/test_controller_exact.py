@@ -1,8 +1,10 @@
 """The exact solver of the hard-bounded QP and the constraint-activity gate (pycontroller).
 
-The active-set method is checked against independent solvers (scipy's SLSQP on random QPs,
-qpOASES on the MPC's own QPs) and by the KKT conditions; the gate sends a step to the solver
-exactly when the unconstrained move violates a bound, and otherwise returns the law's move.
+The active-set method, in both implementations (numpy, :mod:`pycontroller.active_set`, and
+the C kernel, :mod:`pycontroller.qp_kernel`), is checked against independent solvers (scipy's
+SLSQP on random QPs, qpOASES on the MPC's own QPs) and by the KKT conditions; the gate sends a
+step to the solver exactly when the unconstrained move violates a bound, and otherwise returns
+the law's move.
 """
 
 from __future__ import annotations
@@ -16,7 +18,11 @@ from pycontroller.active_set import ActiveSetQp
 from pycontroller.linear_model import LinearModel, plant_model
 from pycontroller.mpc import CondensedMpc
 from pycontroller.observer import KalmanObserver
+from pycontroller.qp_kernel import CFLAGS, SOURCE, CompiledActiveSet, compiler
+from pycontroller.qp_kernel import load as load_kernel
 from pycontroller.qp_reference import ReferenceQp, kkt_residuals
+
+METHODS = ("numpy", "compiled")
 
 
 def _random_qp(rng: np.random.Generator, n: int, r: int, decades: float = 6.0):
@@ -30,23 +36,48 @@ def _random_qp(rng: np.random.Generator, n: int, r: int, decades: float = 6.0):
     return P, q, A, b
 
 
-def _solve(P, q, A, b):  # noqa: ANN001, ANN202
-    solver = ActiveSetQp(A)
-    solver.set_hessian_inverse(np.linalg.inv(P))
+def _solve(P, q, A, b, method="numpy"):  # noqa: ANN001, ANN202
+    if method == "compiled":
+        assert load_kernel() is not None, "the QP kernel did not build"
+        solver = CompiledActiveSet.for_rows(A)
+    else:
+        solver = ActiveSetQp(A)
+    solver.set_hessian_inverse(np.linalg.inv(P), owner=P)
     x_u = -np.linalg.solve(P, q)
     x = solver.solve(x_u, A @ x_u - b)
     return solver, x
 
 
+def _mpc(s: MpcSettings, design: Design, method: str) -> CondensedMpc:
+    mpc = CondensedMpc(design.model, s)
+    if method == "numpy":
+        mpc.use_numpy_exact()
+    assert mpc.exact_method == method
+    return mpc
+
+
+def test_kernel_compiles_without_warnings(tmp_path) -> None:  # noqa: ANN001
+    """The C kernel is C99 and clean under -Wall -Wextra -pedantic (warnings as errors)."""
+    cc = compiler()
+    assert cc is not None
+    import subprocess
+
+    res = subprocess.run([*cc.split(), *CFLAGS, "-pedantic", "-Werror", "-o",
+                          str(tmp_path / "k.so"), str(SOURCE), "-lm"],
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+
+
+@pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("seed", range(12))
-def test_active_set_meets_kkt_and_matches_slsqp(seed: int) -> None:
+def test_active_set_meets_kkt_and_matches_slsqp(seed: int, method: str) -> None:
     """Random QPs with 8 variables and 24 rows (several active): the KKT conditions hold to
     rounding, and SLSQP (an independent sequential method) reaches the same optimum to its
     own accuracy (1e-6 relative on the cost; Hessian over 3 decades, where SLSQP's line
     search converges)."""
     rng = np.random.default_rng(seed)
     P, q, A, b = _random_qp(rng, 8, 24, decades=3.0)
-    solver, x = _solve(P, q, A, b)
+    solver, x = _solve(P, q, A, b, method)
     assert x is not None
     nu = np.zeros(A.shape[0])
     nu[solver.active] = solver.nu
@@ -69,8 +100,9 @@ def test_active_set_meets_kkt_and_matches_slsqp(seed: int) -> None:
     np.testing.assert_allclose(x, ref.x, rtol=0, atol=1e-4)
 
 
+@pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("seed", range(6))
-def test_active_set_matches_qpoases_on_box_problems(seed: int) -> None:
+def test_active_set_matches_qpoases_on_box_problems(seed: int, method: str) -> None:
     """Box-constrained QPs (rows +-I) of 20 variables: the same optimum as qpOASES to
     1e-9 of the unconstrained move's size."""
     rng = np.random.default_rng(100 + seed)
@@ -80,19 +112,20 @@ def test_active_set_matches_qpoases_on_box_problems(seed: int) -> None:
     x_u = -np.linalg.solve(P, q)
     half = 0.5 * np.abs(x_u).max()
     b = np.full(2 * n, half)
-    solver, x = _solve(P, q, A, b)
+    solver, x = _solve(P, q, A, b, method)
     x_ref, _ = ReferenceQp(n, 2 * n).solve(P, q, A, b)
     assert x is not None and solver.active.size > 0
     np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-9 * np.abs(x_u).max())
 
 
-def test_active_set_reports_infeasible_rows() -> None:
+@pytest.mark.parametrize("method", METHODS)
+def test_active_set_reports_infeasible_rows(method: str) -> None:
     """x <= -1 and -x <= -1 (x >= 1): no solution, and the method says so (None)."""
     P = np.eye(1)
     q = np.zeros(1)
     A = np.array([[1.0], [-1.0]])
     b = np.array([-1.0, -1.0])
-    _, x = _solve(P, q, A, b)
+    _, x = _solve(P, q, A, b, method)
     assert x is None
 
 
@@ -106,13 +139,14 @@ def _bounded(**kw: object) -> MpcSettings:
                        dtau_min=(-0.2, -0.2), dtau_max=(0.2, 0.2), **kw)
 
 
-def test_gate_unconstrained_step_equals_the_law(home: LinearModel) -> None:
+@pytest.mark.parametrize("method", METHODS)
+def test_gate_unconstrained_step_equals_the_law(home: LinearModel, method: str) -> None:
     """A step whose unconstrained move meets every bound returns exactly the law's move
     (no solver), and a step that violates a bound goes to the exact solver, whose move
     equals qpOASES's on the same QP to 1e-9 N m and differs from the law's."""
     s = _bounded()
     design = Design.build(home, ControllerSettings(mpc=s))
-    mpc = CondensedMpc(design.model, s)
+    mpc = _mpc(s, design, method)
     xa = np.zeros(mpc.na)
     w_prev = np.zeros(2)
     T = np.zeros((s.Hp, mpc.nz))
@@ -135,10 +169,12 @@ def test_gate_unconstrained_step_equals_the_law(home: LinearModel) -> None:
     assert np.abs(res.dtau).max() <= 0.2 and np.any(nu_ref > 0)
 
 
-def test_exact_and_osqp_agree_along_a_loop(home: LinearModel) -> None:
+@pytest.mark.parametrize("method", METHODS)
+def test_exact_and_osqp_agree_along_a_loop(home: LinearModel, method: str) -> None:
     """A closed loop of 600 steps on the linear plant with the bounds active for a good part
     of it: on every constrained step the exact move equals qpOASES's to 1e-9 N m; osqp at
-    tight tolerances agrees to 1e-6 N m."""
+    tight tolerances agrees to 1e-6 N m; the two implementations of the exact method give
+    the same torques to 1e-9 N m."""
     from pycontroller.bench import back_and_forth
     from pycontroller.prediction import discretize
 
@@ -146,6 +182,12 @@ def test_exact_and_osqp_agree_along_a_loop(home: LinearModel) -> None:
     cs = ControllerSettings(mpc=s)
     plant = discretize(home, cs.Ts)
     ctrl = Controller(home, cs)
+    if method == "numpy":
+        ctrl.mpc.use_numpy_exact()
+    other = Controller(home, cs)
+    if method == "compiled":
+        other.mpc.use_numpy_exact()
+    assert ctrl.mpc.exact_method == method and other.mpc.exact_method != method
     tight = Controller(home, ControllerSettings(mpc=_bounded(
         qp_method="solver", eps_abs=1e-10, eps_rel=1e-10, max_iter=10000)))
     ref = ReferenceQp(ctrl.mpc.nd, 4 * ctrl.mpc.nd)
@@ -158,6 +200,9 @@ def test_exact_and_osqp_agree_along_a_loop(home: LinearModel) -> None:
         win = np.array([sp(k + i) for i in range(s.Hp + 1)])
         tau, info = ctrl.step(y, win, tau_prev)
         tau_t, info_t = tight.step(y, win, tau_prev)
+        tau_o, info_o = other.step(y, win, tau_prev)
+        assert info_o.status == info.status
+        np.testing.assert_allclose(tau_o, tau, rtol=0, atol=1e-9)
         if info.status != "unconstrained":
             constrained += 1
             qp = ctrl.mpc.hard_bound_qp()
