@@ -7,6 +7,7 @@ period. Variable names follow ``fmu_build/interface.py``.
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import os
 import pathlib
@@ -31,7 +32,7 @@ class FmuError(RuntimeError):
     """The FMU returned fmi2Discard/fmi2Error (or worse) or could not be loaded."""
 
 
-#: FMI 2.0 status codes above fmi2Warning, as fmpy reports them (``FMICallException.status``).
+#: Names of the FMI 2.0 status codes above fmi2Warning (a call's failure in messages).
 _STATUS = {2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal"}
 
 
@@ -53,12 +54,6 @@ def _sha256_of(path: str, ino: int, mtime_ns: int, size: int) -> str:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
-
-
-def _failed_call(exc: Exception, call: str) -> tuple[str, str]:
-    """(FMI function, status name) of a failed fmpy call; ``call`` if fmpy does not say."""
-    fn = getattr(exc, "function", None) or call
-    return str(fn), _STATUS.get(getattr(exc, "status", None), f"a failure ({exc!r})")
 
 
 @dataclass
@@ -122,6 +117,7 @@ class FmuPlant:
         self._vr_C = [self.vr["xC"], self.vr["yC"]]
         self._vr_x = [self.vr[nm] for nm in self.state_names]
         self._vr_all = self._vr_y + self._vr_C + self._vr_x
+        self._fast_io()
         self.t = 0.0
         # Keep the FMU's own log messages (warnings, errors) so a failure can say why.
         self.log: list[str] = []
@@ -129,6 +125,7 @@ class FmuPlant:
         try:
             self.slave.instantiate(loggingOn=False, callbacks=self._callbacks)
             self._alive = True
+            self._component = ctypes.c_void_p(self.slave.component)
             self.slave.setupExperiment(startTime=0.0)
             self.slave.enterInitializationMode()
             real = {"q1_start": float(self.q_start[0]), "q2_start": float(self.q_start[1]),
@@ -170,11 +167,45 @@ class FmuPlant:
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         return cb
 
+    def _fast_io(self) -> None:
+        """Preallocated arguments of the per-step calls: the value references as C arrays
+        and the values in numpy buffers the C calls write into (no list per call)."""
+        from fmpy.fmi2 import fmi2Real, fmi2ValueReference
+
+        n = len(self._vr_all)
+        self._c_vr_all = (fmi2ValueReference * n)(*self._vr_all)
+        self._c_vr_tau = (fmi2ValueReference * 2)(*self._vr_tau)
+        self._values = np.zeros(n)
+        self._c_values = self._values.ctypes.data_as(ctypes.POINTER(fmi2Real))
+        self._tau = np.zeros(2)
+        self._c_tau = self._tau.ctypes.data_as(ctypes.POINTER(fmi2Real))
+        # own function objects without argtypes (the arguments are C objects already; saves
+        # the conversion, about 1 us per call)
+        dll = self.slave.dll
+        self._get_real, self._set_real, self._do_step = (
+            dll["fmi2GetReal"], dll["fmi2SetReal"], dll["fmi2DoStep"])
+        for fn in (self._get_real, self._set_real, self._do_step):
+            fn.restype = ctypes.c_int
+        self._n_all = ctypes.c_size_t(n)
+        self._n_tau = ctypes.c_size_t(2)
+        self._h = ctypes.c_double(self.Ts)
+        self._true = ctypes.c_int(1)
+        n_y = len(self._vr_y)
+        self._views = (self._values[:n_y], self._values[n_y:n_y + 2], self._values[n_y + 2:])
+
     def read(self) -> tuple[Array, Array, Array]:
-        """Current ``(y, C, x)``: y (4,) = [u1, u18, q1, q2] [rad]; C (2,) = (xC, yC) [m];
-        x (2 n_u + 4,) full state in the paper's order."""
-        v = np.array(self.slave.getReal(self._vr_all))
-        return v[:4], v[4:6], v[6:]
+        """Current ``(y, C, x)``: y (n_y,) = [u1, u18, q1, q2] [rad]; C (2,) = (xC, yC) [m];
+        x (2 n_u + 4,) full state in the paper's order. One fmi2GetReal for all of them; the
+        arrays are views of one buffer the next :meth:`read` overwrites (copy to keep).
+
+        Raises:
+            FmuError: the FMU answered fmi2Discard, fmi2Error or fmi2Fatal.
+        """
+        status = self._get_real(self._component, self._c_vr_all, self._n_all, self._c_values)
+        if status > 1:
+            raise FmuError(f"FMU fmi2GetReal at t = {self.t:.4f} s returned "
+                           f"{_STATUS.get(status, f'status {status}')}.{self._last_log()}")
+        return self._views
 
     def step(self, tau: Array) -> None:
         """Hold ``tau`` (2,) [N m] over one communication step and advance.
@@ -182,23 +213,19 @@ class FmuPlant:
         Raises:
             FmuError: the FMU answered fmi2Discard, fmi2Error or fmi2Fatal.
         """
-        u = (float(tau[0]), float(tau[1]))
-        try:
-            self.slave.setReal(self._vr_tau, list(u))
-        except ENVIRONMENT_ERRORS:
-            raise
-        except Exception as exc:
-            fn, label = _failed_call(exc, "fmi2SetReal")
-            raise FmuError(f"FMU {fn} of tau1, tau2 = {u[0]:.6g}, {u[1]:.6g} N m at t = "
-                           f"{self.t:.4f} s returned {label}.{self._last_log()}") from exc
-        try:
-            self.slave.doStep(self.t, self.Ts)
-        except ENVIRONMENT_ERRORS:
-            raise
-        except Exception as exc:
-            fn, label = _failed_call(exc, "fmi2DoStep")
-            raise FmuError(f"FMU {fn} at t = {self.t:.4f} s (step {self.Ts:g} s) returned "
-                           f"{label}.{self._last_log()}") from exc
+        self._tau[0] = tau[0]
+        self._tau[1] = tau[1]
+        status = self._set_real(self._component, self._c_vr_tau, self._n_tau, self._c_tau)
+        if status > 1:
+            u = self._tau
+            raise FmuError(f"FMU fmi2SetReal of tau1, tau2 = {u[0]:.6g}, {u[1]:.6g} N m at "
+                           f"t = {self.t:.4f} s returned "
+                           f"{_STATUS.get(status, f'status {status}')}.{self._last_log()}")
+        status = self._do_step(self._component, ctypes.c_double(self.t), self._h, self._true)
+        if status > 1:
+            raise FmuError(f"FMU fmi2DoStep at t = {self.t:.4f} s (step {self.Ts:g} s) "
+                           f"returned {_STATUS.get(status, f'status {status}')}."
+                           f"{self._last_log()}")
         self.t += self.Ts
 
     def _last_log(self) -> str:

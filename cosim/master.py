@@ -29,8 +29,10 @@ from __future__ import annotations
 
 import gc
 import math
+import os
 import platform
 import time
+from operator import sub
 from typing import Any
 
 import numpy as np
@@ -128,21 +130,85 @@ def noise_sequences(s: Settings, n: int,
     return tau, meas
 
 
-def _pace(deadline: float) -> bool:
-    """Wait until ``deadline`` (perf_counter seconds); True if it was already missed."""
+def _pace(deadline: float) -> tuple[bool, float]:
+    """Wait until ``deadline`` (perf_counter seconds): sleep to 0.4 ms before it, then spin.
+
+    Returns:
+        ``(missed, lateness)``: whether the deadline had passed already (the step's work
+        overran), and how late the next step starts [s] (the overrun, or the wake-up's delay).
+    """
     now = time.perf_counter()
     if now > deadline:
-        return True
+        return True, now - deadline
     if deadline - now > 5e-4:
         time.sleep(deadline - now - 4e-4)
-    while time.perf_counter() < deadline:
+    while (now := time.perf_counter()) < deadline:
         pass
-    return False
+    return False, now - deadline
+
+
+def pacing_figures(lateness: Array, misses: int) -> dict[str, Any]:
+    """Jitter of a paced run: deadline misses and the lateness [s] of the steps' starts
+    (median, p99, p99.9, max), with the scheduling policy the loop ran under."""
+    pct = (lambda q: float(np.percentile(lateness, q))) if lateness.size else (
+        lambda q: math.nan)
+    try:
+        policy = {os.SCHED_OTHER: "SCHED_OTHER", os.SCHED_FIFO: "SCHED_FIFO",
+                  os.SCHED_RR: "SCHED_RR"}.get(os.sched_getscheduler(0), "other")
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        policy = "unknown"
+    return {"deadline_misses": int(misses), "steps": int(lateness.size),
+            "lateness_median": pct(50), "lateness_p99": pct(99), "lateness_p999": pct(99.9),
+            "lateness_max": float(lateness.max()) if lateness.size else math.nan,
+            "policy": policy}
+
+
+def _derived_columns(rec: Recorder, sc: Scenario, tau_noise: Array) -> None:
+    """The columns computed from recorded ones, for the rows reached, in one pass: the
+    end-effector error and path error (from xC, yC) and the applied torque (the command plus
+    the torque noise)."""
+    n = rec.rows
+    d = rec.data[:n]
+    e, tq = rec.group_slice("end_effector").start, rec.group_slice("torque").start
+    xC, yC = d[:, e], d[:, e + 1]
+    d[:, e + 2] = np.hypot(xC - sc.C_D[:n, 0], yC - sc.C_D[:n, 1])
+    if sc.segment is not None:
+        d[:, e + 3] = merit.segment_distance(d[:, e:e + 2], *sc.segment)
+    d[:, tq + 2:tq + 4] = d[:, tq:tq + 2] + tau_noise[:n]
+
+
+def _raise_check(s: Settings, t: float, obs_error: Array, y: Array, closed: bool,
+                 q_D: Array, solver_fail: int, last_status: str, lay: StateLayout) -> None:
+    """Raise the :class:`RunFailureError` of the first failing per-step check: observer
+    error ``y_hat - y_m`` (n_y,), gauge rotations and joint errors from the FMU's outputs
+    ``y`` (n_y,) and the set-point ``q_D`` (2,) [rad]; consecutive solver failures."""
+    y_gauge, y_q = _output_positions(lay)
+    g1, g2 = lay.gauge_names
+    err = np.abs(obs_error)
+    if np.max(err) > s.observer_bound:
+        raise RunFailureError("observer", f"observer diverged at t = {t:.3f} s: "
+                              f"|y - y_hat| = {np.max(err):.3g} rad > observer_bound "
+                              f"{s.observer_bound} rad")
+    ug = np.abs(y[y_gauge])
+    if np.max(ug) > s.elastic_bound:
+        raise RunFailureError("diverged", f"closed loop diverged at t = {t:.3f} s: "
+                              f"|{g1}|, |{g2}| = {ug[0]:.3g}, {ug[1]:.3g} rad > "
+                              f"elastic_bound {s.elastic_bound} rad")
+    if closed:
+        qe = np.abs(q_D - y[y_q])
+        if np.max(qe) > s.joint_error_bound:
+            raise RunFailureError("diverged", f"closed loop diverged at t = {t:.3f} s:"
+                                  f" joint error {np.max(qe):.3g} rad > "
+                                  f"joint_error_bound {s.joint_error_bound} rad")
+        if solver_fail >= MAX_SOLVER_FAILURES:
+            raise RunFailureError("solver", f"MPC solver failed {solver_fail} steps in "
+                                  f"a row (last status {last_status!r}) at t = {t:.3f} s")
 
 
 def run(settings: Settings, progress: bool = False,
         schedule: control.DesignSchedule | None = None,
-        stop: StopRequest | None = None) -> RunResult:
+        stop: StopRequest | None = None,
+        plant_overrides: dict[str, float] | None = None) -> RunResult:
     """Run one co-simulation; a pure function of ``settings`` (the noise is seeded).
 
     Args:
@@ -150,6 +216,8 @@ def run(settings: Settings, progress: bool = False,
         progress: show a tqdm progress bar.
         schedule: design schedule overriding ``settings.schedule`` (e.g. a test's own).
         stop: checked once per step; when set, the run ends with status ``"interrupted"``.
+        plant_overrides: further Real parameters set on the FMU instance (e.g. the
+            integrator's, for a benchmark's reference run); recorded in ``meta``.
 
     Returns:
         :class:`RunResult` (status ``"failed"`` or ``"interrupted"`` with the partial record).
@@ -162,11 +230,30 @@ def run(settings: Settings, progress: bool = False,
     N = sc.n_steps
     lay = plant_layout()
     y_gauge, y_q = _output_positions(lay)
-    g1, g2 = lay.gauge_names
     meta: dict[str, Any] = {"versions": versions(), "settings_hash": settings_hash(s),
                             "n_steps": N, "duration": float(sc.t[-1]),
                             "mesh": list(lay.mesh.elements)}
     rec = Recorder(N + 1, lay)
+    # the columns written per step (into the record's row); time and reference in one block
+    # now, the derived columns after the loop (_derived_columns)
+    data = rec.data
+    c_meas, c_true, c_est, c_dist, c_timing = (rec.group_slice(g) for g in (
+        "measured", "true_state", "estimate", "disturbance_estimate", "timing"))
+    c_ee, c_tau = rec.group_slice("end_effector"), rec.group_slice("torque")
+    c_xy, c_cmd = slice(c_ee.start, c_ee.start + 2), slice(c_tau.start, c_tau.start + 2)
+    i_fmu, i_miss = rec.index["t_fmu"], rec.index["deadline_miss"]
+    t_col = sc.t[:N + 1]
+    data[:, rec.index["t"]] = t_col
+    data[:, rec.group_slice("reference")] = np.column_stack(
+        [sc.q_D[:N + 1], sc.qd_D[:N + 1], sc.qdd_D[:N + 1], sc.C_D[:N + 1]])
+    y_index = np.asarray(lay.y_index)
+    q_D_rows = sc.q_D[:N + 1].tolist()
+    (ig1, ig2), (iq1, iq2) = y_gauge, y_q
+    e_joint = 0.0
+    lateness = np.full(N, math.nan)  # paced mode: start of step k+1 minus its deadline [s]
+    fmu_cpu = 0.0
+    master_cpu = np.full(N, math.nan)  # the master's own CPU time in step k [s]
+    cpu_loop = 0.0
     closed = sc.open_loop is None
     setpoints = sc.setpoints()
     win = s.Hp + 1 if s.lookahead else 1
@@ -185,10 +272,12 @@ def run(settings: Settings, progress: bool = False,
     bar = None
     try:
         # refuses an FMU whose mesh is not the controller's (different number of elastic DOFs)
-        plant = FmuPlant(s.fmu, sc.q_start, plant_parameters(s),
+        plant = FmuPlant(s.fmu, sc.q_start, {**plant_parameters(s), **(plant_overrides or {})},
                          {"formulation": formulation_index(s.formulation)}, s.Ts, layout=lay)
         meta["fmu"] = plant.info()
         meta["plant_parameters"] = plant_parameters(s)
+        if plant_overrides:
+            meta["plant_overrides"] = dict(plant_overrides)
         meta["setup_seconds"] = time.perf_counter() - t_setup
         if progress:
             from tqdm import tqdm
@@ -200,28 +289,25 @@ def run(settings: Settings, progress: bool = False,
         gc_was = gc.isenabled()
         gc.disable()
         t0 = time.perf_counter()
+        cpu0 = fc1 = time.thread_time()
         try:
             for k in range(N + 1):
-                t = float(sc.t[k])
+                t = float(t_col[k])
                 if stop:
                     raise RunFailureError("interrupted", f"interrupted by {stop.signal_name} " + (
                         f"at t = {t:.3f} s" if k else "before the first step"))
                 y, C, x = plant.read()
+                row = rec.row(k)
                 y_m = y + meas_noise[k]
-                rec.set(k, "t", t)
-                rec.put(k, "reference", (sc.q_D[k, 0], sc.q_D[k, 1], sc.qd_D[k, 0],
-                                         sc.qd_D[k, 1], sc.qdd_D[k, 0], sc.qdd_D[k, 1],
-                                         sc.C_D[k, 0], sc.C_D[k, 1]))
-                rec.put(k, "measured", y_m)
-                rec.put(k, "true_state", x)
-                ee = float(np.hypot(C[0] - sc.C_D[k, 0], C[1] - sc.C_D[k, 1]))
-                pe = (float(merit.segment_distance(C[None, :], *sc.segment)[0])
-                      if sc.segment is not None else math.nan)
-                rec.put(k, "end_effector", (C[0], C[1], ee, pe))
-                if not np.all(np.isfinite(y)):
+                row[c_meas] = y_m
+                row[c_true] = x
+                row[c_xy] = C
+                yl = y.tolist()
+                if not math.isfinite(sum(yl)) and not all(map(math.isfinite, yl)):
                     raise RunFailureError("fmu", f"FMU outputs are not finite at t = {t:.3f} s")
                 c0 = time.perf_counter()
                 cc0 = time.thread_time()
+                cpu_before = cc0 - fc1
                 if closed:
                     q_hat = ctrl.x_hat[lay.q]
                     new = sched.select(k, t, q_hat, sc.q_D[k])
@@ -246,51 +332,47 @@ def run(settings: Settings, progress: bool = False,
                 c1 = time.perf_counter()
                 cc1 = time.thread_time()
                 x_hat = ctrl.x_hat
-                rec.put(k, "estimate", x_hat)
-                rec.put(k, "disturbance_estimate", ctrl.disturbance_estimate)
-                w = tau + tau_noise[k]
-                rec.put(k, "torque", (tau[0], tau[1], w[0], w[1]))
-                rec.put(k, "timing", (c1 - c0, cc1 - cc0, t_obs, t_mpc, math.nan, iters, float(ok),
-                                      design_index, 0.0))
-                # checks (the row is recorded first: the failing sample is in the output)
-                if not np.all(np.isfinite(x_hat)):
+                row[c_est] = x_hat
+                row[c_dist] = ctrl.disturbance_estimate
+                row[c_cmd] = tau
+                row[c_timing] = (c1 - c0, cc1 - cc0, t_obs, t_mpc, math.nan, iters, float(ok),
+                                 design_index, 0.0)
+                # checks, all at once (the row is recorded first: the failing sample is in the
+                # output); the messages name the first failing one
+                if not math.isfinite(x_hat.dot(x_hat)) and not np.all(np.isfinite(x_hat)):
                     raise RunFailureError("observer", f"observer estimate is not finite at "
                                                  f"t = {t:.3f} s")
-                y_hat = x_hat[lay.y_index]
-                err = np.abs(y_hat - y_m)
-                if np.max(err) > s.observer_bound:
-                    raise RunFailureError("observer", f"observer diverged at t = {t:.3f} s: "
-                                     f"|y - y_hat| = {np.max(err):.3g} rad > observer_bound "
-                                     f"{s.observer_bound} rad")
-                ug = np.abs(y[y_gauge])
-                if np.max(ug) > s.elastic_bound:
-                    raise RunFailureError("diverged", f"closed loop diverged at t = {t:.3f} s: "
-                                     f"|{g1}|, |{g2}| = {ug[0]:.3g}, {ug[1]:.3g} rad > "
-                                     f"elastic_bound {s.elastic_bound} rad")
+                # (on 8 numbers, Python floats cost a third of the numpy calls)
+                e_obs = max(map(abs, map(sub, x_hat.take(y_index).tolist(), y_m.tolist())))
+                e_gauge = max(abs(yl[ig1]), abs(yl[ig2]))
                 if closed:
-                    qe = np.abs(sc.q_D[k] - y[y_q])
-                    if np.max(qe) > s.joint_error_bound:
-                        raise RunFailureError("diverged", f"closed loop diverged at t = {t:.3f} s:"
-                                         f" joint error {np.max(qe):.3g} rad > "
-                                         f"joint_error_bound {s.joint_error_bound} rad")
-                    if solver_fail >= MAX_SOLVER_FAILURES:
-                        raise RunFailureError("solver", f"MPC solver failed {solver_fail} steps in "
-                                         f"a row (last status {info.status!r}) at t = "
-                                         f"{t:.3f} s")
+                    qa, qb = q_D_rows[k]
+                    e_joint = max(abs(qa - yl[iq1]), abs(qb - yl[iq2]))
+                if (e_obs > s.observer_bound or e_gauge > s.elastic_bound
+                        or e_joint > s.joint_error_bound or solver_fail >= MAX_SOLVER_FAILURES):
+                    _raise_check(s, t, x_hat.take(y_index) - y_m, y, closed, sc.q_D[k],
+                                 solver_fail, info.status if closed else "", lay)
                 if k == N:
                     break
+                w = tau + tau_noise[k]
                 f0 = time.perf_counter()
+                fc0 = time.thread_time()
+                master_cpu[k] = cpu_before + (fc0 - cc1)
                 plant.step(w)
-                rec.set(k, "t_fmu", time.perf_counter() - f0)
+                fc1 = time.thread_time()
+                fmu_cpu += fc1 - fc0
+                data[k, i_fmu] = time.perf_counter() - f0
                 tau_prev = tau
                 if s.realtime:
-                    missed = _pace(t0 + (k + 1) * s.Ts)
+                    missed, late = _pace(t0 + (k + 1) * s.Ts)
                     misses += missed
-                    rec.set(k, "deadline_miss", float(missed))
+                    lateness[k] = late
+                    data[k, i_miss] = float(missed)
                 if bar is not None and k % 50 == 49:
                     bar.update(50)
         finally:
             t_loop = time.perf_counter() - t0
+            cpu_loop = time.thread_time() - cpu0
             if gc_was:
                 gc.enable()
     except RunFailureError as exc:
@@ -303,6 +385,7 @@ def run(settings: Settings, progress: bool = False,
             bar.close()
         if plant is not None:
             plant.close()
+    _derived_columns(rec, sc, tau_noise)
     if status == "ok":
         message = f"completed {N} steps ({sc.t[-1]:.3f} s)"
     data = rec.matrix().copy()
@@ -310,7 +393,8 @@ def run(settings: Settings, progress: bool = False,
     d = res.signals()
     res.merit = merit.figures_of_merit(d, s.scenario, sc.motion_end, (s.k2_start, s.k2_end),
                                        s.Ts, lay)
-    sim_time = float(d["t"][-1]) if data.shape[0] else 0.0
+    rows = int(data.shape[0])
+    sim_time = float(d["t"][-1]) if rows else 0.0
     meta.update({"loop_seconds": t_loop, "simulated_seconds": sim_time,
                  "real_time_factor": sim_time / t_loop if t_loop > 0 else math.nan,
                  "realtime": s.realtime, "deadline_misses": misses,
@@ -320,6 +404,16 @@ def run(settings: Settings, progress: bool = False,
                  .tolist()})
     f_fmu = d["t_fmu"][np.isfinite(d["t_fmu"])]
     meta["fmu_step_median"] = float(np.median(f_fmu)) if f_fmu.size else math.nan
+    # CPU time of the loop's thread [s]: all of it, the FMU calls', and what is left for the
+    # master after the controller's (its own overhead, free of other processes' preemption)
+    c_ctrl = d["t_controller_cpu"]
+    ctrl_cpu = float(np.sum(c_ctrl[np.isfinite(c_ctrl)]))
+    meta.update({"loop_cpu_seconds": cpu_loop, "fmu_cpu_seconds": fmu_cpu,
+                 "controller_cpu_seconds": ctrl_cpu,
+                 "master_cpu_per_step": (cpu_loop - fmu_cpu - ctrl_cpu) / max(rows, 1),
+                 "master_cpu_median": float(np.nanmedian(master_cpu)) if rows > 1 else math.nan})
+    if s.realtime:
+        meta["pacing"] = pacing_figures(lateness[np.isfinite(lateness)], misses)
     if s.frozen_check and closed:
         try:
             meta["frozen_rho_end"] = control.frozen_spectral_radius(

@@ -61,6 +61,16 @@ class Recorder:
             self._slices[g] = slice(i, i + len(cols))
             i += len(cols)
 
+    def group_slice(self, group: str) -> slice:
+        """Columns of ``group`` in :attr:`data`."""
+        return self._slices[group]
+
+    def row(self, k: int) -> Array:
+        """Row ``k`` (a view to write into; counts as reached)."""
+        if k + 1 > self.rows:
+            self.rows = k + 1
+        return self.data[k]
+
     def put(self, k: int, group: str, values: Array | float) -> None:
         """Write ``values`` into row ``k`` of ``group`` (scalar groups accept floats)."""
         self.data[k, self._slices[group]] = values

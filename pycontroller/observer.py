@@ -242,6 +242,7 @@ class KalmanObserver:
         kf.K, kf.Q, kf.R = K, Q, R
         self._P_ss = P
         self._model = model
+        self._n = model.n_plant
         self._x_e = model.base.x_e
         self._tau_e = model.base.tau_e.reshape(-1, 1)
         self._y_e = model.base.y_e.reshape(-1, 1)
@@ -342,12 +343,12 @@ class KalmanObserver:
     @property
     def x_abs(self) -> Array:
         """(n,) current absolute plant-state estimate (physical coordinates)."""
-        return self._x_e + self.kf.x[: self._model.n_plant, 0]
+        return self._x_e + self.kf.x[:self._n, 0]
 
     @property
     def disturbances(self) -> Array:
         """(na - n,) estimated output then input disturbances."""
-        return self.kf.x[self._model.n_plant:, 0].copy()
+        return self.kf.x[self._n:, 0].copy()
 
     def z_estimate(self) -> Array:
         """(p,) estimated outputs ``y_e + C xa`` (absolute, including output disturbances)."""
