@@ -1,62 +1,173 @@
 """``make bench``: FMU speed, controller latency, and the whole loop's real-time factor.
 
 Runs, in order: ``fmu_build.bench.main()`` (doStep cost and accuracy vs the Radau reference),
-``pycontroller.bench.main()`` (observer + MPC latency on the linearized plant), then a short
-closed-loop co-simulation (``joint``, 1 s, as fast as possible and paced in real time) and prints
-its figures and the ratios between the parts: FMU doStep and controller step as fractions of Ts,
-real-time factor of the whole loop, deadline misses when paced at 1 kHz.
+``pycontroller.bench.main()`` (observer + MPC latency on the linearized plant), then the
+closed-loop co-simulation (``joint``, 1 s): as fast as possible with the default FMU settings,
+interleaved with the same run at the tight reference integrator setting
+(``integrator_tol = 1e-10``) so that their ratio shows the gain on a loaded machine; then paced
+in real time at 1 kHz, under the normal scheduler and, where the machine permits it, under
+``SCHED_FIFO``. Every figure is printed next to its bound, with the machine's load average.
 
-Run: ``python -m cosim.bench [--quick]`` (``--quick``: default FMU setting only, 2000 controller
-steps).
+Run: ``python -m cosim.bench [--quick] [--skip-parts] [--repeat N]`` (``--quick``: default FMU
+setting only, 2000 controller steps).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import math
 import os
 import time
+from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 
 from cosim.master import run
-from cosim.settings import make_settings
+from cosim.result import RunResult
+from cosim.settings import Settings, make_settings
+
+TIGHT_REFERENCE = {"integrator_tol": 1e-10}
+"""FMU parameters of the tight reference run (the accuracy the defaults are compared with)."""
+BOUND_RTF = 10.0
+"""Real-time factor of the closed-loop joint test, as fast as possible (lower bound)."""
+BOUND_FMU_STEP = 15e-6
+"""Median FMU doStep inside the closed-loop joint test [s]."""
+BOUND_MASTER = 15e-6
+"""The master's own CPU time per step [s] (mean over the run)."""
+BOUND_CONTROLLER = 25e-6
+"""Median controller CPU time per step [s] (the controller bench's bound)."""
+BOUND_FIGURES = 2e-3
+"""Relative difference of k1, k2 and the max end-effector error from the tight reference."""
+FIFO_PRIORITY = 10
+"""SCHED_FIFO priority tried for the paced run (1-99; low: above every normal process only)."""
 
 
-def loop_bench(repeat: int = 3) -> dict[str, float]:
-    """Closed-loop ``joint`` runs: best-of-``repeat`` as fast as possible, then one paced run.
+def _load() -> str:
+    return " ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
+def _verdict(ok: bool) -> str:
+    return "met" if ok else "NOT met"
+
+
+@contextlib.contextmanager
+def fifo_scheduling(priority: int = FIFO_PRIORITY) -> Iterator[str]:
+    """Run the block under ``SCHED_FIFO`` at ``priority`` if the machine permits it; yields
+    ``"SCHED_FIFO <priority>"`` or why it was refused (the block then runs as before). The
+    previous policy is restored afterwards."""
+    try:
+        old_policy, old_param = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (AttributeError, OSError) as exc:
+        yield f"SCHED_FIFO refused: {exc!r}"
+        return
+    try:
+        yield f"SCHED_FIFO {priority}"
+    finally:
+        os.sched_setscheduler(0, old_policy, old_param)
+
+
+def _figures(r: RunResult) -> dict[str, float]:
+    """Loop figures of one as-fast-as-possible run [s or ratios]."""
+    d = r.signals()
+    fmu = d["t_fmu"][np.isfinite(d["t_fmu"])]
+    ctrl = d["t_controller"][np.isfinite(d["t_controller"])]
+    ctrl_cpu = d["t_controller_cpu"][np.isfinite(d["t_controller_cpu"])]
+    m = r.meta
+    return {"loop_seconds": m["loop_seconds"], "real_time_factor": m["real_time_factor"],
+            "fmu_median": float(np.median(fmu)), "fmu_mean": float(fmu.mean()),
+            "fmu_cpu_per_step": m["fmu_cpu_seconds"] / max(fmu.size, 1),
+            "controller_median": float(np.median(ctrl)),
+            "controller_cpu_median": float(np.median(ctrl_cpu)),
+            "controller_cpu_p999": float(np.percentile(ctrl_cpu, 99.9)),
+            "master_cpu_mean": m["master_cpu_per_step"],
+            "master_cpu_median": m["master_cpu_median"],
+            "master_wall_per_step": (m["loop_seconds"] - float(fmu.sum()) - float(ctrl.sum()))
+            / max(m["n_steps"], 1),
+            "k1": r.merit["k1"], "k2": r.merit["k2"], "ee_error_max": r.merit["ee_error_max"]}
+
+
+def _best(runs: list[RunResult]) -> RunResult:
+    return min(runs, key=lambda r: r.meta["loop_seconds"])
+
+
+def loop_bench(repeat: int = 3, settings: Settings | None = None) -> dict[str, Any]:
+    """Closed-loop ``joint`` runs: ``repeat`` pairs (defaults, tight reference) interleaved,
+    the fastest of each kept; then paced runs (normal scheduler, and ``SCHED_FIFO`` where
+    permitted).
 
     Returns:
-        figures [s or ratios]: loop seconds, real-time factor, FMU and controller medians,
-        paced-run deadline misses.
+        ``{"default": figures, "tight": figures, "status": ..., "paced": [(label, pacing
+        figures of :func:`cosim.master.pacing_figures`), ...]}``.
     """
-    fast = make_settings({"scenario": "joint", "frozen_check": False})
-    runs = [run(fast) for _ in range(repeat)]
-    best = min(runs, key=lambda r: r.meta["loop_seconds"])
-    d = best.signals()
-    paced = run(fast.replace(realtime=True))
-    pd = paced.signals()
-    ctrl = d["t_controller"][np.isfinite(d["t_controller"])]
-    fmu = d["t_fmu"][np.isfinite(d["t_fmu"])]
-    return {
-        "status": best.status,
-        "steps": float(best.meta["n_steps"]),
-        "loop_seconds": best.meta["loop_seconds"],
-        "real_time_factor": best.meta["real_time_factor"],
-        "fmu_median": float(np.median(fmu)),
-        "controller_median": float(np.median(ctrl)),
-        "controller_p999": float(np.percentile(ctrl, 99.9)),
-        "controller_cpu_p999": float(np.nanpercentile(d["t_controller_cpu"], 99.9)),
-        "other_per_step": (best.meta["loop_seconds"] - float(fmu.sum()) - float(ctrl.sum()))
-        / best.meta["n_steps"],
-        "fmu_mean": float(fmu.mean()),
-        "controller_mean": float(ctrl.mean()),
-        "paced_loop_seconds": paced.meta["loop_seconds"],
-        "paced_misses": float(paced.meta["deadline_misses"]),
-        "paced_miss_fraction": paced.meta["deadline_misses"] / paced.meta["n_steps"],
-        "paced_controller_p999": float(np.percentile(
-            pd["t_controller"][np.isfinite(pd["t_controller"])], 99.9)),
-        "k1": best.merit["k1"],
-    }
+    fast = settings if settings is not None else make_settings(
+        {"scenario": "joint", "frozen_check": False})
+    default, tight = [], []
+    for _ in range(repeat):
+        default.append(run(fast))
+        tight.append(run(fast, plant_overrides=TIGHT_REFERENCE))
+    best_d, best_t = _best(default), _best(tight)
+    paced = [("normal scheduler", run(fast.replace(realtime=True)).meta["pacing"])]
+    with fifo_scheduling() as label:
+        if label.startswith("SCHED_FIFO "):
+            paced.append((label, run(fast.replace(realtime=True)).meta["pacing"]))
+        else:
+            paced.append((label, None))
+    status = "ok" if all(r.status == "ok" for r in default + tight) else "failed"
+    return {"status": status, "steps": best_d.meta["n_steps"], "default": _figures(best_d),
+            "tight": _figures(best_t), "paced": paced}
+
+
+def _us(x: float) -> str:
+    return f"{x * 1e6:7.1f} us"
+
+
+def print_loop(r: dict[str, Any]) -> bool:
+    """Print the loop figures with their bounds; True if every bound is met."""
+    d, t = r["default"], r["tight"]
+    tol = TIGHT_REFERENCE["integrator_tol"]
+    print(f"status {r['status']}, {int(r['steps'])} steps; columns: defaults | tight reference "
+          f"(integrator_tol = {tol:g}) | ratio reference / defaults")
+    checks = []
+
+    def line(name: str, key: str, fmt, bound: str = "", ok: bool | None = None) -> None:  # noqa: ANN001
+        ratio = t[key] / d[key] if d[key] else math.nan
+        verdict = "" if ok is None else f"  ({bound}: {_verdict(ok)})"
+        if ok is not None:
+            checks.append(ok)
+        print(f"  {name:<38s} {fmt(d[key])} | {fmt(t[key])} | {ratio:5.2f}{verdict}")
+
+    line("loop wall time, 1 s simulated", "loop_seconds", lambda x: f"{x:7.3f} s ")
+    line("real-time factor", "real_time_factor", lambda x: f"{x:7.2f}   ",
+         f">= {BOUND_RTF:g}", d["real_time_factor"] >= BOUND_RTF)
+    line("FMU doStep median (wall)", "fmu_median", _us, f"<= {BOUND_FMU_STEP * 1e6:g} us",
+         d["fmu_median"] <= BOUND_FMU_STEP)
+    line("FMU calls, CPU per step (mean)", "fmu_cpu_per_step", _us)
+    line("controller CPU median", "controller_cpu_median", _us,
+         f"<= {BOUND_CONTROLLER * 1e6:g} us", d["controller_cpu_median"] <= BOUND_CONTROLLER)
+    line("controller CPU p99.9", "controller_cpu_p999", _us)
+    line("master own CPU per step (mean)", "master_cpu_mean", _us,
+         f"<= {BOUND_MASTER * 1e6:g} us", d["master_cpu_mean"] <= BOUND_MASTER)
+    line("master own CPU per step (median)", "master_cpu_median", _us)
+    line("master, wall (loop - FMU - controller)", "master_wall_per_step", _us)
+    for key, unit, scale in (("k1", "mrad", 1e3), ("k2", "mrad", 1e3),
+                             ("ee_error_max", "mm", 1e3)):
+        rel = abs(d[key] - t[key]) / abs(t[key]) if t[key] else math.nan
+        ok = rel <= BOUND_FIGURES
+        checks.append(ok)
+        print(f"  {key + ' [' + unit + ']':<38s} {d[key] * scale:9.4f} | {t[key] * scale:9.4f} | "
+              f"difference {rel:.2%} (<= {BOUND_FIGURES:.1%}: {_verdict(ok)})")
+    for label, p in r["paced"]:
+        if p is None:
+            print(f"paced at 1 kHz, {label}")
+            continue
+        print(f"paced at 1 kHz, {label} (policy in the loop: {p['policy']}, gc off): deadline "
+              f"misses {p['deadline_misses']}/{p['steps']}; lateness of the step starts: "
+              f"median {_us(p['lateness_median'])}, p99 {_us(p['lateness_p99'])}, "
+              f"p99.9 {_us(p['lateness_p999'])}, max {_us(p['lateness_max'])}")
+    return all(checks)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -65,6 +176,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="shorter FMU and controller benches")
     ap.add_argument("--skip-parts", action="store_true",
                     help="only the closed-loop timing (skip the FMU and controller benches)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="interleaved pairs of closed-loop runs (the fastest of each is kept)")
     args = ap.parse_args(argv)
     codes = []
     if not args.skip_parts:
@@ -84,25 +197,13 @@ def main(argv: list[str] | None = None) -> int:
                 codes.append(1)
             print(f"({title}: {time.perf_counter() - t0:.1f} s, exit code {codes[-1]})")
     print("=" * 30, "3/3 closed loop (cosim, joint scenario, 1 s)", "=" * 30, flush=True)
-    print(f"load average: {' '.join(f'{v:.2f}' for v in os.getloadavg())} on {os.cpu_count()}"
-          " CPUs (wall-clock tails include preemption by other processes)")
-    r = loop_bench()
-    Ts = 1e-3
-    print(f"status {r['status']}, {int(r['steps'])} steps, k1 = {r['k1'] * 1e3:.3f} mrad")
-    print(f"as fast as possible: {r['loop_seconds']:.3f} s for 1 s simulated -> real-time "
-          f"factor {r['real_time_factor']:.2f}")
-    print(f"  per step: FMU doStep median {r['fmu_median'] * 1e6:.1f} us "
-          f"({r['fmu_median'] / Ts:.0%} of Ts), controller median "
-          f"{r['controller_median'] * 1e6:.1f} us ({r['controller_median'] / Ts:.0%} of Ts)")
-    print(f"  per step, means: FMU {r['fmu_mean'] * 1e6:.1f} us, controller "
-          f"{r['controller_mean'] * 1e6:.1f} us, master (reading 46 variables, checks, "
-          f"recording) {r['other_per_step'] * 1e6:.1f} us")
-    print(f"  controller p99.9: wall {r['controller_p999'] * 1e6:.1f} us, CPU "
-          f"{r['controller_cpu_p999'] * 1e6:.1f} us; ratio FMU / controller (medians) "
-          f"{r['fmu_median'] / r['controller_median']:.1f}")
-    print(f"paced at 1 kHz: {r['paced_loop_seconds']:.3f} s wall, deadline misses "
-          f"{int(r['paced_misses'])} ({r['paced_miss_fraction']:.1%} of steps)")
-    codes.append(0 if r["status"] == "ok" else 1)
+    print(f"load average before: {_load()} on {os.cpu_count()} CPUs (wall-clock figures include "
+          f"preemption by other processes; the CPU figures do not)", flush=True)
+    r = loop_bench(args.repeat)
+    ok = print_loop(r)
+    print(f"load average after: {_load()}")
+    print(f"closed-loop bounds: {_verdict(ok)}")
+    codes.append(0 if r["status"] == "ok" and ok else 1)
     return 0 if all(c == 0 for c in codes) else 1
 
 

@@ -298,8 +298,7 @@ def run(settings: Settings, progress: bool = False,
                         f"at t = {t:.3f} s" if k else "before the first step"))
                 y, C, x = plant.read()
                 row = rec.row(k)
-                y_m = y + meas_noise[k]
-                row[c_meas] = y_m
+                y_m = np.add(y, meas_noise[k], out=row[c_meas])  # (a view of the row)
                 row[c_true] = x
                 row[c_xy] = C
                 yl = y.tolist()
