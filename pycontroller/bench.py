@@ -7,8 +7,9 @@ encoder/strain-gauge noise (1e-5 rad), torque bounds |tau| <= 1.5 N m and increm
 steps by the exact active-set method); the same loop with the constrained steps sent to osqp,
 at the default and at tight tolerances; the paper's torque noise of PSD 1e-4 (sigma 0.316 N m
 per sample, constraints active nearly every step); nominal with osqp forced on every step (no
-unconstrained shortcut); and the models following the pose: nearest design along the path,
-and LTV prediction. Prints the median and 99.9th percentile of the compute time per step
+unconstrained shortcut); nominal with the numpy implementation of the exact method (the
+reference of the compiled one); and the models following the pose: nearest design along the
+path, and LTV prediction. Prints the median and 99.9th percentile of the compute time per step
 (thread CPU time, next to the bounds, and wall clock), the deadline misses at 1 kHz (steps
 whose compute time exceeds Ts), the machine's load average, and on every constrained step the
 deviation of the applied move from an independent exact solve of the same QP (qpOASES,
@@ -33,6 +34,7 @@ from pycontroller.controller import Controller, ControllerSettings
 from pycontroller.linear_model import Array, LinearModel, output_slices
 from pycontroller.mpc_settings import MpcSettings
 from pycontroller.prediction import discretize
+from pycontroller.qp_kernel import CFLAGS, compiler
 from pycontroller.qp_reference import ReferenceQp
 
 TARGET_MEDIAN = 25e-6
@@ -134,11 +136,14 @@ class _StepStats:
 
 def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: str,
         force_qp: bool = False, torque_psd: float = 0.0, seed: int = 0,
-        disable_gc: bool = True, reference: ReferenceQp | None = None) -> BenchResult:
+        disable_gc: bool = True, reference: ReferenceQp | None = None,
+        numpy_exact: bool = False) -> BenchResult:
     """Closed loop of ``steps`` steps; the timed span is ``Controller.step`` only.
 
     ``torque_psd``: torque-noise PSD [N^2 m^2 s] (variance PSD / Ts per sample).
     ``reference``: exact solver for the deviation of the constrained steps' moves.
+    ``numpy_exact``: constrained steps by the numpy implementation of the exact method
+    instead of the compiled one (the reference of the speed-up).
     """
     plant = discretize(linear, settings.Ts)
     layout = linear.layout if linear.layout is not None else DEFAULT_LAYOUT
@@ -147,6 +152,8 @@ def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: st
         settings = replace(settings, mpc=replace(settings.mpc, unconstrained_shortcut=False,
                                                  polishing=False))
     ctrl = Controller(linear, settings)
+    if numpy_exact:
+        ctrl.mpc.use_numpy_exact()
     rng = np.random.default_rng(seed)
     sp = back_and_forth(plant.y_e, settings.Ts, layout)
     L = settings.mpc.Hp + 1
@@ -314,6 +321,9 @@ def main(argv: list[str] | None = None) -> int:
           f"linearized plant at home, joint-space moves back and forth, measurement noise, "
           f"|tau| <= 1.5 N m, |dtau| <= 0.2 N m; {platform.processor() or platform.machine()}, "
           f"python {platform.python_version()}, gc {'on' if args.keep_gc else 'off'}")
+    exact = Controller(linear, s).mpc.exact_method
+    print(f"constrained steps: exact dual active-set method, {exact}"
+          + (f" ({compiler()}, {' '.join(CFLAGS)})" if exact == "compiled" else ""))
     print(f"load average before: {_load()} on {os.cpu_count()} CPUs (wall-clock tails "
           f"include preemption by other processes; the bounds apply to the CPU time)")
     gc_off = not args.keep_gc
@@ -325,6 +335,7 @@ def main(argv: list[str] | None = None) -> int:
         run_scheduled(s, args.steps, "scheduled: nearest (path 5)", "nearest", **kw),
     ]
     others = [
+        run(linear, s, args.steps, "nominal, exact method in numpy", numpy_exact=True, **kw),
         run(linear, with_solver(s, False), args.steps, "nominal, osqp (default eps)", **kw),
         run(linear, with_solver(s, True), args.steps, "nominal, osqp tight (eps 1e-9)", **kw),
         run(linear, s, args.steps, "torque noise PSD 1e-4", torque_psd=1e-4, **kw),

@@ -214,13 +214,14 @@ class Controller:
         """
         t0 = _clock()
         y_arr = y_meas if type(y_meas) is np.ndarray else np.asarray(y_meas, dtype=float)
-        # (a finite sum means finite entries; the elementwise test only when it is not)
-        if not math.isfinite(y_arr.sum()) and not np.all(np.isfinite(y_arr)):
+        # (a finite sum of squares means finite entries; the elementwise test only when it is
+        # not: np.vdot is one C call, cheaper than sum())
+        if not math.isfinite(np.vdot(y_arr, y_arr)) and not np.all(np.isfinite(y_arr)):
             raise ValueError(f"non-finite measurement y = {y_arr}; the estimate is left as it was")
         if tau_applied_prev is not None:
             if type(tau_applied_prev) is not np.ndarray:
                 tau_applied_prev = np.asarray(tau_applied_prev, dtype=float)
-            if not math.isfinite(tau_applied_prev.sum()) and \
+            if not math.isfinite(np.vdot(tau_applied_prev, tau_applied_prev)) and \
                     not np.all(np.isfinite(tau_applied_prev)):
                 raise ValueError(f"non-finite applied torque {tau_applied_prev}")
         observer = self.observer

@@ -190,7 +190,16 @@ class CondensedMpc:
         """
         if model.n_aug != self.na or model.B.shape[1] != self.m or model.C.shape[0] != self.nz:
             raise ValueError("model dimensions differ from the ones the QP was built for")
-        return prepare_model(model, self.settings, self.cost, self.qp, id(self))
+        prepared = prepare_model(model, self.settings, self.cost, self.qp, id(self))
+        self._prepare_exact(prepared.law)
+        return prepared
+
+    def _prepare_exact(self, law: Law) -> None:
+        """The compiled exact method's per-law matrices, formed now (off the control step)."""
+        kernel = self._kernel
+        if kernel is not None and not kernel.use_would_hit(law):
+            kernel.add_hessian_inverse(law.Pinv if law.Pinv is not None
+                                       else np.linalg.inv(law.Pdw), owner=law)
 
     def owns(self, prepared: PreparedModel) -> bool:
         """Whether ``prepared`` was prepared by this MPC (and can be :meth:`apply`-ed)."""
@@ -396,7 +405,8 @@ class CondensedMpc:
         torque inside the torque bounds (``status`` starts with ``"fallback"``).
         """
         v = self._load(xa, w_prev_dev, T_dev)
-        if not math.isfinite(v.sum()):  # a diverged estimate or a bad reference
+        # a diverged estimate or a bad reference (a finite sum of squares: finite entries)
+        if not math.isfinite(v.dot(v)) and not np.all(np.isfinite(v)):
             return self._fallback(w_prev_dev, "fallback:non-finite input", 0)
         if self.ns:
             return self._solve_soft(v, w_prev_dev, force_qp)

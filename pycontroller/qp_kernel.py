@@ -207,15 +207,25 @@ class CompiledActiveSet:
         self.w_prev = view
         self._p.w_prev = _ptr(view)
 
-    def set_hessian_inverse(self, Pinv: Array, owner: object) -> None:
-        """Install ``P^-1`` (n, n) of ``owner`` (an MPC law): ``G = P^-1 A'`` and
-        ``M = A P^-1 A'`` are formed and kept for it (up to 64 owners)."""
+    def add_hessian_inverse(self, Pinv: Array, owner: object) -> None:
+        """Form and keep, for ``owner`` (an MPC law), ``G = P^-1 A'`` and ``M = A P^-1 A'``
+        from ``P^-1`` (n, n), without switching to them (up to 64 owners; ~50 us, so a
+        design's first constrained step does not pay it)."""
         G = np.ascontiguousarray(Pinv @ self._A.T)
         M = np.ascontiguousarray(self._A @ G)
         if len(self._hessians) >= 64:
             self._hessians.clear()
         self._hessians[id(owner)] = (owner, M, G)
-        self._install(owner, M, G)
+
+    def set_hessian_inverse(self, Pinv: Array, owner: object) -> None:
+        """:meth:`add_hessian_inverse`, then switch to ``owner``'s data."""
+        self.add_hessian_inverse(Pinv, owner)
+        self._install(*self._hessians[id(owner)])
+
+    def use_would_hit(self, owner: object) -> bool:
+        """Whether data for ``owner`` are kept (:meth:`use` would switch without forming)."""
+        ent = self._hessians.get(id(owner))
+        return ent is not None and ent[0] is owner
 
     def use(self, owner: object) -> bool:
         """Switch to the data installed for ``owner``; False if there are none."""
