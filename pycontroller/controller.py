@@ -240,8 +240,7 @@ class Controller:
         if self._ref_offset is not None:
             reference = _with_offset(np.asarray(reference, dtype=float), self._ref_offset)
         mpc = self.mpc
-        T_dev = self.shaper(reference, z_now, out=mpc.reference_view())
-        T_dev -= base.y_e
+        T_dev = self.shaper(reference, z_now, out=mpc.reference_view(), offset=base.y_e)
         w_prev_dev = self._tau_prev - base.tau_e
         res = mpc.solve(xa, w_prev_dev, T_dev)
         tau = base.tau_e + w_prev_dev + res.dtau

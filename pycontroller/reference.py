@@ -36,13 +36,14 @@ class ReferenceShaper:
         self._r = np.empty((Hp, nz))
 
     def __call__(self, window: Array, z_now: Array | None,
-                 out: Array | None = None) -> Array:
+                 out: Array | None = None, offset: Array | None = None) -> Array:
         """Reference block for set-point window ``window`` and current ``z_now`` (nz,).
 
         ``window``: (nz,) current set-point s(k), or (L, nz) with row i = s(k+i); rows
         beyond L-1 repeat the last one. ``z_now`` may be None when the approach factor is 0
         (it is not used then). Returns ``out`` (Hp, nz) if given, else the internal buffer
-        (absolute units).
+        (absolute units), less ``offset`` (nz,) on every row if given (the same numbers as
+        subtracting it afterwards; without the approach it is fused into the copy).
         """
         w = window if type(window) is np.ndarray else np.asarray(window, dtype=float)
         if w.ndim == 1:
@@ -52,6 +53,10 @@ class ReferenceShaper:
         r = self._r if out is None else out
         s0 = w[0]
         Hp = self.Hp
+        fuse = offset is not None and self.lam == 0.0
+        if fuse and self.lookahead and w.shape[0] > Hp:
+            np.subtract(w[1:Hp + 1], offset, out=r)
+            return r
         if self.lookahead and w.shape[0] > Hp:
             r[:] = w[1:Hp + 1]
         elif self.lookahead and w.shape[0] > 1:
@@ -64,4 +69,6 @@ class ReferenceShaper:
             if z_now is None:
                 raise ValueError("the reference approach (T_ref > 0) needs z_now")
             r -= self._decay * (s0 - z_now)[None, :]
+        if offset is not None:
+            r -= offset
         return r
