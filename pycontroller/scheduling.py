@@ -107,11 +107,18 @@ class PoseTable:
 
         return cls.build(poses, lambda q: Design.build(plant_model(q), settings), kind, axes)
 
-    def nearest(self, q: Array) -> int:
+    def nearest(self, q: Array, hint: int = -1) -> int:
         """Index of the pose nearest to ``q`` (2,) [rad] (Euclidean in joint space; the
         first of equally near ones). A loop over Python floats: a few poses cost less than
-        one numpy call each step."""
+        one numpy call each step. ``hint``: a likely answer (the last one); when ``q`` lies
+        within half the distance from that pose to its nearest neighbour, no other pose can
+        be as near (triangle inequality) and the loop is skipped."""
         q1, q2 = float(q[0]), float(q[1])
+        if 0 <= hint < len(self._pose_list):
+            p1, p2 = self._pose_list[hint]
+            d1, d2 = p1 - q1, p2 - q2
+            if d1 * d1 + d2 * d2 < self._half_gap2[hint]:
+                return hint
         best, best_d = 0, math.inf
         for i, (p1, p2) in enumerate(self._pose_list):
             d1, d2 = p1 - q1, p2 - q2
@@ -123,6 +130,17 @@ class PoseTable:
     @functools.cached_property
     def _pose_list(self) -> list[tuple[float, float]]:
         return [(float(a), float(b)) for a, b in self.poses]
+
+    @functools.cached_property
+    def _half_gap2(self) -> list[float]:
+        """Per pose, the square of half the distance to its nearest other pose [rad^2]
+        (0 for a single pose: the hint is then never taken, nor needed)."""
+        P = self.poses
+        if P.shape[0] < 2:
+            return [0.0]
+        d2 = ((P[:, None, :] - P[None, :, :]) ** 2).sum(axis=2)
+        np.fill_diagonal(d2, np.inf)
+        return [float(v) for v in 0.25 * d2.min(axis=1)]
 
     def weights(self, q: Array) -> tuple[Array, Array]:
         """Blending indices and weights (non-negative, summing to 1) at ``q`` (2,) [rad]."""
@@ -341,7 +359,7 @@ class ModelScheduler:
             j = int(k) % N if self.periodic else min(max(int(k), 0), N - 1)
             ctrl.set_reference_offset(self._ff[j:j + ctrl.settings.mpc.Hp + 1])
         if self.mode == "nearest":
-            i = self.table.nearest(q)
+            i = self.table.nearest(q, self.current)
             if i == self.current:
                 return None
             t_ = self.table

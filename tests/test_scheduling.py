@@ -112,6 +112,20 @@ def test_path_weights_reproduce_nodes_and_interpolate(table: PoseTable) -> None:
         assert np.all(w >= 0) and math.isclose(float(w.sum()), 1.0)
 
 
+def test_nearest_pose_with_a_hint_is_the_brute_force_one(table: PoseTable) -> None:
+    """For random poses and every hint (none, right, wrong), the nearest pose is the one of a
+    brute-force argmin over the distances (first of equally near ones)."""
+    rng = np.random.default_rng(3)
+    P = table.poses
+    span = P.max(axis=0) - P.min(axis=0) + 0.1
+    for q in P.min(axis=0) - 0.05 + span * rng.random((400, 2)):
+        ref = int(np.argmin(((P - q) ** 2).sum(axis=1)))
+        for hint in (-1, ref, (ref + 1) % P.shape[0], 0):
+            assert table.nearest(q, hint) == ref
+    for i, p in enumerate(P):  # on a pose itself, with the neighbour as hint
+        assert table.nearest(p, (i + 1) % P.shape[0]) == i
+
+
 def test_grid_weights_are_bilinear(settings: ControllerSettings) -> None:
     """On a 2 x 2 grid the weights are the bilinear ones and clamp outside."""
     ax1 = HOME[0] + np.deg2rad([0.0, 10.0])
