@@ -30,15 +30,25 @@ METHODS: dict[int, tuple[str, str]] = {
     5: ("RODAS5P-DAE", "RODAS5P with the stages solved as the index-1 DAE"),
 }
 
+#: Norms of the error control's embedded estimate (Integer parameter ``integrator_error_norm``),
+#: id -> (name, description).
+ERROR_NORMS: dict[int, tuple[str, str]] = {
+    0: ("RAW", "the embedded estimate itself"),
+    1: ("FILTERED", "the estimate passed once more through the stage matrix, (I - h gamma A)^-1 "
+                    "e: the overdamped stiff modes, which an L-stable method takes to their "
+                    "quasi-static value anyway, no longer set the substep"),
+}
+
 #: Default integrator settings (chosen by measurement, see docs/fmu.md and fmu_build/bench.py).
 DEFAULT_METHOD = 5
 DEFAULT_HMAX = 1e-3
 DEFAULT_JAC_INTERVAL = 0
 DEFAULT_RESTART_LEVELS = 2
 DEFAULT_RESTART_DTAU = 0.1
-DEFAULT_TOL = 2e-8
+DEFAULT_TOL = 5e-8
 DEFAULT_HMIN = 1e-4
 DEFAULT_ERROR_CONTROL = 1
+DEFAULT_ERROR_NORM = 1
 
 # Value references.
 VR_Q1_START, VR_Q2_START, VR_QD1_START, VR_QD2_START = 20, 21, 22, 23
@@ -54,6 +64,7 @@ VR_N_SUBSTEPS, VR_N_REJECTED, VR_N_JACOBIANS = 80, 81, 82
 VR_U_BASE, VR_UD_BASE = 1000, 2000
 VRI_FORMULATION, VRI_METHOD, VRI_JAC_INTERVAL, VRI_RESTART_LEVELS = 0, 1, 2, 3
 VRI_ERROR_CONTROL = 4
+VRI_ERROR_NORM = 5
 
 
 @dataclass
@@ -103,6 +114,8 @@ def enumerations() -> tuple[Enumeration, ...]:
         Enumeration("formulation", "FFB_FORM_",
                     tuple((f.NAME, f.DESCRIPTION) for f in formulations.registry())),
         Enumeration("integrator_method", "FFB_METHOD_", tuple(METHODS[k] for k in sorted(METHODS))),
+        Enumeration("integrator_error_norm", "FFB_ERRNORM_",
+                    tuple(ERROR_NORMS[k] for k in sorted(ERROR_NORMS))),
     )
 
 
@@ -204,6 +217,11 @@ def variables(info: dict[str, Any]) -> list[Variable]:
                  "0 = fixed substeps of at most integrator_hmax", "exact",
                  DEFAULT_ERROR_CONTROL, None, {"min": 0, "max": 1},
                  source="integ.error_control"),
+        Variable("integrator_error_norm", VRI_ERROR_NORM, "Integer", "parameter", "fixed",
+                 "error control: norm of the embedded error estimate: " + "; ".join(
+                     f"{k} = {v[0]} ({v[1]})" for k, v in ERROR_NORMS.items()),
+                 "exact", DEFAULT_ERROR_NORM, None, {"min": 0, "max": max(ERROR_NORMS)},
+                 source="integ.error_norm"),
         Variable("integrator_tol", VR_TOL, "Real", "parameter", "fixed",
                  "error control of the substeps (integrator_error_control = 1): local error "
                  "tolerance on positions (rates weighted by 1000 rad/s), substeps up to "

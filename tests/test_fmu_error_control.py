@@ -3,8 +3,8 @@
 
 The accuracy bar of the impulse test (tests/test_fmu_accuracy.py) sits 5x above what the
 default settings achieve, so an error estimate that is several times too small still passes it.
-Here the bounds are about 2x the measured values (measured: dq 2.1e-7 rad, du1 6.8e-6 and du18
-8.1e-6 of their peaks, dC 3.9e-8 m, 1743 accepted and 50 rejected substeps over 1 s; gcc, x86-64,
+Here the bounds are about 2x the measured values (measured: dq 3.2e-7 rad, du1 2.5e-5 and du18
+3.2e-5 of their peaks, dC 6.0e-8 m, 1482 accepted and 32 rejected substeps over 1 s; gcc, x86-64,
 deterministic), so an error norm off by a factor 2 or more fails. The substep count is bounded on
 both sides: with a fifth-order method the error per substep scales as h^5, so halving or
 doubling the count means the error estimate is off by a factor of about 30.
@@ -30,8 +30,8 @@ from fmu_support import (
 from fmu_build.reference import compare
 
 #: Measured with the default settings (see the module docstring).
-MEASURED = {"dq": 2.08e-7, "du1_rel": 6.75e-6, "dutip_rel": 8.05e-6, "dC": 3.86e-8}
-SUBSTEPS = 1743
+MEASURED = {"dq": 3.22e-7, "du1_rel": 2.55e-5, "dutip_rel": 3.16e-5, "dC": 5.97e-8}
+SUBSTEPS = 1482
 
 
 def test_default_accuracy_and_substeps_close_to_measurement(fmu_dir, model_description, vr,

@@ -134,7 +134,7 @@ fmi2Status fmu_model_do_step(fmu_instance *in, double h, double *t_done, char *m
 /* The state has no padding (every byte of a serialized state is a field that
  * fmu_model_state_check validates): its size is the sum of its members'. */
 typedef char ffb_integ_state_has_no_padding
-    [sizeof(ffb_integ_state) == 8 * sizeof(int) + (8 + 4 * FFB_N_Z * FFB_N_Z + 6) * sizeof(double) +
+    [sizeof(ffb_integ_state) == 8 * sizeof(int) + (9 + 4 * FFB_N_Z * FFB_N_Z + 6) * sizeof(double) +
                                     (FFB_N_Z + FFB_N_Z % 2) * sizeof(int)
          ? 1
          : -1];

@@ -332,16 +332,20 @@ const char *ffb_integ_state_check(const ffb_integ_state *st, char *buf, size_t n
     const size_t nm = (size_t)FFB_N_Z * FFB_N_Z;
     int k;
     if ((st->jac_valid != 0 && st->jac_valid != 1) || (st->w_valid != 0 && st->w_valid != 1) ||
-        (st->error_control != 0 && st->error_control != 1) || st->reserved != 0 ||
+        (st->error_control != 0 && st->error_control != 1) || st->error_norm < 0 ||
+        st->error_norm >= FFB_N_ERRNORMS ||
         st->jac_age < 0) {
-        snprintf(buf, n, "integrator flags out of range (jacobian %d, factorization %d, age %d)",
-                 st->jac_valid, st->w_valid, st->jac_age);
+        snprintf(buf, n,
+                 "integrator flags out of range (jacobian %d, factorization %d, age %d, error "
+                 "norm %d)",
+                 st->jac_valid, st->w_valid, st->jac_age, st->error_norm);
         return buf;
     }
     if (!ffb_all_finite(st->tau_prev, 2) || !isfinite(st->h_next) || !(st->h_next >= 0.0) ||
-        !isfinite(st->w_h) || !(st->w_h >= 0.0) || (st->w_valid && !(st->w_h > 0.0))) {
-        snprintf(buf, n, "integrator memory out of range (h_next %g, w_h %g)", st->h_next,
-                 st->w_h);
+        !isfinite(st->h_jump) || !(st->h_jump >= 0.0) || !isfinite(st->w_h) ||
+        !(st->w_h >= 0.0) || (st->w_valid && !(st->w_h > 0.0))) {
+        snprintf(buf, n, "integrator memory out of range (h_next %g, h_jump %g, w_h %g)",
+                 st->h_next, st->h_jump, st->w_h);
         return buf;
     }
     if (!ffb_all_finite(st->M0, nm) || !ffb_all_finite(st->C0, nm) ||
@@ -628,12 +632,17 @@ static int ffb_check_working_mode(ffb_model_work *mw, const double *p, const dou
 }
 
 /* One substep of size h from x (Jacobian refresh and W factorization as configured); on
- * success x is advanced. */
+ * success x is advanced. jac_at_x: the frozen Jacobian and sc->F0 already belong to this x and
+ * tau (a retry after a rejected substep from the same point), so a refresh would recompute the
+ * same numbers: it is skipped. */
 static int ffb_one_substep(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work *mw,
-                           int form, const double *p, const double *tau, double *x, double h)
+                           int form, const double *p, const double *tau, double *x, double h,
+                           int jac_at_x)
 {
     int rc;
-    if (st->jac_interval == 0) {
+    if (jac_at_x && st->jac_valid) {
+        sc->f0_valid = 1; /* F0 is F(x): the substep only read it */
+    } else if (st->jac_interval == 0) {
         rc = ffb_refresh_jacobian(st, sc, mw, form, p, tau, x);
         if (rc != FFB_INTEG_OK) return rc;
     }
@@ -660,39 +669,59 @@ static int ffb_one_substep(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model
 }
 
 /* Weighted RMS norm of the embedded error estimate of a stiffly accurate method (the last
- * stage increment), positions against tol, velocities against tol * FFB_ERR_OMEGA. */
-static double ffb_err_norm(const ffb_integ_scratch *sc, double tol)
+ * stage increment), positions against tol, velocities against tol * FFB_ERR_OMEGA. With
+ * FFB_ERRNORM_FILTERED the estimate e is first replaced by w = (I - hg A)^-1 e, reduced like a
+ * stage: W w_v = M0 e_v - hg K0 e_z, w_z = e_z + hg w_v (W of the substep just taken). */
+static double ffb_err_norm(const ffb_integ_state *st, ffb_integ_scratch *sc, double h)
 {
     const int s = sc->tab.stages - 1;
-    double acc = 0.0, ez, ev;
+    const double tol = st->tol;
+    double acc = 0.0, ez[FFB_N_Z], ev[FFB_N_Z];
     int k;
     for (k = 0; k < FFB_N_Z; k++) {
         if (sc->tab.dae) {
-            ez = sc->Ud[s][k];
-            ev = sc->Ud[s][FFB_N_Z + k];
+            ez[k] = sc->Ud[s][k];
+            ev[k] = sc->Ud[s][FFB_N_Z + k];
         } else {
-            ev = sc->U[s][k];
-            ez = sc->U[s][FFB_N_Z + k];
+            ev[k] = sc->U[s][k];
+            ez[k] = sc->U[s][FFB_N_Z + k];
         }
-        ez /= tol;
-        ev /= tol * FFB_ERR_OMEGA;
-        acc += ez * ez + ev * ev;
+    }
+    if (st->error_norm == FFB_ERRNORM_FILTERED) {
+        const double hg = h * sc->tab.gamma;
+        nz_matvec(st->M0, ev, sc->rhs);
+        nz_matvec_add(st->K0, -hg, ez, sc->rhs);
+        nz_lu_solve(st->W, st->piv, sc->rhs);
+        for (k = 0; k < FFB_N_Z; k++) {
+            ev[k] = sc->rhs[k];
+            ez[k] += hg * sc->rhs[k];
+        }
+    }
+    for (k = 0; k < FFB_N_Z; k++) {
+        const double pz = ez[k] / tol, pv = ev[k] / (tol * FFB_ERR_OMEGA);
+        acc += pz * pz + pv * pv;
     }
     return sqrt(acc / (2.0 * FFB_N_Z));
 }
 
-/* Error-controlled substeps over H (RODAS methods, stiffly accurate: err = last stage). */
+/* Error-controlled substeps over H (RODAS methods, stiffly accurate: err = last stage).
+ * restart: the input jumped by more than restart_dtau (graded start from hmax / 2^L); changed:
+ * it changed by less. A changed input starts a transient again, so its first substep starts
+ * from h_jump, what the first substep after the previous small change proposed for itself,
+ * instead of from the step the quiet end of the last call proposed (which the new transient
+ * would reject). */
 static int ffb_advance_adaptive(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work *mw,
                                 int form, const double *p, const double *tau, double *x,
-                                double H, int restart, long *n_tried, double *t_done,
-                                char *msg, size_t msg_len)
+                                double H, int restart, int changed, long *n_tried,
+                                double *t_done, char *msg, size_t msg_len)
 {
     const double expo = 1.0 / (double)sc->tab.order; /* embedded order + 1 */
     const double hmin = fmin(st->hmin, st->hmax);
     double t = 0.0, h, hprop;
-    int rc = FFB_INTEG_OK, nrej = 0;
+    int rc = FFB_INTEG_OK, nrej = 0, retry = 0, first = 1;
     double xsave[FFB_N_X];
     h = (st->h_next > 0.0) ? st->h_next : st->hmax;
+    if (changed && st->h_jump > 0.0 && st->h_jump < h) h = st->h_jump;
     if (restart) h = ldexp(st->hmax, -st->restart_levels);
     if (h > st->hmax) h = st->hmax;
     if (h < hmin) h = hmin;
@@ -710,19 +739,20 @@ static int ffb_advance_adaptive(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_
             hk = 0.5 * (H - t); /* avoid a sliver at the end */
         }
         memcpy(xsave, x, sizeof(xsave));
-        rc = ffb_one_substep(st, sc, mw, form, p, tau, x, hk);
+        rc = ffb_one_substep(st, sc, mw, form, p, tau, x, hk, retry && st->jac_interval == 0);
         if (rc != FFB_INTEG_OK) {
             memcpy(x, xsave, sizeof(xsave));
             break;
         }
-        err = ffb_err_norm(sc, st->tol);
+        err = ffb_err_norm(st, sc, hk);
         if (!(err <= 1.0) && isfinite(err) && hk <= hmin * (1.0 + 1e-12)) {
             err = 1.0; /* at the floor: accept (bounded cost after input jumps) */
         }
         if (!(err <= 1.0)) {
-            /* reject: restore and shrink */
+            /* reject: restore and shrink; the retry starts from the same point */
             memcpy(x, xsave, sizeof(xsave));
             st->n_rejected += 1.0;
+            retry = 1;
             if (!isfinite(err)) err = 1e6;
             h = hk * fmax(0.2, 0.9 * pow(err, -expo));
             if (h < hmin) h = hmin;
@@ -735,9 +765,12 @@ static int ffb_advance_adaptive(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_
             continue;
         }
         nrej = 0; /* consecutive rejections */
+        retry = 0;
         t = last ? H : t + hk;
         *t_done = t;
         hprop = hk * fmin(4.0, fmax(0.2, 0.9 * pow(fmax(err, 1e-10), -expo)));
+        if (first && changed && !restart) st->h_jump = hprop;
+        first = 0;
         if (!last || hprop < h) h = hprop;
         if (h > st->hmax) h = st->hmax;
     }
@@ -762,7 +795,7 @@ int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work
 {
     long n, k;
     double h, hk = 0.0, done = 0.0;
-    int rc = FFB_INTEG_OK, restart, lev, nsub = 0;
+    int rc = FFB_INTEG_OK, restart, changed, lev, nsub = 0;
 
     *t_done = 0.0;
     if (msg_len > 0) msg[0] = '\0';
@@ -833,8 +866,9 @@ int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work
         }
         if (restart) st->n_restarts += 1.0;
         long n_tried = 0;
-        rc = ffb_advance_adaptive(st, sc, mw, form, p, tau, x, H, restart, &n_tried, t_done,
-                                  msg, msg_len);
+        changed = tau[0] != st->tau_prev[0] || tau[1] != st->tau_prev[1];
+        rc = ffb_advance_adaptive(st, sc, mw, form, p, tau, x, H, restart, changed, &n_tried,
+                                  t_done, msg, msg_len);
         if (rc != FFB_INTEG_OK) {
             ffb_integ_invalidate(st);
             return rc;
@@ -852,7 +886,7 @@ int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work
                 int r;
                 hk = ldexp(h, -lev);
                 for (r = 0; r < reps && rc == FFB_INTEG_OK; r++) {
-                    rc = ffb_one_substep(st, sc, mw, form, p, tau, x, hk);
+                    rc = ffb_one_substep(st, sc, mw, form, p, tau, x, hk, 0);
                     if (rc == FFB_INTEG_OK) {
                         done += hk;
                         nsub++;
@@ -862,7 +896,7 @@ int ffb_integ_advance(ffb_integ_state *st, ffb_integ_scratch *sc, ffb_model_work
             st->n_restarts += 1.0;
         } else {
             hk = h;
-            rc = ffb_one_substep(st, sc, mw, form, p, tau, x, h);
+            rc = ffb_one_substep(st, sc, mw, form, p, tau, x, h, 0);
             if (rc == FFB_INTEG_OK) {
                 done = (double)(k + 1) * h;
                 nsub++;

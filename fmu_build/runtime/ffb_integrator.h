@@ -62,6 +62,10 @@ enum {
  * (about the 170-190 Hz modes that dominate the error). */
 #define FFB_ERR_OMEGA 1000.0
 
+/* Norms of the embedded error estimate: FFB_ERRNORM_* and FFB_N_ERRNORMS (ids of the Integer
+ * parameter integrator_error_norm) come from the interface table (generated ffb_enums.h);
+ * see ffb_err_norm in ffb_integrator.c. */
+
 /* Elastic DOFs (global-frame displacements [m] and rotations [rad]) beyond this magnitude mean
  * the small-deformation finite-element model no longer applies (links are 0.3..0.6 m long):
  * the integration is treated as divergent rather than returning absurd finite values. */
@@ -94,12 +98,14 @@ typedef struct {
     int jac_age;        /* communication steps since the last refresh */
     int w_valid;
     int error_control;  /* 1: error-controlled substeps with tol (RODAS methods), 0: fixed */
-    int reserved;       /* 0 (keeps the number of ints even) */
+    int error_norm;     /* error control's norm of the estimate: FFB_ERRNORM_* */
     double hmax;         /* maximal internal step [s] */
     double restart_dtau; /* input jump [N.m] above which the graded start is used */
     double tau_prev[2];  /* input of the previous communication step */
     double tol;          /* error control: local error tolerance */
     double h_next;       /* error control: proposed next substep (0 = none yet) */
+    double h_jump;       /* error control: first substep after a small input change (one
+                          * below restart_dtau), as the last such step proposed (0 = none) */
     double hmin;         /* error control: smallest substep; a step at hmin is accepted */
     double w_h;          /* step size the W factorization belongs to */
     double M0[FFB_N_Z * FFB_N_Z];

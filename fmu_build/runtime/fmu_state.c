@@ -20,7 +20,7 @@
 #include "fmu_model.h"
 
 #define FMU_STATE_MAGIC 0x464d5553u /* "FMUS" */
-#define FMU_SERIAL_VERSION 3u
+#define FMU_SERIAL_VERSION 4u
 #define FMU_SERIAL_TAG "FMI2-FMU-STATE"
 #define FMU_SER_TAGLEN 16
 #define FMU_SER_GUIDLEN 64

@@ -288,13 +288,20 @@ static int mutate_field(fmi2Byte *out)
         put_int(out, ST_AT(integ.method), bad[rndi(4)]);
         return 1;
     }
-    case 11: put_int(out, ST_AT(integ.restart_levels), rndi(2) ? -1 : 21); return 1;
+    case 11:
+        if (rndi(2)) {
+            put_int(out, ST_AT(integ.error_norm), rndi(2) ? -1 : FFB_N_ERRNORMS);
+        } else {
+            put_int(out, ST_AT(integ.restart_levels), rndi(2) ? -1 : 21);
+        }
+        return 1;
     case 12: put_int(out, ST_AT(formulation), rndi(2) ? FFB_N_FORMS : -1); return 1;
     case 13: {
         /* a non-finite real anywhere in the integrator memory */
-        const size_t offs[6] = {ST_AT(integ.hmax), ST_AT(integ.tol), ST_AT(integ.h_next),
-                                ST_AT(integ.w_h), ST_AT(integ.M0), ST_AT(integ.n_steps)};
-        size_t off = offs[rndi(6)];
+        const size_t offs[7] = {ST_AT(integ.hmax),   ST_AT(integ.tol), ST_AT(integ.h_next),
+                                ST_AT(integ.h_jump), ST_AT(integ.w_h), ST_AT(integ.M0),
+                                ST_AT(integ.n_steps)};
+        size_t off = offs[rndi(7)];
         if (off == ST_AT(integ.M0)) off += sizeof(double) * (size_t)rndi(4 * FFB_N_Z * FFB_N_Z);
         put_dbl(out, off, nf);
         return 1;

@@ -1,7 +1,8 @@
 /*
  * ffb_harness.c - a minimal FMI 2.0 co-simulation master in C, linked statically with the FMU
  * sources. Two uses:
- *   ffb_harness bench [method hmax jac lev tol [reps]]  time 1 s of the impulse test, 1 ms steps
+ *   ffb_harness bench [method hmax jac lev tol [reps [norm]]]  time 1 s of the impulse test,
+ *                                                  1 ms steps (norm: integrator_error_norm)
  *   ffb_harness full                               one full 1 s run with the defaults
  *   ffb_harness check                              run, reset, FMU state get/set and
  *                                                  (de)serialization round trips, misuse
@@ -129,14 +130,17 @@ static int run_steps(fmi2Component c, int k0, int k1, double dt, double *out)
     return 0;
 }
 
-static int bench(int method, double hmax, int jac, int lev, double tol, int reps)
+static int bench(int method, double hmax, int jac, int lev, double tol, int reps, int norm)
 {
+    const fmi2ValueReference nvr[1] = {FFB_VRI_INTEGRATOR_ERROR_NORM};
+    const fmi2Integer nv[1] = {norm};
     const int n = 1000;
     double best = 1e30, q[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
     int r;
     for (r = 0; r < reps; r++) {
         fmi2Component c = new_instance("bench", method, hmax, jac, lev, tol);
         double t0, el;
+        if (c && norm >= 0 && fmi2SetInteger(c, nvr, 1, nv) != fmi2OK) return 1;
         if (!c || init(c) != 0) return 1;
         t0 = now();
         if (run_steps(c, 0, n, 1e-3, NULL) != 0) return 1;
@@ -145,9 +149,10 @@ static int bench(int method, double hmax, int jac, int lev, double tol, int reps
         fmi2GetReal(c, out_vr, 6, q);
         fmi2FreeInstance(c);
     }
-    printf("method %d hmax %g jac %d restart %d tol %g: %.2f us/doStep, real-time factor %.1f, "
-           "q = (%.9f, %.9f)\n",
-           method, hmax, jac, lev, tol, best / n * 1e6, 1.0 / best, q[0], q[1]);
+    if (norm < 0) norm = (int)start_of(FMU_INTEGER, FFB_VRI_INTEGRATOR_ERROR_NORM);
+    printf("method %d hmax %g jac %d restart %d tol %g norm %d: %.2f us/doStep, real-time factor "
+           "%.1f, q = (%.9f, %.9f)\n",
+           method, hmax, jac, lev, tol, norm, best / n * 1e6, 1.0 / best, q[0], q[1]);
     return 0;
 }
 
@@ -305,15 +310,16 @@ int main(int argc, char **argv)
 {
     if (argc >= 2 && strcmp(argv[1], "bench") == 0) {
         const int reps = (argc >= 8) ? atoi(argv[7]) : 5;
+        const int norm = (argc >= 9) ? atoi(argv[8]) : -1;
         if (argc >= 7) {
             return bench(atoi(argv[2]), atof(argv[3]), atoi(argv[4]), atoi(argv[5]),
-                         atof(argv[6]), reps);
+                         atof(argv[6]), reps, norm);
         }
         return bench((int)start_of(FMU_INTEGER, FFB_VRI_INTEGRATOR_METHOD),
                      start_of(FMU_REAL, FFB_VR_INTEGRATOR_HMAX),
                      (int)start_of(FMU_INTEGER, FFB_VRI_JACOBIAN_INTERVAL),
                      (int)start_of(FMU_INTEGER, FFB_VRI_INTEGRATOR_RESTART_LEVELS),
-                     start_of(FMU_REAL, FFB_VR_INTEGRATOR_TOL), reps);
+                     start_of(FMU_REAL, FFB_VR_INTEGRATOR_TOL), reps, -1);
     }
     if (argc >= 2 && strcmp(argv[1], "full") == 0) {
         /* one full 1 s impulse run with the default settings */
@@ -333,6 +339,6 @@ int main(int argc, char **argv)
         verbose = argc >= 3;
         return check();
     }
-    fprintf(stderr, "usage: %s bench [method hmax jac lev tol [reps]] | full | check [-v]\n", argv[0]);
+    fprintf(stderr, "usage: %s bench [method hmax jac lev tol [reps [norm]]] | full | check [-v]\n", argv[0]);
     return 2;
 }
