@@ -1,9 +1,10 @@
 """Benchmark of the FlexibleFiveBar FMU: real-time factor, cost per doStep, accuracy vs speed.
 
-``python -m fmu_build.bench [--fmu dist/FlexibleFiveBar.fmu] [--quick]`` (``make bench``).
-Runs the impulse test (1 s in 1 ms doSteps, one instance, this process's core) for
-the default integrator settings and a few alternatives, and compares each against the scipy
-Radau reference (``fmu_build.reference``).
+``python -m fmu_build.bench [--fmu dist/FlexibleFiveBar.fmu] [--quick] [--no-loop]``
+(``make bench``). Runs the impulse test (1 s in 1 ms doSteps, one instance, this process's core)
+for the default integrator settings and a few alternatives, and compares each against the scipy
+Radau reference (``fmu_build.reference``). Then the closed-loop tests with the defaults against a
+tight reference run, interleaved (``fmu_build.closed_loop``).
 """
 
 from __future__ import annotations
@@ -67,7 +68,7 @@ class FmuRunner:
     def run(self, method: int = fv.DEFAULT_METHOD, hmax: float = fv.DEFAULT_HMAX,
             jac_interval: int = fv.DEFAULT_JAC_INTERVAL,
             restart_levels: int = fv.DEFAULT_RESTART_LEVELS, tol: float = fv.DEFAULT_TOL,
-            formulation: int = 0,
+            formulation: int = 0, error_norm: int = fv.DEFAULT_ERROR_NORM,
             t_end: float = 1.0, dt: float = 1e-3,
             torque: Callable[[float], tuple[float, float]] = impulse_torque) -> Run:
         """Run 0..t_end in doSteps of dt with the torques ``torque(t)`` held over each step."""
@@ -77,8 +78,10 @@ class FmuRunner:
         try:
             # tol = 0 in SETTINGS: fixed substeps (integrator_error_control = 0)
             s.setInteger([vr["integrator_method"], vr["jacobian_interval"], vr["formulation"],
-                          vr["integrator_restart_levels"], vr["integrator_error_control"]],
-                         [method, jac_interval, formulation, restart_levels, int(tol > 0.0)])
+                          vr["integrator_restart_levels"], vr["integrator_error_control"],
+                          vr["integrator_error_norm"]],
+                         [method, jac_interval, formulation, restart_levels, int(tol > 0.0),
+                          error_norm])
             s.setReal([vr["integrator_hmax"]], [hmax])
             if tol > 0.0:
                 s.setReal([vr["integrator_tol"]], [tol])
@@ -105,36 +108,40 @@ class FmuRunner:
 
 
 #: Settings compared by the benchmark: (label, method, hmax, jacobian_interval,
-#: restart_levels, tol); tol = 0 stands for fixed substeps (integrator_error_control = 0).
-SETTINGS: tuple[tuple[str, int, float, int, int, float], ...] = (
-    ("ROS34PW2 h=1ms J/step", 0, 1e-3, 1, 0, 0.0),
-    ("ROS34PW2 h=0.25ms J/step", 0, 2.5e-4, 1, 0, 0.0),
-    ("ROS34PW2 h=0.25ms J/5steps", 0, 2.5e-4, 5, 0, 0.0),
-    ("ROS34PW2 h=62.5us J/step", 0, 6.25e-5, 1, 0, 0.0),
-    ("SHAMP4 h=0.1ms J/sub", 1, 1e-4, 0, 0, 0.0),
-    ("RODAS4 h=0.5ms J/step", 2, 5e-4, 1, 0, 0.0),
-    ("RODAS4 h=1/7ms J/sub", 2, 1e-3 / 7, 0, 0, 0.0),
-    ("RODAS4-DAE h=1/7ms J/sub", 4, 1e-3 / 7, 0, 0, 0.0),
-    ("RODAS5P h=1ms J/sub", 3, 1e-3, 0, 0, 0.0),
-    ("RODAS5P h=0.5ms J/sub", 3, 5e-4, 0, 0, 0.0),
-    ("RODAS5P h=0.25ms J/sub", 3, 2.5e-4, 0, 0, 0.0),
-    ("RODAS5P h=0.2ms J/step", 3, 2e-4, 1, 0, 0.0),
-    ("RODAS5P h=0.2ms J/sub", 3, 2e-4, 0, 0, 0.0),
-    ("RODAS5P-DAE h=0.2ms J/sub", 5, 2e-4, 0, 0, 0.0),
-    ("RODAS5P-DAE h=0.2ms +R2", 5, 2e-4, 0, 2, 0.0),
-    ("RODAS5P-DAE h=0.25ms +R2", 5, 2.5e-4, 0, 2, 0.0),
-    ("RODAS5P-DAE h=1/3ms +R2", 5, 1e-3 / 3, 0, 2, 0.0),
-    ("RODAS5P-DAE tol=1e-7", 5, 1e-3, 0, 2, 1e-7),
-    ("RODAS5P-DAE tol=3e-8", 5, 1e-3, 0, 2, 3e-8),
-    ("RODAS5P-DAE tol=1e-8", 5, 1e-3, 0, 2, 1e-8),
-    ("RODAS5P-DAE tol=1e-9", 5, 1e-3, 0, 2, 1e-9),
-    ("RODAS5P tol=2e-8", 3, 1e-3, 0, 2, 2e-8),
-    ("RODAS5P h=0.125ms J/sub", 3, 1.25e-4, 0, 0, 0.0),
+#: restart_levels, tol, error_norm); tol = 0 stands for fixed substeps
+#: (integrator_error_control = 0); error_norm only matters with error control.
+Setting = tuple[str, int, float, int, int, float, int]
+SETTINGS: tuple[Setting, ...] = (
+    ("ROS34PW2 h=1ms J/step", 0, 1e-3, 1, 0, 0.0, 0),
+    ("ROS34PW2 h=0.25ms J/step", 0, 2.5e-4, 1, 0, 0.0, 0),
+    ("ROS34PW2 h=0.25ms J/5steps", 0, 2.5e-4, 5, 0, 0.0, 0),
+    ("ROS34PW2 h=62.5us J/step", 0, 6.25e-5, 1, 0, 0.0, 0),
+    ("SHAMP4 h=0.1ms J/sub", 1, 1e-4, 0, 0, 0.0, 0),
+    ("RODAS4 h=0.5ms J/step", 2, 5e-4, 1, 0, 0.0, 0),
+    ("RODAS4 h=1/7ms J/sub", 2, 1e-3 / 7, 0, 0, 0.0, 0),
+    ("RODAS4-DAE h=1/7ms J/sub", 4, 1e-3 / 7, 0, 0, 0.0, 0),
+    ("RODAS5P h=1ms J/sub", 3, 1e-3, 0, 0, 0.0, 0),
+    ("RODAS5P h=0.5ms J/sub", 3, 5e-4, 0, 0, 0.0, 0),
+    ("RODAS5P h=0.25ms J/sub", 3, 2.5e-4, 0, 0, 0.0, 0),
+    ("RODAS5P h=0.2ms J/step", 3, 2e-4, 1, 0, 0.0, 0),
+    ("RODAS5P h=0.2ms J/sub", 3, 2e-4, 0, 0, 0.0, 0),
+    ("RODAS5P-DAE h=0.2ms J/sub", 5, 2e-4, 0, 0, 0.0, 0),
+    ("RODAS5P-DAE h=0.2ms +R2", 5, 2e-4, 0, 2, 0.0, 0),
+    ("RODAS5P-DAE h=0.25ms +R2", 5, 2.5e-4, 0, 2, 0.0, 0),
+    ("RODAS5P-DAE h=1/3ms +R2", 5, 1e-3 / 3, 0, 2, 0.0, 0),
+    ("RODAS5P-DAE tol=1e-7 raw", 5, 1e-3, 0, 2, 1e-7, 0),
+    ("RODAS5P-DAE tol=2e-8 raw", 5, 1e-3, 0, 2, 2e-8, 0),
+    ("RODAS5P-DAE tol=1e-8 raw", 5, 1e-3, 0, 2, 1e-8, 0),
+    ("RODAS5P-DAE tol=1e-9 raw", 5, 1e-3, 0, 2, 1e-9, 0),
+    ("RODAS5P-DAE tol=1e-7 filt", 5, 1e-3, 0, 2, 1e-7, 1),
+    ("RODAS5P-DAE tol=2e-8 filt", 5, 1e-3, 0, 2, 2e-8, 1),
+    ("RODAS5P-DAE tol=1e-9 filt", 5, 1e-3, 0, 2, 1e-9, 1),
+    ("RODAS5P tol=2e-8 raw", 3, 1e-3, 0, 2, 2e-8, 0),
+    ("RODAS5P h=0.125ms J/sub", 3, 1.25e-4, 0, 0, 0.0, 0),
 )
 
 
-def c_harness_timing(settings: list[tuple[str, int, float, int, int, float]],
-                     model: str = "FlexibleFiveBar") -> list[str]:
+def c_harness_timing(settings: list[Setting], model: str = "FlexibleFiveBar") -> list[str]:
     """Cost of the FMU alone: the C master fmu_build/harness/linux/ffb_harness.c linked with the
     objects of the last build (no Python in the loop). Returns its report lines."""
     import subprocess
@@ -155,9 +162,9 @@ def c_harness_timing(settings: list[tuple[str, int, float, int, int, float]],
                     str(HARNESS_DIR / "linux" / "ffb_harness.c"), *objs, "-lm", "-o", str(exe)],
                    check=True, capture_output=True)
     lines = []
-    for label, method, hmax, jac, lev, tol in settings:
+    for label, method, hmax, jac, lev, tol, norm in settings:
         res = subprocess.run([str(exe), "bench", str(method), repr(hmax), str(jac), str(lev),
-                              repr(tol)],
+                              repr(tol), "5", str(norm)],
                              capture_output=True, text=True, check=True)
         lines.append(f"{label:<26s} {res.stdout.strip()}")
     return lines
@@ -176,7 +183,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m fmu_build.bench", description=__doc__)
     ap.add_argument("--fmu", type=pathlib.Path, default=DEFAULT_FMU)
     ap.add_argument("--repeat", type=int, default=3, help="runs per setting (best time kept)")
-    ap.add_argument("--quick", action="store_true", help="default setting only")
+    ap.add_argument("--quick", action="store_true",
+                    help="default setting only; one pair of closed-loop runs per test")
+    ap.add_argument("--no-loop", action="store_true", help="skip the closed-loop comparison")
     args = ap.parse_args(argv)
     if not args.fmu.exists():
         print(f"error: {args.fmu} not found; build it with python -m fmu_build")
@@ -195,15 +204,17 @@ def main(argv: list[str] | None = None) -> int:
         print(hdr)
         print("-" * len(hdr))
         settings = list(SETTINGS)
-        default = (f"DEFAULT ({fv.METHODS[fv.DEFAULT_METHOD][0]} tol={fv.DEFAULT_TOL:g})",
-                   fv.DEFAULT_METHOD, fv.DEFAULT_HMAX, fv.DEFAULT_JAC_INTERVAL,
-                   fv.DEFAULT_RESTART_LEVELS, fv.DEFAULT_TOL)
+        norm = fv.ERROR_NORMS[fv.DEFAULT_ERROR_NORM][0].lower()[:4]
+        default: Setting = (f"DEFAULT ({fv.METHODS[fv.DEFAULT_METHOD][0]} tol={fv.DEFAULT_TOL:g} "
+                            f"{norm})", fv.DEFAULT_METHOD, fv.DEFAULT_HMAX,
+                            fv.DEFAULT_JAC_INTERVAL, fv.DEFAULT_RESTART_LEVELS, fv.DEFAULT_TOL,
+                            fv.DEFAULT_ERROR_NORM)
         settings = [default] if args.quick else [default, *settings]
-        for label, method, hmax, jac, lev, tol in settings:
+        for label, method, hmax, jac, lev, tol, enorm in settings:
             best: Run | None = None
             for _ in range(max(1, args.repeat)):
                 r = runner.run(method=method, hmax=hmax, jac_interval=jac, restart_levels=lev,
-                               tol=tol)
+                               tol=tol, error_norm=enorm)
                 if best is None or r.seconds < best.seconds:
                     best = r
             assert best is not None
@@ -222,6 +233,13 @@ def main(argv: list[str] | None = None) -> int:
             pass
     finally:
         runner.close()
+    if not args.no_loop:
+        from fmu_build.closed_loop import report
+
+        print()
+        comparisons = report(repeat=1 if args.quick else 3, fmu=str(args.fmu))
+        if not all(c.agrees for c in comparisons):
+            return 1
     return 0
 
 
