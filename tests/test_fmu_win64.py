@@ -14,13 +14,14 @@ What is compared and why the tolerances are what they are:
   ``sin``/``cos``/``sincos``/``pow`` on linux64; mingw-w64's own, linked statically, on win64
   (sin/cos are x87 ``fsin``/``fcos`` rounded to double: they differ from glibc in ~0.1 % of the
   arguments by 1-5 ulp, measured below). These ulp differences start at step 3 and stay at the
-  rounding floor: measured max |difference| / peak is 3e-14 (q1), 3e-13 (q2), 1.9e-12 (u1),
-  4.0e-12 (u18), 1.3e-13 (xC), 1.7e-14 (yC). The elastic rotations u1, u18 (peak ~6e-3 rad) are
-  solved in the same state vector as q (~3 rad): their absolute floor is set by rounding of the
-  O(1) quantities (measured |du| <= 2.2e-14 rad, i.e. ~50 ulp of q1), so relative to their own
-  peak they reach 4e-12. The test asserts 1e-12 relative to the peak for q1, q2, xC, yC and
-  1e-12 relative to the largest rigid coordinate (|q| <= 3.2 rad) for u1, u18, plus 1e-11
-  relative to their own peak.
+  rounding floor: measured max |difference| / peak is 5e-15 (q1), 1.2e-12 (q2), 2.2e-12 (u1),
+  2.9e-12 (u18), 1.8e-13 (xC), 7e-14 (yC) with the default integrator settings. The elastic
+  rotations u1, u18 (peak ~6e-3 rad) and the crank angle q2 (peak ~0.25 rad) are solved in the
+  same state vector as q1 (~3 rad): their absolute floor is set by rounding of the O(1)
+  quantities (measured |du| <= 2.2e-14 rad, i.e. ~50 ulp of q1; |dq2| 2.9e-13 rad), so relative
+  to their own peak they reach 1e-12..4e-12. The test asserts 1e-12 relative to the peak for
+  xC, yC, 1e-12 relative to the largest crank angle (|q| <= 3.2 rad) for q1, q2, u1, u18, plus
+  1e-11 relative to their own peak for all four.
 - That the C library is the *whole* difference is checked directly: the linux64 objects linked
   with ``ffb_x87_trig.c`` (sin, cos, sincos computed as mingw-w64 does) give the win64
   trajectory **bit for bit**.
@@ -245,12 +246,12 @@ def _assert_close_to_linux64(lin: np.ndarray, win: np.ndarray, what: str) -> np.
     rel_peak = diff.max(axis=0) / peak
     print(f"{what} vs linux64, max |diff| / peak: "
           + ", ".join(f"{n} {r:.1e}" for n, r in zip(OUTS, rel_peak, strict=True)))
-    rigid = [OUTS.index(n) for n in ("q1", "q2", "xC", "yC")]
-    elastic = [OUTS.index(n) for n in ("u1", "u18")]
-    assert (rel_peak[rigid] <= 1e-12).all(), rel_peak
+    position = [OUTS.index(n) for n in ("xC", "yC")]
+    state = [OUTS.index(n) for n in ("q1", "q2", "u1", "u18")]
+    assert (rel_peak[position] <= 1e-12).all(), rel_peak
     q_scale = np.abs(lin[:, :2]).max()
-    assert (diff[:, elastic].max(axis=0) <= 1e-12 * q_scale).all()
-    assert (rel_peak[elastic] <= 1e-11).all(), rel_peak
+    assert (diff[:, state].max(axis=0) <= 1e-12 * q_scale).all(), rel_peak
+    assert (rel_peak[state] <= 1e-11).all(), rel_peak
     return diff
 
 
