@@ -106,3 +106,22 @@ def test_error_control_restarts_from_hmax_over_2_to_the_levels(fmu_dir, model_de
             if levels == 20:
                 assert counts[30] >= n_min, counts
         assert rejected[20] < rejected[0], (jump, rejected)
+
+
+def test_small_input_changes_start_from_the_remembered_first_substep(fmu_dir, model_description,
+                                                                      vr) -> None:
+    """An input that changes by less than integrator_restart_dtau at every step (a 5 Hz sine
+    of 0.3 N m plus a +-0.03 N m alternation, steps of at most 0.07 N m, like a controller's
+    moves): each step's first substep starts from what the previous change's first substep
+    proposed, so the new transient rarely rejects it. Measured (tol 5e-8, raw estimate): 7.0
+    accepted and 0.02 rejected substeps per step; starting from the quiet end's proposal
+    instead, 10.4 and 3.4."""
+    k = np.arange(200)
+    torques = 0.3 * np.sin(2 * np.pi * 5 * k * 1e-3) + 0.03 * (-1.0) ** k
+    assert np.abs(np.diff(torques)).max() < 0.1  # below integrator_restart_dtau: no restart
+    s = make_slave(fmu_dir, model_description)
+    initialize(s, reals={vr["integrator_tol"]: 5e-8}, ints={vr["integrator_error_norm"]: 0})
+    acc, rej = _per_step(s, vr, list(torques))
+    s.freeInstance()
+    assert np.mean(rej[20:]) <= 0.5, np.mean(rej[20:])
+    assert np.mean(acc[20:]) <= 9.0, np.mean(acc[20:])
