@@ -35,6 +35,7 @@ from fmu_build.model.layout import StateLayout, layout_for
 from fmu_build.model.linear import Array
 
 if TYPE_CHECKING:  # pycontroller is imported lazily at run time (fast CLI start, --help)
+    from cosim.scenarios import Scenario
     from pycontroller import Controller, ControllerSettings, Design, LinearModel
     from pycontroller.scheduling import ModelScheduler
 
@@ -61,7 +62,8 @@ def controller_settings(s: Settings) -> ControllerSettings:
         tau_min=per_motor(-s.tau_max if s.tau_max < inf else -inf),
         tau_max=per_motor(s.tau_max),
         dtau_min=per_motor(-s.dtau_max if s.dtau_max < inf else -inf),
-        dtau_max=per_motor(s.dtau_max), T_ref=s.T_ref, lookahead=s.lookahead)
+        dtau_max=per_motor(s.dtau_max), T_ref=s.T_ref, lookahead=s.lookahead,
+        w_ee=(s.w_ee, s.w_ee))
     return ControllerSettings(Ts=s.Ts, mpc=mpc,
                               noise=NoiseSettings(measurement_std=(s.obs_meas_std,) * lay.n_y))
 
@@ -102,6 +104,35 @@ def design_pose(s: Settings) -> Array:
     from fmu_build.model.plant import home_q
 
     return home_q() + np.deg2rad([s.design_dq1_deg, s.design_dq2_deg])
+
+
+def setpoint_table(s: Settings, sc: Scenario) -> Array:
+    """The controller's set-points ``s(k)`` (rows of ``sc.q_D``, nz) [rad, m], absolute.
+
+    ``[0, 0, q1D, q2D]`` (:meth:`Scenario.setpoints`), and with the end-effector term
+    (``w_ee > 0``) two more columns: the end-effector reference mapped into the fixed design's
+    linear frame, ``r = C(q_e) + J_e (q_D - q_e) + (C_D - C(q_D))`` with ``J_e = dC/dq`` at the
+    design pose ``q_e`` (the model's own rows, :attr:`LinearModel.H_ee`). The linear model
+    predicts ``C(q_e) + J_e (q - q_e) + dC/du u``, so the cost weighs
+    ``J_e (q - q_D) + dC/du u + (C(q_D) - C_D)``: the end-effector error ``C - C_D`` to first
+    order in the tracking error, without the second-order terms of the whole motion (which
+    the fixed design's rows cannot represent). ``C_D`` is the time law's desired position;
+    rows past the run repeat the final pose.
+    """
+    from cosim.trajectories import rigid_forward_kinematics
+
+    base = sc.setpoints()
+    if s.w_ee <= 0:
+        return base
+    lin = linear_model_at(design_pose(s))
+    assert lin.H_ee is not None and lin.ee_e is not None and lin.layout is not None
+    q_e = lin.q_e
+    J_e = lin.H_ee[:, lin.layout.q]
+    fk = rigid_forward_kinematics(sc.q_D)
+    C_D = fk.copy()
+    C_D[:sc.C_D.shape[0]] = sc.C_D
+    ee_ref = lin.ee_e[None, :] + (sc.q_D - q_e[None, :]) @ J_e.T + (C_D - fk)
+    return np.hstack([base, ee_ref])
 
 
 class DesignSchedule(Protocol):

@@ -168,7 +168,7 @@ def run(settings: Settings, progress: bool = False,
                             "mesh": list(lay.mesh.elements)}
     rec = Recorder(N + 1, lay)
     closed = sc.open_loop is None
-    setpoints = sc.setpoints()
+    setpoints = control.setpoint_table(s, sc)
     win = s.Hp + 1 if s.lookahead else 1
     tau_noise, meas_noise = noise_sequences(s, N + 1, lay)
 

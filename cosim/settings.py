@@ -158,6 +158,10 @@ class Settings:
     w_tau: float = _f(0.1, "weight on each torque (w_tau or w_dtau > 0: the QP must be "
                            "strictly convex)", NON_NEGATIVE)
     w_dtau: float = _f(0.1, "weight on each torque increment", NON_NEGATIVE)
+    w_ee: float = _f(0.0, "weight on each end-effector coordinate error C - C_D (x and y) "
+                          "[per m]; 0 (default): the cost weighs u1, u18, q1, q2 only, as in the "
+                          "paper; > 0 adds the end effector to the controlled outputs (schedule "
+                          "'fixed' only)", NON_NEGATIVE)
     weight_convention: str = _f("matlab", "weights enter squared ('matlab') or as given "
                                           "('unsquared')", one_of(*WEIGHT_CONVENTIONS))
     lookahead: bool = _f(True, "reference lookahead (future set-points over the horizon)")
@@ -321,6 +325,10 @@ def validate(s: Settings, check_fmu: bool = True) -> None:
     if not (s.w_tau > 0 or s.w_dtau > 0):
         raise SettingsError("w_tau and w_dtau are both 0: the MPC's QP needs w_tau > 0 or "
                             "w_dtau > 0 to be strictly convex")
+    if s.w_ee > 0 and s.schedule != "fixed":
+        raise SettingsError(f"w_ee > 0 (end-effector term) needs schedule = 'fixed', got "
+                            f"{s.schedule!r}: its reference is mapped into the fixed design's "
+                            "linear frame")
     if 0 <= s.duration < s.Ts:
         raise SettingsError(f"duration {s.duration} s is shorter than one step Ts = {s.Ts} s")
     steps = default_duration(s) / s.Ts

@@ -40,8 +40,9 @@ class Prediction:
 
 
 def condense(model: AugmentedModel, Hp: int, Hc: int) -> Prediction:
-    """Build ``Psi, Upsilon, Theta`` of Eq. (20) for ``model`` (z = the model's outputs)."""
-    A, B, C = model.A, model.B, model.C
+    """Build ``Psi, Upsilon, Theta`` of Eq. (20) for ``model`` (z = the model's controlled
+    outputs, :attr:`AugmentedModel.C_ctrl`)."""
+    A, B, C = model.A, model.B, model.C_ctrl
     nz, m = C.shape[0], B.shape[1]
     Psi = np.empty((Hp * nz, A.shape[0]))
     steps = np.empty((Hp + 1, nz, m))  # steps[i] = S_i, S_0 = 0

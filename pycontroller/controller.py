@@ -28,7 +28,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from pycontroller.disturbance import AugmentedModel, DisturbanceSettings, augment
+from pycontroller.disturbance import (
+    AugmentedModel,
+    DisturbanceSettings,
+    augment,
+    with_end_effector,
+)
 from pycontroller.linear_model import Array, LinearModel
 from pycontroller.mpc import CondensedMpc
 from pycontroller.mpc_settings import MpcSettings
@@ -79,8 +84,12 @@ class Design:
 
     @classmethod
     def build(cls, linear: LinearModel, settings: ControllerSettings) -> Design:
-        """Discretize, augment (raises ``UnobservableDisturbanceError``) and design the gain."""
+        """Discretize, augment (raises ``UnobservableDisturbanceError``), append the end
+        effector to the controlled outputs when the MPC weighs it, and design the gain (on
+        the measured outputs)."""
         model = augment(discretize(linear, settings.Ts), settings.disturbance)
+        if settings.mpc.end_effector:
+            model = with_end_effector(model)
         return cls(linear=linear, model=model, gain=steady_state_gain(model, settings.noise))
 
 
@@ -125,7 +134,7 @@ class Controller:
         self.observer = KalmanObserver(design.model, s.noise, s.observer_time_varying, x0,
                                        design.gain)
         self.mpc = CondensedMpc(design.model, s.mpc)
-        self.shaper = ReferenceShaper(s.mpc.Hp, design.model.C.shape[0],
+        self.shaper = ReferenceShaper(s.mpc.Hp, design.model.C_ctrl.shape[0],
                                       approach_factor(s.Ts, s.mpc.T_ref), s.mpc.lookahead)
         self._tau_prev = design.model.base.tau_e.copy()
         self._ref_offset: Array | None = None
@@ -199,7 +208,9 @@ class Controller:
 
         Args:
             y_meas: (p,) measured outputs ``[u1, u18, q1, q2]`` at time k [rad, absolute].
-            reference: (nz,) set-point ``s(k)`` or (L, nz) window ``s(k), s(k+1), ...``.
+            reference: (nz,) set-point ``s(k)`` or (L, nz) window ``s(k), s(k+1), ...``
+                (``[0, 0, q1D, q2D]``, then the end effector's reference ``[x, y]`` [m] in the
+                design's linear frame when the MPC weighs it).
             tau_applied_prev: (m,) torque actually applied over [k-1, k] [N m]; None on the
                 first step (the observer then skips its predict); None later means "what I
                 commanded last" is taken as applied.
@@ -233,13 +244,17 @@ class Controller:
         if self.shaper.lam > 0.0:
             z_now = (y_arr if self.settings.mpc.reference_from == "measurement"
                      else observer.z_estimate())
+            model = observer.model
+            if model.has_end_effector:  # the end effector is not measured: its estimate
+                n_y = z_now.size
+                z_now = np.concatenate([z_now, model.z_e[n_y:] + model.C_ctrl[n_y:] @ xa])
         else:
             z_now = None
         if self._ref_offset is not None:
             reference = _with_offset(np.asarray(reference, dtype=float), self._ref_offset)
         mpc = self.mpc
         T_dev = self.shaper(reference, z_now, out=mpc.reference_view())
-        T_dev -= base.y_e
+        T_dev -= observer.model.z_e
         w_prev_dev = self._tau_prev - base.tau_e
         res = mpc.solve(xa, w_prev_dev, T_dev)
         tau = base.tau_e + w_prev_dev + res.dtau

@@ -17,7 +17,7 @@ shifted q), so the default is integrators on u1, u18 plus the two torque offsets
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -56,6 +56,9 @@ class AugmentedModel:
         A: (na, na), B: (na, m), C: (p, na) augmented matrices.
         base: the plant's :class:`DiscreteModel` (holds ``x_e``, ``tau_e``, ``y_e``, ``Ts``).
         output_idx: outputs with an integrator, input_idx: torques with an integrator.
+        Cz: (nz, na) controlled outputs of the MPC when they are not the measured ones:
+            ``[C; C_ee 0]`` (measured outputs, then the end effector, see
+            :func:`with_end_effector`); None: the MPC controls ``y`` (``C``).
     """
 
     A: Array
@@ -64,6 +67,25 @@ class AugmentedModel:
     base: DiscreteModel
     output_idx: tuple[int, ...]
     input_idx: tuple[int, ...]
+    Cz: Array | None = None
+
+    @property
+    def C_ctrl(self) -> Array:
+        """(nz, na) the MPC's controlled outputs ``z - z_e = C_ctrl xa``."""
+        return self.C if self.Cz is None else self.Cz
+
+    @property
+    def z_e(self) -> Array:
+        """(nz,) controlled outputs at the linearization point (absolute)."""
+        if self.Cz is None:
+            return self.base.y_e
+        assert self.base.ee_e is not None
+        return np.concatenate([self.base.y_e, self.base.ee_e])
+
+    @property
+    def has_end_effector(self) -> bool:
+        """Whether the controlled outputs include the end effector."""
+        return self.Cz is not None
 
     @property
     def n_plant(self) -> int:
@@ -74,6 +96,22 @@ class AugmentedModel:
     def n_aug(self) -> int:
         """Augmented states ``na = n + no + ni``."""
         return self.A.shape[0]
+
+
+def with_end_effector(model: AugmentedModel) -> AugmentedModel:
+    """``model`` with the end effector appended to its controlled outputs:
+    ``z = [y; C]`` (nz = p + 2), ``Cz = [C; C_ee 0]`` (the disturbance states do not move the
+    end effector; an input disturbance does, through the plant state).
+
+    Raises:
+        ValueError: the model has no end-effector rows (a stand-in model).
+    """
+    C_ee = model.base.C_ee
+    if C_ee is None:
+        raise ValueError("the model has no end-effector rows (LinearModel.H_ee)")
+    rows = np.zeros((C_ee.shape[0], model.n_aug))
+    rows[:, :model.n_plant] = C_ee
+    return replace(model, Cz=np.vstack([model.C, rows]))
 
 
 def _build(dm: DiscreteModel, out_idx: tuple[int, ...],

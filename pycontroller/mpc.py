@@ -116,7 +116,7 @@ class CondensedMpc:
     def __init__(self, model: AugmentedModel, settings: MpcSettings | None = None,
                  solver: QpSolver | None = None) -> None:
         s = settings if settings is not None else MpcSettings()
-        m, nz = model.B.shape[1], model.C.shape[0]
+        m, nz = model.B.shape[1], model.C_ctrl.shape[0]
         s.validate(m, nz)
         self.settings = s
         self.m, self.nz, self.Hp, self.Hc = m, nz, int(s.Hp), int(s.Hc)
@@ -167,7 +167,8 @@ class CondensedMpc:
         """Every model-dependent quantity of the QP for ``model``, without touching the
         running problem (pure; ~0.3-0.5 ms for Hp = 10-20). Pass the result to :meth:`apply`.
         """
-        if model.n_aug != self.na or model.B.shape[1] != self.m or model.C.shape[0] != self.nz:
+        if model.n_aug != self.na or model.B.shape[1] != self.m or \
+                model.C_ctrl.shape[0] != self.nz:
             raise ValueError("model dimensions differ from the ones the QP was built for")
         return prepare_model(model, self.settings, self.cost, self.qp, id(self))
 
@@ -221,7 +222,7 @@ class CondensedMpc:
         if A_seq.shape != (Hp, na, na) or B_seq.shape != (Hp, na, m):
             raise ValueError(f"A_seq must be ({Hp}, {na}, {na}) and B_seq ({Hp}, {na}, {m}), "
                              f"got {A_seq.shape} and {B_seq.shape}")
-        pred = condense_ltv(A_seq, B_seq, self.model.C, self.cost.Lam, Hp)
+        pred = condense_ltv(A_seq, B_seq, self.model.C_ctrl, self.cost.Lam, Hp)
         return condensed_law(pred, self.cost, self.qp.soft_rows)[0]
 
     def law(self) -> Law:

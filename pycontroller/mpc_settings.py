@@ -22,8 +22,12 @@ class MpcSettings:
         Hp: prediction horizon [samples], >= 1.
         Hc: control horizon [samples], 1 <= Hc <= Hp.
         w_tau: (m,) weights on torques. w_dtau: (m,) weights on torque increments.
-        w_z: (nz,) weights on z = [u1, u18, q1, q2].
-        scale_tau: (m,) torque scale factors [N m]. scale_z: (nz,) output scale factors [rad].
+        w_z: (p,) weights on the measured outputs y = [u1, u18, q1, q2].
+        scale_tau: (m,) torque scale factors [N m]. scale_z: (p,) output scale factors [rad].
+        w_ee: (2,) weights on the end-effector error ``C - C_D`` (x, y); all zero (default):
+            the controlled outputs are ``z = y``, as in the paper; any > 0: ``z = [y; C]``
+            (the model must carry end-effector rows, ``with_end_effector``).
+        scale_ee: (2,) end-effector scale factors [m].
         weight_convention: ``"matlab"`` (squared) or ``"unsquared"``.
         tau_min, tau_max: (m,) torque bounds [N m] (absolute). dtau_min, dtau_max: (m,)
             increment bounds per sample [N m].
@@ -64,6 +68,8 @@ class MpcSettings:
     w_z: tuple[float, ...] = (3000.0, 2000.0, 4000.0, 7000.0)
     scale_tau: tuple[float, ...] = (1.0, 1.0)
     scale_z: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+    w_ee: tuple[float, ...] = (0.0, 0.0)
+    scale_ee: tuple[float, ...] = (1.0, 1.0)
     weight_convention: str = "matlab"
     tau_min: tuple[float, ...] = (-INF, -INF)
     tau_max: tuple[float, ...] = (INF, INF)
@@ -88,8 +94,20 @@ class MpcSettings:
     accept_suboptimal: bool = True
     osqp_extra: dict[str, object] = field(default_factory=dict)
 
+    @property
+    def end_effector(self) -> bool:
+        """Whether the cost weighs the end effector (``z = [y; C]``)."""
+        return max(self.w_ee) > 0.0
+
     def validate(self, m: int, nz: int) -> None:
-        """Raise ``ValueError`` with a clear message for inconsistent settings."""
+        """Raise ``ValueError`` with a clear message for inconsistent settings (``nz``: the
+        controlled outputs, measured ones plus the end effector when it is weighed)."""
+        if len(self.w_ee) != 2 or len(self.scale_ee) != 2:
+            raise ValueError("w_ee and scale_ee must have 2 entries (x, y)")
+        if min(self.w_ee) < 0 or min(self.scale_ee) <= 0:
+            raise ValueError("w_ee must be >= 0 and scale_ee > 0")
+        if self.end_effector:
+            nz -= 2
         for name in ("Hp", "Hc"):
             h = getattr(self, name)
             if isinstance(h, bool) or not isinstance(h, int | np.integer) or h < 1:
@@ -131,8 +149,12 @@ class MpcSettings:
                 "check_termination": self.check_termination, **self.osqp_extra}
 
     def quadratic_weights(self) -> tuple[Array, Array, Array]:
-        """Diagonals ``(Q (nz,), Rd (m,), Rw (m,))`` of the cost under the chosen convention."""
+        """Diagonals ``(Q (nz,), Rd (m,), Rw (m,))`` of the cost under the chosen convention
+        (``Q`` ends with the two end-effector weights when they are used)."""
         wz, sz = np.asarray(self.w_z, float), np.asarray(self.scale_z, float)
+        if self.end_effector:
+            wz = np.concatenate([wz, np.asarray(self.w_ee, float)])
+            sz = np.concatenate([sz, np.asarray(self.scale_ee, float)])
         wd, wt = np.asarray(self.w_dtau, float), np.asarray(self.w_tau, float)
         st = np.asarray(self.scale_tau, float)
         if self.weight_convention == "matlab":

@@ -49,6 +49,8 @@ class DiscreteModel:
         x_e: (n,) linearization state, tau_e: (m,) torque [N*m], y_e: (p,) outputs.
         Ts: sampling time [s].
         layout: the state layout of the continuous model (None for a stand-in model).
+        C_ee: (2, n) end-effector rows ``C - ee_e = C_ee (x - x_e)`` (from
+            :attr:`LinearModel.H_ee`; None for a stand-in model). ee_e: (2,) ``C(x_e)`` [m].
     """
 
     A: Array
@@ -59,6 +61,8 @@ class DiscreteModel:
     y_e: Array
     Ts: float
     layout: StateLayout | None = None
+    C_ee: Array | None = None
+    ee_e: Array | None = None
 
     @property
     def n_states(self) -> int:
@@ -81,4 +85,6 @@ def discretize(model: LinearModel, Ts: float = TS_DEFAULT) -> DiscreteModel:
     A, B = zoh_discretize(model.F, model.G, Ts)
     return DiscreteModel(A=A, B=B, C=model.H.copy(), x_e=model.x_e.copy(),
                          tau_e=model.tau_e.copy(), y_e=model.y_e, Ts=float(Ts),
-                         layout=model.layout)
+                         layout=model.layout,
+                         C_ee=None if model.H_ee is None else model.H_ee.copy(),
+                         ee_e=None if model.ee_e is None else model.ee_e.copy())

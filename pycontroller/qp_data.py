@@ -223,7 +223,7 @@ def prepare_model(model: AugmentedModel, settings: MpcSettings, cost: CostTerms,
     m = model.B.shape[1]
     Tw, Tw_inv = variable_transform(s.qp_variables, law.Pdw, cost.Lam, m)
     Pdata, Adata = matrix_values(qs, law.Pdw, law.Th_soft, Tw, s.slack_quadratic, cost.Lam)
-    tau_e, z_e = model.base.tau_e, model.base.y_e
+    tau_e, z_e = model.base.tau_e, model.base.y_e  # soft bounds: measured outputs only
     zmin_t = zmax_t = None
     if qs.ns:
         zmin_t = np.tile((np.asarray(s.z_min, float) - z_e)[qs.soft_ch], s.Hp)

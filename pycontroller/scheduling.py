@@ -283,10 +283,11 @@ class ModelScheduler:
             L = ctrl.settings.mpc.Hp + 1
             N = self.q_ref.shape[0]
             p = ctrl.observer.model.C.shape[0]
-            ff = np.zeros((N + L, p))
+            ff = np.zeros((N + L, ctrl.mpc.nz))  # end-effector columns (if any) stay 0
             for k in range(N):
                 lin = self.table.designs[self.table.nearest(self.q_ref[k])].linear
-                ff[k] = quasi_static_outputs(lin, self.qdd_ref[min(k, len(self.qdd_ref) - 1)])
+                ff[k, :p] = quasi_static_outputs(lin,
+                                                 self.qdd_ref[min(k, len(self.qdd_ref) - 1)])
             layout = self.table.designs[0].linear.layout
             assert layout is not None
             ff[:, output_slices(layout)[1]] = 0.0  # only the gauge channels get a feedforward

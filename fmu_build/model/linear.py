@@ -31,6 +31,10 @@ class LinearModel:
             mesh; then :attr:`q_e` is unavailable).
         M, K, D: (n_z, n_z) mass, stiffness and damping matrices of ``M zdd + D zd + K z = B w``
             at the linearization point, when the model came from the plant.
+        H_ee: (2, n) end-effector rows ``d C / d x`` at ``x_e`` [m per state unit]
+            (``dC/du`` on the elastic DOFs, ``dC/dq`` on the crank angles), when the model
+            came from the plant: ``C - ee_e = H_ee (x - x_e)`` to first order.
+        ee_e: (2,) end-effector position ``C(x_e)`` [m].
     """
 
     F: Array
@@ -42,6 +46,8 @@ class LinearModel:
     M: Array | None = None
     K: Array | None = None
     D: Array | None = None
+    H_ee: Array | None = None
+    ee_e: Array | None = None
 
     def __post_init__(self) -> None:
         n = self.F.shape[0]
@@ -54,6 +60,10 @@ class LinearModel:
             raise ValueError("x_e must be (n,), tau_e must be (m,)")
         if self.layout is not None and self.layout.n_x != n:
             raise ValueError(f"the layout has {self.layout.n_x} states, F has {n}")
+        if (self.H_ee is None) != (self.ee_e is None):
+            raise ValueError("H_ee and ee_e come together")
+        if self.H_ee is not None and (self.H_ee.shape != (2, n) or self.ee_e.shape != (2,)):
+            raise ValueError(f"H_ee must be (2, {n}) and ee_e (2,)")
         for name in ("F", "G", "H", "x_e", "tau_e"):
             if not np.all(np.isfinite(getattr(self, name))):
                 raise ValueError(f"{name} has non-finite entries")

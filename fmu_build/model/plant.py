@@ -66,6 +66,7 @@ class Plant:
         self._resjac = f[f"{formulation}_resjac"]
         self._energy = f[f"{formulation}_energy"]
         self._outputs = f["outputs"]
+        self._outputs_jacobian = self.model.functions["outputs_jacobian"]
 
     # sizes -------------------------------------------------------------------------------
     @property
@@ -152,6 +153,14 @@ class Plant:
         (x,) = self._check(x)
         return np.array(self._outputs(x, params._vec)).reshape(2)
 
+    def end_effector_jacobian(self, x: np.ndarray,
+                              params: Params = DEFAULT_PARAMS) -> np.ndarray:
+        """``d C / d x`` (2, n_x) of :meth:`end_effector` at ``x`` [m per state unit]: zero on
+        the velocities, ``dC/du`` on the elastic DOFs, ``dC/dq`` [m/rad] on the crank angles
+        (automatic differentiation of the one symbolic definition)."""
+        (x,) = self._check(x)
+        return np.array(self._outputs_jacobian(x, params._vec))
+
     def outputs(self, x: np.ndarray) -> np.ndarray:
         """Measured outputs y = (u1, u_n, q1, q2), shape (4,)."""
         (x,) = self._check(x)
@@ -192,7 +201,8 @@ class Plant:
         H = np.zeros((lay.n_y, 2 * nz))
         H[np.arange(lay.n_y), lay.y_index] = 1.0
         return LinearModel(F=F, G=G, H=H, x_e=x_e, tau_e=np.zeros(lay.n_q), layout=lay,
-                           M=M, K=K, D=D)
+                           M=M, K=K, D=D, H_ee=self.end_effector_jacobian(x_e, params),
+                           ee_e=self.end_effector(x_e, params))
 
     def natural_frequencies(self, q_e: np.ndarray | None = None,
                             params: Params = DEFAULT_PARAMS) -> np.ndarray:

@@ -164,6 +164,10 @@ def build_model(elements: tuple[int, ...] = DEFAULT_ELEMENTS,
                                       ["K_uu"])
     fns["sensitivity"] = ca.Function("sensitivity", [q, p], [ca.densify(Theta)], ["q", "p"],
                                      ["Theta"])
+    # d(end effector)/dx: the output rows of the operational-space prediction model
+    fns["outputs_jacobian"] = ca.Function("outputs_jacobian", [x, p],
+                                          [ca.densify(ca.jacobian(p_C, x))], ["x", "p"],
+                                          ["dC_dx"])
     return SymbolicModel(mesh=mesh, functions=fns)
 
 
