@@ -17,6 +17,7 @@ import textwrap
 import time
 from typing import TYPE_CHECKING
 
+from cosim.presets import PRESETS, preset_values
 from cosim.settings import (
     SCENARIOS,
     SettingsError,
@@ -44,9 +45,13 @@ def _settings_table() -> str:
 
 def _epilog() -> str:
     sc = "\n".join(f"  {k:<10s} {v}" for k, v in SCENARIOS.items())
-    return (f"scenarios:\n{sc}\n\nsettings (--set key=value; defaults: the paper's Table IV "
+    pre = "\n".join(f"  {k:<10s} {v.description}\n" + "\n".join(
+        f"             {n} = {x}" for n, x in v.values.items()) for k, v in PRESETS.items())
+    return (f"scenarios:\n{sc}\n\npresets (--preset NAME):\n{pre}\n\n"
+            "settings (--set key=value; defaults: the paper's Table IV "
             f"tuning, MATLAB weight convention):\n{_settings_table()}\n\n"
             "examples:\n  python -m cosim run joint --set lookahead=false\n"
+            "  python -m cosim run cartesian --preset opspace --set T=0.5\n"
             "  python -m cosim run cartesian --set T=0.6 --set order=5 --out results\n"
             "  python -m cosim run joint --set plant_E_scale=0.8 --set plant_m_scale=0.8 "
             "--set torque_noise=true\n  python -m cosim demo --out results")
@@ -64,6 +69,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", help="one of: " + ", ".join(SCENARIOS))
     r.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override a setting (repeatable)")
+    r.add_argument("--preset", choices=sorted(PRESETS), default=None,
+                   help="named preset applied before --config and --set (see 'presets' "
+                        "below)")
     r.add_argument("--config", help="TOML file of settings (applied before --set)")
     r.add_argument("--out", default="results", help="output directory (default: results)")
     r.add_argument("--name", help="file name stem (default: the scenario)")
@@ -81,8 +89,9 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _settings_from(scenario: str, sets: list[str], config: str | None):
-    values = {}
+def _settings_from(scenario: str, sets: list[str], config: str | None,
+                   preset: str | None = None):
+    values = preset_values(preset)
     if config:
         values.update(load_toml(config))
     values.update(parse_assignments(sets))
@@ -126,7 +135,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from cosim.runner import run_one
     from cosim.stop import StopRequest
 
-    s = _settings_from(args.scenario, args.sets, args.config)
+    s = _settings_from(args.scenario, args.sets, args.config, args.preset)
     name = s.scenario if args.name is None else args.name
     with Reservation(args.out, [name]) as place, StopRequest().on_signals() as stop:
         res, cached = run_one(s, args.cache, progress=not args.quiet, stop=stop)

@@ -1,0 +1,55 @@
+"""Named presets: sets of settings described once, applied with ``--preset NAME``.
+
+A preset is data: a description and the settings it changes. It is applied on top of the
+defaults and under a config file and ``--set`` (defaults, preset, ``--config``, ``--set``,
+in that order), so anything a preset sets can still be overridden. The defaults stay the
+paper's configuration (the reproduction).
+
+``opspace``: the MPC that aims at the end effector (docs/controller.md, "Operational-space
+MPC"): the cost weighs the end-effector error ``C - C_D`` over the horizon next to the
+deformation, torque and joint terms. Its values come from the tuning procedure of
+:mod:`cosim.studies.opspace_tuning` (on the T = 0.8 s line and the joint test only).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A named set of settings.
+
+    Attributes:
+        description: one line for ``--help``.
+        values: setting name -> value (checked like any other source of settings).
+    """
+
+    description: str
+    values: dict[str, Any] = field(default_factory=dict)
+
+
+PRESETS: dict[str, Preset] = {
+    "opspace": Preset(
+        "MPC aiming at the end effector: C - C_D weighed over the horizon (tuned on the "
+        "T = 0.8 s line and the joint test)",
+        {"Hp": 20, "Hc": 10, "w_ee": 2.6e4, "w_dtau": 11.0, "w_u1": 6100.0, "w_u18": 4100.0,
+         "w_q1": 1100.0, "w_q2": 1900.0, "obs_meas_std": 2.1e-5},
+    ),
+}
+
+
+def preset_values(name: str | None) -> dict[str, Any]:
+    """The settings of preset ``name`` (a copy; empty for None).
+
+    Raises:
+        cosim.settings.SettingsError: unknown preset.
+    """
+    if name is None:
+        return {}
+    if name not in PRESETS:
+        from cosim.settings import SettingsError
+
+        raise SettingsError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
+    return dict(PRESETS[name].values)

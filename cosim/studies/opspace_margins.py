@@ -1,0 +1,102 @@
+"""Frozen-loop margins of a configuration: spectral radius and plant-gain margin at the test
+poses, on the nominal plant and on the robustness plants (linear, no FMU).
+
+The poses are those the tests visit: home (the design pose), the joint test's end pose
+(home + (45, 30) deg) and the straight line's two end points. The robustness plants are the
+nominal model with E and m scaled by +-20 % together and apart (:data:`ROBUSTNESS_PLANTS`).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from cosim import control
+from cosim.settings import Settings, make_settings
+from fmu_build.model.linear import Array
+
+#: Robustness plants: name -> (E scale, m scale), together and apart.
+ROBUSTNESS_PLANTS: dict[str, tuple[float, float]] = {
+    "E, m -20 %": (0.8, 0.8), "E, m +20 %": (1.2, 1.2),
+    "E -20 %": (0.8, 1.0), "E +20 %": (1.2, 1.0),
+    "m -20 %": (1.0, 0.8), "m +20 %": (1.0, 1.2),
+}
+
+
+def test_poses() -> dict[str, Array]:
+    """The poses [rad] of the tests: home, the joint test's end, the line's start and end."""
+    from fmu_build.model.kinematics import inverse_kinematics
+    from fmu_build.model.plant import home_q
+
+    d = Settings()
+    return {"home": home_q(),
+            "joint end": home_q() + np.deg2rad([d.dq1_deg, d.dq2_deg]),
+            "line start": inverse_kinematics(np.array([d.C0_x, d.C0_y])),
+            "line end": inverse_kinematics(np.array([d.Cf_x, d.Cf_y]))}
+
+
+@functools.lru_cache(maxsize=64)
+def _plant(q1: float, q2: float, e_scale: float, m_scale: float, Ts: float) -> Any:
+    from fmu_build.model.params import DEFAULT_PARAMS as P
+    from pycontroller.linear_model import plant_model
+    from pycontroller.prediction import discretize
+
+    return discretize(plant_model(np.array([q1, q2]), P.with_(E=P.E * e_scale, m=P.m * m_scale)),
+                      Ts)
+
+
+def discrete_plant(q: Array, e_scale: float = 1.0, m_scale: float = 1.0, Ts: float = 1e-3):
+    """The plant linearized at ``q`` with E and m scaled, discretized at ``Ts`` (cached)."""
+    return _plant(float(q[0]), float(q[1]), float(e_scale), float(m_scale), float(Ts))
+
+
+def fixed_controller(s: Settings):
+    """The controller of ``s``'s fixed design (its unconstrained law is the loop's)."""
+    from pycontroller import Controller
+
+    cs = control.controller_settings(s)
+    return Controller(control.design_at(control.design_pose(s), cs), cs)
+
+
+@dataclass(frozen=True)
+class Margins:
+    """Margins of one configuration.
+
+    Attributes:
+        nominal: pose -> spectral radius of the frozen loop on the nominal plant.
+        gain: pose -> (low, high) plant-gain factors with a stable loop ((1, 1) if unstable).
+        robust: plant name -> spectral radius at home on that plant.
+    """
+
+    nominal: dict[str, float]
+    gain: dict[str, tuple[float, float]]
+    robust: dict[str, float]
+
+    @property
+    def worst(self) -> float:
+        """The largest spectral radius of all (< 1: every frozen loop here is stable)."""
+        return max(max(self.nominal.values()), max(self.robust.values()))
+
+
+def margins(values: dict[str, Any], with_gain: bool = True) -> Margins:
+    """:class:`Margins` of the configuration ``values`` (settings on top of the defaults)."""
+    from pycontroller.margins import gain_margin, loop_radius
+
+    s = make_settings(values, check_fmu=False)
+    ctrl = fixed_controller(s)
+    poses = test_poses()
+    nominal, gain = {}, {}
+    for name, q in poses.items():
+        p = discrete_plant(q, Ts=s.Ts)
+        if with_gain:
+            g = gain_margin(ctrl, p)
+            nominal[name], gain[name] = g.rho, (g.low, g.high)
+        else:
+            nominal[name], gain[name] = loop_radius(ctrl, p), (math.nan, math.nan)
+    robust = {name: loop_radius(ctrl, discrete_plant(poses["home"], e, m, s.Ts))
+              for name, (e, m) in ROBUSTNESS_PLANTS.items()}
+    return Margins(nominal, gain, robust)

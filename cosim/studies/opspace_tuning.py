@@ -1,0 +1,126 @@
+"""The tuning procedure of the ``opspace`` preset (``python -m cosim.studies.opspace_tuning``).
+
+It uses only the **T = 0.8 s line** and the **joint test** (plus linear models); the preset is
+judged on other tests (T = 1 s and T = 0.5 s lines, the robustness runs).
+
+1. **Sample** ``--samples`` candidates (seeded, log-uniform in each range of :data:`SPACE`):
+   the end-effector weight, the torque-increment weight, the deformation and joint weights
+   (scale factors on the paper's), the observer's measurement std; Hp = 20, Hc = 10, MATLAB's
+   weight convention, the fixed design at home.
+2. **Linear screen** (no FMU): the score of a candidate is the largest frozen-loop spectral
+   radius over the nominal plant at the four test poses (home, joint end, line start, line
+   end) and the six robustness plants (E, m +-20 % together and apart) at home
+   (:mod:`cosim.studies.opspace_margins`). The ``--keep`` lowest scores go on.
+3. **Co-simulation** of each kept candidate on the T = 0.8 s line and the joint test.
+   Constraint: the joint test completes with k2 <= 0.1 mrad. Objective: the smallest max
+   end-effector error on the T = 0.8 s line. Candidates that miss the constraint are ranked
+   after those that meet it, by k2.
+4. The winner's values, rounded to 2 significant digits, are the preset
+   (:data:`cosim.presets.PRESETS`); the run prints them with every kept candidate's figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from typing import Any
+
+import numpy as np
+
+#: Search ranges (log-uniform): setting or scale -> (low, high).
+SPACE: dict[str, tuple[float, float]] = {
+    "w_ee": (1.0e4, 3.0e5),
+    "w_dtau": (1.0, 30.0),
+    "deformation_scale": (0.3, 10.0),   # x (w_u1, w_u18) = (3000, 2000)
+    "joint_scale": (0.1, 1.0),          # x (w_q1, w_q2) = (4000, 7000)
+    "obs_meas_std": (1.0e-6, 1.0e-4),
+}
+#: Fixed part of every candidate.
+FIXED: dict[str, Any] = {"Hp": 20, "Hc": 10}
+#: The joint test's k2 bound of the constraint [rad].
+K2_MAX = 1.0e-4
+
+
+def sample(n: int, seed: int) -> list[dict[str, Any]]:
+    """``n`` candidates (settings dicts) drawn from :data:`SPACE` with ``seed``."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        x = {k: float(np.exp(rng.uniform(math.log(a), math.log(b))))
+             for k, (a, b) in SPACE.items()}
+        d, j = x.pop("deformation_scale"), x.pop("joint_scale")
+        out.append({**FIXED, **x, "w_u1": 3000.0 * d, "w_u18": 2000.0 * d,
+                    "w_q1": 4000.0 * j, "w_q2": 7000.0 * j})
+    return out
+
+
+def rounded(values: dict[str, Any], digits: int = 2) -> dict[str, Any]:
+    """``values`` with every float rounded to ``digits`` significant digits."""
+    return {k: (float(f"{v:.{digits}g}") if isinstance(v, float) else v)
+            for k, v in values.items()}
+
+
+def screen(cands: list[dict[str, Any]], keep: int) -> list[tuple[float, dict[str, Any]]]:
+    """Step 2: ``(score, candidate)`` of the ``keep`` lowest scores."""
+    from cosim.studies.opspace_margins import margins
+
+    scored = [(margins(c, with_gain=False).worst, c) for c in cands]
+    scored.sort(key=lambda sc: sc[0])
+    return scored[:keep]
+
+
+def cosimulate(kept: list[tuple[float, dict[str, Any]]], jobs: int = 2,
+               cache_dir: str | None = "build/run-cache") -> list[dict[str, Any]]:
+    """Step 3: the T = 0.8 s line and the joint test of each kept candidate, ranked."""
+    from cosim.runner import RunSpec, run_specs
+    from cosim.settings import make_settings
+
+    specs = []
+    for i, (_, c) in enumerate(kept):
+        specs.append(RunSpec(f"{i}/line", make_settings({**c, "scenario": "cartesian",
+                                                         "T": 0.8})))
+        specs.append(RunSpec(f"{i}/joint", make_settings({**c, "scenario": "joint"})))
+    recs, _ = run_specs(specs, cache_dir=cache_dir, jobs=jobs)
+    rows = []
+    for i, (score, c) in enumerate(kept):
+        line, joint = recs[2 * i], recs[2 * i + 1]
+        k2 = joint.value("k2") if joint.ok else math.inf
+        ee = line.value("ee_error_max") if line.ok else math.inf
+        rows.append({"values": c, "score": score, "ee_08": ee, "k2_joint": k2,
+                     "feasible": bool(k2 <= K2_MAX)})
+    rows.sort(key=lambda r: (not r["feasible"], r["ee_08"] if r["feasible"] else r["k2_joint"]))
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the procedure and print the ranked candidates and the chosen values."""
+    ap = argparse.ArgumentParser(prog="python -m cosim.studies.opspace_tuning",
+                                 description=__doc__.splitlines()[0])
+    ap.add_argument("--samples", type=int, default=200)
+    ap.add_argument("--keep", type=int, default=8)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--out", default=None, help="write the ranking as JSON here")
+    args = ap.parse_args(argv)
+    kept = screen(sample(args.samples, args.seed), args.keep)
+    rows = cosimulate(kept, args.jobs)
+    for r in rows:
+        print(f"score {r['score']:.6f}  T=0.8 ee {r['ee_08'] * 1e3:.3f} mm  joint k2 "
+              f"{r['k2_joint'] * 1e3:.3f} mrad  {'ok ' if r['feasible'] else 'k2!'} "
+              f"{json.dumps(rounded(r['values']))}")
+    print("chosen:", json.dumps(rounded(rows[0]["values"])))
+    if args.out:
+        import os
+        import pathlib
+
+        out = pathlib.Path(args.out)
+        tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps({"samples": args.samples, "seed": args.seed,
+                                   "keep": args.keep, "ranking": rows}, indent=1))
+        tmp.replace(out)  # atomic
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
