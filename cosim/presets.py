@@ -34,8 +34,9 @@ PRESETS: dict[str, Preset] = {
     "opspace": Preset(
         "MPC aiming at the end effector: C - C_D weighed over the horizon (tuned on the "
         "T = 0.8 s line and the joint test)",
-        {"Hp": 20, "Hc": 10, "w_ee": 2.6e4, "w_dtau": 11.0, "w_u1": 6100.0, "w_u18": 4100.0,
-         "w_q1": 1100.0, "w_q2": 1900.0, "obs_meas_std": 2.1e-5},
+        {"Hp": 30, "Hc": 10, "w_ee": 9.1e4, "w_dtau": 14.0, "w_tau": 0.065,
+         "w_u1": 1400.0, "w_u18": 920.0, "w_q1": 240.0, "w_q2": 410.0,
+         "obs_meas_std": 8.9e-4, "tau_max": 2.0, "dtau_max": 0.2},
     ),
 }
 

@@ -3,14 +3,16 @@
 It uses only the **T = 0.8 s line** and the **joint test** (plus linear models); the preset is
 judged on other tests (T = 1 s and T = 0.5 s lines, the robustness runs).
 
-1. **Sample** ``--samples`` candidates (seeded, log-uniform in each range of :data:`SPACE`):
-   the end-effector weight, the torque-increment weight, the deformation and joint weights
-   (scale factors on the paper's), the observer's measurement std; Hp = 20, Hc = 10, MATLAB's
-   weight convention, the fixed design at home.
-2. **Linear screen** (no FMU): the score of a candidate is the largest frozen-loop spectral
-   radius over the nominal plant at the four test poses (home, joint end, line start, line
-   end) and the six robustness plants (E, m +-20 % together and apart) at home
-   (:mod:`cosim.studies.opspace_margins`). The ``--keep`` lowest scores go on.
+1. **Sample** ``--samples`` candidates (seeded, log-uniform in each range of :data:`SPACE`,
+   uniform over :data:`CHOICES`): the end-effector weight, the torque and torque-increment
+   weights, the deformation and joint weights (scale factors on the paper's), the observer's
+   measurement std, the horizons; MATLAB's weight convention, the fixed design at home, and
+   the torque bounds of :data:`FIXED`.
+2. **Linear screen** (no FMU, :mod:`cosim.studies.opspace_margins`). Constraint: the frozen
+   loop on the nominal plant is stable (spectral radius < 1) at the four test poses (home,
+   joint end, line start, line end). Score: the largest spectral radius at home over the six
+   robustness plants (E, m +-20 % together and apart). The ``--keep`` lowest scores among the
+   candidates that meet the constraint go on.
 3. **Co-simulation** of each kept candidate on the T = 0.8 s line and the joint test.
    Constraint: the joint test completes with k2 <= 0.1 mrad. Objective: the smallest max
    end-effector error on the T = 0.8 s line. Candidates that miss the constraint are ranked
@@ -30,14 +32,20 @@ import numpy as np
 
 #: Search ranges (log-uniform): setting or scale -> (low, high).
 SPACE: dict[str, tuple[float, float]] = {
-    "w_ee": (1.0e4, 3.0e5),
-    "w_dtau": (1.0, 30.0),
-    "deformation_scale": (0.3, 10.0),   # x (w_u1, w_u18) = (3000, 2000)
-    "joint_scale": (0.1, 1.0),          # x (w_q1, w_q2) = (4000, 7000)
-    "obs_meas_std": (1.0e-6, 1.0e-4),
+    "w_ee": (3.0e3, 1.0e5),
+    "w_dtau": (1.0, 100.0),
+    "w_tau": (0.01, 1.0),
+    "deformation_scale": (0.3, 30.0),   # x (w_u1, w_u18) = (3000, 2000)
+    "joint_scale": (0.03, 1.0),         # x (w_q1, w_q2) = (4000, 7000)
+    "obs_meas_std": (1.0e-6, 1.0e-3),
 }
-#: Fixed part of every candidate.
-FIXED: dict[str, Any] = {"Hp": 20, "Hc": 10}
+#: Discrete choices (uniform).
+CHOICES: dict[str, tuple[int, ...]] = {"Hp": (20, 30), "Hc": (5, 10)}
+#: Fixed part of every candidate: actuator limits. The joint test's references have velocity
+#: steps (infinite acceleration) at its ramp ends; with the end effector weighed, an unbounded
+#: MPC answers them with tens of N m (the paper's configuration peaks at 0.9 N m), and the
+#: runs leave the model's range. The bounds keep every move physical.
+FIXED: dict[str, Any] = {"tau_max": 2.0, "dtau_max": 0.2}
 #: The joint test's k2 bound of the constraint [rad].
 K2_MAX = 1.0e-4
 
@@ -50,7 +58,8 @@ def sample(n: int, seed: int) -> list[dict[str, Any]]:
         x = {k: float(np.exp(rng.uniform(math.log(a), math.log(b))))
              for k, (a, b) in SPACE.items()}
         d, j = x.pop("deformation_scale"), x.pop("joint_scale")
-        out.append({**FIXED, **x, "w_u1": 3000.0 * d, "w_u18": 2000.0 * d,
+        c = {k: int(rng.choice(v)) for k, v in CHOICES.items()}
+        out.append({**FIXED, **c, **x, "w_u1": 3000.0 * d, "w_u18": 2000.0 * d,
                     "w_q1": 4000.0 * j, "w_q2": 7000.0 * j})
     return out
 
@@ -62,10 +71,15 @@ def rounded(values: dict[str, Any], digits: int = 2) -> dict[str, Any]:
 
 
 def screen(cands: list[dict[str, Any]], keep: int) -> list[tuple[float, dict[str, Any]]]:
-    """Step 2: ``(score, candidate)`` of the ``keep`` lowest scores."""
+    """Step 2: ``(score, candidate)`` of the ``keep`` lowest scores among the candidates whose
+    nominal loop is stable at every test pose."""
     from cosim.studies.opspace_margins import margins
 
-    scored = [(margins(c, with_gain=False).worst, c) for c in cands]
+    scored = []
+    for c in cands:
+        mg = margins(c, with_gain=False)
+        if max(mg.nominal.values()) < 1.0:
+            scored.append((max(mg.robust.values()), c))
     scored.sort(key=lambda sc: sc[0])
     return scored[:keep]
 

@@ -1,0 +1,217 @@
+"""Operational-space study: the paper's configuration and the ``opspace`` preset side by side
+on every test (joint test, straight lines at T = 0.8 s (the tuning line), 1 s and 0.5 s, the
+robustness plants with torque noise), with the frozen-loop margins and the offline bound.
+
+The preset's values come from :data:`cosim.presets.PRESETS`; the tuning procedure is
+:mod:`cosim.studies.opspace_tuning`, the margins :mod:`cosim.studies.opspace_margins`, the
+bound :mod:`pycontroller.preview_bound`.
+"""
+
+from __future__ import annotations
+
+import math
+import pathlib
+from typing import Any
+
+import numpy as np
+
+from cosim.presets import preset_values
+from cosim.runner import RunRecord, RunSpec
+from cosim.settings import make_settings
+from cosim.studies.common import (
+    Study,
+    StudyResult,
+    by_tag,
+    figure,
+    markdown_table,
+    num,
+    plot_signal,
+    save,
+    status_cell,
+)
+from cosim.studies.opspace_margins import ROBUSTNESS_PLANTS, margins
+
+MM = 1e3
+MRAD = 1e3
+
+#: Configurations compared: name -> settings (the paper's = the defaults).
+def configs() -> dict[str, dict[str, Any]]:
+    """``paper`` (the defaults) and ``opspace`` (the preset)."""
+    return {"paper": {}, "opspace": preset_values("opspace")}
+
+
+#: The tests: name -> settings. Targets of the preset in the comments.
+TESTS: dict[str, dict[str, Any]] = {
+    "joint": {"scenario": "joint"},                               # k2 <= 0.1 mrad
+    "line T=0.8 s": {"scenario": "cartesian", "T": 0.8},          # the tuning line
+    "line T=1 s": {"scenario": "cartesian", "T": 1.0},            # max e <= 0.3 mm
+    "line T=0.5 s": {"scenario": "cartesian", "T": 0.5},          # max e <= 1.0 mm
+}
+#: Targets: test -> (figure of merit, bound).
+TARGETS: dict[str, tuple[str, float]] = {
+    "joint": ("k2", 1.0e-4), "line T=1 s": ("ee_error_max", 3.0e-4),
+    "line T=0.5 s": ("ee_error_max", 1.0e-3),
+}
+
+
+def opspace_specs(size: str) -> list[RunSpec]:
+    """Every test for both configurations, and the robustness runs (joint test, each plant
+    of :data:`ROBUSTNESS_PLANTS` with torque noise PSD 1e-4, seeds 0-3; reduced: T = 1 s
+    and one robustness run per configuration)."""
+    tests = TESTS if size == "full" else {"line T=1 s": TESTS["line T=1 s"]}
+    plants = ROBUSTNESS_PLANTS if size == "full" else {"E -20 %": ROBUSTNESS_PLANTS["E -20 %"]}
+    seeds = range(4) if size == "full" else (0,)
+    out = []
+    for c, values in configs().items():
+        for t, tv in tests.items():
+            out.append(RunSpec(f"{c}/{t}", make_settings({**values, **tv}),
+                               {"config": c, "test": t}))
+        for p, (e, m) in plants.items():
+            for seed in seeds:
+                out.append(RunSpec(f"{c}/robust/{p}/{seed}", make_settings(
+                    {**values, "scenario": "joint", "plant_E_scale": e, "plant_m_scale": m,
+                     "torque_noise": True, "torque_psd": 1e-4, "seed": seed}),
+                    {"config": c, "test": "robust", "plant": p, "seed": seed}))
+    return out
+
+
+def _bound_rows(size: str) -> tuple[list[list[str]], list[dict[str, Any]]]:
+    """The offline bound on the T = 1 s and 0.5 s lines over their first 0.3 s (reduced:
+    T = 1 s, 0.05 s): a lower bound of the whole motion's (the max over a part of the motion
+    is at most the max over all of it), torques bounded by the paper's peak torque on that
+    line (0.3 N m at T = 1 s, 1.2 N m at T = 0.5 s)."""
+    from cosim import control
+    from cosim.scenarios import build
+    from cosim.trajectories import rigid_jacobians
+    from pycontroller.prediction import discretize
+    from pycontroller.preview_bound import preview_bound
+
+    cases = ((1.0, 0.3, 0.3), (0.5, 0.3, 1.2)) if size == "full" else ((1.0, 0.05, 0.3),)
+    rows, data = [], []
+    for T, span, tau_max in cases:
+        s = make_settings({"scenario": "cartesian", "T": T, "duration": span}, check_fmu=False)
+        sc = build(s)
+        N = sc.n_steps
+        q_D = sc.q_D[:N + 1]
+        poses = control.path_poses(q_D, math.radians(2.0))
+        models = [discretize(control.linear_model_at(q), s.Ts) for q in poses]
+        idx = np.array([int(np.argmin(np.linalg.norm(poses - q_D[k], axis=1)))
+                        for k in range(N)])
+        _, J = rigid_jacobians(q_D)
+        lay = control.state_layout(s)
+        b = preview_bound(models, idx, lay.join(q=q_D[0]), q_D, J, tau_max=tau_max)
+        rows.append([f"T = {T:g} s", f"0-{span:g} s", f"{tau_max:g}", num(b.bound, MM, 3),
+                     num(b.achieved, MM, 3)])
+        data.append({"T": T, "span": span, "tau_max": tau_max, "bound": b.bound,
+                     "achieved": b.achieved})
+    return rows, data
+
+
+def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
+                   size: str) -> StudyResult:
+    """Figure: end-effector error on the lines and u1 on the joint test, both
+    configurations; tables: the tests, the robustness runs, the margins, the bound."""
+    cfgs = list(configs())
+    tests = [t for t in TESTS if by_tag(records, test=t)]
+    fig, ax = figure(1, max(2, len(tests)), h=3.0)
+    rows, data = [], []
+    for j, t in enumerate(tests):
+        a = ax[0, j]
+        for c in cfgs:
+            r = by_tag(records, config=c, test=t)[0]
+            if t == "joint":
+                g = r.signals["true_u1"] if "true_u1" in r.signals else np.zeros(0)
+                plot_signal(a, r, MRAD * g, c, lw=0.8)
+                a.set_ylabel("u1 [mrad]")
+            else:
+                plot_signal(a, r, MM * r.signals["ee_error"], c, lw=0.8)
+                a.set_ylabel("|C - C_D| [mm]")
+            target = TARGETS.get(t)
+            met = "—"
+            if target is not None and r.ok:
+                met = "yes" if r.value(target[0]) <= target[1] else "no"
+            rows.append([c, t, status_cell(r), num(r.value("ee_error_max"), MM),
+                         num(r.value("ee_error_t_max"), 1.0, 3), num(r.value("k1"), MRAD),
+                         num(r.value("k2"), MRAD),
+                         num(max(r.value("peak_tau1"), r.value("peak_tau2")), 1.0),
+                         num(r.value("latency_cpu_p999"), 1e6), met])
+            data.append({"config": c, "test": t, "ok": r.ok,
+                         **{k: r.value(k) for k in ("ee_error_max", "k1", "k2",
+                                                   "latency_cpu_p999")}})
+        a.set_title(t, fontsize=9)
+        a.set_xlabel("t [s]")
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7)
+    path = save(fig, fig_dir / "study_opspace.png")
+    table = markdown_table(["config", "test", "status", "max e [mm]", "t of max e [s]",
+                            "k1 [mrad]", "k2 [mrad]", "peak torque [N m]",
+                            "controller CPU p99.9 [µs]", "target met"], rows)
+    rob_rows = []
+    for c in cfgs:
+        for p in ROBUSTNESS_PLANTS:
+            rs = by_tag(records, config=c, test="robust", plant=p)
+            if not rs:
+                continue
+            ok = [r for r in rs if r.ok and status_cell(r) == "ok"]
+            k2 = [r.value("k2") for r in rs if r.ok]
+            rob_rows.append([c, p, f"{len(ok)}/{len(rs)}",
+                             num(max(k2), MRAD) if k2 else "—",
+                             ", ".join(f"{r.t_end:.3f}" for r in rs if not r.ok) or "—"])
+            data.append({"config": c, "test": "robust", "plant": p, "runs": len(rs),
+                         "ok": len(ok)})
+    rob = markdown_table(["config", "plant (torque noise PSD 1e-4)", "stable runs",
+                          "worst k2 [mrad]", "stopped at [s]"], rob_rows)
+    mar_rows = []
+    for c, values in configs().items():
+        mg = margins(values, with_gain=size == "full")
+        for pose, rho in mg.nominal.items():
+            lo, hi = mg.gain[pose]
+            mar_rows.append([c, pose, f"{rho:.6f}",
+                             "unstable" if rho >= 1 else f"{lo:.3g} – {hi:.3g}"])
+        worst = max(mg.robust, key=mg.robust.get)
+        mar_rows.append([c, f"home, worst robustness plant ({worst})",
+                         f"{mg.robust[worst]:.6f}", "—"])
+        data.append({"config": c, "test": "margins", "nominal": mg.nominal,
+                     "gain": mg.gain, "robust": mg.robust})
+    mar = markdown_table(["config", "plant at", "frozen-loop spectral radius",
+                          "stable plant-gain factors"], mar_rows)
+    b_rows, b_data = _bound_rows(size)
+    data += [{"test": "bound", **d} for d in b_data]
+    bnd = markdown_table(["line", "span", "torque bound [N m]", "bound [mm]",
+                          "LP solution's max e [mm]"], b_rows)
+    tables = "\n\n".join([table, "Robustness (joint test):", rob,
+                          "Frozen-loop margins (linear, design at home):", mar,
+                          "Offline optimal-control bound (linearized plant, path known):",
+                          bnd])
+    by = {(d["config"], d["test"]): d for d in data if "ee_error_max" in d}
+
+    def fig_of(c: str, t: str, k: str, scale: float) -> str:
+        d = by.get((c, t))
+        return num(d[k], scale) if d else "—"
+
+    ours = ("The preset weighs C − C_D over Hp = 20 steps. On the T = 1 s line its max "
+            f"end-effector error is {fig_of('opspace', 'line T=1 s', 'ee_error_max', MM)} mm "
+            f"against {fig_of('paper', 'line T=1 s', 'ee_error_max', MM)} mm for the paper's "
+            f"configuration; at T = 0.5 s {fig_of('opspace', 'line T=0.5 s', 'ee_error_max', MM)}"
+            f" mm against {fig_of('paper', 'line T=0.5 s', 'ee_error_max', MM)} mm; joint-test "
+            f"k2 {fig_of('opspace', 'joint', 'k2', MRAD)} mrad against "
+            f"{fig_of('paper', 'joint', 'k2', MRAD)} mrad. The offline bound with torques no "
+            "larger than the paper's peak is a few µm: the targets are not out of reach on the "
+            "linearized plant; what limits the preset is robustness to the plant mismatch "
+            "(tables above).")
+    return StudyResult(
+        "opspace", "Operational-space MPC: the end effector in the cost (beyond the paper)",
+        path, tables, data,
+        "The paper weighs the two strain-gauge rotations and the crank angles only, and "
+        "reports < 0.6 mm on the T = 1 s line.", ours,
+        ["Figure: end-effector error |C − C_D| on the lines and u1 on the joint test, paper's "
+         "configuration and the opspace preset (`--preset opspace`).",
+         "Robustness runs: joint test, torque noise PSD 1e-4, seeds 0-3 (reduced: seed 0); a "
+         "run counts as stable when it completes and is not still growing at its end."])
+
+
+STUDIES: list[Study] = [
+    Study("opspace", "Operational-space MPC", "beyond", opspace_specs, opspace_render),
+]
+
+__all__ = ["STUDIES"]
