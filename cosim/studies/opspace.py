@@ -107,6 +107,17 @@ def _bound_rows(size: str) -> tuple[list[list[str]], list[dict[str, Any]]]:
     return rows, data
 
 
+def _steps_at_bound(r: RunRecord, tau_max: float) -> int:
+    """Steps after the motion (t >= 0.6 s, the joint test's ramps end at 0.5 s) with a torque
+    at its bound: a loop held only by the bound (a bounded oscillation), not a stable one."""
+    if not math.isfinite(tau_max):
+        return 0
+    s = r.signals
+    after = s["t"] >= 0.6
+    tau = np.abs(np.column_stack([s["tau1"], s["tau2"]]))[after]
+    return int(np.sum(np.any(tau >= tau_max * (1 - 1e-9), axis=1)))
+
+
 def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
                    size: str) -> StudyResult:
     """Figure: end-effector error on the lines and u1 on the joint test, both
@@ -147,19 +158,25 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
                             "k1 [mrad]", "k2 [mrad]", "peak torque [N m]",
                             "controller CPU p99.9 [µs]", "target met"], rows)
     rob_rows = []
-    for c in cfgs:
+    for c, values in configs().items():
+        tau_max = float(values.get("tau_max", math.inf))
         for p in ROBUSTNESS_PLANTS:
             rs = by_tag(records, config=c, test="robust", plant=p)
             if not rs:
                 continue
-            ok = [r for r in rs if r.ok and status_cell(r) == "ok"]
+            done = [r for r in rs if r.ok and status_cell(r) == "ok"]
+            held = [_steps_at_bound(r, tau_max) for r in done]
+            stable = [r for r, h in zip(done, held, strict=True) if h == 0]
             k2 = [r.value("k2") for r in rs if r.ok]
-            rob_rows.append([c, p, f"{len(ok)}/{len(rs)}",
+            rob_rows.append([c, p, f"{len(done)}/{len(rs)}", f"{len(stable)}/{len(rs)}",
+                             str(max(held)) if held else "—",
                              num(max(k2), MRAD) if k2 else "—",
                              ", ".join(f"{r.t_end:.3f}" for r in rs if not r.ok) or "—"])
             data.append({"config": c, "test": "robust", "plant": p, "runs": len(rs),
-                         "ok": len(ok)})
-    rob = markdown_table(["config", "plant (torque noise PSD 1e-4)", "stable runs",
+                         "completed": len(done), "ok": len(stable)})
+    rob = markdown_table(["config", "plant (torque noise PSD 1e-4)",
+                          "completed, not growing", "stable (no torque at its bound after "
+                          "the motion)", "most steps at the bound after the motion",
                           "worst k2 [mrad]", "stopped at [s]"], rob_rows)
     mar_rows = []
     for c, values in configs().items():
@@ -189,16 +206,23 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
         d = by.get((c, t))
         return num(d[k], scale) if d else "—"
 
-    ours = ("The preset weighs C − C_D over Hp = 20 steps. On the T = 1 s line its max "
+    rob_ok = {c: (sum(d["ok"] for d in data if d.get("test") == "robust" and d["config"] == c),
+                  sum(d["runs"] for d in data if d.get("test") == "robust" and d["config"] == c))
+              for c in cfgs}
+    hp = configs()["opspace"].get("Hp", 10)
+    ours = (f"The preset weighs C − C_D over Hp = {hp} steps. On the T = 1 s line its max "
             f"end-effector error is {fig_of('opspace', 'line T=1 s', 'ee_error_max', MM)} mm "
             f"against {fig_of('paper', 'line T=1 s', 'ee_error_max', MM)} mm for the paper's "
             f"configuration; at T = 0.5 s {fig_of('opspace', 'line T=0.5 s', 'ee_error_max', MM)}"
             f" mm against {fig_of('paper', 'line T=0.5 s', 'ee_error_max', MM)} mm; joint-test "
             f"k2 {fig_of('opspace', 'joint', 'k2', MRAD)} mrad against "
-            f"{fig_of('paper', 'joint', 'k2', MRAD)} mrad. The offline bound with torques no "
-            "larger than the paper's peak is a few µm: the targets are not out of reach on the "
-            "linearized plant; what limits the preset is robustness to the plant mismatch "
-            "(tables above).")
+            f"{fig_of('paper', 'joint', 'k2', MRAD)} mrad. Robustness runs stable: "
+            f"{rob_ok['opspace'][0]}/{rob_ok['opspace'][1]} (paper: {rob_ok['paper'][0]}/"
+            f"{rob_ok['paper'][1]}); the others complete but end in an oscillation held by the "
+            "torque bound (the frozen loop on those plants is unstable, margins table). The "
+            "offline bound with torques no larger than the paper's peak is a few µm: the "
+            "targets are not out of reach on the linearized plant; what limits the preset is "
+            "robustness to the plant mismatch.")
     return StudyResult(
         "opspace", "Operational-space MPC: the end effector in the cost (beyond the paper)",
         path, tables, data,
@@ -207,7 +231,8 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
         ["Figure: end-effector error |C − C_D| on the lines and u1 on the joint test, paper's "
          "configuration and the opspace preset (`--preset opspace`).",
          "Robustness runs: joint test, torque noise PSD 1e-4, seeds 0-3 (reduced: seed 0); a "
-         "run counts as stable when it completes and is not still growing at its end."])
+         "run counts as stable when it completes, is not still growing at its end, and no "
+         "torque sits at its bound after the motion (t >= 0.6 s)."])
 
 
 STUDIES: list[Study] = [
