@@ -3,8 +3,8 @@
 
 The accuracy bar of the impulse test (tests/test_fmu_accuracy.py) sits 5x above what the
 default settings achieve, so an error estimate that is several times too small still passes it.
-Here the bounds are about 2x the measured values (measured: dq 2.1e-7 rad, du1 6.8e-6 and du18
-8.1e-6 of their peaks, dC 3.9e-8 m, 1743 accepted and 50 rejected substeps over 1 s; gcc, x86-64,
+Here the bounds are about 2x the measured values (measured: dq 3.2e-7 rad, du1 2.5e-5 and du18
+3.2e-5 of their peaks, dC 6.0e-8 m, 1482 accepted and 32 rejected substeps over 1 s; gcc, x86-64,
 deterministic), so an error norm off by a factor 2 or more fails. The substep count is bounded on
 both sides: with a fifth-order method the error per substep scales as h^5, so halving or
 doubling the count means the error estimate is off by a factor of about 30.
@@ -30,8 +30,8 @@ from fmu_support import (
 from fmu_build.reference import compare
 
 #: Measured with the default settings (see the module docstring).
-MEASURED = {"dq": 2.08e-7, "du1_rel": 6.75e-6, "dutip_rel": 8.05e-6, "dC": 3.86e-8}
-SUBSTEPS = 1743
+MEASURED = {"dq": 3.22e-7, "du1_rel": 2.55e-5, "dutip_rel": 3.16e-5, "dC": 5.97e-8}
+SUBSTEPS = 1482
 
 
 def test_default_accuracy_and_substeps_close_to_measurement(fmu_dir, model_description, vr,
@@ -106,3 +106,22 @@ def test_error_control_restarts_from_hmax_over_2_to_the_levels(fmu_dir, model_de
             if levels == 20:
                 assert counts[30] >= n_min, counts
         assert rejected[20] < rejected[0], (jump, rejected)
+
+
+def test_small_input_changes_start_from_the_remembered_first_substep(fmu_dir, model_description,
+                                                                      vr) -> None:
+    """An input that changes by less than integrator_restart_dtau at every step (a 5 Hz sine
+    of 0.3 N m plus a +-0.03 N m alternation, steps of at most 0.07 N m, like a controller's
+    moves): each step's first substep starts from what the previous change's first substep
+    proposed, so the new transient rarely rejects it. Measured (tol 5e-8, raw estimate): 7.0
+    accepted and 0.02 rejected substeps per step; starting from the quiet end's proposal
+    instead, 10.4 and 3.4."""
+    k = np.arange(200)
+    torques = 0.3 * np.sin(2 * np.pi * 5 * k * 1e-3) + 0.03 * (-1.0) ** k
+    assert np.abs(np.diff(torques)).max() < 0.1  # below integrator_restart_dtau: no restart
+    s = make_slave(fmu_dir, model_description)
+    initialize(s, reals={vr["integrator_tol"]: 5e-8}, ints={vr["integrator_error_norm"]: 0})
+    acc, rej = _per_step(s, vr, list(torques))
+    s.freeInstance()
+    assert np.mean(rej[20:]) <= 0.5, np.mean(rej[20:])
+    assert np.mean(acc[20:]) <= 9.0, np.mean(acc[20:])
