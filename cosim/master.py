@@ -255,7 +255,7 @@ def run(settings: Settings, progress: bool = False,
     master_cpu = np.full(N, math.nan)  # the master's own CPU time in step k [s]
     cpu_loop = 0.0
     closed = sc.open_loop is None
-    setpoints = sc.setpoints()
+    setpoints = control.setpoint_table(s, sc)
     win = s.Hp + 1 if s.lookahead else 1
     tau_noise, meas_noise = noise_sequences(s, N + 1, lay)
 
