@@ -40,6 +40,8 @@ from pycontroller.linear_model import Array
 from pycontroller.mpc_settings import MpcSettings
 from pycontroller.osqp_solver import OsqpSolver
 from pycontroller.qp_data import PreparedModel, QpStructure, matrix_values, prepare_model
+from pycontroller.qp_kernel import CompiledActiveSet
+from pycontroller.qp_kernel import load as load_kernel
 from pycontroller.qp_solver import QpSolver, QpStatus
 
 #: Tags of :attr:`MoveResult.status` for the solver outcomes whose move is applied.
@@ -116,7 +118,7 @@ class CondensedMpc:
     def __init__(self, model: AugmentedModel, settings: MpcSettings | None = None,
                  solver: QpSolver | None = None) -> None:
         s = settings if settings is not None else MpcSettings()
-        m, nz = model.B.shape[1], model.C.shape[0]
+        m, nz = model.B.shape[1], model.C_ctrl.shape[0]
         s.validate(m, nz)
         self.settings = s
         self.m, self.nz, self.Hp, self.Hc = m, nz, int(s.Hp), int(s.Hc)
@@ -157,19 +159,48 @@ class CondensedMpc:
         self._par_inc, self._par_tor = first_inc, first_tor
         self._par_pos = np.searchsorted(self._keep, first_inc)
         self._er = np.zeros(self._keep.size)
+        self._kernel: CompiledActiveSet | None = None
         if self.ns == 0 and s.qp_method == "active_set":
-            self._exact = ActiveSetQp(self._rows[self._keep, :nd],
-                                      shift=self._shift_map() if s.warm_shift else None)
+            shift = self._shift_map() if s.warm_shift else None
+            self._exact = ActiveSetQp(self._rows[self._keep, :nd], shift=shift)
+            if load_kernel() is not None:
+                self._kernel = CompiledActiveSet(self._rows, self._keep, self._par_pos,
+                                                 self._par_inc, self._par_tor, shift)
+                self._kernel.bind_w_prev(self._v[self.na:self.na + m])
         self.set_model(model)
+
+    @property
+    def exact_method(self) -> str:
+        """How constrained steps are solved: ``"compiled"`` (the C kernel of
+        :mod:`pycontroller.qp_kernel`), ``"numpy"`` (:mod:`pycontroller.active_set`), or
+        ``"solver"`` (osqp; also with soft bounds)."""
+        if self._exact is None:
+            return "solver"
+        return "compiled" if self._kernel is not None else "numpy"
+
+    def use_numpy_exact(self) -> None:
+        """Solve constrained steps with the numpy implementation of the exact method (the
+        reference of the compiled one); no effect without the exact method."""
+        self._kernel = None
 
     # ----------------------------------------------------------------- model
     def prepare(self, model: AugmentedModel) -> PreparedModel:
         """Every model-dependent quantity of the QP for ``model``, without touching the
         running problem (pure; ~0.3-0.5 ms for Hp = 10-20). Pass the result to :meth:`apply`.
         """
-        if model.n_aug != self.na or model.B.shape[1] != self.m or model.C.shape[0] != self.nz:
+        if model.n_aug != self.na or model.B.shape[1] != self.m or \
+                model.C_ctrl.shape[0] != self.nz:
             raise ValueError("model dimensions differ from the ones the QP was built for")
-        return prepare_model(model, self.settings, self.cost, self.qp, id(self))
+        prepared = prepare_model(model, self.settings, self.cost, self.qp, id(self))
+        self._prepare_exact(prepared.law)
+        return prepared
+
+    def _prepare_exact(self, law: Law) -> None:
+        """The compiled exact method's per-law matrices, formed now (off the control step)."""
+        kernel = self._kernel
+        if kernel is not None and not kernel.use_would_hit(law):
+            kernel.add_hessian_inverse(law.Pinv if law.Pinv is not None
+                                       else np.linalg.inv(law.Pdw), owner=law)
 
     def owns(self, prepared: PreparedModel) -> bool:
         """Whether ``prepared`` was prepared by this MPC (and can be :meth:`apply`-ed)."""
@@ -183,6 +214,9 @@ class CondensedMpc:
         self._prepared = prepared
         self._install_law(prepared.law, prepared.Kq)
         self._b4[:] = self.hard_bound_rhs(prepared)
+        if self._kernel is not None:
+            self._kernel.set_bounds(self._b4, self._dmin, self._dmax, prepared.tau_min_dev,
+                                    prepared.tau_max_dev)
         if not self._solver_ready:
             self.qp.P.data[:] = prepared.Pdata
             self.qp.A.data[:] = prepared.Adata
@@ -221,7 +255,7 @@ class CondensedMpc:
         if A_seq.shape != (Hp, na, na) or B_seq.shape != (Hp, na, m):
             raise ValueError(f"A_seq must be ({Hp}, {na}, {na}) and B_seq ({Hp}, {na}, {m}), "
                              f"got {A_seq.shape} and {B_seq.shape}")
-        pred = condense_ltv(A_seq, B_seq, self.model.C, self.cost.Lam, Hp)
+        pred = condense_ltv(A_seq, B_seq, self.model.C_ctrl, self.cost.Lam, Hp)
         return condensed_law(pred, self.cost, self.qp.soft_rows)[0]
 
     def law(self) -> Law:
@@ -372,11 +406,15 @@ class CondensedMpc:
         torque inside the torque bounds (``status`` starts with ``"fallback"``).
         """
         v = self._load(xa, w_prev_dev, T_dev)
-        if not math.isfinite(v.sum()):  # a diverged estimate or a bad reference
+        # a diverged estimate or a bad reference (a finite sum of squares: finite entries)
+        if not math.isfinite(v.dot(v)) and not np.all(np.isfinite(v)):
             return self._fallback(w_prev_dev, "fallback:non-finite input", 0)
         if self.ns:
             return self._solve_soft(v, w_prev_dev, force_qp)
         nd, m = self.nd, self.m
+        kernel = self._kernel
+        if kernel is not None and not force_qp:
+            return self._solve_compiled(kernel, v, w_prev_dev)
         dwx, e4 = self._dwx, self._e4
         dW = dwx[:nd]
         np.dot(self._law.Lunc, v, out=dW)
@@ -404,6 +442,28 @@ class CondensedMpc:
         self._last_was_qp = False
         return MoveResult(self._clip_first(x, w_prev_dev), x, "solved", exact.iterations,
                           _NO_SLACK)
+
+    def _solve_compiled(self, kernel: CompiledActiveSet, v: Array,
+                        w_prev_dev: Array) -> MoveResult:
+        """The step through the C kernel: gate, exact solve, clipped first move; osqp only
+        when the kernel finds no optimum."""
+        law = self._law
+        dW = kernel.dW
+        np.dot(law.Lunc, v, out=dW)
+        if not kernel.use(law):
+            kernel.set_hessian_inverse(law.Pinv if law.Pinv is not None
+                                       else np.linalg.inv(law.Pdw), owner=law)
+        code = kernel.step()
+        if code == 0:
+            self._last_was_qp = False
+            if self.settings.unconstrained_shortcut:
+                return MoveResult(dW[:self.m].copy(), dW.copy(), "unconstrained", 0, _NO_SLACK)
+            return MoveResult(kernel.d0.copy(), dW.copy(), "solved", 0, _NO_SLACK)
+        if code == 1:
+            self._last_was_qp = False
+            return MoveResult(kernel.d0.copy(), kernel.x.copy(), "solved", kernel.iterations,
+                              _NO_SLACK)
+        return self._solve_qp(v, w_prev_dev)
 
     def hard_bound_qp(self) -> HardBoundQp:
         """The hard-bounded QP of the last :meth:`solve` (for checks against an independent
