@@ -248,6 +248,29 @@ def run_scheduled(settings: ControllerSettings, steps: int, label: str, mode: st
     return stats.result(label, settings.Ts, ctrl.mpc.solver_calls)
 
 
+def checked(fn, reference: ReferenceQp | None, *args, **kwargs) -> BenchResult:  # noqa: ANN001, ANN002, ANN003
+    """``fn(*args, **kwargs)`` (:func:`run` or :func:`run_scheduled`) timed without the
+    reference, then, if ``reference`` is given, the same seeded loop again untimed with the
+    exact reference solve of every constrained step; the timed figures with the second run's
+    deviations.
+
+    The reference solve runs between two controller steps, so timing the same loop would
+    charge the controller for the caches the reference evicts (measured: median 22 us against
+    15 us, p99.9 206 us against 122-154 us). Both loops are deterministic (same seed, same
+    arithmetic), so the second one meets the same constrained steps: a differing k1 or number
+    of constrained steps raises.
+    """
+    fast = fn(*args, reference=None, **kwargs)
+    if reference is None:
+        return fast
+    slow = fn(*args, reference=reference, **kwargs)
+    if slow.k1 != fast.k1 or slow.qp_steps != fast.qp_steps:
+        raise RuntimeError(f"{fast.label}: the checked loop differs from the timed one "
+                           f"(k1 {slow.k1} vs {fast.k1}, constrained {slow.qp_steps} vs "
+                           f"{fast.qp_steps})")
+    return replace(fast, dev_max=slow.dev_max, dev_p99=slow.dev_p99)
+
+
 def bench_settings(Hp: int = 20, Hc: int = 10) -> ControllerSettings:
     """Benchmark settings: Table IV weights, the horizons given, realistic bounds."""
     mpc = MpcSettings(Hp=Hp, Hc=Hc, tau_min=(-1.5, -1.5), tau_max=(1.5, 1.5),
@@ -329,19 +352,22 @@ def main(argv: list[str] | None = None) -> int:
     gc_off = not args.keep_gc
     nd = args.Hc * 2
     ref = None if args.no_reference else ReferenceQp(nd, 4 * nd)
-    kw = {"disable_gc": gc_off, "reference": ref}
+
+    def timed(fn, *a, **kw) -> BenchResult:  # noqa: ANN001, ANN002, ANN003
+        return checked(fn, ref, *a, disable_gc=gc_off, **kw)
+
     bounded = [
-        run(linear, s, args.steps, "nominal", **kw),
-        run_scheduled(s, args.steps, "scheduled: nearest (path 5)", "nearest", **kw),
+        timed(run, linear, s, args.steps, "nominal"),
+        timed(run_scheduled, s, args.steps, "scheduled: nearest (path 5)", "nearest"),
     ]
     others = [
-        run(linear, s, args.steps, "nominal, exact method in numpy", numpy_exact=True, **kw),
-        run(linear, with_solver(s, False), args.steps, "nominal, osqp (default eps)", **kw),
-        run(linear, with_solver(s, True), args.steps, "nominal, osqp tight (eps 1e-9)", **kw),
-        run(linear, s, args.steps, "torque noise PSD 1e-4", torque_psd=1e-4, **kw),
+        timed(run, linear, s, args.steps, "nominal, exact method in numpy", numpy_exact=True),
+        timed(run, linear, with_solver(s, False), args.steps, "nominal, osqp (default eps)"),
+        timed(run, linear, with_solver(s, True), args.steps, "nominal, osqp tight (eps 1e-9)"),
+        timed(run, linear, s, args.steps, "torque noise PSD 1e-4", torque_psd=1e-4),
         run(linear, with_solver(s, False), args.steps, "nominal, osqp every step",
             force_qp=True, disable_gc=gc_off),
-        run_scheduled(s, args.steps, "scheduled: LTV (path 5)", "ltv", **kw),
+        timed(run_scheduled, s, args.steps, "scheduled: LTV (path 5)", "ltv"),
     ]
     results = bounded + others
     print(f"load average after: {_load()}")
