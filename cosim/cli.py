@@ -1,6 +1,7 @@
 """Command line: ``python -m cosim run SCENARIO [--set key=value ...] [--config f.toml]
 [--out DIR] [--name NAME]``, ``python -m cosim demo [--out results]``, ``python -m cosim settings``,
-``python -m cosim study NAME``, ``python -m cosim report``.
+``python -m cosim study NAME``, ``python -m cosim report`` (both ``[--scheduler ADDRESS]``: the
+Dask cluster of their runs; ``run`` and ``demo`` run in this process and start no cluster).
 
 Exit codes: 0 the run(s) completed; 1 a run failed (divergence, FMU error, ...: the partial
 record is written); 2 bad input (settings, config file, ``--out``, ``--name``, or another run

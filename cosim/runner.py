@@ -4,15 +4,20 @@
   run``) and returns its :class:`~cosim.result.RunResult`; with a cache directory it is served
   from, and stored into, the cache.
 - :func:`run_specs` runs many :class:`RunSpec` (a batch or the runs of studies): it looks every
-  run up in the cache, computes the missing ones in a ``ProcessPoolExecutor`` (each worker
-  instantiates its own FMU per run), stores them, and returns one :class:`RunRecord` per spec
-  in the input order, with the signals ``columns`` (default :data:`COMPACT_COLUMNS`).
+  run up in the cache, computes the missing ones on a ``dask.distributed`` cluster
+  (:mod:`cosim.cluster`: an embedded local cluster by default; each worker gets the FMU file
+  once, :mod:`cosim.fmu_transfer`, and instantiates its own FMU per run), stores the entries
+  that come back in the cache (which lives with this process only), and returns one
+  :class:`RunRecord` per spec in the input order, with the signals ``columns`` (default
+  :data:`COMPACT_COLUMNS`).
 
 A run that fails (divergence, FMU discard, observer, solver) is an outcome of the simulation:
 stored, and a record with ``status == "failed"``. Anything else that ends a run with an
-exception (disk full, out of memory, a bug, the FMU file replaced during the run, a worker
-killed) is a record with ``status == "error"``: never stored, so the next call computes it
-again, and listed in :attr:`RunStats.errors` (the study command exits non-zero with them).
+exception (disk full, out of memory, a bug, the FMU file replaced during the run, a worker that
+runs other code, a worker killed while computing it, twice: it is retried once) is a record with
+``status == "error"``: never stored, so the next call computes it again, and listed in
+:attr:`RunStats.errors` (the study command exits non-zero with them). The other runs of the
+batch complete.
 Runs with ``realtime = true`` measure the machine, not the model: they are computed every time
 and never stored.
 
@@ -28,12 +33,11 @@ Example::
 
 from __future__ import annotations
 
+import dataclasses
 import math
-import os
 import pathlib
 import time
 from collections.abc import Sequence
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -210,22 +214,47 @@ def _error_text(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}"
 
 
-def _worker(settings: dict[str, Any], key: str, fmu: str, cache_dir: str | None,
-            columns: list[str] | None) -> dict[str, Any]:
-    """Worker process: compute one run and store it (``cache_dir`` None: return it instead).
+class WorkerCodeError(RuntimeError):
+    """A worker runs other code than the client (another checkout or package versions)."""
 
-    Returns ``{"stored": True}``, ``{"entry": Entry}`` or ``{"error": message}``; an exception
-    of the run is reported, never stored.
+
+def _worker(settings: dict[str, Any], key: str, fmu: str, code: str,
+            columns: list[str] | None) -> dict[str, Any]:
+    """Dask task: compute one run on a worker and return its cache entry (the client stores it).
+
+    Args:
+        settings: :func:`cosim.settings.to_dict` of the run (its ``fmu`` is a path of the
+            client's; the worker uses its own copy of the file of hash ``fmu``). key: cache key.
+        fmu: the FMU's SHA-256. code: the client's code version (the key was made with it).
+        columns: signals to keep.
+
+    Returns:
+        ``{"entry": Entry, "worker_fmu": local path}`` or ``{"error": message}``; an exception
+        of the run is reported, never stored.
     """
     try:
-        entry, _ = compute(from_dict(settings, check_fmu=True), key, fmu, columns)
+        from cosim.fmu_transfer import local_path
+
+        mine = cache.code_version()
+        if mine != code:
+            raise WorkerCodeError(f"this worker runs code version {mine}, the client {code}: "
+                                  "install the client's checkout and packages on the workers")
+        here = local_path(fmu)
+        entry, _ = compute(from_dict({**settings, "fmu": here}, check_fmu=True), key, fmu,
+                           columns)
         assert entry is not None  # (no stop request in a worker: never interrupted)
-        if cache_dir is None:
-            return {"entry": entry}
-        cache.store(pathlib.Path(cache_dir), entry)
-        return {"stored": True}
+        return {"entry": entry, "worker_fmu": here}
     except Exception as exc:  # every exception: reported as an error of this run
         return {"error": _error_text(exc)}
+
+
+def _as_client_entry(entry: cache.Entry, fmu_path: str) -> cache.Entry:
+    """``entry`` with the FMU path of its record (``meta.fmu.path``) the client's, not the
+    worker's copy."""
+    meta = dict(entry.meta)
+    if isinstance(meta.get("fmu"), dict):
+        meta["fmu"] = {**meta["fmu"], "path": fmu_path}
+    return dataclasses.replace(entry, meta=meta)
 
 
 def _cost(s: Settings) -> float:
@@ -247,17 +276,27 @@ def _record(spec: RunSpec, key: str, got: cache.Entry | str, cached: bool,
 def run_specs(specs: Sequence[RunSpec], cache_dir: str | pathlib.Path | None = None,
               jobs: int | None = None, progress: bool = True, desc: str = "runs",
               columns: Sequence[str] = COMPACT_COLUMNS) -> tuple[list[RunRecord], RunStats]:
-    """Records of ``specs`` (same order), computing only what the cache lacks.
+    """Records of ``specs`` (same order), computing only what the cache lacks, on Dask.
+
+    The missing runs are submitted to the cluster of :func:`cosim.cluster.client` (the
+    embedded local cluster, or the scheduler of ``--scheduler``/``$FFB_DASK_SCHEDULER``),
+    longest first; their FMU files go to the workers once (:mod:`cosim.fmu_transfer`); the
+    entries come back here and are stored in the cache as they arrive. A run whose worker died
+    is retried once on another worker (:data:`cosim.cluster.RETRIES`), then reported.
 
     Args:
         specs: the runs; identical runs (same key) are computed once.
         cache_dir: cache directory (default :data:`cosim.cache.CACHE_DIR`).
-        jobs: worker processes (default: ``os.cpu_count()``).
-        progress: tqdm progress bar over the runs to compute. desc: its label.
+        jobs: worker processes of the embedded local cluster (default: the machine's cores;
+            ignored on an external cluster).
+        progress: one progress bar over the batch (done/total, ETA). desc: its label.
         columns: signals kept per run (``t`` first).
 
     Returns:
         (records, stats); ``stats.errors`` lists the specs without a result.
+
+    Raises:
+        cosim.cluster.ClusterError: the external scheduler cannot be reached (nothing ran).
     """
     t0 = time.perf_counter()
     cdir = pathlib.Path(cache_dir) if cache_dir is not None else cache.CACHE_DIR
@@ -279,45 +318,71 @@ def run_specs(specs: Sequence[RunSpec], cache_dir: str | pathlib.Path | None = N
             from_cache.add(k)
     stats = RunStats(cached=len(from_cache), computed=len(todo))
     if todo:
-        order = sorted(todo, key=lambda k: -_cost(todo[k]))
-        n = max(1, min(jobs or os.cpu_count() or 1, len(order)))
-        bar = None
-        if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=len(order), desc=desc, unit="run", smoothing=0.05)
-        ex = ProcessPoolExecutor(max_workers=n)
-        try:
-            futs: dict[Future[dict[str, Any]], str] = {
-                ex.submit(_worker, to_dict(todo[k]), k, fmus[todo[k].fmu],
-                          None if todo[k].realtime else str(cdir), cols): k for k in order}
-            for f in as_completed(futs):
-                k = futs[f]
-                try:
-                    out = f.result()
-                except Exception as exc:  # the worker process died (killed, out of memory)
-                    out = {"error": f"worker process failed: {_error_text(exc)}"}
-                if "entry" in out:
-                    got[k] = out["entry"]
-                elif "stored" in out:  # read back what a later call will see
-                    e = cache.load(cdir, k, cols)
-                    got[k] = e if e is not None else "the stored entry cannot be read back"
-                else:
-                    got[k] = out["error"]
-                if bar is not None:
-                    bar.update(1)
-        except BaseException:  # interrupted: stop the pending runs, store nothing more
-            ex.shutdown(wait=True, cancel_futures=True)
-            raise
-        finally:
-            ex.shutdown(wait=True)
-            if bar is not None:
-                bar.close()
+        _compute_on_cluster(todo, fmus, cdir, cols, jobs, got,
+                            (len(from_cache) + len(todo), len(from_cache), desc, progress))
     records = [_record(sp, k, got[k], k in from_cache, cols)
                for sp, k in zip(specs, keys, strict=True)]
     stats.errors = [(r.spec.label, r.message) for r in records if r.error]
     stats.wall = time.perf_counter() - t0
     return records, stats
+
+
+def _compute_on_cluster(todo: dict[str, Settings], fmus: dict[str, str], cdir: pathlib.Path,
+                        cols: list[str], jobs: int | None, got: dict[str, cache.Entry | str],
+                        bar_args: tuple[int, int, str, bool]) -> None:
+    """Compute the runs ``todo`` (key -> settings) on the cluster; fill ``got`` with each
+    key's entry (stored unless ``realtime``) or error message."""
+    from distributed import KilledWorker, as_completed
+
+    from cosim import cluster
+    from cosim.batch_progress import BatchProgress
+    from cosim.fmu_transfer import ship
+
+    client = cluster.client(jobs)
+    code = cache.code_version()
+    order = sorted(todo, key=lambda k: -_cost(todo[k]))
+    refused = ship(client, {fmus[todo[k].fmu]: todo[k].fmu for k in order},
+                   cluster.shipped(client))
+    total, done, desc, progress = bar_args
+    bar = BatchProgress(total, done, desc, cluster.worker_count(client), progress)
+    futs: dict[Any, str] = {}
+    try:
+        for rank, k in enumerate(order):
+            sha = fmus[todo[k].fmu]
+            if sha in refused:
+                got[k] = refused[sha]
+                bar.update("error")
+                continue
+            f = client.submit(_worker, to_dict(todo[k]), k, sha, code, cols,
+                              key=f"cosim-run-{k}", priority=len(order) - rank)
+            futs[f] = k
+        for f in as_completed(list(futs), loop=client.loop):
+            k = futs.pop(f)
+            try:
+                out = f.result()
+            except KilledWorker as exc:
+                out = {"error": f"the workers running it died {cluster.RETRIES + 1} times "
+                                f"(retried {cluster.RETRIES}x): {_error_text(exc)}"}
+            except Exception as exc:  # lost connection, cancelled by the scheduler
+                out = {"error": f"no result from the cluster: {_error_text(exc)}"}
+            f.release()
+            if "entry" in out:
+                entry = _as_client_entry(out["entry"], todo[k].fmu)
+                if todo[k].realtime:
+                    got[k] = entry
+                else:
+                    cache.store(cdir, entry)
+                    e = cache.load(cdir, k, cols)  # what a later call will see
+                    got[k] = e if e is not None else "the stored entry cannot be read back"
+            else:
+                got[k] = out["error"]
+            bar.update(got[k].status if isinstance(got[k], cache.Entry) else "error",
+                       cluster.worker_count(client))
+    except BaseException:  # interrupted: stop the pending runs, store nothing more
+        client.cancel(list(futs))
+        raise
+    finally:
+        bar.close()
 
 
 def run_one(s: Settings, cache_dir: str | pathlib.Path | None = None,

@@ -14,8 +14,9 @@ import textwrap
 
 import numpy as np
 import pytest
+from cluster_support import run_replaced_on_workers
 
-from cosim import cache, runner
+from cosim import cache, cluster, runner
 from cosim.fmu_plant import fmu_sha256
 from cosim.master import run
 from cosim.runner import RunSpec, run_one, run_specs
@@ -87,18 +88,20 @@ def test_failed_runs_are_outcomes_and_cached(tmp_path: pathlib.Path) -> None:
 
 def test_environment_errors_are_reported_not_cached(tmp_path: pathlib.Path,
                                                     monkeypatch: pytest.MonkeyPatch) -> None:
-    """A disk-full error inside a run (the pool's workers are forked from this process, so they
-    see the patch) gives an error record, no entry; once the fault is gone the run computes."""
+    """A disk-full error inside a run (put into the Dask workers' processes, and into this one
+    for the single run) gives an error record, no entry; once the fault is gone the run
+    computes."""
     s = make_settings(SHORT)
 
     def disk_full(*_a, **_k):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(runner, "run", disk_full)
-    (rec,), st = run_specs([RunSpec("a", s)], tmp_path, jobs=1, progress=False)
+    with run_replaced_on_workers(cluster.client(1), disk_full):
+        (rec,), st = run_specs([RunSpec("a", s)], tmp_path, jobs=1, progress=False)
     assert rec.status == "error" and rec.error and "No space left" in rec.message
     assert st.errors == [("a", rec.message)] and rec.signals["t"].size == 0
     assert list(tmp_path.glob("*.npz")) == [] and list(tmp_path.glob(".*")) == []
+    monkeypatch.setattr(runner, "run", disk_full)
     with pytest.raises(OSError):  # a single run: the error propagates, nothing is stored
         run_one(s, tmp_path)
     assert _files(tmp_path) == []
@@ -127,14 +130,13 @@ def test_a_study_with_an_errored_run_exits_nonzero_and_names_it(
     from cosim.studies.cli import EXIT_RUN_ERRORS
     from cosim.studies.cli import main as study_main
 
-    real = runner.run
-
     def flaky(s, progress=False):
+        import cosim.master
+
         if not s.lookahead:
             raise MemoryError("injected: out of memory")
-        return real(s, progress=progress)
+        return cosim.master.run(s, progress=progress)
 
-    monkeypatch.setattr(runner, "run", flaky)
     short = dataclasses.replace(report.STUDIES["lookahead"], specs=lambda size: [
         RunSpec(f"fixed/lookahead={la}", make_settings({**SHORT, "lookahead": la}),
                 {"config": "fixed", "lookahead": la}) for la in (True, False)])
@@ -142,7 +144,8 @@ def test_a_study_with_an_errored_run_exits_nonzero_and_names_it(
     args = type("A", (), {"cmd": "study", "name": "lookahead", "reduced": True, "jobs": 1,
                           "cache": str(tmp_path / "c"), "quiet": True,
                           "fig_dir": str(tmp_path / "f")})()
-    assert study_main(args) == EXIT_RUN_ERRORS
+    with run_replaced_on_workers(cluster.client(1), flaky):
+        assert study_main(args) == EXIT_RUN_ERRORS
     err = capsys.readouterr().err
     assert "1 run(s) produced no result" in err
     assert "fixed/lookahead=False: MemoryError: injected: out of memory" in err
@@ -219,7 +222,8 @@ def test_the_hashed_modules_cover_what_runs_import(tmp_path: pathlib.Path) -> No
     command line and studies are not loaded."""
     script = textwrap.dedent("""
         import json, sys
-        from cosim import cache, runner
+        from cluster_support import run_replaced_on_workers
+from cosim import cache, cluster, runner
         from cosim.fmu_plant import fmu_sha256
         from cosim.settings import make_settings
         for v in ({"scenario": "observer"}, {"scenario": "joint", "schedule": "path"},

@@ -1,8 +1,10 @@
 """``python -m cosim study NAME`` and ``python -m cosim report`` (wired into ``cosim.cli``).
 
-Both write under ``build/`` unless ``--docs`` asks for the committed report: ``build/studies/``
-(full size) or ``build/study-reduced/`` (``--reduced``) hold ``results.md`` and ``figures/``;
-``--docs`` writes ``docs/results.md`` and ``docs/figures/`` instead (full size only).
+Both run their batch on Dask (``--scheduler ADDRESS`` or ``$FFB_DASK_SCHEDULER``: an existing
+cluster; default: a local cluster, see ``cosim.cluster``) and write under ``build/`` unless
+``--docs`` asks for the committed report: ``build/studies/`` (full size) or
+``build/study-reduced/`` (``--reduced``) hold ``results.md`` and ``figures/``; ``--docs`` writes
+``docs/results.md`` and ``docs/figures/`` instead (full size only).
 """
 
 from __future__ import annotations
@@ -42,7 +44,12 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reduced", action="store_true", help="few points per study (tests)")
     p.add_argument("--docs", action="store_true", help="write into the committed docs/ "
                                                        "(docs/results.md, docs/figures/)")
-    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: cores)")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="worker processes of the local Dask cluster (default: cores)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="run on the existing Dask cluster of this scheduler (e.g. "
+                        "tcp://10.0.0.5:8786; default: $FFB_DASK_SCHEDULER, else a local "
+                        "cluster of --jobs worker processes)")
     p.add_argument("--cache", default=None, help="cache dir (default build/run-cache)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -86,6 +93,14 @@ def main(args: argparse.Namespace) -> int:
     """Dispatch ``study``/``report``; prints the table (study) or the wall time (report).
 
     Returns 0, or :data:`EXIT_RUN_ERRORS` if any run errored (the runs are listed)."""
+    from cosim.cluster import use_scheduler
+
+    with use_scheduler(getattr(args, "scheduler", None)):
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
+    """``main`` within the cluster chosen by ``--scheduler``."""
     from cosim.studies import report
 
     size = "reduced" if args.reduced else "full"
