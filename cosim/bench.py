@@ -103,6 +103,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"paced at 1 kHz: {r['paced_loop_seconds']:.3f} s wall, deadline misses "
           f"{int(r['paced_misses'])} ({r['paced_miss_fraction']:.1%} of steps)")
     codes.append(0 if r["status"] == "ok" else 1)
+    from cosim.bench_cluster import main as cluster_bench
+
+    print("=" * 30, "batches on Dask, 1 and 2 workers (cosim.bench_cluster)", "=" * 30,
+          flush=True)
+    codes.append(cluster_bench([]))
     return 0 if all(c == 0 for c in codes) else 1
 
 
