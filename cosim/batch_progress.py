@@ -10,7 +10,12 @@ result so far, e.g. ``report: 37%|███▋      | 190/506 [00:41<01:09, 4.6r
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from typing import Any
+
+#: Seconds between two questions to the cluster about its number of workers.
+WORKERS_POLL_SECONDS = 1.0
 
 
 class BatchProgress:
@@ -18,21 +23,32 @@ class BatchProgress:
 
     Args:
         total: distinct runs of the batch. done: of them, already done (from the cache).
-        desc: label. workers: worker processes in use. enabled: show the bar.
+        desc: label. workers: returns the number of workers connected now (asked at most
+            every :data:`WORKERS_POLL_SECONDS`, and only when the bar is shown).
+        enabled: show the bar.
     """
 
-    def __init__(self, total: int, done: int, desc: str, workers: int,
+    def __init__(self, total: int, done: int, desc: str, workers: Callable[[], int],
                  enabled: bool = True) -> None:
         self.failed = 0
         self.errors = 0
-        self.workers = workers
+        self._ask = workers
+        self._asked = -float("inf")
+        self.workers = 0
         self._bar: Any = None
         if enabled:
             from tqdm import tqdm
 
+            self._poll()
             self._bar = tqdm(total=total, initial=done, desc=desc, unit="run", smoothing=0.1,
                              dynamic_ncols=True)
             self._postfix()
+
+    def _poll(self) -> None:
+        now = time.monotonic()
+        if now - self._asked >= WORKERS_POLL_SECONDS:
+            self._asked = now
+            self.workers = self._ask()
 
     def _postfix(self) -> None:
         parts = [f"{self.workers} worker{'s' if self.workers != 1 else ''}"]
@@ -42,16 +58,14 @@ class BatchProgress:
             parts.append(f"{self.errors} without result")
         self._bar.set_postfix_str(", ".join(parts), refresh=False)
 
-    def update(self, status: str, workers: int | None = None) -> None:
-        """One more run finished with ``status`` (``ok``, ``failed`` or ``error``); ``workers``:
-        the workers connected now, if known."""
+    def update(self, status: str) -> None:
+        """One more run finished with ``status`` (``ok``, ``failed`` or ``error``)."""
         if status == "failed":
             self.failed += 1
         elif status == "error":
             self.errors += 1
-        if workers is not None:
-            self.workers = workers
         if self._bar is not None:
+            self._poll()
             self._postfix()
             self._bar.update(1)
 

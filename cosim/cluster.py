@@ -40,6 +40,16 @@ SCHEDULER_ENV = "FFB_DASK_SCHEDULER"
 #: Times a run is given to another worker after the worker computing it died.
 RETRIES = 1
 
+#: Dask settings of the embedded cluster: the retry rule, and less bookkeeping than Dask's
+#: defaults (no statistical profiler sampling the runs' stacks every 10 ms, memory and system
+#: monitors polled less often), which cut the CPU time of a batch by about a tenth here.
+LOCAL_CONFIG: dict[str, Any] = {
+    "distributed.scheduler.allowed-failures": RETRIES,
+    "distributed.worker.profile.enabled": False,
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+}
+
 
 
 class ClusterError(SettingsError):
@@ -99,9 +109,15 @@ def _start_local(n: int) -> tuple[Client, Any]:
     import dask
     from distributed import Client, LocalCluster
 
-    with dask.config.set({"distributed.scheduler.allowed-failures": RETRIES}):
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address="127.0.0.1:0")
+    try:
+        with dask.config.set(LOCAL_CONFIG):
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   host="127.0.0.1", dashboard_address="127.0.0.1:0")
+    except Exception as exc:  # e.g. a script without a main guard: its workers re-run it
+        raise ClusterError(f"the local Dask cluster of {n} worker(s) did not start ({exc}); a "
+                           "script that runs batches must do so under `if __name__ == "
+                           "'__main__':` (the worker processes import the main module)"
+                           ) from exc
     try:
         client = Client(cluster, set_as_default=False)
     except BaseException:

@@ -9,8 +9,16 @@ plugin checks the hash of the bytes it received, writes them into the worker's o
 directory (temp file + rename), reads the file back and checks the hash again. A run then asks
 for its FMU by hash (:func:`local_path`).
 
+The same way, :class:`CodeVersion` computes the worker's code version (``cosim.cache``) once
+when the worker joins, in the worker's event-loop thread: the runs compare it with the
+client's (:func:`worker_code_version`) without parsing the sources again in the task's thread.
+(CPython 3.11 converts syntax trees with one recursion counter per interpreter: the task's
+thread parsing while another thread of the worker converts a tree too, e.g. ``dask.config``
+reading a value with ``ast.literal_eval``, can make ``ast.parse`` fail with ``SystemError: AST
+constructor recursion depth mismatch``. It did so here for a run on a just-restarted worker.)
+
 This module imports ``distributed`` (a worker plugin subclasses its ``WorkerPlugin``); only
-:mod:`cosim.cluster`, :mod:`cosim.runner` and the workers import it, inside functions.
+:mod:`cosim.runner` and the workers import it, inside functions.
 """
 
 from __future__ import annotations
@@ -98,12 +106,42 @@ class FmuFile(WorkerPlugin):
             self.path = None
 
 
+#: Name of the :class:`CodeVersion` plugin.
+CODE_PLUGIN = "ffb-code-version"
+
+
+class CodeVersion(WorkerPlugin):
+    """The worker's code version (:func:`cosim.cache.code_version`), computed at set-up."""
+
+    idempotent = True
+    name = CODE_PLUGIN
+
+    def __init__(self) -> None:
+        self.version: str | None = None
+
+    def setup(self, worker: Any) -> None:
+        """Compute the code version of the package this worker imports."""
+        from cosim import cache
+
+        self.version = cache.code_version()
+
+
+def worker_code_version() -> str:
+    """Code version of the worker running this task (from :class:`CodeVersion` when it is set
+    up, else computed here)."""
+    from cosim import cache
+
+    v = getattr(get_worker().plugins.get(CODE_PLUGIN), "version", None)
+    return v if isinstance(v, str) else cache.code_version()
+
+
 def ship(client: Any, fmus: dict[str, str], done: set[str]) -> dict[str, str]:
-    """Register the FMU files ``fmus`` (SHA-256 -> client-side path) with the scheduler.
+    """Register the FMU files ``fmus`` (SHA-256 -> client-side path) with the scheduler, and
+    :class:`CodeVersion` the first time.
 
     Args:
-        client: a ``distributed.Client``. done: hashes already registered by this client
-            (updated).
+        client: a ``distributed.Client``. done: plugin hashes (and :data:`CODE_PLUGIN`) already
+            registered by this client (updated).
 
     Returns:
         SHA-256 -> error message for each FMU that could not be shipped (its runs cannot run:
@@ -111,6 +149,9 @@ def ship(client: Any, fmus: dict[str, str], done: set[str]) -> dict[str, str]:
         worker.
     """
     errors: dict[str, str] = {}
+    if CODE_PLUGIN not in done:
+        client.register_plugin(CodeVersion())
+        done.add(CODE_PLUGIN)
     for sha, path in fmus.items():
         if sha in done:
             continue

@@ -233,9 +233,9 @@ def _worker(settings: dict[str, Any], key: str, fmu: str, code: str,
         of the run is reported, never stored.
     """
     try:
-        from cosim.fmu_transfer import local_path
+        from cosim.fmu_transfer import local_path, worker_code_version
 
-        mine = cache.code_version()
+        mine = worker_code_version()
         if mine != code:
             raise WorkerCodeError(f"this worker runs code version {mine}, the client {code}: "
                                   "install the client's checkout and packages on the workers")
@@ -344,7 +344,7 @@ def _compute_on_cluster(todo: dict[str, Settings], fmus: dict[str, str], cdir: p
     refused = ship(client, {fmus[todo[k].fmu]: todo[k].fmu for k in order},
                    cluster.shipped(client))
     total, done, desc, progress = bar_args
-    bar = BatchProgress(total, done, desc, cluster.worker_count(client), progress)
+    bar = BatchProgress(total, done, desc, lambda: cluster.worker_count(client), progress)
     futs: dict[Any, str] = {}
     try:
         for rank, k in enumerate(order):
@@ -376,8 +376,7 @@ def _compute_on_cluster(todo: dict[str, Settings], fmus: dict[str, str], cdir: p
                     got[k] = e if e is not None else "the stored entry cannot be read back"
             else:
                 got[k] = out["error"]
-            bar.update(got[k].status if isinstance(got[k], cache.Entry) else "error",
-                       cluster.worker_count(client))
+            bar.update(got[k].status if isinstance(got[k], cache.Entry) else "error")
     except BaseException:  # interrupted: stop the pending runs, store nothing more
         client.cancel(list(futs))
         raise

@@ -7,9 +7,8 @@ from __future__ import annotations
 import hashlib
 import os
 import pathlib
+import re
 import signal
-import subprocess
-import sys
 import threading
 import time
 import types
@@ -23,7 +22,7 @@ from cosim import cache, cluster
 from cosim.fmu_transfer import FmuFile, FmuTransferError, plugin_name
 from cosim.master import run
 from cosim.runner import RunRecord, RunSpec, run_specs
-from cosim.settings import DEFAULT_FMU, ROOT, make_settings
+from cosim.settings import DEFAULT_FMU, make_settings
 
 SHORT = {"scenario": "joint", "duration": 0.1, "frozen_check": False}
 
@@ -117,6 +116,24 @@ def test_local_cluster_of_two_workers_runs_a_batch_with_two_fmus(tmp_path: pathl
                                                     if p in {plugin_name(s) for s in shas}]
 
 
+def test_one_progress_bar_covers_the_batch(tmp_path: pathlib.Path,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    """The bar counts the cached runs as done from the start: 1/3 then 3/3, with an ETA and the
+    number of workers; one failed run is counted."""
+    a = make_settings(SHORT)
+    run_specs([RunSpec("a", a)], tmp_path, jobs=2, progress=False)
+    specs = [RunSpec("a", a), RunSpec("b", a.replace(Hc=2)),
+             RunSpec("c", a.replace(elastic_bound=1e-4))]  # c diverges: a failed run
+    capsys.readouterr()
+    recs, st = run_specs(specs, tmp_path, jobs=2, progress=True, desc="demo-batch")
+    assert (st.cached, st.computed) == (1, 2) and recs[2].failure == "diverged"
+    err = capsys.readouterr().err
+    frames = [f for f in re.split(r"[\r\n]+", err) if f.startswith("demo-batch")]
+    assert "1/3" in frames[0] and "3/3" in frames[-1], frames
+    assert re.search(r"\d\d:\d\d<\d\d:\d\d", frames[-1]) and "2 workers" in frames[-1]
+    assert "1 failed" in frames[-1]
+
+
 def test_fmu_bytes_are_checked_against_their_hash(tmp_path: pathlib.Path) -> None:
     data = DEFAULT_FMU.read_bytes()
     sha = hashlib.sha256(data).hexdigest()
@@ -151,6 +168,15 @@ def _wait_processing(client: Any, want: str | None, timeout: float = 120.0
     raise TimeoutError("no worker took the run")
 
 
+def _lost_runs(client: Any) -> int:
+    """Times the scheduler saw a run's worker die while it held the run (all batches)."""
+    def count(dask_scheduler: Any) -> int:
+        tp = dask_scheduler.task_prefixes.get("cosim-run")
+        return int(tp.suspicious) if tp is not None else 0
+
+    return int(client.run_on_scheduler(count))
+
+
 def _kill(client: Any, addr: str) -> None:
     os.kill(cluster.worker_pids(client)[addr], signal.SIGKILL)
 
@@ -174,15 +200,17 @@ def test_a_worker_killed_mid_batch_loses_only_its_runs_which_are_retried_once(
         tmp_path: pathlib.Path) -> None:
     """SIGKILL of a worker process while it computes: its runs go to another worker and
     complete; every run of the batch completes; the nanny brings the worker back."""
-    base = make_settings({**SHORT, "duration": 0.4})
-    specs = [RunSpec(f"Hc={hc}", base.replace(Hc=hc)) for hc in (1, 2, 3, 4, 5, 6)]
+    base = make_settings({**SHORT, "duration": 0.3})
+    specs = [RunSpec(f"Hc={hc}", base.replace(Hc=hc)) for hc in (1, 2, 3, 4)]
     client = cluster.client(2)
     client.wait_for_workers(2, timeout=60)
+    lost0 = _lost_runs(client)
     th, out = _batch_in_thread(specs, tmp_path)
     addr, lost = _wait_processing(client, None)
     _kill(client, addr)
     th.join(300)
     assert not th.is_alive() and "raised" not in out, out.get("raised")
+    assert _lost_runs(client) > lost0  # the kill did take runs away from the batch
     recs, st = out["records"], out["stats"]
     assert st.errors == [] and all(r.ok for r in recs)
     assert {f"cosim-run-{r.key}" for r in recs} >= set(lost)
@@ -192,11 +220,12 @@ def test_a_worker_killed_mid_batch_loses_only_its_runs_which_are_retried_once(
 
 def test_a_run_whose_workers_die_twice_is_reported_and_the_rest_completes(
         tmp_path: pathlib.Path) -> None:
-    base = make_settings({**SHORT, "duration": 0.4})
-    specs = [RunSpec(f"Hc={hc}", base.replace(Hc=hc)) for hc in (1, 2, 3, 4)]
+    base = make_settings({**SHORT, "duration": 0.3})
+    specs = [RunSpec(f"Hc={hc}", base.replace(Hc=hc)) for hc in (1, 2, 3)]
     target = f"cosim-run-{cache.run_key(specs[0].settings)}"
     client = cluster.client(2)
     client.wait_for_workers(2, timeout=60)
+    lost0 = _lost_runs(client)
     th, out = _batch_in_thread(specs, tmp_path)
     killed: set[str] = set()
     for _ in range(cluster.RETRIES + 1):
@@ -206,6 +235,7 @@ def test_a_run_whose_workers_die_twice_is_reported_and_the_rest_completes(
         time.sleep(0.2)
     th.join(300)
     assert not th.is_alive() and "raised" not in out, out.get("raised")
+    assert _lost_runs(client) >= lost0 + 2  # the target, twice
     recs, st = out["records"], out["stats"]
     by_key = {f"cosim-run-{r.key}": r for r in recs}
     assert by_key[target].error and "died 2 times" in by_key[target].message
@@ -236,17 +266,39 @@ def test_reduced_study_on_a_dask_scheduler_with_two_workers_equals_a_serial_run(
         for i in range(2):  # each worker received the FMU into its own directory
             copies = list((tmp_path / "cluster" / f"worker{i}").rglob(f"{sha}.fmu"))
             assert len(copies) == 1 and _sha(copies[0]) == sha
-        # the scheduler address from the environment, and a wrong address
-        env = {**os.environ, cluster.SCHEDULER_ENV: "tcp://127.0.0.1:9",
-               "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"}
-        bad = subprocess.run([sys.executable, "-m", "cosim", "study", "lookahead", "--reduced",
-                              "--cache", str(tmp_path / "c2"), "--quiet", "--fig-dir",
-                              str(tmp_path / "f2")], cwd=ROOT, env=env, capture_output=True,
-                             text=True, timeout=120)
-        assert bad.returncode == 2 and "cannot reach the Dask scheduler at tcp://127.0.0.1:9" \
-            in bad.stderr, bad.stderr
     specs = study_specs("lookahead", "reduced")
     recs, st = run_specs(specs, cdir, progress=False)  # now all from the cache
     assert st.cached == len({r.key for r in recs}) and st.computed == 0
     for r in recs:
         _same_figures(r, run(r.spec.settings))
+
+
+def test_the_scheduler_comes_from_the_option_else_the_environment(
+        tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """``$FFB_DASK_SCHEDULER`` names the cluster, ``--scheduler`` wins over it; a scheduler
+    that does not answer stops the command before any run (exit 2, one line)."""
+    import dask
+
+    from cosim.cli import main
+
+    monkeypatch.setenv(cluster.SCHEDULER_ENV, "tcp://127.0.0.1:9")
+    assert cluster.scheduler_address() == "tcp://127.0.0.1:9"
+    with cluster.use_scheduler("tcp://127.0.0.1:7"):
+        assert cluster.scheduler_address() == "tcp://127.0.0.1:7"
+    with cluster.use_scheduler(None):
+        assert cluster.scheduler_address() == "tcp://127.0.0.1:9"
+    argv = ["study", "lookahead", "--reduced", "--quiet", "--cache", str(tmp_path / "c"),
+            "--fig-dir", str(tmp_path / "f")]
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: cannot reach the Dask scheduler at tcp://127.0.0.1:9"), err
+        assert main([*argv, "--scheduler", "tcp://127.0.0.1:7"]) == 2
+        assert "at tcp://127.0.0.1:7" in capsys.readouterr().err
+    assert not list((tmp_path / "c").glob("*.npz"))
+    monkeypatch.delenv(cluster.SCHEDULER_ENV)
+    assert cluster.scheduler_address() is None
+    with pytest.raises(cluster.ClusterError):
+        with cluster.use_scheduler("  "):
+            pass

@@ -222,8 +222,7 @@ def test_the_hashed_modules_cover_what_runs_import(tmp_path: pathlib.Path) -> No
     command line and studies are not loaded."""
     script = textwrap.dedent("""
         import json, sys
-        from cluster_support import run_replaced_on_workers
-from cosim import cache, cluster, runner
+        from cosim import cache, runner
         from cosim.fmu_plant import fmu_sha256
         from cosim.settings import make_settings
         for v in ({"scenario": "observer"}, {"scenario": "joint", "schedule": "path"},
