@@ -10,11 +10,14 @@
 - :mod:`cosim.result`       :class:`RunResult`, the outcome of a run (statuses, failure kinds).
 - :mod:`cosim.runner`, :mod:`cosim.cache`  single runs, batches and studies through one run
   cache keyed by settings, FMU content and code version.
+- :mod:`cosim.cluster`, :mod:`cosim.fmu_transfer`, :mod:`cosim.batch_progress`  the Dask
+  cluster of the batches (embedded or external), the FMU files on its workers, the batch's bar.
 - :mod:`cosim.merit`        figures of merit (k1, k2, end-effector and path error, vibration,
   latency, observer accuracy).
 - :mod:`cosim.outputs`, :mod:`cosim.plots`  CSV, JSON, summary, PNG (atomic, checked records).
 - :mod:`cosim.stop`         SIGINT/SIGTERM as a stop request checked once per step.
-- :mod:`cosim.cli`          ``python -m cosim run|demo|settings|study|report``; :mod:`cosim.bench`.
+- :mod:`cosim.cli`          ``python -m cosim run|demo|settings|study|report``; :mod:`cosim.bench`,
+  :mod:`cosim.bench_cluster`.
 """
 
 from cosim.master import run
