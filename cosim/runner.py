@@ -229,8 +229,8 @@ def _worker(settings: dict[str, Any], key: str, fmu: str, code: str,
         columns: signals to keep.
 
     Returns:
-        ``{"entry": Entry, "worker_fmu": local path}`` or ``{"error": message}``; an exception
-        of the run is reported, never stored.
+        ``{"entry": Entry}`` or ``{"error": message}``; an exception of the run is reported,
+        never stored.
     """
     try:
         from cosim.fmu_transfer import local_path, worker_code_version
@@ -243,7 +243,7 @@ def _worker(settings: dict[str, Any], key: str, fmu: str, code: str,
         entry, _ = compute(from_dict({**settings, "fmu": here}, check_fmu=True), key, fmu,
                            columns)
         assert entry is not None  # (no stop request in a worker: never interrupted)
-        return {"entry": entry, "worker_fmu": here}
+        return {"entry": entry}
     except Exception as exc:  # every exception: reported as an error of this run
         return {"error": _error_text(exc)}
 
