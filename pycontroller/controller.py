@@ -28,7 +28,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from pycontroller.disturbance import AugmentedModel, DisturbanceSettings, augment
+from pycontroller.disturbance import (
+    AugmentedModel,
+    DisturbanceSettings,
+    augment,
+    with_end_effector,
+)
 from pycontroller.linear_model import Array, LinearModel
 from pycontroller.mpc import CondensedMpc
 from pycontroller.mpc_settings import MpcSettings
@@ -79,8 +84,12 @@ class Design:
 
     @classmethod
     def build(cls, linear: LinearModel, settings: ControllerSettings) -> Design:
-        """Discretize, augment (raises ``UnobservableDisturbanceError``) and design the gain."""
+        """Discretize, augment (raises ``UnobservableDisturbanceError``), append the end
+        effector to the controlled outputs when the MPC weighs it, and design the gain (on
+        the measured outputs)."""
         model = augment(discretize(linear, settings.Ts), settings.disturbance)
+        if settings.mpc.end_effector:
+            model = with_end_effector(model)
         return cls(linear=linear, model=model, gain=steady_state_gain(model, settings.noise))
 
 
@@ -125,7 +134,7 @@ class Controller:
         self.observer = KalmanObserver(design.model, s.noise, s.observer_time_varying, x0,
                                        design.gain)
         self.mpc = CondensedMpc(design.model, s.mpc)
-        self.shaper = ReferenceShaper(s.mpc.Hp, design.model.C.shape[0],
+        self.shaper = ReferenceShaper(s.mpc.Hp, design.model.C_ctrl.shape[0],
                                       approach_factor(s.Ts, s.mpc.T_ref), s.mpc.lookahead)
         self._tau_prev = design.model.base.tau_e.copy()
         self._ref_offset: Array | None = None
@@ -186,7 +195,8 @@ class Controller:
         layout = self.design.linear.layout
         if layout is None:
             raise ValueError("the controller's linear model has no state layout")
-        return self.observer.x_abs[layout.q]
+        obs = self.observer
+        return obs._x_e[layout.q] + obs.x_dev[layout.q]
 
     @property
     def disturbance_estimate(self) -> Array:
@@ -199,7 +209,9 @@ class Controller:
 
         Args:
             y_meas: (p,) measured outputs ``[u1, u18, q1, q2]`` at time k [rad, absolute].
-            reference: (nz,) set-point ``s(k)`` or (L, nz) window ``s(k), s(k+1), ...``.
+            reference: (nz,) set-point ``s(k)`` or (L, nz) window ``s(k), s(k+1), ...``
+                (``[0, 0, q1D, q2D]``, then the end effector's reference ``[x, y]`` [m] in the
+                design's linear frame when the MPC weighs it).
             tau_applied_prev: (m,) torque actually applied over [k-1, k] [N m]; None on the
                 first step (the observer then skips its predict); None later means "what I
                 commanded last" is taken as applied.
@@ -213,13 +225,14 @@ class Controller:
         """
         t0 = _clock()
         y_arr = y_meas if type(y_meas) is np.ndarray else np.asarray(y_meas, dtype=float)
-        # (a finite sum means finite entries; the elementwise test only when it is not)
-        if not math.isfinite(y_arr.sum()) and not np.all(np.isfinite(y_arr)):
+        # (a finite sum of squares means finite entries; the elementwise test only when it is
+        # not: np.vdot is one C call, cheaper than sum())
+        if not math.isfinite(np.vdot(y_arr, y_arr)) and not np.all(np.isfinite(y_arr)):
             raise ValueError(f"non-finite measurement y = {y_arr}; the estimate is left as it was")
         if tau_applied_prev is not None:
             if type(tau_applied_prev) is not np.ndarray:
                 tau_applied_prev = np.asarray(tau_applied_prev, dtype=float)
-            if not math.isfinite(tau_applied_prev.sum()) and \
+            if not math.isfinite(np.vdot(tau_applied_prev, tau_applied_prev)) and \
                     not np.all(np.isfinite(tau_applied_prev)):
                 raise ValueError(f"non-finite applied torque {tau_applied_prev}")
         observer = self.observer
@@ -233,13 +246,17 @@ class Controller:
         if self.shaper.lam > 0.0:
             z_now = (y_arr if self.settings.mpc.reference_from == "measurement"
                      else observer.z_estimate())
+            model = observer.model
+            if model.has_end_effector:  # the end effector is not measured: its estimate
+                n_y = z_now.size
+                z_now = np.concatenate([z_now, model.z_e[n_y:] + model.C_ctrl[n_y:] @ xa])
         else:
             z_now = None
         if self._ref_offset is not None:
             reference = _with_offset(np.asarray(reference, dtype=float), self._ref_offset)
         mpc = self.mpc
-        T_dev = self.shaper(reference, z_now, out=mpc.reference_view())
-        T_dev -= base.y_e
+        T_dev = self.shaper(reference, z_now, out=mpc.reference_view(),
+                            offset=observer.model.z_e)
         w_prev_dev = self._tau_prev - base.tau_e
         res = mpc.solve(xa, w_prev_dev, T_dev)
         tau = base.tau_e + w_prev_dev + res.dtau
