@@ -204,6 +204,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"load average after: {_load()}")
     print(f"closed-loop bounds: {_verdict(ok)}")
     codes.append(0 if r["status"] == "ok" and ok else 1)
+    from cosim.bench_cluster import main as cluster_bench
+
+    print("=" * 30, "batches on Dask, 1 and 2 workers (cosim.bench_cluster)", "=" * 30,
+          flush=True)
+    codes.append(cluster_bench([]))
     return 0 if all(c == 0 for c in codes) else 1
 
 
