@@ -17,8 +17,8 @@ and paired with the controller's design model.
 **FMU cache.** ``build/plant-fmus/<model name>-<key>/<model name>.fmu``, the key being the
 SHA-256 of what the build reads (:func:`fmu_key`): every file of the inputs the packaging dates
 the FMU by (``fmu_build.package.build.DATE_INPUTS``: the model definition, the generators, the
-C runtime, the packaging, the pinned versions), the mesh and the build options (the win64
-binary, ``FFB_NO_WIN64``). A build holds a lock file next to its directory, so two runs (or
+C runtime, the packaging, the pinned versions), the mesh and the build options (this host's
+binary only, never a win64 one). A build holds a lock file next to its directory, so two runs (or
 workers) asking for the same FMU build it once; the second finds it. ``build.json`` beside the
 FMU records the build's wall and CPU time and the machine load.
 """
@@ -92,11 +92,11 @@ def fmu_elements(path: str | os.PathLike[str]) -> tuple[int, ...] | None:
 
 
 def build_options() -> dict[str, Any]:
-    """The build options that make a different FMU: whether a win64 binary is wanted
-    (``FFB_NO_WIN64``)."""
-    from fmu_build.package.toolchain import win64_disabled
-
-    return {"win64": not win64_disabled()}
+    """The build options that make a different FMU. A plant FMU of the cache is loaded by the
+    runs of this machine only, so it holds this host's binary alone: no win64 binary, whatever
+    ``FFB_NO_WIN64``/``FFB_REQUIRE_WIN64`` say for the distributed FMU (``python -m fmu_build``
+    builds that one; the cross build would double or triple a refined plant's build time)."""
+    return {"win64": False}
 
 
 @functools.lru_cache(maxsize=1)
@@ -140,7 +140,7 @@ def ensure_fmu(elements: tuple[int, ...], cache_dir: pathlib.Path = FMU_CACHE,
                log: bool = True) -> pathlib.Path:
     """The cached FMU of ``elements`` for the current sources, built when missing.
 
-    The build (``fmu_build.package.build.build_fmu``, ``FFB_NO_WIN64`` honoured) runs under an
+    The build (``fmu_build.package.build.build_fmu``, this host's binary only) runs under an
     exclusive lock on ``<dir>.lock``: concurrent callers wait and then find the FMU. Its wall
     and CPU time and the load average are written to ``build.json`` beside it.
     """
@@ -186,9 +186,14 @@ def build(elements: tuple[int, ...], out_dir: pathlib.Path, no_win64: bool) -> p
 
     from fmu_build.model.mesh import DEFAULT_ELEMENTS
 
+    from fmu_build.package.toolchain import ENV_REQUIRE_WIN64
+
     cmd = [sys.executable, "-m", "fmu_build", "--elements", _mesh_text(elements), "--out",
            str(out_dir)] + (["--no-win64"] if no_win64 else [])
-    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=False)
+    env = dict(os.environ)
+    if no_win64:  # the requirement is the distributed FMU's, not a run's plant
+        env.pop(ENV_REQUIRE_WIN64, None)
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=False, env=env)
     if res.returncode != 0:
         tail = " | ".join((res.stderr or res.stdout).strip().splitlines()[-3:])
         raise SettingsError(f"building the plant FMU for mesh {_mesh_text(elements)} failed "
