@@ -54,6 +54,18 @@ TARGETS: dict[str, tuple[str, float]] = {
 }
 
 
+#: Plants other than the design model's (1,2,2,1 / erls): name -> pairing settings. Both
+#: configurations keep their design on the 1,2,2,1 / erls model.
+PAIRED_PLANTS: dict[str, dict[str, Any]] = {
+    "2,2,2,2 / erls": {"plant_elements": "2,2,2,2"},
+    "4,4,4,4 / erls": {"plant_elements": "4,4,4,4"},
+    "1,2,2,1 / consistent": {"plant_formulation": "consistent"},
+    "4,4,4,4 / consistent": {"plant_elements": "4,4,4,4", "plant_formulation": "consistent"},
+}
+#: The tests run on each of :data:`PAIRED_PLANTS`.
+PAIRED_TESTS = ("joint", "line T=1 s")
+
+
 def opspace_specs(size: str) -> list[RunSpec]:
     """Every test for both configurations, and the robustness runs (joint test, each plant
     of :data:`ROBUSTNESS_PLANTS` with torque noise PSD 1e-4, seeds 0-3; reduced: T = 1 s
@@ -72,6 +84,11 @@ def opspace_specs(size: str) -> list[RunSpec]:
                     {**values, "scenario": "joint", "plant_E_scale": e, "plant_m_scale": m,
                      "torque_noise": True, "torque_psd": 1e-4, "seed": seed}),
                     {"config": c, "test": "robust", "plant": p, "seed": seed}))
+        for p, pv in (PAIRED_PLANTS if size == "full" else {}).items():
+            for t in PAIRED_TESTS:
+                out.append(RunSpec(f"{c}/paired/{p}/{t}", make_settings(
+                    {**values, **TESTS[t], **pv}), {"config": c, "test": "paired",
+                                                    "plant": p, "on": t}))
     return out
 
 
@@ -178,6 +195,21 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
                           "completed, not growing", "stable (no torque at its bound after "
                           "the motion)", "most steps at the bound after the motion",
                           "worst k2 [mrad]", "stopped at [s]"], rob_rows)
+    pair_rows = []
+    for c in cfgs:
+        for p in PAIRED_PLANTS:
+            for t in PAIRED_TESTS:
+                rs = by_tag(records, config=c, test="paired", plant=p, on=t)
+                if not rs:
+                    continue
+                r = rs[0]
+                pair_rows.append([c, p, t, status_cell(r), num(r.value("ee_error_max"), MM),
+                                  num(r.value("k1"), MRAD), num(r.value("k2"), MRAD),
+                                  num(r.value("residual_rms_u1"), 1e6)])
+                data.append({"config": c, "test": "paired", "plant": p, "on": t, "ok": r.ok,
+                             "stable": r.ok and status_cell(r) == "ok"})
+    pair = markdown_table(["config", "plant", "test", "status", "max e [mm]", "k1 [mrad]",
+                           "k2 [mrad]", "resid. RMS u1 [µrad]"], pair_rows)
     mar_rows = []
     for c, values in configs().items():
         mg = margins(values, with_gain=size == "full")
@@ -197,6 +229,8 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
     bnd = markdown_table(["line", "span", "torque bound [N m]", "bound [mm]",
                           "LP solution's max e [mm]"], b_rows)
     tables = "\n\n".join([table, "Robustness (joint test):", rob,
+                          "Refined-mesh and energy-consistent plants (both designs on the "
+                          "1,2,2,1 / erls model):", pair,
                           "Frozen-loop margins (linear, design at home):", mar,
                           "Offline optimal-control bound (linearized plant, path known):",
                           bnd])
@@ -209,6 +243,10 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
     rob_ok = {c: (sum(d["ok"] for d in data if d.get("test") == "robust" and d["config"] == c),
                   sum(d["runs"] for d in data if d.get("test") == "robust" and d["config"] == c))
               for c in cfgs}
+    paired = {c: (sum(d["stable"] for d in data if d.get("test") == "paired"
+                      and d["config"] == c),
+                  sum(1 for d in data if d.get("test") == "paired" and d["config"] == c))
+              for c in cfgs}
     hp = configs()["opspace"].get("Hp", 10)
     ours = (f"The preset weighs C − C_D over Hp = {hp} steps. On the T = 1 s line its max "
             f"end-effector error is {fig_of('opspace', 'line T=1 s', 'ee_error_max', MM)} mm "
@@ -218,7 +256,10 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
             f"k2 {fig_of('opspace', 'joint', 'k2', MRAD)} mrad against "
             f"{fig_of('paper', 'joint', 'k2', MRAD)} mrad. Robustness runs stable: "
             f"{rob_ok['opspace'][0]}/{rob_ok['opspace'][1]} (paper: {rob_ok['paper'][0]}/"
-            f"{rob_ok['paper'][1]}); the others complete but end in an oscillation held by the "
+            f"{rob_ok['paper'][1]}); on the refined-mesh and consistent plants "
+            f"{paired['opspace'][0]}/{paired['opspace'][1]} runs complete without growing "
+            f"(paper: {paired['paper'][0]}/{paired['paper'][1]}). The robustness runs that "
+            "are not stable complete (the preset's) but end in an oscillation held by the "
             "torque bound (the frozen loop on those plants is unstable, margins table). The "
             "offline bound with torques no larger than the paper's peak is a few µm: the "
             "targets are not out of reach on the linearized plant; what limits the preset is "
