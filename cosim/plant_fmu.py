@@ -185,7 +185,6 @@ def build(elements: tuple[int, ...], out_dir: pathlib.Path, no_win64: bool) -> p
     import sys
 
     from fmu_build.model.mesh import DEFAULT_ELEMENTS
-
     from fmu_build.package.toolchain import ENV_REQUIRE_WIN64
 
     cmd = [sys.executable, "-m", "fmu_build", "--elements", _mesh_text(elements), "--out",
