@@ -33,6 +33,10 @@ from cosim.studies.opspace_margins import ROBUSTNESS_PLANTS, margins
 
 MM = 1e3
 MRAD = 1e3
+#: Span [s] of each line the offline bound covers, from the start, where the largest error
+#: occurs: over 0.15 s the bound equals the one over 0.3 s to 3 digits (0.00735 and 0.0293 mm)
+#: and its two LPs take 10 s instead of 93 s.
+SPAN = 0.15
 
 #: Configurations compared: name -> settings (the paper's = the defaults).
 def configs() -> dict[str, dict[str, Any]]:
@@ -93,7 +97,7 @@ def opspace_specs(size: str) -> list[RunSpec]:
 
 
 def _bound_rows(size: str) -> tuple[list[list[str]], list[dict[str, Any]]]:
-    """The offline bound on the T = 1 s and 0.5 s lines over their first 0.3 s (reduced:
+    """The offline bound on the T = 1 s and 0.5 s lines over their first :data:`SPAN` (reduced:
     T = 1 s, 0.05 s): a lower bound of the whole motion's (the max over a part of the motion
     is at most the max over all of it), torques bounded by the paper's peak torque on that
     line (0.3 N m at T = 1 s, 1.2 N m at T = 0.5 s)."""
@@ -103,7 +107,7 @@ def _bound_rows(size: str) -> tuple[list[list[str]], list[dict[str, Any]]]:
     from pycontroller.prediction import discretize
     from pycontroller.preview_bound import preview_bound
 
-    cases = ((1.0, 0.3, 0.3), (0.5, 0.3, 1.2)) if size == "full" else ((1.0, 0.05, 0.3),)
+    cases = ((1.0, SPAN, 0.3), (0.5, SPAN, 1.2)) if size == "full" else ((1.0, 0.05, 0.3),)
     rows, data = [], []
     for T, span, tau_max in cases:
         s = make_settings({"scenario": "cartesian", "T": T, "duration": span}, check_fmu=False)
