@@ -450,10 +450,14 @@ class CondensedMpc:
         law = self._law
         dW = kernel.dW
         np.dot(law.Lunc, v, out=dW)
-        if not kernel.use(law):
-            kernel.set_hessian_inverse(law.Pinv if law.Pinv is not None
-                                       else np.linalg.inv(law.Pdw), owner=law)
-        code = kernel.step()
+        if kernel.use(law):
+            code = kernel.step()
+        else:  # a law met for the first time (blended, LTV): its M, G only if a row binds
+            code = kernel.gate()
+            if code:
+                kernel.set_hessian_inverse(law.Pinv if law.Pinv is not None
+                                           else np.linalg.inv(law.Pdw), owner=law)
+                code = kernel.finish()
         if code == 0:
             self._last_was_qp = False
             if self.settings.unconstrained_shortcut:

@@ -99,6 +99,8 @@ def load() -> ctypes.CDLL | None:
     if lib.ffb_qp_size() != ctypes.sizeof(_Problem):
         raise RuntimeError("the QP kernel's struct differs from its ctypes mirror")
     lib.ffb_qp_step.restype = ctypes.c_int  # (no argtypes: called with a byref, ~1 us less)
+    lib.ffb_qp_gate.restype = ctypes.c_int
+    lib.ffb_qp_finish.restype = ctypes.c_int
     lib.ffb_qp_solve.restype = ctypes.c_int
     lib.ffb_qp_solve.argtypes = [ctypes.POINTER(_Problem), _dptr]
     return lib
@@ -132,6 +134,8 @@ class CompiledActiveSet:
         if lib is None:
             raise RuntimeError("the QP kernel could not be built (no C compiler?)")
         self._step = lib.ffb_qp_step
+        self._gate = lib.ffb_qp_gate
+        self._finish = lib.ffb_qp_finish
         self._solve = lib.ffb_qp_solve
         n_rows, nc = rows.shape
         r = int(keep.size)
@@ -252,6 +256,16 @@ class CompiledActiveSet:
         first move clipped to the hard bounds), -1 infeasible rows, -2 no optimum within
         ``max_iter`` dual steps."""
         return self._step(self._pref)
+
+    def gate(self) -> int:
+        """The first half of :meth:`step`: 0 no row violated (:attr:`x` = dW, as
+        :meth:`step`), 1 a row is violated (call :meth:`finish`). It does not read the
+        Hessian data, so they may be installed after it, only when it returns 1."""
+        return self._gate(self._pref)
+
+    def finish(self) -> int:
+        """The second half of :meth:`step` after :meth:`gate` returned 1 (codes as there)."""
+        return self._finish(self._pref)
 
     def solve(self, x_u: Array, e: Array) -> Array | None:
         """The exact solve alone for the unconstrained minimizer ``x_u`` (n,) and the rows'

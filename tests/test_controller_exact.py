@@ -169,6 +169,37 @@ def test_gate_unconstrained_step_equals_the_law(home: LinearModel, method: str) 
     assert np.abs(res.dtau).max() <= 0.2 and np.any(nu_ref > 0)
 
 
+def test_a_law_met_for_the_first_time_solves_like_an_installed_one(home: LinearModel) -> None:
+    """A law the compiled kernel has not seen (a blend, a time-varying step's) is gated
+    before its matrices are formed: on an unconstrained step none are formed and the move is
+    the law's; on a constrained step they are formed and the move equals the one of the
+    installed law's solve to 1e-12 N m, and qpOASES's to 1e-9 N m."""
+    import dataclasses
+
+    s = _bounded()
+    design = Design.build(home, ControllerSettings(mpc=s))
+    mpc = _mpc(s, design, "compiled")
+    xa, w_prev = np.zeros(mpc.na), np.zeros(2)
+    law = mpc.law()
+    for target, constrained in ((1e-4, False), (0.05, True)):
+        T = np.zeros((s.Hp, mpc.nz))
+        T[:, 2:] = target
+        mpc.set_law(law)
+        ref = mpc.solve(xa, w_prev, T)
+        fresh = dataclasses.replace(law)  # the same numbers in a new law object
+        mpc.set_law(fresh)
+        kernel = mpc._kernel
+        assert kernel is not None and not kernel.use_would_hit(fresh)
+        res = mpc.solve(xa, w_prev, T)
+        assert kernel.use_would_hit(fresh) == constrained
+        assert res.status == ref.status == ("solved" if constrained else "unconstrained")
+        np.testing.assert_allclose(res.dW, ref.dW, rtol=0, atol=1e-12)
+        if constrained:
+            qp = mpc.hard_bound_qp()
+            x_ref, _ = ReferenceQp(mpc.nd, qp.A.shape[0]).solve(qp.P, qp.q, qp.A, qp.b)
+            np.testing.assert_allclose(res.dW, x_ref, rtol=0, atol=1e-9)
+
+
 @pytest.mark.parametrize("method", METHODS)
 def test_exact_and_osqp_agree_along_a_loop(home: LinearModel, method: str) -> None:
     """A closed loop of 600 steps on the linear plant with the bounds active for a good part

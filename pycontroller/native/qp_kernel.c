@@ -308,11 +308,11 @@ static int active_set(ffb_qp *p, const double *e)
 }
 
 /*
- * One step: the gate rows' excess e4 at the unconstrained moves dW; 0 when no row is violated
- * (x = dW, d0 = dW's first move), else the exact solve on the reduced rows (x, d0 = x's first
- * move clipped to the hard bounds): 1 solved, -1 infeasible, -2 max_iter (x undefined).
+ * The gate: the gate rows' excess e4 at the unconstrained moves dW. 0 when no row is violated
+ * (x = dW, d0 = dW's first move), else 1 (e4 holds the excess; ffb_qp_finish solves). The gate
+ * reads neither M nor G, so a caller may install them only when it returns 1.
  */
-int ffb_qp_step(ffb_qp *p)
+int ffb_qp_gate(ffb_qp *p)
 {
     const int n = p->n, m = p->m, nc = n + m;
     double emax = -INFINITY;
@@ -335,6 +335,15 @@ int ffb_qp_step(ffb_qp *p)
         p->n_active = 0;
         return 0;
     }
+    return 1;
+}
+
+/*
+ * After a gate that returned 1: the exact solve on the reduced rows (x, d0 = x's first move
+ * clipped to the hard bounds): 1 solved, -1 infeasible, -2 max_iter (x undefined).
+ */
+int ffb_qp_finish(ffb_qp *p)
+{
     double *er = p->work + (size_t)p->r * p->r + 5 * (size_t)p->r;   /* r */
     for (int i = 0; i < p->r; ++i)
         er[i] = p->e4[p->keep[i]];
@@ -346,6 +355,12 @@ int ffb_qp_step(ffb_qp *p)
     if (code == 1)
         clip_first(p, p->x);
     return code;
+}
+
+/* One step: ffb_qp_gate, then ffb_qp_finish when a row is violated (codes as there). */
+int ffb_qp_step(ffb_qp *p)
+{
+    return ffb_qp_gate(p) ? ffb_qp_finish(p) : 0;
 }
 
 /* The exact solve alone, on a given excess e (r,) at x_u = dW (tests, other callers). */
