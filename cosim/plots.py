@@ -28,10 +28,9 @@ import numpy as np  # noqa: E402
 
 from cosim.result import RunResult  # noqa: E402
 from cosim.settings import FORMULATIONS  # noqa: E402
+from cosim.units import MM, MRAD
 
 DEG = 180.0 / np.pi
-MRAD = 1e3  # rad -> mrad
-MM = 1e3  # m -> mm
 #: Colour of the failure marks.
 STOP_COLOR = "C3"
 #: Font size of the figure titles [pt].

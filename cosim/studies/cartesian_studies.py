@@ -24,9 +24,7 @@ from cosim.studies.common import (
     settings,
     status_cell,
 )
-
-MM = 1e3
-MRAD = 1e3
+from cosim.units import MM, MRAD
 
 
 def _cfgs(records: list[RunRecord]) -> list[str]:

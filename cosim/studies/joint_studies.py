@@ -29,8 +29,7 @@ from cosim.studies.common import (
     settings,
     status_cell,
 )
-
-MRAD = 1e3  # rad -> mrad
+from cosim.units import MRAD
 
 
 def _diverged_note(records: list[RunRecord]) -> str:

@@ -30,9 +30,8 @@ from cosim.studies.common import (
     status_cell,
 )
 from cosim.studies.opspace_margins import ROBUSTNESS_PLANTS, margins
+from cosim.units import MM, MRAD
 
-MM = 1e3
-MRAD = 1e3
 #: Span [s] of each line the offline bound covers, from the start, where the largest error
 #: occurs: over 0.15 s the bound equals the one over 0.3 s to 3 digits (0.00735 and 0.0293 mm)
 #: and its two LPs take 10 s instead of 93 s.

@@ -34,10 +34,7 @@ from cosim.studies.common import (
     save,
     status_cell,
 )
-
-MRAD = 1e3
-MM = 1e3
-US = 1e6
+from cosim.units import MM, MRAD, US
 
 #: name -> (settings, description). ``path5`` is the chosen scheduling, ``path5-ff`` adds the
 #: deformation feedforward (the joint test has no reference acceleration: same as path5).

@@ -40,10 +40,7 @@ from cosim.studies.common import (
     save,
     status_cell,
 )
-
-MRAD = 1e3
-URAD = 1e6
-MM = 1e3
+from cosim.units import MM, MRAD, URAD
 
 #: Plant meshes (the first is the design model's).
 PLANTS: tuple[str, ...] = ("1,2,2,1", "2,2,2,2", "4,4,4,4")
