@@ -34,6 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from pycontroller.linear_model import Array
+from pycontroller.per_owner import PerOwner
 
 
 class ActiveSetQp:
@@ -58,7 +59,7 @@ class ActiveSetQp:
         self._M = np.zeros((self.r, self.r))
         self._cache: dict[bytes, tuple[Array, Array, Array, int]] = {}
         self._final_cache: dict[bytes, tuple[Array, Array, int]] = {}
-        self._hessians: dict[int, tuple[object, Array, Array, dict, dict]] = {}
+        self._hessians: PerOwner[tuple[Array, Array, dict, dict]] = PerOwner()
         self._owner: object = None
         self._warm = np.zeros(self.r, dtype=bool)
         self._mask = np.zeros(self.r, dtype=bool)
@@ -81,19 +82,17 @@ class ActiveSetQp:
         self._G, self._M, self._cache, self._final_cache = G, self.A @ G, {}, {}
         self._owner = owner
         if owner is not None:
-            if len(self._hessians) >= 64:
-                self._hessians.clear()
-            self._hessians[id(owner)] = (owner, self._G, self._M, self._cache,
-                                         self._final_cache)
+            self._hessians.put(owner, (self._G, self._M, self._cache, self._final_cache))
 
     def use(self, owner: object) -> bool:
         """Switch to the data installed for ``owner``; False if there are none."""
         if owner is self._owner:
             return True
-        ent = self._hessians.get(id(owner))
-        if ent is None or ent[0] is not owner:
+        ent = self._hessians.get(owner)
+        if ent is None:
             return False
-        self._owner, self._G, self._M, self._cache, self._final_cache = ent
+        self._owner = owner
+        self._G, self._M, self._cache, self._final_cache = ent
         return True
 
     def reset_warm_start(self) -> None:

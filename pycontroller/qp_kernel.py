@@ -26,6 +26,7 @@ from functools import lru_cache
 import numpy as np
 
 from pycontroller.linear_model import Array
+from pycontroller.per_owner import PerOwner
 
 SOURCE = pathlib.Path(__file__).resolve().parent / "native" / "qp_kernel.c"
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -184,7 +185,7 @@ class CompiledActiveSet:
         self._p = p
         self._pref = ctypes.byref(p)
         self._A = np.ascontiguousarray(rows[keep, :n])
-        self._hessians: dict[int, tuple[object, Array, Array]] = {}
+        self._hessians: PerOwner[tuple[Array, Array]] = PerOwner()
         self._owner: object = None
 
     @classmethod
@@ -217,28 +218,25 @@ class CompiledActiveSet:
         design's first constrained step does not pay it)."""
         G = np.ascontiguousarray(Pinv @ self._A.T)
         M = np.ascontiguousarray(self._A @ G)
-        if len(self._hessians) >= 64:
-            self._hessians.clear()
-        self._hessians[id(owner)] = (owner, M, G)
+        self._hessians.put(owner, (M, G))
 
     def set_hessian_inverse(self, Pinv: Array, owner: object) -> None:
         """:meth:`add_hessian_inverse`, then switch to ``owner``'s data."""
         self.add_hessian_inverse(Pinv, owner)
-        self._install(*self._hessians[id(owner)])
+        self._install(owner, *self._hessians.get(owner))
 
     def use_would_hit(self, owner: object) -> bool:
         """Whether data for ``owner`` are kept (:meth:`use` would switch without forming)."""
-        ent = self._hessians.get(id(owner))
-        return ent is not None and ent[0] is owner
+        return self._hessians.get(owner) is not None
 
     def use(self, owner: object) -> bool:
         """Switch to the data installed for ``owner``; False if there are none."""
         if owner is self._owner:
             return True
-        ent = self._hessians.get(id(owner))
-        if ent is None or ent[0] is not owner:
+        ent = self._hessians.get(owner)
+        if ent is None:
             return False
-        self._install(*ent)
+        self._install(owner, *ent)
         return True
 
     def _install(self, owner: object, M: Array, G: Array) -> None:
