@@ -26,7 +26,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from functools import lru_cache
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Protocol, TypeVar
 
 import numpy as np
 
@@ -39,7 +39,10 @@ if TYPE_CHECKING:  # pycontroller is imported lazily at run time (fast CLI start
     from cosim.scenarios import Scenario
     from fmu_build.model.params import Params
     from pycontroller import Controller, ControllerSettings, Design, LinearModel
+    from pycontroller.prediction import DiscreteModel
     from pycontroller.scheduling import ModelScheduler
+
+_T = TypeVar("_T")
 
 
 def model_elements(s: Settings) -> tuple[int, ...]:
@@ -88,46 +91,88 @@ def controller_settings(s: Settings) -> ControllerSettings:
 def _linear(q1: float, q2: float, elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> LinearModel:
     from pycontroller.linear_model import plant_model
 
-    return plant_model(np.array([q1, q2]), elements=elements)
+    return frozen(plant_model(np.array([q1, q2]), elements=elements))
 
 
-_DESIGNS: dict[tuple[float, float, tuple[int, ...], str], Design] = {}
+#: Designs built in this process, keyed by everything :meth:`Design.build` reads: the pose,
+#: the mesh and :meth:`Design.build_key` of the controller settings (not the MPC's weights
+#: and horizons, which the design does not depend on). The cached designs are read-only.
+_DESIGNS: dict[tuple[float, float, tuple[int, ...], tuple[object, ...]], Design] = {}
 
 
 def _design(q1: float, q2: float, csettings: ControllerSettings,
             elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> Design:
     from pycontroller import Design
 
-    key = (q1, q2, elements, repr(csettings))  # (the settings hold a dict: not hashable)
+    key = (q1, q2, elements, Design.build_key(csettings))
     if key not in _DESIGNS:
         if len(_DESIGNS) > 512:
             _DESIGNS.clear()
-        _DESIGNS[key] = Design.build(_linear(q1, q2, elements), csettings)
+        _DESIGNS[key] = frozen(Design.build(_linear(q1, q2, elements), csettings))
     return _DESIGNS[key]
+
+
+def frozen(obj: _T) -> _T:
+    """``obj`` with every numpy array it holds (through dataclass fields, tuples and lists)
+    made read-only, so that an object shared by the runs of a process cannot be changed by
+    one of them; returns ``obj``."""
+    seen: set[int] = set()
+
+    def walk(o: object) -> None:
+        if id(o) in seen:
+            return
+        seen.add(id(o))
+        if isinstance(o, np.ndarray):
+            o.flags.writeable = False
+        elif isinstance(o, tuple | list):
+            for v in o:
+                walk(v)
+        elif dataclasses.is_dataclass(o) and not isinstance(o, type):
+            for f in dataclasses.fields(o):
+                walk(getattr(o, f.name))
+
+    walk(obj)
+    return obj
 
 
 def linear_model_at(q: Array, elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> LinearModel:
     """Nominal linearization at pose ``q`` (2,) [rad] of the mesh ``elements`` (cached per
-    process; the linearization at rest is the same for every formulation)."""
+    process, read-only; the linearization at rest is the same for every formulation)."""
     return _linear(float(q[0]), float(q[1]), tuple(elements))
+
+
+def _plant_key(s: Settings, q: Array, params: Params | None) -> tuple[object, ...]:
+    """What :func:`plant_linear_at` depends on: pose, plant mesh and, with ``params``, the
+    parameters and the formulation."""
+    pose = (float(q[0]), float(q[1]), plant_elements(s))
+    return pose if params is None else (*pose, repr(params), s.plant_formulation)
+
+
+_PLANTS: dict[tuple[object, ...], LinearModel] = {}
 
 
 def plant_linear_at(s: Settings, q: Array, params: Params | None = None) -> LinearModel:
     """The plant's linearization at pose ``q`` (2,) [rad]: its mesh (``plant_elements``), and
     ``params`` (default nominal; e.g. the run's plant mismatch). Its outputs are the gauges at
-    the plant's own nodes, the same physical points as the model's."""
+    the plant's own nodes, the same physical points as the model's. Cached per process by
+    its inputs, read-only."""
     if params is None:
         return linear_model_at(q, plant_elements(s))
-    from pycontroller.linear_model import plant_model
+    key = _plant_key(s, q, params)
+    if key not in _PLANTS:
+        from pycontroller.linear_model import plant_model
 
-    return plant_model(np.asarray(q, dtype=float), params, plant_elements(s),
-                       s.plant_formulation)
+        if len(_PLANTS) > 256:
+            _PLANTS.clear()
+        _PLANTS[key] = frozen(plant_model(np.asarray(q, dtype=float), params,
+                                          plant_elements(s), s.plant_formulation))
+    return _PLANTS[key]
 
 
 def design_at(q: Array, csettings: ControllerSettings,
               elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> Design:
     """Nominal design (ZOH, augmentation, Kalman gain) at ``q`` on the mesh ``elements``
-    (cached per process)."""
+    (cached per process by everything the design depends on, read-only)."""
     return _design(float(q[0]), float(q[1]), csettings, tuple(elements))
 
 
@@ -312,15 +357,42 @@ def build_controller(s: Settings, q_start: Array) -> Controller:
     return Controller(design, cs, x0=state_layout(s).join(q=q_start))
 
 
-def frozen_spectral_radius(s: Settings, q_design: Array, q_plant: Array) -> float:
+def frozen_spectral_radius(s: Settings, q_design: Array, q_plant: Array,
+                           params: Params | None = None) -> float:
     """Spectral radius of the unconstrained loop: controller (model mesh) designed at
-    ``q_design``, the plant (its own mesh, :func:`plant_linear_at`) linearized at ``q_plant``
-    (both [rad]); > 1 means the frozen loop is unstable."""
-    from pycontroller import Controller
-    from pycontroller.closed_loop import closed_loop_matrix, spectral_radius
-    from pycontroller.prediction import discretize
+    ``q_design``, the plant (its own mesh, :func:`plant_linear_at`, with ``params``: default
+    nominal) linearized at ``q_plant`` (both [rad]); > 1 means the frozen loop is unstable.
 
-    cs = controller_settings(s)
-    ctrl = Controller(design_at(q_design, cs, model_elements(s)), cs)
-    plant = discretize(plant_linear_at(s, q_plant), s.Ts)
-    return spectral_radius(closed_loop_matrix(ctrl, plant))
+    Cached per process, keyed by every controller setting, both poses, both meshes and the
+    plant's parameters and formulation (a float: nothing to share by reference)."""
+    key = (repr(controller_settings(s)), float(q_design[0]), float(q_design[1]),
+           model_elements(s), _plant_key(s, q_plant, params))
+    rho = _RADII.get(key)
+    if rho is None:
+        from pycontroller import Controller
+        from pycontroller.closed_loop import closed_loop_matrix, spectral_radius
+
+        cs = controller_settings(s)
+        ctrl = Controller(design_at(q_design, cs, model_elements(s)), cs)
+        rho = float(spectral_radius(closed_loop_matrix(ctrl, _plant_discrete(
+            s, q_plant, params))))
+        if len(_RADII) > 4096:
+            _RADII.clear()
+        _RADII[key] = rho
+    return rho
+
+
+_RADII: dict[tuple[object, ...], float] = {}
+_DISCRETE: dict[tuple[object, ...], DiscreteModel] = {}
+
+
+def _plant_discrete(s: Settings, q: Array, params: Params | None) -> DiscreteModel:
+    """ZOH discretization at ``s.Ts`` of :func:`plant_linear_at` (cached like it, read-only)."""
+    key = (_plant_key(s, q, params), s.Ts)
+    if key not in _DISCRETE:
+        from pycontroller.prediction import discretize
+
+        if len(_DISCRETE) > 256:
+            _DISCRETE.clear()
+        _DISCRETE[key] = frozen(discretize(plant_linear_at(s, q, params), s.Ts))
+    return _DISCRETE[key]

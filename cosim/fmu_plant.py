@@ -11,8 +11,6 @@ import ctypes
 import hashlib
 import os
 import pathlib
-import shutil
-import tempfile
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
@@ -79,20 +77,21 @@ class FmuPlant:
     measured: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
-        from fmpy import extract, read_model_description
         from fmpy.fmi2 import FMU2Slave
+
+        from cosim import fmu_unpack
 
         p = pathlib.Path(self.path)
         if not p.is_file():
             raise FmuError(f"FMU not found at {p}: build it with `python -m fmu_build`")
         try:
-            self.md = read_model_description(str(p))
-        except ENVIRONMENT_ERRORS:
-            raise
-        except Exception as exc:  # fmpy raises plain exceptions for bad archives
-            raise FmuError(f"cannot read {p}: {exc}") from exc
-        self.vr: dict[str, int] = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.n_u = sum(1 for v in self.md.modelVariables if v.name.startswith("u["))
+            sha = fmu_sha256(p)
+            self.unpacked = fmu_unpack.acquire(p, sha)  # once per process and FMU content
+        except fmu_unpack.UnpackError as exc:
+            raise FmuError(str(exc)) from exc
+        md = self.unpacked
+        self.vr: dict[str, int] = {v.name: v.value_reference for v in md.variables}
+        self.n_u = sum(1 for v in md.variables if v.name.startswith("u["))
         if self.n_u != self.layout.n_u:
             raise FmuError(f"{p} has {self.n_u} elastic DOFs, the controller's model "
                            f"{self.layout.n_u} (mesh "
@@ -103,17 +102,15 @@ class FmuPlant:
         for name in (*self.measured, "tau1", "tau2", "xC", "yC", *self.state_names):
             if name not in self.vr:
                 raise FmuError(f"{p} has no variable {name!r}: not the FlexibleFiveBar FMU?")
-        if self.md.coSimulation is None:
+        if md.model_identifier is None:
             raise FmuError(f"{p} has no co-simulation interface")
         self._alive = False
-        self._dir = tempfile.mkdtemp(prefix="cosim_fmu_")
         try:
-            extract(str(p), self._dir)
-            self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self._dir,
-                                   modelIdentifier=self.md.coSimulation.modelIdentifier,
+            self.slave = FMU2Slave(guid=md.guid, unzipDirectory=md.directory,
+                                   modelIdentifier=md.model_identifier,
                                    instanceName="cosim")
-        except Exception as exc:  # fmpy raises plain exceptions (illegal paths, no binary)
-            shutil.rmtree(self._dir, ignore_errors=True)
+        except Exception as exc:  # fmpy raises plain exceptions (no binary, wrong binary)
+            fmu_unpack.discard(sha)
             raise FmuError(f"cannot load {p}: {exc}") from exc
         self._vr_y = [self.vr[n] for n in self.measured]
         self._vr_tau = [self.vr["tau1"], self.vr["tau2"]]
@@ -180,8 +177,7 @@ class FmuPlant:
         self._c_vr_tau = (fmi2ValueReference * 2)(*self._vr_tau)
         self._values = np.zeros(n)
         self._c_values = self._values.ctypes.data_as(ctypes.POINTER(fmi2Real))
-        self._tau = np.zeros(2)
-        self._c_tau = self._tau.ctypes.data_as(ctypes.POINTER(fmi2Real))
+        self._tau = (fmi2Real * 2)()  # the torques of the next doStep (a C array)
         # own function objects without argtypes (the arguments are C objects already; saves
         # the conversion, about 1 us per call)
         dll = self.slave.dll
@@ -192,6 +188,7 @@ class FmuPlant:
         self._n_all = ctypes.c_size_t(n)
         self._n_tau = ctypes.c_size_t(2)
         self._h = ctypes.c_double(self.Ts)
+        self._c_t = ctypes.c_double(0.0)  # the doStep's start time (its value set per step)
         self._true = ctypes.c_int(1)
         n_y = len(self._vr_y)
         self._views = (self._values[:n_y], self._values[n_y:n_y + 2], self._values[n_y + 2:])
@@ -210,21 +207,28 @@ class FmuPlant:
                            f"{_STATUS.get(status, f'status {status}')}.{self._last_log()}")
         return self._views
 
-    def step(self, tau: Array) -> None:
-        """Hold ``tau`` (2,) [N m] over one communication step and advance.
+    def step(self, tau: Array, noise: tuple[float, float] | None = None) -> None:
+        """Hold ``tau`` (2,) [N m], plus ``noise`` (two floats [N m]) if given, over one
+        communication step and advance (the sum is formed in Python floats: the same
+        IEEE additions as numpy's, without an array per step).
 
         Raises:
             FmuError: the FMU answered fmi2Discard, fmi2Error or fmi2Fatal.
         """
-        self._tau[0] = tau[0]
-        self._tau[1] = tau[1]
-        status = self._set_real(self._component, self._c_vr_tau, self._n_tau, self._c_tau)
+        u = self._tau
+        t1, t2 = tau.tolist() if type(tau) is np.ndarray else (float(tau[0]), float(tau[1]))
+        if noise is None:
+            u[0], u[1] = t1, t2
+        else:
+            u[0], u[1] = t1 + noise[0], t2 + noise[1]
+        status = self._set_real(self._component, self._c_vr_tau, self._n_tau, u)
         if status > 1:
-            u = self._tau
             raise FmuError(f"FMU fmi2SetReal of tau1, tau2 = {u[0]:.6g}, {u[1]:.6g} N m at "
                            f"t = {self.t:.4f} s returned "
                            f"{_STATUS.get(status, f'status {status}')}.{self._last_log()}")
-        status = self._do_step(self._component, ctypes.c_double(self.t), self._h, self._true)
+        c_t = self._c_t
+        c_t.value = self.t
+        status = self._do_step(self._component, c_t, self._h, self._true)
         if status > 1:
             raise FmuError(f"FMU fmi2DoStep at t = {self.t:.4f} s (step {self.Ts:g} s) "
                            f"returned {_STATUS.get(status, f'status {status}')}."
@@ -236,7 +240,8 @@ class FmuPlant:
         return f" FMU log: {self.log[-1]}" if self.log else ""
 
     def close(self) -> None:
-        """Terminate and free the instance, remove the extracted files (idempotent)."""
+        """Terminate and free the instance (idempotent). The extracted files stay for the
+        next instance of this FMU in the process (``cosim.fmu_unpack``)."""
         if self._alive:
             try:
                 self.slave.terminate()
@@ -247,12 +252,11 @@ class FmuPlant:
             except Exception:  # noqa: S110
                 pass
             self._alive = False
-        shutil.rmtree(self._dir, ignore_errors=True)
 
     def info(self) -> dict[str, Any]:
         """GUID, generation date, content hash of the FMU and the unit of each u[i]."""
-        units = {v.name: v.unit for v in self.md.modelVariables}
-        return {"path": str(self.path), "guid": self.md.guid,
-                "generated": self.md.generationDateAndTime,
-                "sha256": fmu_sha256(str(self.path)),
+        md = self.unpacked
+        units = {v.name: v.unit for v in md.variables}
+        return {"path": str(self.path), "guid": md.guid, "generated": md.generated,
+                "sha256": md.sha256,
                 "dof_units": [units.get(f"u[{i + 1}]") or "" for i in range(self.n_u)]}

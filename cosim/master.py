@@ -41,6 +41,7 @@ import math
 import os
 import platform
 import time
+from functools import lru_cache
 from operator import sub
 from typing import Any
 
@@ -86,7 +87,16 @@ def _output_positions(lay: StateLayout) -> tuple[list[int], list[int]]:
 
 
 def versions() -> dict[str, str]:
-    """Versions of Python and the packages a run depends on, and the git commit."""
+    """Versions of Python and the packages a run depends on, and the git commit (a new dict).
+
+    Computed once per process (the two git calls cost 5-50 ms, once per run before): the
+    commit and ``git_dirty`` are those of the process's first run; the code a run executes
+    is identified by the run cache's code version (``cosim.cache.code_version``) anyway."""
+    return dict(_versions())
+
+
+@lru_cache(maxsize=1)
+def _versions() -> dict[str, str]:
     import subprocess
 
     out = {"python": platform.python_version(), "platform": platform.platform()}
@@ -311,43 +321,57 @@ def run(settings: Settings, progress: bool = False,
                        leave=False, disable=None)  # stderr, terminals only; cleared on close
         tau_prev: Array | None = None
         design_index = 0
+        # per-step lookups made once: Python floats and lists, the rows and their group
+        # views, the bounds (the loop reads them ~20 times a step)
+        t_list = t_col.tolist()
+        rows = list(data[:N + 1])
+        meas_rows = list(meas_noise[:N + 1])
+        noise_rows = [tuple(r) for r in tau_noise[:N + 1].tolist()]
+        obs_bound, el_bound = s.observer_bound, s.elastic_bound
+        jt_bound, realtime = s.joint_error_bound, s.realtime
+        # a schedule that never swaps needs no call per step (nor the estimate it reads)
+        fixed = type(sched) is control.FixedSchedule
+        x_hat = ctrl.x_hat
         gc_was = gc.isenabled()
         gc.disable()
         t0 = time.perf_counter()
         cpu0 = fc1 = time.thread_time()
         try:
             for k in range(N + 1):
-                t = float(t_col[k])
                 if stop:
+                    t = t_list[k]
                     raise RunFailureError("interrupted", f"interrupted by {stop.signal_name} " + (
                         f"at t = {t:.3f} s" if k else "before the first step"))
                 y, C, x = plant.read()
                 if not x_same:  # the plant's state at the model's DOFs (NaN where it has
                     # no such node)
                     x = x[x_map] if x_all else np.where(x_map >= 0, x[x_take], math.nan)
-                row = rec.row(k)
-                y_m = np.add(y, meas_noise[k], out=row[c_meas])  # (a view of the row)
+                row = rows[k]
+                rec.rows = k + 1
+                y_m = np.add(y, meas_rows[k], out=row[c_meas])  # (a view of the row)
                 row[c_true] = x
                 row[c_xy] = C
                 yl = y.tolist()
                 if not math.isfinite(sum(yl)) and not all(map(math.isfinite, yl)):
-                    raise RunFailureError("fmu", f"FMU outputs are not finite at t = {t:.3f} s")
+                    raise RunFailureError("fmu", f"FMU outputs are not finite at "
+                                                 f"t = {t_list[k]:.3f} s")
                 c0 = time.perf_counter()
                 cc0 = time.thread_time()
                 cpu_before = cc0 - fc1
                 if closed:
-                    q_hat = ctrl.x_hat[lay.q]
-                    new = sched.select(k, t, q_hat, sc.q_D[k])
-                    if new is not None:
-                        ctrl.use_design(new)
-                    design_index = max(int(getattr(sched, "current", 0)), 0)
+                    if not fixed:
+                        # (the estimate x(k-1|k-1) of the last step: nothing changed it since)
+                        new = sched.select(k, t_list[k], x_hat[lay.q], sc.q_D[k])
+                        if new is not None:
+                            ctrl.use_design(new)
+                        design_index = max(int(getattr(sched, "current", 0)), 0)
                     try:
                         tau, info = ctrl.step(y_m, setpoints[k:k + win], tau_prev)
                     except ENVIRONMENT_ERRORS:
                         raise
                     except Exception as exc:
                         raise RunFailureError("controller", f"controller step failed at t = "
-                                                       f"{t:.3f} s: {exc!r}") from exc
+                                                       f"{t_list[k]:.3f} s: {exc!r}") from exc
                     t_obs, t_mpc, iters, ok = info.t_observer, info.t_mpc, info.iterations, \
                         info.ok
                     solver_fail = 0 if ok else solver_fail + 1
@@ -358,9 +382,7 @@ def run(settings: Settings, progress: bool = False,
                     t_obs, t_mpc, iters, ok = time.perf_counter() - o0, 0.0, 0, True
                 c1 = time.perf_counter()
                 cc1 = time.thread_time()
-                x_hat = ctrl.x_hat
-                row[c_est] = x_hat
-                row[c_dist] = ctrl.disturbance_estimate
+                x_hat = ctrl.estimate_into(row[c_est], row[c_dist])  # (a view of the row)
                 row[c_cmd] = tau
                 row[c_timing] = (c1 - c0, cc1 - cc0, t_obs, t_mpc, math.nan, iters, float(ok),
                                  design_index, 0.0)
@@ -368,33 +390,32 @@ def run(settings: Settings, progress: bool = False,
                 # output); the messages name the first failing one
                 if not math.isfinite(x_hat.dot(x_hat)) and not np.all(np.isfinite(x_hat)):
                     raise RunFailureError("observer", f"observer estimate is not finite at "
-                                                 f"t = {t:.3f} s")
+                                                 f"t = {t_list[k]:.3f} s")
                 # (on 8 numbers, Python floats cost a third of the numpy calls)
                 e_obs = max(map(abs, map(sub, x_hat.take(y_index).tolist(), y_m.tolist())))
                 e_gauge = max(abs(yl[ig1]), abs(yl[ig2]))
                 if closed:
                     qa, qb = q_D_rows[k]
                     e_joint = max(abs(qa - yl[iq1]), abs(qb - yl[iq2]))
-                if (e_obs > s.observer_bound or e_gauge > s.elastic_bound
-                        or e_joint > s.joint_error_bound or solver_fail >= MAX_SOLVER_FAILURES):
-                    _raise_check(s, t, x_hat.take(y_index) - y_m, y, closed, sc.q_D[k],
+                if (e_obs > obs_bound or e_gauge > el_bound or e_joint > jt_bound
+                        or solver_fail >= MAX_SOLVER_FAILURES):
+                    _raise_check(s, t_list[k], x_hat.take(y_index) - y_m, y, closed, sc.q_D[k],
                                  solver_fail, info.status if closed else "", lay)
                 if k == N:
                     break
-                w = tau + tau_noise[k]
                 f0 = time.perf_counter()
                 fc0 = time.thread_time()
                 master_cpu[k] = cpu_before + (fc0 - cc1)
-                plant.step(w)
+                plant.step(tau, noise_rows[k])  # tau(k) + torque noise, held over the step
                 fc1 = time.thread_time()
                 fmu_cpu += fc1 - fc0
-                data[k, i_fmu] = time.perf_counter() - f0
+                row[i_fmu] = time.perf_counter() - f0
                 tau_prev = tau
-                if s.realtime:
+                if realtime:
                     missed, late = _pace(t0 + (k + 1) * s.Ts)
                     misses += missed
                     lateness[k] = late
-                    data[k, i_miss] = float(missed)
+                    row[i_miss] = float(missed)
                 if bar is not None and k % 50 == 49:
                     bar.update(50)
         finally:

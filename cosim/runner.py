@@ -150,26 +150,14 @@ def loop_diagnostics(s: Settings) -> dict[str, float]:
     from cosim.master import plant_parameters
     from cosim.scenarios import build
     from fmu_build.model.params import DEFAULT_PARAMS
-    from pycontroller import Controller
-    from pycontroller.closed_loop import closed_loop_matrix, spectral_radius
-    from pycontroller.prediction import discretize
 
     sc = build(s)
     q0, qe = sc.q_start, sc.q_D[sc.n_steps]
-    cs = control.controller_settings(s)
-
-    mesh = control.model_elements(s)
-
-    def rho(q_design: np.ndarray, plant: Any) -> float:
-        ctrl = Controller(control.design_at(q_design, cs, mesh), cs)
-        return float(spectral_radius(closed_loop_matrix(ctrl, discretize(plant, s.Ts))))
-
-    out = {"rho_matched_end": rho(qe, control.plant_linear_at(s, qe))}
+    out = {"rho_matched_end": control.frozen_spectral_radius(s, qe, qe)}
     pp = plant_parameters(s)
     q_d = control.design_pose(s) if s.schedule == "fixed" else q0
-    out["rho_start_plant"] = rho(q_d, control.plant_linear_at(s, q0, replace(DEFAULT_PARAMS,
-                                                                             **pp) if pp
-                                                              else None))
+    out["rho_start_plant"] = control.frozen_spectral_radius(
+        s, q_d, q0, replace(DEFAULT_PARAMS, **pp) if pp else None)
     return out
 
 

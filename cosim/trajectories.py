@@ -7,6 +7,7 @@ impulse profile that of :mod:`fmu_build.reference`.
 
 from __future__ import annotations
 
+import hashlib
 from functools import lru_cache
 
 import casadi as ca
@@ -135,8 +136,33 @@ def joint_references_from_path(C: Array, Cd: Array, Cdd: Array,
         C, Cd, Cdd: (N, 2) position [m], velocity [m/s], acceleration [m/s^2].
 
     Returns:
-        ``(q, qd, qdd)``: (N, 2) each [rad, rad/s, rad/s^2].
+        ``(q, qd, qdd)``: (N, 2) each [rad, rad/s, rad/s^2], new arrays of the caller's (the
+        solution is memoized per process by the content of ``C, Cd, Cdd`` and ``params``:
+        the runs of a batch share a few paths, and the inverse kinematics cost ~0.2 s each).
     """
+    arrays = [np.ascontiguousarray(a, dtype=float) for a in (C, Cd, Cdd)]
+    h = hashlib.sha256(repr(params).encode())
+    for a in arrays:
+        h.update(repr(a.shape).encode())
+        h.update(a.tobytes())
+    key = h.hexdigest()
+    got = _IK_MEMO.get(key)
+    if got is None:
+        got = _joint_references(*arrays, params)
+        for a in got:
+            a.flags.writeable = False
+        if len(_IK_MEMO) >= 64:
+            _IK_MEMO.clear()
+        _IK_MEMO[key] = got
+    return got[0].copy(), got[1].copy(), got[2].copy()
+
+
+#: :func:`joint_references_from_path` of this process: content hash -> read-only (q, qd, qdd).
+_IK_MEMO: dict[str, tuple[Array, Array, Array]] = {}
+
+
+def _joint_references(C: Array, Cd: Array, Cdd: Array,
+                      params: Params) -> tuple[Array, Array, Array]:
     N = C.shape[0]
     q = np.empty((N, 2))
     cache: dict[tuple[float, float], Array] = {}

@@ -92,6 +92,15 @@ class Design:
             model = with_end_effector(model)
         return cls(linear=linear, model=model, gain=steady_state_gain(model, settings.noise))
 
+    @staticmethod
+    def build_key(settings: ControllerSettings) -> tuple[object, ...]:
+        """Every controller setting :meth:`build` reads (the period, the disturbance model,
+        the noise model, whether the end effector is controlled), as a hashable value: two
+        settings with the same key give the same design for the same linear model (the
+        MPC's weights, horizons and bounds do not enter it)."""
+        return (settings.Ts, repr(settings.disturbance), repr(settings.noise),
+                settings.mpc.end_effector)
+
 
 @dataclass(slots=True)
 class StepInfo:
@@ -202,6 +211,12 @@ class Controller:
     def disturbance_estimate(self) -> Array:
         """Estimated output disturbances (integrated outputs) then torque offsets [N m]."""
         return self.observer.disturbances
+
+    def estimate_into(self, x_out: Array, d_out: Array) -> Array:
+        """Write :attr:`x_hat` into ``x_out`` (n,) and :attr:`disturbance_estimate` into
+        ``d_out`` without making arrays (a master recording them per step); returns
+        ``x_out``."""
+        return self.observer.estimate_into(x_out, d_out)
 
     def step(self, y_meas: Array, reference: Array,
              tau_applied_prev: Array | None) -> tuple[Array, StepInfo]:

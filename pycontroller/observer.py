@@ -350,6 +350,14 @@ class KalmanObserver:
         """(na - n,) estimated output then input disturbances."""
         return self.kf.x[self._n:, 0].copy()
 
+    def estimate_into(self, x_out: Array, d_out: Array) -> Array:
+        """Write :attr:`x_abs` into ``x_out`` (n,) and :attr:`disturbances` into ``d_out``
+        (na - n,) (e.g. a record's row; no array is made); returns ``x_out``."""
+        x, n = self.kf.x, self._n
+        np.add(self._x_e, x[:n, 0], out=x_out)
+        d_out[...] = x[n:, 0]
+        return x_out
+
     def z_estimate(self) -> Array:
         """(p,) estimated outputs ``y_e + C xa`` (absolute, including output disturbances)."""
         return self._y_e[:, 0] + self._model.C @ self.kf.x[:, 0]

@@ -4,6 +4,7 @@ failures are run failures that leave nothing behind."""
 from __future__ import annotations
 
 import math
+import os
 import pathlib
 import shutil
 import tempfile
@@ -221,16 +222,44 @@ def test_validation_is_cheap_for_the_default_and_bounded_for_schedules() -> None
     assert np.isfinite(design_count(Settings(scenario="cartesian", schedule="grid")))
 
 
-def test_extraction_dir_is_removed_after_a_good_run_too(tmp_path: pathlib.Path,
-                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+def test_extraction_is_shared_by_the_instances_of_a_process_and_removed_at_exit(
+        tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """One extraction per FMU content and process: a second instance (after the first one
+    closed, or beside it) loads the same directory; another FMU content gets its own; the
+    process's exit hook (``fmu_unpack.clear``) removes them; directories of dead processes
+    are swept on the first extraction, those of live ones are not."""
+    from cosim import fmu_unpack
     from cosim.fmu_plant import FmuPlant
     from fmu_build.model.plant import home_q
 
     scratch = tmp_path / "tmp"
     scratch.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    fmu_unpack.clear()
+    monkeypatch.setattr(fmu_unpack, "_swept", [])
+    dead = scratch / f"{fmu_unpack.PREFIX}999999999-x"  # no such pid
+    live = scratch / f"{fmu_unpack.PREFIX}1-x"  # init: alive
+    other = scratch / "cosim_fmu_1234_abc"  # another naming: never touched
+    for d in (dead, live, other):
+        d.mkdir()
     p = FmuPlant(str(DEFAULT_FMU), home_q())
-    assert len(list(scratch.iterdir())) == 1
+    made = sorted(set(scratch.iterdir()) - {live, other})
+    assert len(made) == 1 and made[0].name.startswith(f"{fmu_unpack.PREFIX}{os.getpid()}-")
     p.close()
-    assert list(scratch.iterdir()) == []
-    shutil.rmtree(scratch)
+    assert made[0].is_dir()  # kept for the next instance
+    p2 = FmuPlant(str(DEFAULT_FMU), home_q())
+    p3 = FmuPlant(str(DEFAULT_FMU), home_q())
+    assert p2.unpacked is p3.unpacked and p2.unpacked.directory == str(made[0])
+    y2, y3 = (np.array(q.read()[0]) for q in (p2, p3))
+    p2.step(np.array([0.5, 0.0]))
+    assert np.array_equal(p3.read()[0], y3) and np.array_equal(y2, y3)  # separate instances
+    p2.close()
+    p3.close()
+    copy = tmp_path / "copy.fmu"
+    _rewrite(DEFAULT_FMU, copy, extra="documentation/extra.txt")  # another content
+    p4 = FmuPlant(str(copy), home_q())
+    assert p4.unpacked.directory != str(made[0])
+    p4.close()
+    assert len(set(scratch.iterdir()) - {live, other}) == 2
+    fmu_unpack.clear()
+    assert set(scratch.iterdir()) == {live, other}
