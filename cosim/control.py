@@ -369,13 +369,10 @@ def frozen_spectral_radius(s: Settings, q_design: Array, q_plant: Array,
            model_elements(s), _plant_key(s, q_plant, params))
     rho = _RADII.get(key)
     if rho is None:
-        from pycontroller import Controller
         from pycontroller.closed_loop import closed_loop_matrix, spectral_radius
 
-        cs = controller_settings(s)
-        ctrl = Controller(design_at(q_design, cs, model_elements(s)), cs)
-        rho = float(spectral_radius(closed_loop_matrix(ctrl, _plant_discrete(
-            s, q_plant, params))))
+        rho = float(spectral_radius(closed_loop_matrix(_analysis_controller(s, key[:4]),
+                                                       _plant_discrete(s, q_plant, params))))
         if len(_RADII) > 4096:
             _RADII.clear()
         _RADII[key] = rho
@@ -383,6 +380,24 @@ def frozen_spectral_radius(s: Settings, q_design: Array, q_plant: Array,
 
 
 _RADII: dict[tuple[object, ...], float] = {}
+_ANALYSIS: dict[tuple[object, ...], Controller] = {}
+
+
+def _analysis_controller(s: Settings, key: tuple[object, ...]) -> Controller:
+    """The controller :func:`frozen_spectral_radius` reads the gains of (never stepped and
+    never handed out: the same one serves every plant it is checked against), per ``key``
+    (every controller setting, the design pose, the model mesh)."""
+    ctrl = _ANALYSIS.get(key)
+    if ctrl is None:
+        from pycontroller import Controller
+
+        _, q1, q2, mesh = key
+        cs = controller_settings(s)
+        ctrl = Controller(design_at(np.array([q1, q2]), cs, mesh), cs)
+        if len(_ANALYSIS) > 64:
+            _ANALYSIS.clear()
+        _ANALYSIS[key] = ctrl
+    return ctrl
 _DISCRETE: dict[tuple[object, ...], DiscreteModel] = {}
 
 

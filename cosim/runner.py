@@ -262,10 +262,21 @@ def _as_client_entry(entry: cache.Entry, fmu_path: str) -> cache.Entry:
 
 
 def _cost(s: Settings) -> float:
-    """Rough relative cost of a run, to submit the long ones first."""
-    base = 1.0 + s.Hp * s.Hc / 60.0
-    return base * (2.5 if s.schedule != "fixed" else 1.0) * (1.2 if s.scenario == "cartesian"
-                                                              else 1.0)
+    """Rough CPU time of a run [s], to submit the long ones first (so that no worker is left
+    with a long run at the end of a batch): its steps times the FMU's doStep (grows with the
+    plant mesh, ~3x with the consistent formulation), the controller's step (grows with the
+    horizons) and the master's, plus the scheduled designs and the LTV laws built before
+    the first step. Measured figures (docs/cosim.md, "Speed") set the constants."""
+    from cosim import control
+    from cosim.settings import default_duration
+
+    steps = default_duration(s) / s.Ts
+    elements = sum(control.plant_elements(s))
+    fmu = 60e-6 * (elements / 6) ** 2.3 * (3.3 if s.plant_formulation == "consistent" else 1.0)
+    ctrl = 20e-6 + 0.3e-6 * s.Hp * s.Hc
+    designs = 0.0 if s.schedule == "fixed" else 0.02 * control.design_count(s)
+    laws = steps * 0.05e-6 * s.Hp * s.Hc if s.schedule == "ltv" else 0.0
+    return 0.1 + steps * (fmu + ctrl + 15e-6) + designs + laws
 
 
 def _record(spec: RunSpec, key: str, got: cache.Entry | str, cached: bool,

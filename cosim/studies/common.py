@@ -69,6 +69,10 @@ class Study:
     #: The study chooses its plants and models itself (a pairing given to the report is not
     #: applied to it).
     own_pairing: bool = False
+    #: Work of the renderer that needs none of the runs (e.g. an LP bound), memoized in the
+    #: process: ``offline(size)``. The report and ``study`` start it in a background thread
+    #: while the batch computes, so the renderer finds it done.
+    offline: Callable[[str], object] | None = None
 
 
 #: Settings that choose the plant and the controller's model: ``--set`` of ``study``/``report``

@@ -9,8 +9,10 @@ bound :mod:`pycontroller.preview_bound`.
 
 from __future__ import annotations
 
+import copy
 import math
 import pathlib
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -93,6 +95,17 @@ def opspace_specs(size: str) -> list[RunSpec]:
                     {**values, **TESTS[t], **pv}), {"config": c, "test": "paired",
                                                     "plant": p, "on": t}))
     return out
+
+
+def bound_rows(size: str) -> tuple[list[list[str]], list[dict[str, Any]]]:
+    """:func:`_bound_rows` of ``size``, computed once per process (its inputs are the code's
+    own: the size says everything); a copy of the caller's."""
+    return copy.deepcopy(_bound_memo(size))
+
+
+@lru_cache(maxsize=2)
+def _bound_memo(size: str) -> tuple[list[list[str]], list[dict[str, Any]]]:
+    return _bound_rows(size)
 
 
 def _bound_rows(size: str) -> tuple[list[list[str]], list[dict[str, Any]]]:
@@ -227,7 +240,7 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
                      "gain": mg.gain, "robust": mg.robust})
     mar = markdown_table(["config", "plant at", "frozen-loop spectral radius",
                           "stable plant-gain factors"], mar_rows)
-    b_rows, b_data = _bound_rows(size)
+    b_rows, b_data = bound_rows(size)
     data += [{"test": "bound", **d} for d in b_data]
     bnd = markdown_table(["line", "span", "torque bound [N m]", "bound [mm]",
                           "LP solution's max e [mm]"], b_rows)
@@ -280,7 +293,8 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
 
 
 STUDIES: list[Study] = [
-    Study("opspace", "Operational-space MPC", "beyond", opspace_specs, opspace_render),
+    Study("opspace", "Operational-space MPC", "beyond", opspace_specs, opspace_render,
+          offline=bound_rows),
 ]
 
 __all__ = ["STUDIES"]

@@ -4,10 +4,13 @@ them into one ``results.md`` with its figures ``study_*.png``; the command line 
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import json
 import pathlib
+import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 from cosim.runner import RunRecord, RunSpec, RunStats, run_specs
@@ -37,6 +40,22 @@ def study_specs(name: str, size: str = "full",
     return specs if STUDIES[name].own_pairing else with_pairing(specs, pairing)
 
 
+def start_offline(names: list[str], size: str) -> list[threading.Thread]:
+    """Start the studies' :attr:`Study.offline` work in background threads (daemons: an
+    interrupted batch does not wait for them) and return them; join them before rendering.
+    An exception there is dropped: the renderer calls the same function and raises it."""
+
+    def work(fn: Callable[[str], object]) -> None:
+        with contextlib.suppress(Exception):
+            fn(size)
+
+    threads = [threading.Thread(target=work, args=(fn,), name=f"offline-{n}", daemon=True)
+               for n in names if (fn := STUDIES[n].offline) is not None]
+    for th in threads:
+        th.start()
+    return threads
+
+
 def run_study(name: str, size: str = "full", fig_dir: pathlib.Path = FIG_DIR,
               cache_dir: pathlib.Path | None = None, jobs: int | None = None,
               progress: bool = True, pairing: dict[str, Any] | None = None
@@ -47,7 +66,10 @@ def run_study(name: str, size: str = "full", fig_dir: pathlib.Path = FIG_DIR,
         (the rendered result, the run records, the runner's counters).
     """
     specs = study_specs(name, size, pairing)
+    offline = start_offline([name], size)
     records, stats = run_specs(specs, cache_dir, jobs, progress, desc=name)
+    for th in offline:
+        th.join()
     res = STUDIES[name].render(records, pathlib.Path(fig_dir), size)
     return res, records, stats
 
@@ -74,7 +96,10 @@ def run_report(size: str = "full", md_path: pathlib.Path = DOCS / "results.md",
     t0 = time.perf_counter()
     specs = {name: study_specs(name, size, pairing) for name in STUDIES}
     flat = [sp for v in specs.values() for sp in v]
+    offline = start_offline(list(STUDIES), size)
     records, stats = run_specs(flat, cache_dir, jobs, progress, desc="report")
+    for th in offline:
+        th.join()
     by_study: dict[str, list[RunRecord]] = {}
     i = 0
     for name, v in specs.items():
