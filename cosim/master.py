@@ -331,6 +331,9 @@ def run(settings: Settings, progress: bool = False,
         jt_bound, realtime = s.joint_error_bound, s.realtime
         # a schedule that never swaps needs no call per step (nor the estimate it reads)
         fixed = type(sched) is control.FixedSchedule
+        # the estimate and the disturbance estimate are adjacent groups: one write for both
+        assert c_est.stop == c_dist.start, "the record's estimate groups are not adjacent"
+        c_est_dist, n_est = slice(c_est.start, c_dist.stop), c_est.stop - c_est.start
         x_hat = ctrl.x_hat
         gc_was = gc.isenabled()
         gc.disable()
@@ -382,7 +385,7 @@ def run(settings: Settings, progress: bool = False,
                     t_obs, t_mpc, iters, ok = time.perf_counter() - o0, 0.0, 0, True
                 c1 = time.perf_counter()
                 cc1 = time.thread_time()
-                x_hat = ctrl.estimate_into(row[c_est], row[c_dist])  # (a view of the row)
+                x_hat = ctrl.estimate_into(row[c_est_dist])[:n_est]  # (views of the row)
                 row[c_cmd] = tau
                 row[c_timing] = (c1 - c0, cc1 - cc0, t_obs, t_mpc, math.nan, iters, float(ok),
                                  design_index, 0.0)

@@ -212,11 +212,10 @@ class Controller:
         """Estimated output disturbances (integrated outputs) then torque offsets [N m]."""
         return self.observer.disturbances
 
-    def estimate_into(self, x_out: Array, d_out: Array) -> Array:
-        """Write :attr:`x_hat` into ``x_out`` (n,) and :attr:`disturbance_estimate` into
-        ``d_out`` without making arrays (a master recording them per step); returns
-        ``x_out``."""
-        return self.observer.estimate_into(x_out, d_out)
+    def estimate_into(self, out: Array) -> Array:
+        """Write :attr:`x_hat` (n,) then :attr:`disturbance_estimate` into ``out`` (na,)
+        without making arrays (a master recording them per step) and return ``out``."""
+        return self.observer.estimate_into(out)
 
     def step(self, y_meas: Array, reference: Array,
              tau_applied_prev: Array | None) -> tuple[Array, StepInfo]:

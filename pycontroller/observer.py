@@ -244,6 +244,9 @@ class KalmanObserver:
         self._model = model
         self._n = model.n_plant
         self._x_e = model.base.x_e
+        # x_e, then -0.0 for the disturbances: adding -0.0 changes no number (not even the
+        # sign of a zero), so one addition gives [x_abs; disturbances] (estimate_into)
+        self._x_e_aug = np.concatenate([model.base.x_e, np.full(model.n_aug - self._n, -0.0)])
         self._tau_e = model.base.tau_e.reshape(-1, 1)
         self._y_e = model.base.y_e.reshape(-1, 1)
         self._tau_e1 = model.base.tau_e
@@ -350,13 +353,10 @@ class KalmanObserver:
         """(na - n,) estimated output then input disturbances."""
         return self.kf.x[self._n:, 0].copy()
 
-    def estimate_into(self, x_out: Array, d_out: Array) -> Array:
-        """Write :attr:`x_abs` into ``x_out`` (n,) and :attr:`disturbances` into ``d_out``
-        (na - n,) (e.g. a record's row; no array is made); returns ``x_out``."""
-        x, n = self.kf.x, self._n
-        np.add(self._x_e, x[:n, 0], out=x_out)
-        d_out[...] = x[n:, 0]
-        return x_out
+    def estimate_into(self, out: Array) -> Array:
+        """Write ``[x_abs; disturbances]`` (na,) into ``out`` (e.g. a record's row: one
+        addition, no array made) and return it."""
+        return np.add(self._x_e_aug, self.kf.x[:, 0], out=out)
 
     def z_estimate(self) -> Array:
         """(p,) estimated outputs ``y_e + C xa`` (absolute, including output disturbances)."""
