@@ -112,6 +112,14 @@ def _design(q1: float, q2: float, csettings: ControllerSettings,
     return _DESIGNS[key]
 
 
+def clear_caches() -> None:
+    """Forget every design, linearization, discretization and frozen-loop radius cached in
+    this process (the next run builds them afresh; tests compare the two)."""
+    _linear.cache_clear()
+    for store in (_DESIGNS, _PLANTS, _RADII, _DISCRETE, _ANALYSIS):
+        store.clear()
+
+
 def frozen(obj: _T) -> _T:
     """``obj`` with every numpy array it holds (through dataclass fields, tuples and lists)
     made read-only, so that an object shared by the runs of a process cannot be changed by
