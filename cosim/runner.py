@@ -37,7 +37,7 @@ import dataclasses
 import math
 import pathlib
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -290,14 +290,17 @@ def _record(spec: RunSpec, key: str, got: cache.Entry | str, cached: bool,
 
 def run_specs(specs: Sequence[RunSpec], cache_dir: str | pathlib.Path | None = None,
               jobs: int | None = None, progress: bool = True, desc: str = "runs",
-              columns: Sequence[str] = COMPACT_COLUMNS) -> tuple[list[RunRecord], RunStats]:
+              columns: Sequence[str] = COMPACT_COLUMNS,
+              on_record: Callable[[int, RunRecord], None] | None = None
+              ) -> tuple[list[RunRecord], RunStats]:
     """Records of ``specs`` (same order), computing only what the cache lacks, on Dask.
 
     The missing runs are submitted to the cluster of :func:`cosim.cluster.client` (the
-    embedded local cluster, or the scheduler of ``--scheduler``/``$FFB_DASK_SCHEDULER``),
-    longest first; their FMU files go to the workers once (:mod:`cosim.fmu_transfer`); the
-    entries come back here and are stored in the cache as they arrive. A run whose worker died
-    is retried once on another worker (:data:`cosim.cluster.RETRIES`), then reported.
+    embedded local cluster, or the scheduler of ``--scheduler``/``$FFB_DASK_SCHEDULER``) in
+    the order of :func:`submission_order`; their FMU files go to the workers once
+    (:mod:`cosim.fmu_transfer`); the entries come back here and are stored in the cache as
+    they arrive. A run whose worker died is retried once on another worker
+    (:data:`cosim.cluster.RETRIES`), then reported.
 
     Args:
         specs: the runs; identical runs (same key) are computed once.
@@ -306,6 +309,9 @@ def run_specs(specs: Sequence[RunSpec], cache_dir: str | pathlib.Path | None = N
             ignored on an external cluster).
         progress: one progress bar over the batch (done/total, ETA). desc: its label.
         columns: signals kept per run (``t`` first).
+        on_record: called here (this thread) with each spec's index and record as soon as
+            it is known: the cached ones first, the computed ones as they come back, so that
+            a caller can render the runs that are done while the others compute.
 
     Returns:
         (records, stats); ``stats.errors`` lists the specs without a result.
@@ -334,21 +340,56 @@ def run_specs(specs: Sequence[RunSpec], cache_dir: str | pathlib.Path | None = N
             got[k] = e
             from_cache.add(k)
     stats = RunStats(cached=len(from_cache), computed=len(todo))
+    slots: dict[str, list[int]] = {}
+    for i, k in enumerate(keys):
+        slots.setdefault(k, []).append(i)
+    done: list[RunRecord | None] = [None] * len(specs)
+
+    def arrived(k: str) -> None:
+        for i in slots[k]:
+            done[i] = _record(specs[i], k, got[k], k in from_cache, cols)
+            if on_record is not None:
+                on_record(i, done[i])
+
+    for k in from_cache:
+        arrived(k)
     if todo:
         _compute_on_cluster(todo, fmus, cdir, cols, jobs, got,
-                            (len(from_cache) + len(todo), len(from_cache), desc, progress))
-    records = [_record(sp, k, got[k], k in from_cache, cols)
-               for sp, k in zip(specs, keys, strict=True)]
+                            (len(from_cache) + len(todo), len(from_cache), desc, progress),
+                            arrived)
+    records = [r for r in done if r is not None]
+    assert len(records) == len(specs)
     stats.errors = [(r.spec.label, r.message) for r in records if r.error]
     stats.wall = time.perf_counter() - t0
     return records, stats
 
 
+def submission_order(todo: dict[str, Settings]) -> list[str]:
+    """The order a batch's runs (key -> settings, in the order of their specs) go to the
+    workers: first the long ones (estimated cost, :func:`_cost`, above :data:`LONG_RUN`
+    times the median), longest first, so that none of them is left for the end of the batch
+    while the other workers idle; then the others in the order of their specs (a study's runs
+    together: its records are complete early, and the caller can render it while the rest
+    compute)."""
+    costs = {k: _cost(s) for k, s in todo.items()}
+    if not costs:
+        return []
+    cut = LONG_RUN * float(np.median(list(costs.values())))
+    long = sorted((k for k in todo if costs[k] > cut), key=lambda k: -costs[k])
+    return long + [k for k in todo if costs[k] <= cut]
+
+
+#: A run counts as long (submitted first) above this multiple of the batch's median cost.
+LONG_RUN = 2.0
+
+
 def _compute_on_cluster(todo: dict[str, Settings], fmus: dict[str, str], cdir: pathlib.Path,
                         cols: list[str], jobs: int | None, got: dict[str, cache.Entry | str],
-                        bar_args: tuple[int, int, str, bool]) -> None:
+                        bar_args: tuple[int, int, str, bool],
+                        arrived: Callable[[str], None]) -> None:
     """Compute the runs ``todo`` (key -> settings) on the cluster; fill ``got`` with each
-    key's entry (stored unless ``realtime``) or error message."""
+    key's entry (stored unless ``realtime``) or error message, calling ``arrived(key)`` once
+    it is there."""
     from distributed import KilledWorker, as_completed
 
     from cosim import cluster
@@ -357,7 +398,7 @@ def _compute_on_cluster(todo: dict[str, Settings], fmus: dict[str, str], cdir: p
 
     client = cluster.client(jobs)
     code = cache.code_version()
-    order = sorted(todo, key=lambda k: -_cost(todo[k]))
+    order = submission_order(todo)
     refused = ship(client, {fmus[todo[k].fmu]: todo[k].fmu for k in order},
                    cluster.shipped(client))
     total, done, desc, progress = bar_args
@@ -369,6 +410,7 @@ def _compute_on_cluster(todo: dict[str, Settings], fmus: dict[str, str], cdir: p
             if sha in refused:
                 got[k] = refused[sha]
                 bar.update("error")
+                arrived(k)
                 continue
             f = client.submit(_worker, to_dict(todo[k]), k, sha, code, cols,
                               key=f"cosim-run-{k}", priority=len(order) - rank)
@@ -394,6 +436,7 @@ def _compute_on_cluster(todo: dict[str, Settings], fmus: dict[str, str], cdir: p
             else:
                 got[k] = out["error"]
             bar.update(got[k].status if isinstance(got[k], cache.Entry) else "error")
+            arrived(k)
     except BaseException:  # interrupted: stop the pending runs, store nothing more
         client.cancel(list(futs))
         raise

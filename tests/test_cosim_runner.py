@@ -61,6 +61,36 @@ def test_run_specs_parallel_and_cached(tmp_path: pathlib.Path) -> None:
     assert again[1].merit["k1"] == direct.merit["k1"]
 
 
+def test_records_are_handed_over_as_they_arrive(tmp_path: pathlib.Path) -> None:
+    """``on_record`` gets every spec once (duplicates included), the cached ones first, with
+    the record ``run_specs`` returns for it."""
+    a = make_settings({**SHORT, "Hc": 2})
+    b = make_settings({**SHORT, "Hc": 3})
+    run_specs([RunSpec("a", a)], tmp_path, jobs=1, progress=False)  # a is cached now
+    seen: list[tuple[int, runner.RunRecord]] = []
+    specs = [RunSpec("b", b), RunSpec("a", a), RunSpec("b-again", b)]
+    recs, st = run_specs(specs, tmp_path, jobs=1, progress=False,
+                         on_record=lambda i, r: seen.append((i, r)))
+    assert (st.computed, st.cached) == (1, 1)
+    assert [i for i, _ in seen] == [1, 0, 2]  # the cached one first, then the computed one
+    assert all(recs[i] is r for i, r in seen) and all(r.ok for r in recs)
+
+
+def test_long_runs_go_first_then_the_order_of_the_specs() -> None:
+    """Runs estimated above LONG_RUN x the median go first, longest first; the others keep
+    the order of their specs (a study's runs together)."""
+    short = [make_settings({**SHORT, "Hc": hc}, check_fmu=False) for hc in (1, 2, 3, 4)]
+    refined = make_settings({"scenario": "joint", "plant_elements": "4,4,4,4",
+                             "plant_formulation": "consistent"}, check_fmu=False)
+    longer = make_settings({"scenario": "cartesian", "plant_elements": "2,2,2,2"},
+                           check_fmu=False)
+    todo = {"s0": short[0], "L1": longer, "s1": short[1], "s2": short[2], "L0": refined,
+            "s3": short[3]}
+    assert runner._cost(refined) > runner._cost(longer) > runner.LONG_RUN * max(
+        runner._cost(x) for x in short)
+    assert runner.submission_order(todo) == ["L0", "L1", "s0", "s1", "s2", "s3"]
+
+
 def test_run_one_serves_single_runs_from_the_same_cache(tmp_path: pathlib.Path) -> None:
     s = make_settings(SHORT)
     first, cached = run_one(s, tmp_path)

@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 import os
 import pathlib
-import shutil
 import tempfile
 import typing
 import zipfile

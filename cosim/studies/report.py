@@ -10,6 +10,7 @@ import json
 import pathlib
 import threading
 import time
+import typing
 from collections.abc import Callable
 from typing import Any
 
@@ -40,18 +41,19 @@ def study_specs(name: str, size: str = "full",
     return specs if STUDIES[name].own_pairing else with_pairing(specs, pairing)
 
 
-def start_offline(names: list[str], size: str) -> list[threading.Thread]:
-    """Start the studies' :attr:`Study.offline` work in background threads (daemons: an
-    interrupted batch does not wait for them) and return them; join them before rendering.
-    An exception there is dropped: the renderer calls the same function and raises it."""
+def start_offline(names: list[str], size: str) -> dict[str, threading.Thread]:
+    """Start the :attr:`Study.offline` work of the studies ``names`` in background threads
+    (daemons: an interrupted batch does not wait for them); returns study -> thread, to join
+    before rendering that study. An exception there is dropped: the renderer calls the same
+    function and raises it."""
 
     def work(fn: Callable[[str], object]) -> None:
         with contextlib.suppress(Exception):
             fn(size)
 
-    threads = [threading.Thread(target=work, args=(fn,), name=f"offline-{n}", daemon=True)
-               for n in names if (fn := STUDIES[n].offline) is not None]
-    for th in threads:
+    threads = {n: threading.Thread(target=work, args=(fn,), name=f"offline-{n}", daemon=True)
+               for n in names if (fn := STUDIES[n].offline) is not None}
+    for th in threads.values():
         th.start()
     return threads
 
@@ -68,7 +70,7 @@ def run_study(name: str, size: str = "full", fig_dir: pathlib.Path = FIG_DIR,
     specs = study_specs(name, size, pairing)
     offline = start_offline([name], size)
     records, stats = run_specs(specs, cache_dir, jobs, progress, desc=name)
-    for th in offline:
+    for th in offline.values():
         th.join()
     res = STUDIES[name].render(records, pathlib.Path(fig_dir), size)
     return res, records, stats
@@ -92,22 +94,55 @@ def run_report(size: str = "full", md_path: pathlib.Path = DOCS / "results.md",
                pairing: dict[str, Any] | None = None) -> dict[str, Any]:
     """Every study: one pooled batch of runs (duplicates across studies computed once), then the
     figures and ``md_path``; ``pairing`` (plant/model settings) applied to every study that
-    does not choose its own. Returns counters and per-study results."""
+    does not choose its own. Returns counters and per-study results.
+
+    A study is rendered as soon as its last record is there, while the batch computes the
+    others (the batch submits a study's runs together, after the long runs), and its offline
+    work (:attr:`Study.offline`) runs in a thread from the start. The figures and tables are
+    the same as when rendered after the batch: a renderer sees only its own records. A
+    renderer's exception is raised after the batch (whose runs are stored)."""
     t0 = time.perf_counter()
     specs = {name: study_specs(name, size, pairing) for name in STUDIES}
     flat = [sp for v in specs.values() for sp in v]
-    offline = start_offline(list(STUDIES), size)
-    records, stats = run_specs(flat, cache_dir, jobs, progress, desc="report")
-    for th in offline:
-        th.join()
-    by_study: dict[str, list[RunRecord]] = {}
-    i = 0
+    owner = [name for name, v in specs.items() for _ in v]
+    spans, i = {}, 0
     for name, v in specs.items():
-        by_study[name] = records[i:i + len(v)]
+        spans[name] = range(i, i + len(v))
         i += len(v)
+    slots: list[RunRecord | None] = [None] * len(flat)
+    missing = {name: len(v) for name, v in specs.items()}
+    rendered: dict[str, StudyResult] = {}
+    failed: list[Exception] = []
+    offline = start_offline(list(STUDIES), size)
+
+    def render(name: str) -> None:
+        if name in offline:
+            offline[name].join()
+        recs = [slots[j] for j in spans[name]]
+        assert all(r is not None for r in recs)
+        rendered[name] = STUDIES[name].render(typing.cast(list[RunRecord], recs),
+                                              pathlib.Path(fig_dir), size)
+
+    def arrived(j: int, record: RunRecord) -> None:
+        slots[j] = record
+        name = owner[j]
+        missing[name] -= 1
+        if missing[name] == 0 and not failed:
+            try:
+                render(name)
+            except Exception as exc:  # raised after the batch, which goes on
+                failed.append(exc)
+
+    records, stats = run_specs(flat, cache_dir, jobs, progress, desc="report",
+                               on_record=arrived)
+    if failed:
+        raise failed[0]
+    by_study = {name: records[spans[name].start:spans[name].stop] for name in STUDIES}
+    for name in STUDIES:
+        if name not in rendered:  # (a study without runs)
+            render(name)
     md_path = pathlib.Path(md_path)
-    results = {name: STUDIES[name].render(by_study[name], pathlib.Path(fig_dir), size)
-               for name in STUDIES}
+    results = {name: rendered[name] for name in STUDIES}
     wall = time.perf_counter() - t0
     from cosim import cache
     from cosim.cache import code_version
