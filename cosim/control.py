@@ -24,6 +24,7 @@ how many outputs) comes from :func:`fmu_build.model.layout.layout_for`.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 from functools import lru_cache
 from typing import TYPE_CHECKING, Protocol, TypeVar
@@ -116,7 +117,7 @@ def clear_caches() -> None:
     """Forget every design, linearization, discretization and frozen-loop radius cached in
     this process (the next run builds them afresh; tests compare the two)."""
     _linear.cache_clear()
-    for store in (_DESIGNS, _PLANTS, _RADII, _DISCRETE, _ANALYSIS):
+    for store in (_DESIGNS, _PLANTS, _RADII, _DISCRETE, _ANALYSIS, _PATH_POSES):
         store.clear()
 
 
@@ -266,7 +267,24 @@ def grid_poses(q_ref: Array, step: float) -> Array:
 
 
 def path_poses(q_ref: Array, step: float) -> Array:
-    """Poses along ``q_ref`` (N, 2), consecutive ones ``step`` [rad] apart (plus both ends)."""
+    """Poses along ``q_ref`` (N, 2), consecutive ones ``step`` [rad] apart (plus both ends); a
+    new array (memoized per process by the content of ``q_ref`` and ``step``: a loop over the
+    reference's rows, ~10 ms, once per run and path before)."""
+    q_ref = np.ascontiguousarray(q_ref, dtype=float)
+    key = hashlib.sha256(repr((q_ref.shape, float(step))).encode() + q_ref.tobytes()).hexdigest()
+    got = _PATH_POSES.get(key)
+    if got is None:
+        got = frozen(_path_poses(q_ref, step))
+        if len(_PATH_POSES) > 256:
+            _PATH_POSES.clear()
+        _PATH_POSES[key] = got
+    return got.copy()
+
+
+_PATH_POSES: dict[str, Array] = {}
+
+
+def _path_poses(q_ref: Array, step: float) -> Array:
     poses = [q_ref[0]]
     for q in q_ref[1:]:
         if np.linalg.norm(q - poses[-1]) >= step:
