@@ -207,20 +207,15 @@ class FmuPlant:
                            f"{_STATUS.get(status, f'status {status}')}.{self._last_log()}")
         return self._views
 
-    def step(self, tau: Array, noise: tuple[float, float] | None = None) -> None:
-        """Hold ``tau`` (2,) [N m], plus ``noise`` (two floats [N m]) if given, over one
-        communication step and advance (the sum is formed in Python floats: the same
-        IEEE additions as numpy's, without an array per step).
+    def step(self, tau: Array | tuple[float, float]) -> None:
+        """Hold ``tau`` (2,) [N m] (an array or two floats) over one communication step and
+        advance.
 
         Raises:
             FmuError: the FMU answered fmi2Discard, fmi2Error or fmi2Fatal.
         """
         u = self._tau
-        t1, t2 = tau.tolist() if type(tau) is np.ndarray else (float(tau[0]), float(tau[1]))
-        if noise is None:
-            u[0], u[1] = t1, t2
-        else:
-            u[0], u[1] = t1 + noise[0], t2 + noise[1]
+        u[0], u[1] = tau
         status = self._set_real(self._component, self._c_vr_tau, self._n_tau, u)
         if status > 1:
             raise FmuError(f"FMU fmi2SetReal of tau1, tau2 = {u[0]:.6g}, {u[1]:.6g} N m at "

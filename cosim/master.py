@@ -333,7 +333,10 @@ def run(settings: Settings, progress: bool = False,
         fixed = type(sched) is control.FixedSchedule
         # the estimate and the disturbance estimate are adjacent groups: one write for both
         assert c_est.stop == c_dist.start, "the record's estimate groups are not adjacent"
-        c_est_dist, n_est = slice(c_est.start, c_dist.stop), c_est.stop - c_est.start
+        c_est_dist = slice(c_est.start, c_dist.stop)
+        meas_views = [r[c_meas] for r in rows]
+        est_dist_views = [r[c_est_dist] for r in rows]
+        est_views = [r[c_est] for r in rows]
         x_hat = ctrl.x_hat
         gc_was = gc.isenabled()
         gc.disable()
@@ -351,7 +354,7 @@ def run(settings: Settings, progress: bool = False,
                     x = x[x_map] if x_all else np.where(x_map >= 0, x[x_take], math.nan)
                 row = rows[k]
                 rec.rows = k + 1
-                y_m = np.add(y, meas_rows[k], out=row[c_meas])  # (a view of the row)
+                y_m = np.add(y, meas_rows[k], out=meas_views[k])  # (a view of the row)
                 row[c_true] = x
                 row[c_xy] = C
                 yl = y.tolist()
@@ -385,7 +388,8 @@ def run(settings: Settings, progress: bool = False,
                     t_obs, t_mpc, iters, ok = time.perf_counter() - o0, 0.0, 0, True
                 c1 = time.perf_counter()
                 cc1 = time.thread_time()
-                x_hat = ctrl.estimate_into(row[c_est_dist])[:n_est]  # (views of the row)
+                ctrl.estimate_into(est_dist_views[k])
+                x_hat = est_views[k]  # (a view of the row)
                 row[c_cmd] = tau
                 row[c_timing] = (c1 - c0, cc1 - cc0, t_obs, t_mpc, math.nan, iters, float(ok),
                                  design_index, 0.0)
@@ -406,10 +410,14 @@ def run(settings: Settings, progress: bool = False,
                                  solver_fail, info.status if closed else "", lay)
                 if k == N:
                     break
+                # tau(k) + torque noise, held over the step (Python floats: the same IEEE
+                # additions as numpy's, without an array)
+                (ta, tb), (na, nb) = tau.tolist(), noise_rows[k]
+                w = (ta + na, tb + nb)
                 f0 = time.perf_counter()
                 fc0 = time.thread_time()
                 master_cpu[k] = cpu_before + (fc0 - cc1)
-                plant.step(tau, noise_rows[k])  # tau(k) + torque noise, held over the step
+                plant.step(w)
                 fc1 = time.thread_time()
                 fmu_cpu += fc1 - fc0
                 row[i_fmu] = time.perf_counter() - f0
