@@ -85,24 +85,31 @@ def controller_settings(s: Settings) -> ControllerSettings:
 
 
 @lru_cache(maxsize=512)
-def _linear(q1: float, q2: float, elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> LinearModel:
+def _linear(q1: float, q2: float, elements: tuple[int, ...] = DEFAULT_ELEMENTS,
+            damping_scale: float = 1.0) -> LinearModel:
     from pycontroller.linear_model import plant_model
 
-    return plant_model(np.array([q1, q2]), elements=elements)
+    if damping_scale == 1.0:
+        return plant_model(np.array([q1, q2]), elements=elements)
+    from fmu_build.model.params import DEFAULT_PARAMS as P
+
+    return plant_model(np.array([q1, q2]), P.with_(alpha=P.alpha * damping_scale,
+                                                   beta=P.beta * damping_scale), elements)
 
 
-_DESIGNS: dict[tuple[float, float, tuple[int, ...], str], Design] = {}
+_DESIGNS: dict[tuple[float, float, tuple[int, ...], float, str], Design] = {}
 
 
 def _design(q1: float, q2: float, csettings: ControllerSettings,
-            elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> Design:
+            elements: tuple[int, ...] = DEFAULT_ELEMENTS, damping_scale: float = 1.0) -> Design:
     from pycontroller import Design
 
-    key = (q1, q2, elements, repr(csettings))  # (the settings hold a dict: not hashable)
+    # (the settings hold a dict: not hashable)
+    key = (q1, q2, elements, damping_scale, repr(csettings))
     if key not in _DESIGNS:
         if len(_DESIGNS) > 512:
             _DESIGNS.clear()
-        _DESIGNS[key] = Design.build(_linear(q1, q2, elements), csettings)
+        _DESIGNS[key] = Design.build(_linear(q1, q2, elements, damping_scale), csettings)
     return _DESIGNS[key]
 
 
@@ -125,10 +132,12 @@ def plant_linear_at(s: Settings, q: Array, params: Params | None = None) -> Line
 
 
 def design_at(q: Array, csettings: ControllerSettings,
-              elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> Design:
+              elements: tuple[int, ...] = DEFAULT_ELEMENTS,
+              damping_scale: float = 1.0) -> Design:
     """Nominal design (ZOH, augmentation, Kalman gain) at ``q`` on the mesh ``elements``
-    (cached per process)."""
-    return _design(float(q[0]), float(q[1]), csettings, tuple(elements))
+    (cached per process). ``damping_scale`` multiplies the design model's Rayleigh damping
+    (``alpha`` and ``beta``; the setting ``design_damping_scale``, 1: the nominal model)."""
+    return _design(float(q[0]), float(q[1]), csettings, tuple(elements), float(damping_scale))
 
 
 def design_pose(s: Settings) -> Array:
@@ -296,7 +305,7 @@ def model_scheduler(s: Settings, q_ref: Array, qdd_ref: Array | None = None) -> 
         poses = path_poses(q_ref, step)
     axes = (np.unique(poses[:, 0]), np.unique(poses[:, 1])) if s.schedule == "grid" else None
     mesh = model_elements(s)
-    table = PoseTable.build(poses, lambda q: design_at(q, cs, mesh),
+    table = PoseTable.build(poses, lambda q: design_at(q, cs, mesh, s.design_damping_scale),
                             "grid" if s.schedule == "grid" else "path", axes)
     mode = "ltv" if s.schedule == "ltv" else (
         "interpolated" if s.schedule_interpolate and s.schedule != "fixed" else "nearest")
@@ -308,7 +317,7 @@ def build_controller(s: Settings, q_start: Array) -> Controller:
     from pycontroller import Controller
 
     cs = controller_settings(s)
-    design = design_at(design_pose(s), cs, model_elements(s))
+    design = design_at(design_pose(s), cs, model_elements(s), s.design_damping_scale)
     return Controller(design, cs, x0=state_layout(s).join(q=q_start))
 
 
@@ -321,6 +330,6 @@ def frozen_spectral_radius(s: Settings, q_design: Array, q_plant: Array) -> floa
     from pycontroller.prediction import discretize
 
     cs = controller_settings(s)
-    ctrl = Controller(design_at(q_design, cs, model_elements(s)), cs)
+    ctrl = Controller(design_at(q_design, cs, model_elements(s), s.design_damping_scale), cs)
     plant = discretize(plant_linear_at(s, q_plant), s.Ts)
     return spectral_radius(closed_loop_matrix(ctrl, plant))

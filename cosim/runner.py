@@ -161,7 +161,7 @@ def loop_diagnostics(s: Settings) -> dict[str, float]:
     mesh = control.model_elements(s)
 
     def rho(q_design: np.ndarray, plant: Any) -> float:
-        ctrl = Controller(control.design_at(q_design, cs, mesh), cs)
+        ctrl = Controller(control.design_at(q_design, cs, mesh, s.design_damping_scale), cs)
         return float(spectral_radius(closed_loop_matrix(ctrl, discretize(plant, s.Ts))))
 
     out = {"rho_matched_end": rho(qe, control.plant_linear_at(s, qe))}

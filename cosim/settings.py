@@ -230,6 +230,11 @@ class Settings:
     obs_meas_std: float = _f(1e-5, "observer's measurement-noise std on u1, u18, q1, q2 [rad] "
                                    "(Kalman tuning; 1e-6 makes the fixed design diverge)",
                              POSITIVE)
+    design_damping_scale: float = _f(1.0, "Rayleigh damping (alpha and beta) of the "
+                                          "controller's design model / nominal: more damping "
+                                          "than the plant's widens the observer's and the "
+                                          "law's resonances (robustness to frequency error); "
+                                          "1: the nominal model", POSITIVE)
     deformation_ff: bool = _f(False, "references of u1, u18 = quasi-static strain of the "
                                      "reference acceleration at the pose instead of 0 "
                                      "(pycontroller.scheduling; beyond the paper)")

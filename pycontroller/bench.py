@@ -15,7 +15,14 @@ whose compute time exceeds Ts), the machine's load average, and on every constra
 deviation of the applied move from an independent exact solve of the same QP (qpOASES,
 :mod:`pycontroller.qp_reference`).
 
-Run: ``python -m pycontroller.bench [--steps 10000] [--Hp 20] [--Hc 10]``.
+With ``--preset NAME`` (a preset of :mod:`cosim.presets`, e.g. ``opspace``) the controller
+is the preset's: its horizons, weights, observer tuning, torque bounds and design model, on
+the same loop (the plant: the nominal linearization at home, measurement noise 1e-5 rad);
+the end-effector set-points of a joint-space move are the design's linear map of the crank
+set-points. Runs: nominal (against the bounds), torque noise PSD 1e-4, osqp for the
+constrained steps.
+
+Run: ``python -m pycontroller.bench [--steps 10000] [--Hp 20] [--Hc 10] [--preset NAME]``.
 """
 
 from __future__ import annotations
@@ -134,16 +141,29 @@ class _StepStats:
                            float(dev.max()), float(np.percentile(dev, 99.0)))
 
 
+def end_effector_columns(plant, q_sp: Array, layout: StateLayout) -> Array:  # noqa: ANN001
+    """(N, 2) end-effector set-points [m] of crank set-points ``q_sp`` (N, 2) [rad] on a
+    joint-space move: the design's linear map ``C(q_e) + dC/dq (q_D - q_e)`` (the end
+    effector's own reference, ``C_D = C(q_D)``, makes the second-order remainder of the
+    co-simulation's map vanish)."""
+    dx = np.zeros((q_sp.shape[0], plant.n_states))
+    dx[:, layout.q] = q_sp - plant.x_e[layout.q]
+    return plant.ee_e[None, :] + dx @ plant.C_ee.T
+
+
 def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: str,
         force_qp: bool = False, torque_psd: float = 0.0, seed: int = 0,
         disable_gc: bool = True, reference: ReferenceQp | None = None,
-        numpy_exact: bool = False) -> BenchResult:
+        numpy_exact: bool = False, design: LinearModel | None = None,
+        meas_std: float | None = None) -> BenchResult:
     """Closed loop of ``steps`` steps; the timed span is ``Controller.step`` only.
 
     ``torque_psd``: torque-noise PSD [N^2 m^2 s] (variance PSD / Ts per sample).
     ``reference``: exact solver for the deviation of the constrained steps' moves.
     ``numpy_exact``: constrained steps by the numpy implementation of the exact method
     instead of the compiled one (the reference of the speed-up).
+    ``design``: the controller's model (default ``linear``, the plant's).
+    ``meas_std``: std of the simulated measurement noise [rad] (default the observer's).
     """
     plant = discretize(linear, settings.Ts)
     layout = linear.layout if linear.layout is not None else DEFAULT_LAYOUT
@@ -151,17 +171,20 @@ def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: st
     if force_qp:  # (no polishing: most of these QPs have no active constraint to polish)
         settings = replace(settings, mpc=replace(settings.mpc, unconstrained_shortcut=False,
                                                  polishing=False))
-    ctrl = Controller(linear, settings)
+    ctrl = Controller(linear if design is None else design, settings)
     if numpy_exact:
         ctrl.mpc.use_numpy_exact()
     rng = np.random.default_rng(seed)
     sp = back_and_forth(plant.y_e, settings.Ts, layout)
     L = settings.mpc.Hp + 1
     table = np.array([sp(k) for k in range(steps + L)])
+    if settings.mpc.end_effector:
+        table = np.hstack([table, end_effector_columns(plant, table[:, q_y], layout)])
     x = plant.x_e.copy()
     A, B, C = plant.A, plant.B, plant.C
     torque_std = np.sqrt(torque_psd / settings.Ts)
-    meas_std = np.array(settings.noise.measurement_std)
+    meas_std = (np.array(settings.noise.measurement_std) if meas_std is None
+                else np.full(plant.n_outputs, meas_std))
     stats = _StepStats(steps, reference)
     tau_prev = None
     if disable_gc:
@@ -335,7 +358,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="skip the exact reference solves of the constrained steps")
     ap.add_argument("--strict", action="store_true",
                     help="exit with status 1 if a bound is missed")
+    ap.add_argument("--preset", default=None,
+                    help="the controller of this preset of cosim.presets (e.g. opspace); "
+                         "its horizons replace --Hp/--Hc")
     args = ap.parse_args(argv)
+    if args.preset is not None:
+        return main_preset(args)
     from pycontroller.linear_model import plant_model
 
     linear = plant_model()
@@ -387,6 +415,53 @@ def main(argv: list[str] | None = None) -> int:
     print(f"bounds (nominal and nearest design, CPU time): "
           f"{'met' if ok else 'NOT met'}; deviation: {'met' if ok_dev else 'NOT met'}")
     return 0 if (ok and ok_dev) or not args.strict else 1
+
+
+def main_preset(args: argparse.Namespace) -> int:
+    """``--preset``: the preset's controller on the benchmark loop (nominal, torque noise,
+    osqp); returns 0 (with ``--strict``: 1 if the nominal run misses a CPU-time bound)."""
+    from cosim import control
+    from cosim.presets import preset_values
+    from cosim.settings import make_settings
+    from pycontroller.linear_model import plant_model
+
+    cs = make_settings(preset_values(args.preset), check_fmu=False)
+    s = control.controller_settings(cs)
+    design = control.design_at(control.design_pose(cs), s, control.model_elements(cs),
+                               cs.design_damping_scale).linear
+    linear = plant_model()
+    Hp, Hc = s.mpc.Hp, s.mpc.Hc
+    print(f"pycontroller bench, preset {args.preset}: Hp={Hp} Hc={Hc} Ts=1 ms, {args.steps} "
+          f"steps, linearized plant at home, joint-space moves back and forth, measurement "
+          f"noise 1e-5 rad, |tau| <= {cs.tau_max:g} N m, |dtau| <= {cs.dtau_max:g} N m; "
+          f"{platform.processor() or platform.machine()}, python {platform.python_version()}, "
+          f"gc {'on' if args.keep_gc else 'off'}")
+    print(f"load average before: {_load()} on {os.cpu_count()} CPUs")
+    gc_off = not args.keep_gc
+    nd = Hc * 2
+    ref = None if args.no_reference else ReferenceQp(nd, 4 * nd)
+
+    def timed(*a, **kw) -> BenchResult:  # noqa: ANN002, ANN003
+        return checked(run, ref, linear, *a, disable_gc=gc_off, design=design,
+                       meas_std=1e-5, **kw)
+
+    nominal = timed(s, args.steps, "nominal")
+    others = [timed(s, args.steps, "torque noise PSD 1e-4", torque_psd=1e-4),
+              timed(with_solver(s, False), args.steps, "nominal, osqp (default eps)")]
+    print(f"load average after: {_load()}")
+    print("CPU time per step (time.thread_time, excludes preemption):")
+    print("  " + format_cpu(nominal, True))
+    for r in others:
+        print("  " + format_cpu(r, False))
+    print("wall clock per step (time.perf_counter):")
+    for r in [nominal, *others]:
+        print("  " + format_result(r))
+    print("constrained steps:")
+    for r in [nominal, *others]:
+        print("  " + format_qp(r))
+    ok = nominal.cpu_median <= TARGET_MEDIAN and nominal.cpu_p999 <= TARGET_P999
+    print(f"bounds (nominal, CPU time): {'met' if ok else 'NOT met'}")
+    return 0 if ok or not args.strict else 1
 
 
 if __name__ == "__main__":

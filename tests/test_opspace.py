@@ -141,6 +141,29 @@ def test_preset_loop_is_stable_at_the_test_poses() -> None:
     assert all(rho < 1.0 for rho in mg.nominal.values()), mg.nominal
 
 
+def test_design_damping_scale_scales_the_design_models_damping(home) -> None:
+    """``design_damping_scale`` k: every elastic mode of the design model keeps its natural
+    frequency and has k times its damping ratio (Rayleigh damping is linear in alpha and
+    beta); k = 1 is the nominal model itself."""
+    cs = control.controller_settings(make_settings({}, check_fmu=False))
+    q = home_q()
+    assert np.array_equal(control.design_at(q, cs, damping_scale=1.0).linear.F, home.F)
+
+    def modes(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ev = np.linalg.eigvals(F)
+        ev = ev[ev.imag > 1.0]                            # the oscillating (elastic) modes
+        ev = ev[np.argsort(np.abs(ev))]
+        return np.abs(ev), -ev.real / np.abs(ev)          # natural frequency [rad/s], zeta
+
+    w1, z1 = modes(home.F)
+    w3, z3 = modes(control.design_at(q, cs, damping_scale=3.0).linear.F)
+    under = 3.0 * z1 < 0.9              # modes that stay underdamped with 3x the damping
+    n = int(np.sum(under))
+    assert n >= 12 and under[:n].all()  # (the highest, stiffness-damped modes overdamp)
+    assert np.allclose(w3[:n], w1[:n], rtol=1e-9)
+    assert np.allclose(z3[:n], 3.0 * z1[:n], rtol=1e-6)
+
+
 def test_preview_bound_is_a_lower_bound() -> None:
     """On a short stretch of the T = 1 s line: the LP's optimum is below the error of the LP's
     own torques, which is within 1/cos(pi/n) of it, and below the error of any other torque

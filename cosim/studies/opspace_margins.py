@@ -59,7 +59,8 @@ def fixed_controller(s: Settings):
     from pycontroller import Controller
 
     cs = control.controller_settings(s)
-    return Controller(control.design_at(control.design_pose(s), cs), cs)
+    return Controller(control.design_at(control.design_pose(s), cs,
+                                       control.model_elements(s), s.design_damping_scale), cs)
 
 
 @dataclass(frozen=True)
@@ -100,3 +101,17 @@ def margins(values: dict[str, Any], with_gain: bool = True) -> Margins:
     robust = {name: loop_radius(ctrl, discrete_plant(poses["home"], e, m, s.Ts))
               for name, (e, m) in ROBUSTNESS_PLANTS.items()}
     return Margins(nominal, gain, robust)
+
+
+def loop_radii(values: dict[str, Any]) -> dict[tuple[str, str], float]:
+    """Spectral radius of the configuration's frozen loop (settings ``values`` on top of the
+    defaults) on every plant at every test pose: ``(plant, pose) -> radius``, the plant
+    ``"nominal"`` or a name of :data:`ROBUSTNESS_PLANTS`. All < 1: the loop is stable on the
+    nominal and every robustness plant at the four test poses."""
+    from pycontroller.margins import loop_radius
+
+    s = make_settings(values, check_fmu=False)
+    ctrl = fixed_controller(s)
+    plants = {"nominal": (1.0, 1.0), **ROBUSTNESS_PLANTS}
+    return {(p, pose): loop_radius(ctrl, discrete_plant(q, e, m, s.Ts))
+            for p, (e, m) in plants.items() for pose, q in test_poses().items()}
