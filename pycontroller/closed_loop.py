@@ -21,19 +21,23 @@ from pycontroller.linear_model import Array
 from pycontroller.prediction import DiscreteModel
 
 
-def closed_loop_matrix(ctrl: Controller, plant: DiscreteModel | None = None) -> Array:
+def closed_loop_matrix(ctrl: Controller, plant: DiscreteModel | None = None,
+                       law: Controller | None = None) -> Array:
     """Closed-loop transition matrix (n + na + m square) of ``ctrl`` on ``plant``.
 
     Args:
         ctrl: a controller (its current design, gain and unconstrained MPC law are used).
         plant: discrete plant in deviations; default the controller's own model.
+        law: take the unconstrained MPC law from this controller instead (same augmented
+            state), ``ctrl`` keeping the observer: e.g. to tell an observer's model error
+            from the law's.
     """
     model = ctrl.observer.model
     p = plant if plant is not None else model.base
     Aa, Ba, Ca = model.A, model.B, model.C
     K = ctrl.observer.kf.K
     n, na, m = p.n_states, model.n_aug, p.n_inputs
-    L = ctrl.mpc.first_move_gain  # (m, na + m + Hp nz)
+    L = (law if law is not None else ctrl).mpc.first_move_gain  # (m, na + m + Hp nz)
     Lx, Lw = L[:, :na], L[:, na:na + m]
     IKC = np.eye(na) - K @ Ca
     # xa(k) = Xx x + Xa xa(k-1) + Xw w(k-1)
@@ -55,6 +59,26 @@ def closed_loop_matrix(ctrl: Controller, plant: DiscreteModel | None = None) -> 
     M[n + na:, n:n + na] = Wa
     M[n + na:, n + na:] = Ww
     return M
+
+
+def state_feedback_matrix(ctrl: Controller, plant: DiscreteModel) -> Array:
+    """Transition matrix (n + m square) of ``ctrl``'s unconstrained law on ``plant`` with the
+    plant state known (no observer, disturbance estimates zero); loop state
+    ``[x(k); w(k-1)]``: ``w(k) = w(k-1) + L_x x(k) + L_w w(k-1)``, ``x(k+1) = Ap x + Bp w(k)``."""
+    na = ctrl.observer.model.n_aug
+    n, m = plant.n_states, plant.n_inputs
+    L = ctrl.mpc.first_move_gain
+    Lx, Lw = L[:, :n], L[:, na:na + m]
+    Ww = np.eye(m) + Lw
+    return np.block([[plant.A + plant.B @ Lx, plant.B @ Ww], [Lx, Ww]])
+
+
+def leading_eigenvalue(M: Array, Ts: float) -> tuple[float, float]:
+    """``(|z|, f)`` of the eigenvalue of ``M`` with the largest modulus, ``f`` its frequency
+    ``|arg z| / (2 pi Ts)`` [Hz] (at most the Nyquist frequency)."""
+    ev = np.linalg.eigvals(M)
+    z = ev[int(np.argmax(np.abs(ev)))]
+    return float(abs(z)), float(abs(np.angle(z)) / (2.0 * np.pi * Ts))
 
 
 def spectral_radius(M: Array) -> float:

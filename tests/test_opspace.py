@@ -164,6 +164,32 @@ def test_design_damping_scale_scales_the_design_models_damping(home) -> None:
     assert np.allclose(z3[:n], 3.0 * z1[:n], rtol=1e-6)
 
 
+def test_loop_on_its_own_model_separates_into_law_and_observer(home) -> None:
+    """Separation principle: on the design's own plant the frozen loop's eigenvalues are those
+    of the law with the state known and those of the observer's error dynamics
+    ``(I - K C) A``; on a mismatched plant (E -20 %) they are not."""
+    from pycontroller.closed_loop import closed_loop_matrix, state_feedback_matrix
+
+    ctrl = Controller(home, ControllerSettings())
+    model = ctrl.observer.model
+    obs_err = (np.eye(model.n_aug) - ctrl.observer.kf.K @ model.C) @ model.A
+
+    def unmatched(plant) -> float:  # noqa: ANN001
+        got = list(np.linalg.eigvals(closed_loop_matrix(ctrl, plant)))
+        want = np.concatenate([np.linalg.eigvals(state_feedback_matrix(ctrl, plant)),
+                               np.linalg.eigvals(obs_err)])
+        worst = 0.0
+        for z in want:                      # greedy nearest match
+            i = int(np.argmin(np.abs(np.array(got) - z)))
+            worst = max(worst, abs(got.pop(i) - z))
+        return worst
+
+    assert unmatched(model.base) < 1e-6
+    from cosim.studies.opspace_margins import discrete_plant
+
+    assert unmatched(discrete_plant(home_q(), 0.8, 1.0)) > 1e-3
+
+
 def test_preview_bound_is_a_lower_bound() -> None:
     """On a short stretch of the T = 1 s line: the LP's optimum is below the error of the LP's
     own torques, which is within 1/cos(pi/n) of it, and below the error of any other torque

@@ -29,7 +29,13 @@ from cosim.studies.common import (
     save,
     status_cell,
 )
-from cosim.studies.opspace_margins import ROBUSTNESS_PLANTS, margins
+from cosim.studies.opspace_margins import (
+    ROBUSTNESS_PLANTS,
+    SPLIT_LOOPS,
+    loop_radii,
+    margins,
+    mismatch_split,
+)
 from cosim.units import MM, MRAD
 
 #: Span [s] of each line the offline bound covers, from the start, where the largest error
@@ -227,6 +233,22 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
                      "gain": mg.gain, "robust": mg.robust})
     mar = markdown_table(["config", "plant at", "frozen-loop spectral radius",
                           "stable plant-gain factors"], mar_rows)
+    split_rows = []
+    for c, values in configs().items():
+        radii = loop_radii(values)
+        rob = {k: v for k, v in radii.items() if k[0] != "nominal"}
+        (wp, wpose) = max(rob, key=rob.get)
+        split_rows.append([c, f"worst of the 6 plants x 4 test poses: {wp}, {wpose}",
+                           SPLIT_LOOPS["as run"], f"{rob[(wp, wpose)]:.6f}", "—"])
+        worst = max(ROBUSTNESS_PLANTS, key=lambda p: radii[(p, "home")])
+        e, m = ROBUSTNESS_PLANTS[worst]
+        for loop, (z, f) in mismatch_split(values, e, m).items():
+            split_rows.append([c, f"{worst} at home", f"{loop}: {SPLIT_LOOPS[loop]}",
+                               f"{z:.6f}", f"{f:.1f}"])
+        data.append({"config": c, "test": "loop radii",
+                     "radii": {f"{p} / {q}": v for (p, q), v in radii.items()}})
+    split = markdown_table(["config", "plant, pose", "loop (what is on the design model)",
+                            "largest |z|", "its frequency [Hz]"], split_rows)
     b_rows, b_data = _bound_rows(size)
     data += [{"test": "bound", **d} for d in b_data]
     bnd = markdown_table(["line", "span", "torque bound [N m]", "bound [mm]",
@@ -235,6 +257,9 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
                           "Refined-mesh and energy-consistent plants (both designs on the "
                           "1,2,2,1 / erls model):", pair,
                           "Frozen-loop margins (linear, design at home):", mar,
+                          "Robust stability of the frozen loop, and which part of the "
+                          "controller fails on the worst robustness plant (observer and law "
+                          "each also designed on the plant's own model):", split,
                           "Offline optimal-control bound (linearized plant, path known):",
                           bnd])
     by = {(d["config"], d["test"]): d for d in data if "ee_error_max" in d}

@@ -115,3 +115,43 @@ def loop_radii(values: dict[str, Any]) -> dict[tuple[str, str], float]:
     plants = {"nominal": (1.0, 1.0), **ROBUSTNESS_PLANTS}
     return {(p, pose): loop_radius(ctrl, discrete_plant(q, e, m, s.Ts))
             for p, (e, m) in plants.items() for pose, q in test_poses().items()}
+
+
+#: The loops of :func:`mismatch_split`: name -> what is built on the plant's own model.
+SPLIT_LOOPS: dict[str, str] = {
+    "as run": "observer and law on the design model",
+    "observer on the plant's model": "law on the design model",
+    "law on the plant's model": "observer on the design model",
+    "plant state known": "law on the design model, no observer",
+}
+
+
+def mismatch_split(values: dict[str, Any], e_scale: float, m_scale: float,
+                   pose: str = "home") -> dict[str, tuple[float, float]]:
+    """Which part of the controller loses stability on a mismatched plant (E, m scaled),
+    frozen loop at ``pose``: loop name of :data:`SPLIT_LOOPS` -> ``(|z|, f [Hz])`` of its
+    leading eigenvalue. The observer and the law are each designed once on the design model
+    (as run) and once on the plant's own linearization (same settings)."""
+    from fmu_build.model.params import DEFAULT_PARAMS as P
+    from pycontroller import Controller, Design
+    from pycontroller.closed_loop import (
+        closed_loop_matrix,
+        leading_eigenvalue,
+        state_feedback_matrix,
+    )
+    from pycontroller.linear_model import plant_model
+
+    s = make_settings(values, check_fmu=False)
+    cs = control.controller_settings(s)
+    ctrl = fixed_controller(s)
+    q = test_poses()[pose]
+    plant = discrete_plant(q, e_scale, m_scale, s.Ts)
+    own = Controller(Design.build(plant_model(control.design_pose(s),
+                                              P.with_(E=P.E * e_scale, m=P.m * m_scale)),
+                                  cs), cs)
+    return {"as run": leading_eigenvalue(closed_loop_matrix(ctrl, plant), s.Ts),
+            "observer on the plant's model":
+                leading_eigenvalue(closed_loop_matrix(own, plant, law=ctrl), s.Ts),
+            "law on the plant's model":
+                leading_eigenvalue(closed_loop_matrix(ctrl, plant, law=own), s.Ts),
+            "plant state known": leading_eigenvalue(state_feedback_matrix(ctrl, plant), s.Ts)}
