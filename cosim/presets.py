@@ -8,7 +8,13 @@ paper's configuration (the reproduction).
 ``opspace``: the MPC that aims at the end effector (docs/controller.md, "Operational-space
 MPC"): the cost weighs the end-effector error ``C - C_D`` over the horizon next to the
 deformation, torque and joint terms. Its values come from the tuning procedure of
-:mod:`cosim.studies.opspace_tuning` (on the T = 0.8 s line and the joint test only).
+:mod:`cosim.studies.opspace_tuning` (on the T = 0.8 s line and the joint test only) with the
+screen's constraint on the nominal plant only.
+
+``opspace-robust``: the same procedure with the frozen loop stable on the nominal plant and on
+every robustness plant (E, m +-20 % together and apart) at the four test poses as the
+screen's hard constraint; a design model with 2.6 times the nominal damping and the
+deformation feedforward. It trades tracking for that robustness (docs/controller.md).
 """
 
 from __future__ import annotations
@@ -37,6 +43,15 @@ PRESETS: dict[str, Preset] = {
         {"Hp": 30, "Hc": 10, "w_ee": 9.1e4, "w_dtau": 14.0, "w_tau": 0.065,
          "w_u1": 1400.0, "w_u18": 920.0, "w_q1": 240.0, "w_q2": 410.0,
          "obs_meas_std": 8.9e-4, "tau_max": 2.0, "dtau_max": 0.2},
+    ),
+    "opspace-robust": Preset(
+        "MPC aiming at the end effector whose frozen loop is stable with E and m +-20 % "
+        "(together and apart) at every test pose (tuned like opspace, that stability a hard "
+        "constraint); tracks less well",
+        {"Hp": 30, "Hc": 5, "w_ee": 3.5e4, "w_dtau": 47.0, "w_tau": 0.0026,
+         "w_u1": 25000.0, "w_u18": 22000.0, "w_q1": 140.0, "w_q2": 300.0,
+         "obs_meas_std": 4.2e-6, "design_damping_scale": 2.6, "deformation_ff": True,
+         "tau_max": 2.0, "dtau_max": 0.2},
     ),
 }
 

@@ -190,6 +190,30 @@ def test_loop_on_its_own_model_separates_into_law_and_observer(home) -> None:
     assert unmatched(discrete_plant(home_q(), 0.8, 1.0)) > 1e-3
 
 
+def test_robust_preset_loop_is_stable_on_every_robustness_plant_at_the_test_poses() -> None:
+    """The opspace-robust preset's frozen loop is stable on the nominal plant and on each
+    robustness plant (E, m +-20 % together and apart) at the four test poses (28 loops); the
+    opspace preset's is not (E -20 %)."""
+    from cosim.studies.opspace_margins import ROBUSTNESS_PLANTS, loop_radii
+
+    radii = loop_radii(preset_values("opspace-robust"))
+    assert len(radii) == 4 * (1 + len(ROBUSTNESS_PLANTS))
+    assert max(radii.values()) < 1.0, max(radii, key=radii.get)
+    assert loop_radii(preset_values("opspace"))[("E -20 %", "home")] > 1.0
+
+
+def test_screen_keeps_only_loops_stable_on_every_robustness_plant() -> None:
+    """The tuning's screen rejects the opspace preset (unstable on E -20 %) and keeps the
+    robust one, with its largest radius as the score."""
+    from cosim.studies.opspace_margins import loop_radii
+    from cosim.studies.opspace_tuning import screen
+
+    robust = preset_values("opspace-robust")
+    kept = screen([preset_values("opspace"), robust], keep=4)
+    assert [c for _, c in kept] == [robust]
+    assert kept[0][0] == max(loop_radii(robust).values())
+
+
 def test_preview_bound_is_a_lower_bound() -> None:
     """On a short stretch of the T = 1 s line: the LP's optimum is below the error of the LP's
     own torques, which is within 1/cos(pi/n) of it, and below the error of any other torque

@@ -45,8 +45,10 @@ SPAN = 0.15
 
 #: Configurations compared: name -> settings (the paper's = the defaults).
 def configs() -> dict[str, dict[str, Any]]:
-    """``paper`` (the defaults) and ``opspace`` (the preset)."""
-    return {"paper": {}, "opspace": preset_values("opspace")}
+    """``paper`` (the defaults), ``opspace`` (the preset) and ``opspace-robust`` (the preset
+    whose frozen loop is stable on every robustness plant)."""
+    return {"paper": {}, "opspace": preset_values("opspace"),
+            "opspace-robust": preset_values("opspace-robust")}
 
 
 #: The tests: name -> settings. Targets of the preset in the comments.
@@ -291,7 +293,14 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
             "torque bound (the frozen loop on those plants is unstable, margins table). The "
             "offline bound with torques no larger than the paper's peak is a few µm: the "
             "targets are not out of reach on the linearized plant; what limits the preset is "
-            "robustness to the plant mismatch.")
+            "robustness to the plant mismatch. The opspace-robust preset, tuned by the same "
+            "procedure with a frozen loop stable on every robustness plant at every test pose "
+            "as a hard constraint, has "
+            f"{rob_ok['opspace-robust'][0]}/{rob_ok['opspace-robust'][1]} robustness runs "
+            "stable, at the price of the tracking: max end-effector error "
+            f"{fig_of('opspace-robust', 'line T=1 s', 'ee_error_max', MM)} mm at T = 1 s and "
+            f"{fig_of('opspace-robust', 'line T=0.5 s', 'ee_error_max', MM)} mm at T = 0.5 s, "
+            f"joint-test k2 {fig_of('opspace-robust', 'joint', 'k2', MRAD)} mrad.")
     return StudyResult(
         "opspace", "Operational-space MPC: the end effector in the cost (beyond the paper)",
         path, tables, data,

@@ -103,18 +103,33 @@ def margins(values: dict[str, Any], with_gain: bool = True) -> Margins:
     return Margins(nominal, gain, robust)
 
 
-def loop_radii(values: dict[str, Any]) -> dict[tuple[str, str], float]:
+#: The order :func:`loop_radii` visits the plants in: the two that fail first (the
+#: frequencies moved down by about 10 %), then the nominal plant and the others.
+LOOP_ORDER = ("E -20 %", "m +20 %", "nominal", "E +20 %", "m -20 %", "E, m -20 %",
+              "E, m +20 %")
+
+
+def loop_radii(values: dict[str, Any],
+               stop_at: float | None = None) -> dict[tuple[str, str], float]:
     """Spectral radius of the configuration's frozen loop (settings ``values`` on top of the
     defaults) on every plant at every test pose: ``(plant, pose) -> radius``, the plant
-    ``"nominal"`` or a name of :data:`ROBUSTNESS_PLANTS`. All < 1: the loop is stable on the
-    nominal and every robustness plant at the four test poses."""
+    ``"nominal"`` or a name of :data:`ROBUSTNESS_PLANTS` (in :data:`LOOP_ORDER`). All < 1:
+    the loop is stable on the nominal and every robustness plant at the four test poses.
+    ``stop_at``: return as soon as a radius reaches it (the dict then holds the loops
+    visited so far, the last one that radius)."""
     from pycontroller.margins import loop_radius
 
     s = make_settings(values, check_fmu=False)
     ctrl = fixed_controller(s)
     plants = {"nominal": (1.0, 1.0), **ROBUSTNESS_PLANTS}
-    return {(p, pose): loop_radius(ctrl, discrete_plant(q, e, m, s.Ts))
-            for p, (e, m) in plants.items() for pose, q in test_poses().items()}
+    out: dict[tuple[str, str], float] = {}
+    for p in LOOP_ORDER:
+        e, m = plants[p]
+        for pose, q in test_poses().items():
+            out[(p, pose)] = r = loop_radius(ctrl, discrete_plant(q, e, m, s.Ts))
+            if stop_at is not None and r >= stop_at:
+                return out
+    return out
 
 
 #: The loops of :func:`mismatch_split`: name -> what is built on the plant's own model.

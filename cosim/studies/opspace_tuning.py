@@ -6,7 +6,8 @@ judged on other tests (T = 1 s and T = 0.5 s lines, the robustness runs with tor
 1. **Sample** ``--samples`` candidates (seeded, log-uniform in each range of :data:`SPACE`,
    uniform over :data:`CHOICES`): the end-effector weight, the torque and torque-increment
    weights, the deformation and joint weights (scale factors on the paper's), the observer's
-   measurement std, the design model's damping factor, the horizons; MATLAB's weight
+   measurement std, the design model's damping factor, the horizons, the deformation
+   feedforward on or off; MATLAB's weight
    convention, the fixed design at home, and the torque bounds of :data:`FIXED`.
 2. **Linear screen** (no FMU, :func:`cosim.studies.opspace_margins.loop_radii`). Hard
    constraint: the frozen loop is stable (spectral radius < 1) on the nominal plant **and on
@@ -19,8 +20,10 @@ judged on other tests (T = 1 s and T = 0.5 s lines, the robustness runs with tor
    after those that meet it, by k2.
 4. **Refinement**, ``--rounds`` times: the ``--seeds`` best of the ranking so far are each
    perturbed ``--per-seed`` times (every continuous value times ``exp(N(0, SIGMA^2))``, the
-   horizons kept), and the perturbed candidates go through steps 2 and 3 and into the
-   ranking.
+   horizons and the switches kept); the first ``--keep`` of them (best seed first) that meet
+   the screen's constraint are co-simulated as in step 3 and join the ranking. (Ranking
+   them by the screen's score instead would favour the most sluggish loops.) ``--resume``
+   continues the refinement from an earlier run's ``--out``.
 5. The winner's values, rounded to 2 significant digits, are the preset
    (:data:`cosim.presets.PRESETS`) if the rounded values pass the screen too; the run prints
    them with every co-simulated candidate's figures.
@@ -45,14 +48,17 @@ import numpy as np
 SPACE: dict[str, tuple[float, float]] = {
     "w_ee": (3.0e2, 1.0e5),
     "w_dtau": (1.0, 1000.0),
-    "w_tau": (0.01, 1.0),
+    "w_tau": (1.0e-3, 1.0),
     "deformation_scale": (0.3, 50.0),   # x (w_u1, w_u18) = (3000, 2000)
     "joint_scale": (0.01, 1.0),         # x (w_q1, w_q2) = (4000, 7000)
     "obs_meas_std": (1.0e-6, 1.0e-2),
     "design_damping_scale": (1.0, 10.0),
 }
-#: Discrete choices (uniform).
-CHOICES: dict[str, tuple[int, ...]] = {"Hp": (10, 20, 30), "Hc": (5, 10)}
+#: Discrete choices (uniform). ``deformation_ff``: the references of u1, u18 are the
+#: quasi-static strain of the reference acceleration instead of 0, so a high deformation
+#: weight (which the robust loops need) does not hold the links back against the motion.
+CHOICES: dict[str, tuple[Any, ...]] = {"Hp": (10, 20, 30), "Hc": (5, 10),
+                                       "deformation_ff": (False, True)}
 #: Fixed part of every candidate: actuator limits. The joint test's references have velocity
 #: steps (infinite acceleration) at its ramp ends; with the end effector weighed, an unbounded
 #: MPC answers them with tens of N m (the paper's configuration peaks at 0.9 N m), and the
@@ -68,7 +74,7 @@ K2_MAX = 1.0e-4
 SIGMA = 0.4
 
 
-def _candidate(x: dict[str, float], c: dict[str, int]) -> dict[str, Any]:
+def _candidate(x: dict[str, float], c: dict[str, Any]) -> dict[str, Any]:
     """Settings of a candidate from its continuous values ``x`` (scales included) and its
     horizons ``c``."""
     x = dict(x)
@@ -86,7 +92,7 @@ def sample(n: int, seed: int) -> list[dict[str, Any]]:
     for _ in range(n):
         x = {k: float(np.exp(rng.uniform(math.log(a), math.log(b))))
              for k, (a, b) in SPACE.items()}
-        c = {k: int(rng.choice(v)) for k, v in CHOICES.items()}
+        c = {k: v[int(rng.integers(len(v)))] for k, v in CHOICES.items()}
         out.append(_candidate(x, c))
     return out
 
@@ -115,15 +121,18 @@ def rounded(values: dict[str, Any], digits: int = 2) -> dict[str, Any]:
 
 def score(c: dict[str, Any]) -> float:
     """The screen's score of ``c``: the largest frozen-loop spectral radius over the nominal
-    and the robustness plants at the test poses (< 1: the constraint is met)."""
+    and the robustness plants at the test poses (< 1: the constraint is met; for a candidate
+    that misses it, the first radius >= 1 found)."""
     from cosim.studies.opspace_margins import loop_radii
 
-    return max(loop_radii(c).values())
+    return max(loop_radii(c, stop_at=1.0).values())
 
 
-def screen(cands: list[dict[str, Any]], keep: int) -> list[tuple[float, dict[str, Any]]]:
-    """Step 2: ``(score, candidate)`` of the ``keep`` lowest scores among the candidates whose
-    frozen loop is stable on every plant at every test pose."""
+def screen(cands: list[dict[str, Any]], keep: int,
+           by_score: bool = True) -> list[tuple[float, dict[str, Any]]]:
+    """Step 2: ``(score, candidate)`` of the candidates whose frozen loop is stable on every
+    plant at every test pose: the ``keep`` lowest scores, or (``by_score`` False) the first
+    ``keep`` in the order given."""
     scored = []
     for c in cands:
         try:
@@ -132,7 +141,10 @@ def screen(cands: list[dict[str, Any]], keep: int) -> list[tuple[float, dict[str
             continue
         if sc < 1.0:
             scored.append((sc, c))
-    scored.sort(key=lambda sc: sc[0])
+            if not by_score and len(scored) == keep:
+                break
+    if by_score:
+        scored.sort(key=lambda sc: sc[0])
     return scored[:keep]
 
 
@@ -166,23 +178,34 @@ def rank(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def tune(samples: int, keep: int, seed: int, rounds: int, seeds: int, per_seed: int,
-         jobs: int = 1, log: Any = None) -> list[dict[str, Any]]:
+         jobs: int = 1, log: Any = None,
+         start: list[dict[str, Any]] | None = None,
+         on_round: Any = None) -> list[dict[str, Any]]:
     """Steps 1-4; the ranking of every co-simulated candidate (best first). ``log``: a
-    callable taking one line of progress (default: none)."""
-    rng = np.random.default_rng(seed + 1)
+    callable taking one line of progress (default: none). ``start``: a ranking of an earlier
+    run (its ``ranking``): steps 1-3 are skipped and the refinement continues from it.
+    ``on_round``: called with the ranking after step 3 and after every round (a checkpoint)."""
+    rng = np.random.default_rng(seed + 1 + (len(start) if start else 0))
     say = log or (lambda _line: None)
-    kept = screen(sample(samples, seed), keep)
-    say(f"screen: {len(kept)} of {samples} samples stable on every plant and pose")
-    rows = cosimulate(kept, jobs)
+    if start is None:
+        kept = screen(sample(samples, seed), keep)
+        say(f"screen: {len(kept)} of {samples} samples stable on every plant and pose")
+        rows = cosimulate(kept, jobs)
+    else:
+        rows = rank(start)
+    if on_round is not None:
+        on_round(rows)
     for r in range(rounds):
         best = rows[:seeds]
         cands = [d for row in best for d in perturb(row["values"], per_seed, rng)]
-        kept = screen(cands, keep)
+        kept = screen(cands, keep, by_score=False)
         rows = rank(rows + cosimulate(kept, jobs))
         top = rows[0] if rows else None
         say(f"round {r + 1}: {len(kept)} of {len(cands)} neighbours stable; best "
             + (f"T=0.8 ee {top['ee_08'] * 1e3:.3f} mm, k2 {top['k2_joint'] * 1e3:.4f} mrad"
                if top else "none"))
+        if on_round is not None:
+            on_round(rows)
     return rows
 
 
@@ -198,9 +221,27 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--per-seed", type=int, default=40)
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--out", default=None, help="write the ranking as JSON here")
+    ap.add_argument("--resume", default=None,
+                    help="continue the refinement from the ranking of an earlier --out")
     args = ap.parse_args(argv)
+    import os
+    import pathlib
+
+    start = None
+    if args.resume:
+        start = json.loads(pathlib.Path(args.resume).read_text())["ranking"]
+
+    def write(rows: list[dict[str, Any]]) -> None:
+        if not args.out:
+            return
+        out = pathlib.Path(args.out)
+        tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps({"args": vars(args), "ranking": rows}, indent=1))
+        tmp.replace(out)  # atomic
+
     rows = tune(args.samples, args.keep, args.seed, args.rounds, args.seeds, args.per_seed,
-                args.jobs, log=lambda line: print(line, flush=True))
+                args.jobs, log=lambda line: print(line, flush=True), start=start,
+                on_round=write)
     for r in rows:
         print(f"score {r['score']:.6f}  T=0.8 ee {r['ee_08'] * 1e3:.3f} mm  joint k2 "
               f"{r['k2_joint'] * 1e3:.4f} mrad  {'ok ' if r['feasible'] else 'k2!'} "
@@ -208,14 +249,6 @@ def main(argv: list[str] | None = None) -> int:
     if rows:
         chosen = rounded(rows[0]["values"])
         print("chosen:", json.dumps(chosen), f"(rounded: screen score {score(chosen):.6f})")
-    if args.out:
-        import os
-        import pathlib
-
-        out = pathlib.Path(args.out)
-        tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-        tmp.write_text(json.dumps({"args": vars(args), "ranking": rows}, indent=1))
-        tmp.replace(out)  # atomic
     return 0
 
 
