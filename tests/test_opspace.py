@@ -259,3 +259,18 @@ def test_preset_meets_its_target_on_the_one_second_line(fmu: str) -> None:
                              "fmu": fmu, "frozen_check": False}))
     assert res.ok, res.message
     assert res.merit["ee_error_max"] <= 0.3e-3
+
+
+def test_bench_runs_a_presets_controller(capsys) -> None:
+    """``python -m pycontroller.bench --preset opspace-robust``: the preset's horizons and
+    bounds on the benchmark loop, its end-effector set-points from the crank set-points (zero
+    deviation from the design's C on the home pose)."""
+    from pycontroller.bench import end_effector_columns, main
+
+    plant = discretize(plant_model())
+    lay = plant.layout
+    cols = end_effector_columns(plant, np.tile(plant.x_e[lay.q], (3, 1)), lay)
+    assert np.array_equal(cols, np.tile(plant.ee_e, (3, 1)))
+    assert main(["--preset", "opspace-robust", "--steps", "300", "--no-reference"]) == 0
+    out = capsys.readouterr().out
+    assert "preset opspace-robust: Hp=30 Hc=5" in out and "|tau| <= 2 N m" in out

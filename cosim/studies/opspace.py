@@ -238,10 +238,10 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
     split_rows = []
     for c, values in configs().items():
         radii = loop_radii(values)
-        rob = {k: v for k, v in radii.items() if k[0] != "nominal"}
-        (wp, wpose) = max(rob, key=rob.get)
+        off = {k: v for k, v in radii.items() if k[0] != "nominal"}
+        (wp, wpose) = max(off, key=off.get)
         split_rows.append([c, f"worst of the 6 plants x 4 test poses: {wp}, {wpose}",
-                           SPLIT_LOOPS["as run"], f"{rob[(wp, wpose)]:.6f}", "—"])
+                           SPLIT_LOOPS["as run"], f"{off[(wp, wpose)]:.6f}", "—"])
         worst = max(ROBUSTNESS_PLANTS, key=lambda p: radii[(p, "home")])
         e, m = ROBUSTNESS_PLANTS[worst]
         for loop, (z, f) in mismatch_split(values, e, m).items():
