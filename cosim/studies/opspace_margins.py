@@ -170,3 +170,37 @@ def mismatch_split(values: dict[str, Any], e_scale: float, m_scale: float,
             "law on the plant's model":
                 leading_eigenvalue(closed_loop_matrix(ctrl, plant, law=own), s.Ts),
             "plant state known": leading_eigenvalue(state_feedback_matrix(ctrl, plant), s.Ts)}
+
+
+def increment_std(values: dict[str, Any], torque_psd: float = 1.0e-4,
+                  plants: tuple[str, ...] = LOOP_ORDER) -> dict[tuple[str, str], float]:
+    """Stationary std [N m per sample] of the torque increment the unconstrained law commands
+    under white torque noise of PSD ``torque_psd`` [N^2 m^2 s] (variance PSD / Ts per sample
+    on each motor), frozen loop on each plant at each test pose: ``(plant, pose) -> the larger
+    motor's std`` (discrete Lyapunov equation of the loop; inf where the loop is unstable).
+    Well above the increment bound, the noisy runs are saturated loops that the linear
+    stability does not describe."""
+    import scipy.linalg as sla
+
+    from pycontroller.closed_loop import closed_loop_matrix, spectral_radius
+
+    s = make_settings(values, check_fmu=False)
+    ctrl = fixed_controller(s)
+    table = {"nominal": (1.0, 1.0), **ROBUSTNESS_PLANTS}
+    out: dict[tuple[str, str], float] = {}
+    for p in plants:
+        e, m = table[p]
+        for pose, q in test_poses().items():
+            plant = discrete_plant(q, e, m, s.Ts)
+            M = closed_loop_matrix(ctrl, plant)
+            if spectral_radius(M) >= 1.0:
+                out[(p, pose)] = math.inf
+                continue
+            n, nu = plant.n_states, plant.n_inputs
+            E = np.zeros((M.shape[0], nu))
+            E[:n] = plant.B
+            S = sla.solve_discrete_lyapunov(M, (torque_psd / s.Ts) * (E @ E.T))
+            D = M[-nu:].copy()              # w(k) - w(k-1) from the loop state
+            D[:, -nu:] -= np.eye(nu)
+            out[(p, pose)] = float(np.sqrt(np.diag(D @ S @ D.T)).max())
+    return out

@@ -128,18 +128,30 @@ def score(c: dict[str, Any]) -> float:
     return max(loop_radii(c, stop_at=1.0).values())
 
 
-def screen(cands: list[dict[str, Any]], keep: int,
-           by_score: bool = True) -> list[tuple[float, dict[str, Any]]]:
+def noise_ok(c: dict[str, Any], ratio: float | None) -> bool:
+    """Whether ``c``'s unconstrained law, under the robustness runs' torque noise (PSD 1e-4),
+    commands increments with std at most ``ratio`` times its increment bound on every plant
+    at every test pose (:func:`cosim.studies.opspace_margins.increment_std`); always true
+    for ``ratio`` None."""
+    if ratio is None:
+        return True
+    from cosim.studies.opspace_margins import increment_std
+
+    return max(increment_std(c).values()) <= ratio * float(c["dtau_max"])
+
+
+def screen(cands: list[dict[str, Any]], keep: int, by_score: bool = True,
+           noise_ratio: float | None = None) -> list[tuple[float, dict[str, Any]]]:
     """Step 2: ``(score, candidate)`` of the candidates whose frozen loop is stable on every
-    plant at every test pose: the ``keep`` lowest scores, or (``by_score`` False) the first
-    ``keep`` in the order given."""
+    plant at every test pose (and, with ``noise_ratio``, :func:`noise_ok`): the ``keep``
+    lowest scores, or (``by_score`` False) the first ``keep`` in the order given."""
     scored = []
     for c in cands:
         try:
             sc = score(c)
         except (ValueError, np.linalg.LinAlgError):  # no stabilizing observer gain
             continue
-        if sc < 1.0:
+        if sc < 1.0 and noise_ok(c, noise_ratio):
             scored.append((sc, c))
             if not by_score and len(scored) == keep:
                 break
@@ -180,15 +192,16 @@ def rank(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 def tune(samples: int, keep: int, seed: int, rounds: int, seeds: int, per_seed: int,
          jobs: int = 1, log: Any = None,
          start: list[dict[str, Any]] | None = None,
-         on_round: Any = None) -> list[dict[str, Any]]:
+         on_round: Any = None, noise_ratio: float | None = None) -> list[dict[str, Any]]:
     """Steps 1-4; the ranking of every co-simulated candidate (best first). ``log``: a
     callable taking one line of progress (default: none). ``start``: a ranking of an earlier
     run (its ``ranking``): steps 1-3 are skipped and the refinement continues from it.
-    ``on_round``: called with the ranking after step 3 and after every round (a checkpoint)."""
+    ``on_round``: called with the ranking after step 3 and after every round (a checkpoint).
+    ``noise_ratio``: the screen's second constraint (:func:`noise_ok`; None: off)."""
     rng = np.random.default_rng(seed + 1 + (len(start) if start else 0))
     say = log or (lambda _line: None)
     if start is None:
-        kept = screen(sample(samples, seed), keep)
+        kept = screen(sample(samples, seed), keep, noise_ratio=noise_ratio)
         say(f"screen: {len(kept)} of {samples} samples stable on every plant and pose")
         rows = cosimulate(kept, jobs)
     else:
@@ -198,7 +211,7 @@ def tune(samples: int, keep: int, seed: int, rounds: int, seeds: int, per_seed: 
     for r in range(rounds):
         best = rows[:seeds]
         cands = [d for row in best for d in perturb(row["values"], per_seed, rng)]
-        kept = screen(cands, keep, by_score=False)
+        kept = screen(cands, keep, by_score=False, noise_ratio=noise_ratio)
         rows = rank(rows + cosimulate(kept, jobs))
         top = rows[0] if rows else None
         say(f"round {r + 1}: {len(kept)} of {len(cands)} neighbours stable; best "
@@ -221,6 +234,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--per-seed", type=int, default=40)
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--out", default=None, help="write the ranking as JSON here")
+    ap.add_argument("--noise-ratio", type=float, default=None,
+                    help="also require the law's increment std under the torque noise <= "
+                         "this times the increment bound on every plant and pose")
     ap.add_argument("--resume", default=None,
                     help="continue the refinement from the ranking of an earlier --out")
     args = ap.parse_args(argv)
@@ -241,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
 
     rows = tune(args.samples, args.keep, args.seed, args.rounds, args.seeds, args.per_seed,
                 args.jobs, log=lambda line: print(line, flush=True), start=start,
-                on_round=write)
+                on_round=write, noise_ratio=args.noise_ratio)
     for r in rows:
         print(f"score {r['score']:.6f}  T=0.8 ee {r['ee_08'] * 1e3:.3f} mm  joint k2 "
               f"{r['k2_joint'] * 1e3:.4f} mrad  {'ok ' if r['feasible'] else 'k2!'} "
