@@ -274,3 +274,22 @@ def test_bench_runs_a_presets_controller(capsys) -> None:
     assert main(["--preset", "opspace-robust", "--steps", "300", "--no-reference"]) == 0
     out = capsys.readouterr().out
     assert "preset opspace-robust: Hp=30 Hc=5" in out and "|tau| <= 2 N m" in out
+
+
+def test_increment_std_matches_a_simulated_loop() -> None:
+    """The Lyapunov prediction of the torque-increment std under white torque noise against
+    the controller itself stepped on the same linear plant (paper's configuration, no bounds,
+    nominal plant at home, 20,000 steps, three seeds: within 5 %)."""
+    from cosim.studies.opspace_margins import discrete_plant, fixed_controller, increment_std
+    from pycontroller.linear_loop import run_linear_loop
+
+    psd = 1.0e-4
+    want = increment_std({}, psd, plants=("nominal",))[("nominal", "home")]
+    s = make_settings({}, check_fmu=False)
+    plant = discrete_plant(home_q())
+    got = []
+    for seed in range(3):
+        rec = run_linear_loop(fixed_controller(s), plant, lambda k: plant.y_e, 20_000,
+                              torque_noise_std=math.sqrt(psd / s.Ts), seed=seed)
+        got.append(np.diff(rec.tau[2000:], axis=0).std(axis=0).max())
+    assert abs(np.mean(got) / want - 1.0) < 0.05, (got, want)
