@@ -28,6 +28,12 @@ judged on other tests (T = 1 s and T = 0.5 s lines, the robustness runs with tor
    (:data:`cosim.presets.PRESETS`) if the rounded values pass the screen too; the run prints
    them with every co-simulated candidate's figures.
 
+``--noise-ratio r`` adds a second constraint to the screen (:func:`noise_ok`): the
+unconstrained law's increment std under the robustness runs' torque noise at most ``r``
+times the increment bound on every plant and pose. Without it the robust loops found
+command increments several times that bound under the noise, and the noisy runs saturate
+(docs/controller.md).
+
 The screen's constraint is what makes the result robust; the co-simulation only chooses
 among the robust candidates. The feasible set is small (about 1 in 200 broad samples): the
 loops that stay stable when the plant's frequencies move by +-10 % (E or m alone) have high
