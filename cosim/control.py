@@ -89,27 +89,36 @@ def controller_settings(s: Settings) -> ControllerSettings:
 
 
 @lru_cache(maxsize=512)
-def _linear(q1: float, q2: float, elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> LinearModel:
+def _linear(q1: float, q2: float, elements: tuple[int, ...] = DEFAULT_ELEMENTS,
+            damping_scale: float = 1.0) -> LinearModel:
     from pycontroller.linear_model import plant_model
 
-    return frozen(plant_model(np.array([q1, q2]), elements=elements))
+    if damping_scale == 1.0:
+        return frozen(plant_model(np.array([q1, q2]), elements=elements))
+    from fmu_build.model.params import DEFAULT_PARAMS as P
+
+    return frozen(plant_model(np.array([q1, q2]), P.with_(alpha=P.alpha * damping_scale,
+                                                          beta=P.beta * damping_scale),
+                              elements))
 
 
 #: Designs built in this process, keyed by everything :meth:`Design.build` reads: the pose,
-#: the mesh and :meth:`Design.build_key` of the controller settings (not the MPC's weights
-#: and horizons, which the design does not depend on). The cached designs are read-only.
-_DESIGNS: dict[tuple[float, float, tuple[int, ...], tuple[object, ...]], Design] = {}
+#: the mesh, the design model's damping scale and :meth:`Design.build_key` of the controller
+#: settings (not the MPC's weights and horizons, which the design does not depend on). The
+#: cached designs are read-only.
+_DESIGNS: dict[tuple[float, float, tuple[int, ...], float, tuple[object, ...]], Design] = {}
 
 
 def _design(q1: float, q2: float, csettings: ControllerSettings,
-            elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> Design:
+            elements: tuple[int, ...] = DEFAULT_ELEMENTS, damping_scale: float = 1.0) -> Design:
     from pycontroller import Design
 
-    key = (q1, q2, elements, Design.build_key(csettings))
+    key = (q1, q2, elements, damping_scale, Design.build_key(csettings))
     if key not in _DESIGNS:
         if len(_DESIGNS) > 512:
             _DESIGNS.clear()
-        _DESIGNS[key] = frozen(Design.build(_linear(q1, q2, elements), csettings))
+        _DESIGNS[key] = frozen(Design.build(_linear(q1, q2, elements, damping_scale),
+                                            csettings))
     return _DESIGNS[key]
 
 
@@ -179,10 +188,13 @@ def plant_linear_at(s: Settings, q: Array, params: Params | None = None) -> Line
 
 
 def design_at(q: Array, csettings: ControllerSettings,
-              elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> Design:
+              elements: tuple[int, ...] = DEFAULT_ELEMENTS,
+              damping_scale: float = 1.0) -> Design:
     """Nominal design (ZOH, augmentation, Kalman gain) at ``q`` on the mesh ``elements``
-    (cached per process by everything the design depends on, read-only)."""
-    return _design(float(q[0]), float(q[1]), csettings, tuple(elements))
+    (cached per process by everything the design depends on, read-only). ``damping_scale``
+    multiplies the design model's Rayleigh damping (``alpha`` and ``beta``; the setting
+    ``design_damping_scale``, 1: the nominal model)."""
+    return _design(float(q[0]), float(q[1]), csettings, tuple(elements), float(damping_scale))
 
 
 def design_pose(s: Settings) -> Array:
@@ -367,7 +379,7 @@ def model_scheduler(s: Settings, q_ref: Array, qdd_ref: Array | None = None) -> 
         poses = path_poses(q_ref, step)
     axes = (np.unique(poses[:, 0]), np.unique(poses[:, 1])) if s.schedule == "grid" else None
     mesh = model_elements(s)
-    table = PoseTable.build(poses, lambda q: design_at(q, cs, mesh),
+    table = PoseTable.build(poses, lambda q: design_at(q, cs, mesh, s.design_damping_scale),
                             "grid" if s.schedule == "grid" else "path", axes)
     mode = "ltv" if s.schedule == "ltv" else (
         "interpolated" if s.schedule_interpolate and s.schedule != "fixed" else "nearest")
@@ -379,7 +391,7 @@ def build_controller(s: Settings, q_start: Array) -> Controller:
     from pycontroller import Controller
 
     cs = controller_settings(s)
-    design = design_at(design_pose(s), cs, model_elements(s))
+    design = design_at(design_pose(s), cs, model_elements(s), s.design_damping_scale)
     return Controller(design, cs, x0=state_layout(s).join(q=q_start))
 
 
@@ -389,15 +401,16 @@ def frozen_spectral_radius(s: Settings, q_design: Array, q_plant: Array,
     ``q_design``, the plant (its own mesh, :func:`plant_linear_at`, with ``params``: default
     nominal) linearized at ``q_plant`` (both [rad]); > 1 means the frozen loop is unstable.
 
-    Cached per process, keyed by every controller setting, both poses, both meshes and the
-    plant's parameters and formulation (a float: nothing to share by reference)."""
+    Cached per process, keyed by every controller setting, the design pose, the model mesh
+    and its damping scale, the plant's pose, mesh, parameters and formulation (a float:
+    nothing to share by reference)."""
     key = (repr(controller_settings(s)), float(q_design[0]), float(q_design[1]),
-           model_elements(s), _plant_key(s, q_plant, params))
+           model_elements(s), float(s.design_damping_scale), _plant_key(s, q_plant, params))
     rho = _RADII.get(key)
     if rho is None:
         from pycontroller.closed_loop import closed_loop_matrix, spectral_radius
 
-        rho = float(spectral_radius(closed_loop_matrix(_analysis_controller(s, key[:4]),
+        rho = float(spectral_radius(closed_loop_matrix(_analysis_controller(s, key[:5]),
                                                        _plant_discrete(s, q_plant, params))))
         if len(_RADII) > 4096:
             _RADII.clear()
@@ -412,18 +425,20 @@ _ANALYSIS: dict[tuple[object, ...], Controller] = {}
 def _analysis_controller(s: Settings, key: tuple[object, ...]) -> Controller:
     """The controller :func:`frozen_spectral_radius` reads the gains of (never stepped and
     never handed out: the same one serves every plant it is checked against), per ``key``
-    (every controller setting, the design pose, the model mesh)."""
+    (every controller setting, the design pose, the model mesh, its damping scale)."""
     ctrl = _ANALYSIS.get(key)
     if ctrl is None:
         from pycontroller import Controller
 
-        _, q1, q2, mesh = key
+        _, q1, q2, mesh, damping = key
         cs = controller_settings(s)
-        ctrl = Controller(design_at(np.array([q1, q2]), cs, mesh), cs)
+        ctrl = Controller(design_at(np.array([q1, q2]), cs, mesh, damping), cs)
         if len(_ANALYSIS) > 64:
             _ANALYSIS.clear()
         _ANALYSIS[key] = ctrl
     return ctrl
+
+
 _DISCRETE: dict[tuple[object, ...], DiscreteModel] = {}
 
 

@@ -141,6 +141,79 @@ def test_preset_loop_is_stable_at_the_test_poses() -> None:
     assert all(rho < 1.0 for rho in mg.nominal.values()), mg.nominal
 
 
+def test_design_damping_scale_scales_the_design_models_damping(home) -> None:
+    """``design_damping_scale`` k: every elastic mode of the design model keeps its natural
+    frequency and has k times its damping ratio (Rayleigh damping is linear in alpha and
+    beta); k = 1 is the nominal model itself."""
+    cs = control.controller_settings(make_settings({}, check_fmu=False))
+    q = home_q()
+    assert np.array_equal(control.design_at(q, cs, damping_scale=1.0).linear.F, home.F)
+
+    def modes(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ev = np.linalg.eigvals(F)
+        ev = ev[ev.imag > 1.0]                            # the oscillating (elastic) modes
+        ev = ev[np.argsort(np.abs(ev))]
+        return np.abs(ev), -ev.real / np.abs(ev)          # natural frequency [rad/s], zeta
+
+    w1, z1 = modes(home.F)
+    w3, z3 = modes(control.design_at(q, cs, damping_scale=3.0).linear.F)
+    under = 3.0 * z1 < 0.9              # modes that stay underdamped with 3x the damping
+    n = int(np.sum(under))
+    assert n >= 12 and under[:n].all()  # (the highest, stiffness-damped modes overdamp)
+    assert np.allclose(w3[:n], w1[:n], rtol=1e-9)
+    assert np.allclose(z3[:n], 3.0 * z1[:n], rtol=1e-6)
+
+
+def test_loop_on_its_own_model_separates_into_law_and_observer(home) -> None:
+    """Separation principle: on the design's own plant the frozen loop's eigenvalues are those
+    of the law with the state known and those of the observer's error dynamics
+    ``(I - K C) A``; on a mismatched plant (E -20 %) they are not."""
+    from pycontroller.closed_loop import closed_loop_matrix, state_feedback_matrix
+
+    ctrl = Controller(home, ControllerSettings())
+    model = ctrl.observer.model
+    obs_err = (np.eye(model.n_aug) - ctrl.observer.kf.K @ model.C) @ model.A
+
+    def unmatched(plant) -> float:  # noqa: ANN001
+        got = list(np.linalg.eigvals(closed_loop_matrix(ctrl, plant)))
+        want = np.concatenate([np.linalg.eigvals(state_feedback_matrix(ctrl, plant)),
+                               np.linalg.eigvals(obs_err)])
+        worst = 0.0
+        for z in want:                      # greedy nearest match
+            i = int(np.argmin(np.abs(np.array(got) - z)))
+            worst = max(worst, abs(got.pop(i) - z))
+        return worst
+
+    assert unmatched(model.base) < 1e-6
+    from cosim.studies.opspace_margins import discrete_plant
+
+    assert unmatched(discrete_plant(home_q(), 0.8, 1.0)) > 1e-3
+
+
+def test_robust_preset_loop_is_stable_on_every_robustness_plant_at_the_test_poses() -> None:
+    """The opspace-robust preset's frozen loop is stable on the nominal plant and on each
+    robustness plant (E, m +-20 % together and apart) at the four test poses (28 loops); the
+    opspace preset's is not (E -20 %)."""
+    from cosim.studies.opspace_margins import ROBUSTNESS_PLANTS, loop_radii
+
+    radii = loop_radii(preset_values("opspace-robust"))
+    assert len(radii) == 4 * (1 + len(ROBUSTNESS_PLANTS))
+    assert max(radii.values()) < 1.0, max(radii, key=radii.get)
+    assert loop_radii(preset_values("opspace"))[("E -20 %", "home")] > 1.0
+
+
+def test_screen_keeps_only_loops_stable_on_every_robustness_plant() -> None:
+    """The tuning's screen rejects the opspace preset (unstable on E -20 %) and keeps the
+    robust one, with its largest radius as the score."""
+    from cosim.studies.opspace_margins import loop_radii
+    from cosim.studies.opspace_tuning import screen
+
+    robust = preset_values("opspace-robust")
+    kept = screen([preset_values("opspace"), robust], keep=4)
+    assert [c for _, c in kept] == [robust]
+    assert kept[0][0] == max(loop_radii(robust).values())
+
+
 def test_preview_bound_is_a_lower_bound() -> None:
     """On a short stretch of the T = 1 s line: the LP's optimum is below the error of the LP's
     own torques, which is within 1/cos(pi/n) of it, and below the error of any other torque
@@ -186,3 +259,37 @@ def test_preset_meets_its_target_on_the_one_second_line(fmu: str) -> None:
                              "fmu": fmu, "frozen_check": False}))
     assert res.ok, res.message
     assert res.merit["ee_error_max"] <= 0.3e-3
+
+
+def test_bench_runs_a_presets_controller(capsys) -> None:
+    """``python -m pycontroller.bench --preset opspace-robust``: the preset's horizons and
+    bounds on the benchmark loop, its end-effector set-points from the crank set-points (zero
+    deviation from the design's C on the home pose)."""
+    from pycontroller.bench import end_effector_columns, main
+
+    plant = discretize(plant_model())
+    lay = plant.layout
+    cols = end_effector_columns(plant, np.tile(plant.x_e[lay.q], (3, 1)), lay)
+    assert np.array_equal(cols, np.tile(plant.ee_e, (3, 1)))
+    assert main(["--preset", "opspace-robust", "--steps", "300", "--no-reference"]) == 0
+    out = capsys.readouterr().out
+    assert "preset opspace-robust: Hp=30 Hc=5" in out and "|tau| <= 2 N m" in out
+
+
+def test_increment_std_matches_a_simulated_loop() -> None:
+    """The Lyapunov prediction of the torque-increment std under white torque noise against
+    the controller itself stepped on the same linear plant (paper's configuration, no bounds,
+    nominal plant at home, 20,000 steps, three seeds: within 5 %)."""
+    from cosim.studies.opspace_margins import discrete_plant, fixed_controller, increment_std
+    from pycontroller.linear_loop import run_linear_loop
+
+    psd = 1.0e-4
+    want = increment_std({}, psd, plants=("nominal",))[("nominal", "home")]
+    s = make_settings({}, check_fmu=False)
+    plant = discrete_plant(home_q())
+    got = []
+    for seed in range(3):
+        rec = run_linear_loop(fixed_controller(s), plant, lambda k: plant.y_e, 20_000,
+                              torque_noise_std=math.sqrt(psd / s.Ts), seed=seed)
+        got.append(np.diff(rec.tau[2000:], axis=0).std(axis=0).max())
+    assert abs(np.mean(got) / want - 1.0) < 0.05, (got, want)

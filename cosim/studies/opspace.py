@@ -31,7 +31,13 @@ from cosim.studies.common import (
     save,
     status_cell,
 )
-from cosim.studies.opspace_margins import ROBUSTNESS_PLANTS, margins
+from cosim.studies.opspace_margins import (
+    ROBUSTNESS_PLANTS,
+    SPLIT_LOOPS,
+    loop_radii,
+    margins,
+    mismatch_split,
+)
 from cosim.units import MM, MRAD
 
 #: Span [s] of each line the offline bound covers, from the start, where the largest error
@@ -41,8 +47,10 @@ SPAN = 0.15
 
 #: Configurations compared: name -> settings (the paper's = the defaults).
 def configs() -> dict[str, dict[str, Any]]:
-    """``paper`` (the defaults) and ``opspace`` (the preset)."""
-    return {"paper": {}, "opspace": preset_values("opspace")}
+    """``paper`` (the defaults), ``opspace`` (the preset) and ``opspace-robust`` (the preset
+    whose frozen loop is stable on every robustness plant)."""
+    return {"paper": {}, "opspace": preset_values("opspace"),
+            "opspace-robust": preset_values("opspace-robust")}
 
 
 #: The tests: name -> settings. Targets of the preset in the comments.
@@ -240,6 +248,22 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
                      "gain": mg.gain, "robust": mg.robust})
     mar = markdown_table(["config", "plant at", "frozen-loop spectral radius",
                           "stable plant-gain factors"], mar_rows)
+    split_rows = []
+    for c, values in configs().items():
+        radii = loop_radii(values)
+        off = {k: v for k, v in radii.items() if k[0] != "nominal"}
+        (wp, wpose) = max(off, key=off.get)
+        split_rows.append([c, f"worst of the 6 plants x 4 test poses: {wp}, {wpose}",
+                           SPLIT_LOOPS["as run"], f"{off[(wp, wpose)]:.6f}", "—"])
+        worst = max(ROBUSTNESS_PLANTS, key=lambda p: radii[(p, "home")])
+        e, m = ROBUSTNESS_PLANTS[worst]
+        for loop, (z, f) in mismatch_split(values, e, m).items():
+            split_rows.append([c, f"{worst} at home", f"{loop}: {SPLIT_LOOPS[loop]}",
+                               f"{z:.6f}", f"{f:.1f}"])
+        data.append({"config": c, "test": "loop radii",
+                     "radii": {f"{p} / {q}": v for (p, q), v in radii.items()}})
+    split = markdown_table(["config", "plant, pose", "loop (what is on the design model)",
+                            "largest |z|", "its frequency [Hz]"], split_rows)
     b_rows, b_data = bound_rows(size)
     data += [{"test": "bound", **d} for d in b_data]
     bnd = markdown_table(["line", "span", "torque bound [N m]", "bound [mm]",
@@ -248,6 +272,9 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
                           "Refined-mesh and energy-consistent plants (both designs on the "
                           "1,2,2,1 / erls model):", pair,
                           "Frozen-loop margins (linear, design at home):", mar,
+                          "Robust stability of the frozen loop, and which part of the "
+                          "controller fails on the worst robustness plant (observer and law "
+                          "each also designed on the plant's own model):", split,
                           "Offline optimal-control bound (linearized plant, path known):",
                           bnd])
     by = {(d["config"], d["test"]): d for d in data if "ee_error_max" in d}
@@ -279,7 +306,14 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
             "torque bound (the frozen loop on those plants is unstable, margins table). The "
             "offline bound with torques no larger than the paper's peak is a few µm: the "
             "targets are not out of reach on the linearized plant; what limits the preset is "
-            "robustness to the plant mismatch.")
+            "robustness to the plant mismatch. The opspace-robust preset, tuned by the same "
+            "procedure with a frozen loop stable on every robustness plant at every test pose "
+            "as a hard constraint, has "
+            f"{rob_ok['opspace-robust'][0]}/{rob_ok['opspace-robust'][1]} robustness runs "
+            "stable, at the price of the tracking: max end-effector error "
+            f"{fig_of('opspace-robust', 'line T=1 s', 'ee_error_max', MM)} mm at T = 1 s and "
+            f"{fig_of('opspace-robust', 'line T=0.5 s', 'ee_error_max', MM)} mm at T = 0.5 s, "
+            f"joint-test k2 {fig_of('opspace-robust', 'joint', 'k2', MRAD)} mrad.")
     return StudyResult(
         "opspace", "Operational-space MPC: the end effector in the cost (beyond the paper)",
         path, tables, data,

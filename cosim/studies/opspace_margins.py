@@ -59,7 +59,8 @@ def fixed_controller(s: Settings):
     from pycontroller import Controller
 
     cs = control.controller_settings(s)
-    return Controller(control.design_at(control.design_pose(s), cs), cs)
+    return Controller(control.design_at(control.design_pose(s), cs,
+                                       control.model_elements(s), s.design_damping_scale), cs)
 
 
 @dataclass(frozen=True)
@@ -100,3 +101,106 @@ def margins(values: dict[str, Any], with_gain: bool = True) -> Margins:
     robust = {name: loop_radius(ctrl, discrete_plant(poses["home"], e, m, s.Ts))
               for name, (e, m) in ROBUSTNESS_PLANTS.items()}
     return Margins(nominal, gain, robust)
+
+
+#: The order :func:`loop_radii` visits the plants in: the two that fail first (the
+#: frequencies moved down by about 10 %), then the nominal plant and the others.
+LOOP_ORDER = ("E -20 %", "m +20 %", "nominal", "E +20 %", "m -20 %", "E, m -20 %",
+              "E, m +20 %")
+
+
+def loop_radii(values: dict[str, Any],
+               stop_at: float | None = None) -> dict[tuple[str, str], float]:
+    """Spectral radius of the configuration's frozen loop (settings ``values`` on top of the
+    defaults) on every plant at every test pose: ``(plant, pose) -> radius``, the plant
+    ``"nominal"`` or a name of :data:`ROBUSTNESS_PLANTS` (in :data:`LOOP_ORDER`). All < 1:
+    the loop is stable on the nominal and every robustness plant at the four test poses.
+    ``stop_at``: return as soon as a radius reaches it (the dict then holds the loops
+    visited so far, the last one that radius)."""
+    from pycontroller.margins import loop_radius
+
+    s = make_settings(values, check_fmu=False)
+    ctrl = fixed_controller(s)
+    plants = {"nominal": (1.0, 1.0), **ROBUSTNESS_PLANTS}
+    out: dict[tuple[str, str], float] = {}
+    for p in LOOP_ORDER:
+        e, m = plants[p]
+        for pose, q in test_poses().items():
+            out[(p, pose)] = r = loop_radius(ctrl, discrete_plant(q, e, m, s.Ts))
+            if stop_at is not None and r >= stop_at:
+                return out
+    return out
+
+
+#: The loops of :func:`mismatch_split`: name -> what is built on the plant's own model.
+SPLIT_LOOPS: dict[str, str] = {
+    "as run": "observer and law on the design model",
+    "observer on the plant's model": "law on the design model",
+    "law on the plant's model": "observer on the design model",
+    "plant state known": "law on the design model, no observer",
+}
+
+
+def mismatch_split(values: dict[str, Any], e_scale: float, m_scale: float,
+                   pose: str = "home") -> dict[str, tuple[float, float]]:
+    """Which part of the controller loses stability on a mismatched plant (E, m scaled),
+    frozen loop at ``pose``: loop name of :data:`SPLIT_LOOPS` -> ``(|z|, f [Hz])`` of its
+    leading eigenvalue. The observer and the law are each designed once on the design model
+    (as run) and once on the plant's own linearization (same settings)."""
+    from fmu_build.model.params import DEFAULT_PARAMS as P
+    from pycontroller import Controller, Design
+    from pycontroller.closed_loop import (
+        closed_loop_matrix,
+        leading_eigenvalue,
+        state_feedback_matrix,
+    )
+    from pycontroller.linear_model import plant_model
+
+    s = make_settings(values, check_fmu=False)
+    cs = control.controller_settings(s)
+    ctrl = fixed_controller(s)
+    q = test_poses()[pose]
+    plant = discrete_plant(q, e_scale, m_scale, s.Ts)
+    own = Controller(Design.build(plant_model(control.design_pose(s),
+                                              P.with_(E=P.E * e_scale, m=P.m * m_scale)),
+                                  cs), cs)
+    return {"as run": leading_eigenvalue(closed_loop_matrix(ctrl, plant), s.Ts),
+            "observer on the plant's model":
+                leading_eigenvalue(closed_loop_matrix(own, plant, law=ctrl), s.Ts),
+            "law on the plant's model":
+                leading_eigenvalue(closed_loop_matrix(ctrl, plant, law=own), s.Ts),
+            "plant state known": leading_eigenvalue(state_feedback_matrix(ctrl, plant), s.Ts)}
+
+
+def increment_std(values: dict[str, Any], torque_psd: float = 1.0e-4,
+                  plants: tuple[str, ...] = LOOP_ORDER) -> dict[tuple[str, str], float]:
+    """Stationary std [N m per sample] of the torque increment the unconstrained law commands
+    under white torque noise of PSD ``torque_psd`` [N^2 m^2 s] (variance PSD / Ts per sample
+    on each motor), frozen loop on each plant at each test pose: ``(plant, pose) -> the larger
+    motor's std`` (discrete Lyapunov equation of the loop; inf where the loop is unstable).
+    Well above the increment bound, the noisy runs are saturated loops that the linear
+    stability does not describe."""
+    import scipy.linalg as sla
+
+    from pycontroller.closed_loop import closed_loop_matrix, spectral_radius
+
+    s = make_settings(values, check_fmu=False)
+    ctrl = fixed_controller(s)
+    table = {"nominal": (1.0, 1.0), **ROBUSTNESS_PLANTS}
+    out: dict[tuple[str, str], float] = {}
+    for p in plants:
+        e, m = table[p]
+        for pose, q in test_poses().items():
+            plant = discrete_plant(q, e, m, s.Ts)
+            M = closed_loop_matrix(ctrl, plant)
+            if spectral_radius(M) >= 1.0:
+                out[(p, pose)] = math.inf
+                continue
+            n, nu = plant.n_states, plant.n_inputs
+            E = np.zeros((M.shape[0], nu))
+            E[:n] = plant.B
+            S = sla.solve_discrete_lyapunov(M, (torque_psd / s.Ts) * (E @ E.T))
+            D = M[-nu:].copy()              # w(k) - w(k-1) from the loop state
+            D[:, -nu:] -= np.eye(nu)
+            out[(p, pose)] = float(np.sqrt(np.diag(D @ S @ D.T)).max())
+    return out
