@@ -46,9 +46,10 @@ def test_a_cached_design_gives_the_fresh_run_bit_for_bit(extra: dict[str, object
 
 
 def test_runs_with_other_design_inputs_do_not_share_a_design() -> None:
-    """The observer's noise model enters the design: another value is a cache miss (another
-    gain); an MPC weight does not enter it (the same design object), but it changes the
-    closed loop, whose radius is cached under every controller setting."""
+    """The observer's noise model and the design model's damping enter the design: another
+    value is a cache miss (another gain, other matrices); an MPC weight does not enter it
+    (the same design object), but it changes the closed loop, whose radius is cached under
+    every controller setting."""
     base = make_settings({"scenario": "joint"})
     q = control.design_pose(base)
     cs = control.controller_settings(base)
@@ -63,6 +64,10 @@ def test_runs_with_other_design_inputs_do_not_share_a_design() -> None:
     r0 = control.frozen_spectral_radius(base, q, q_end)
     r1 = control.frozen_spectral_radius(other_weight, q, q_end)
     assert r0 != r1
+    damped = dataclasses.replace(base, design_damping_scale=2.0)  # the design model's own
+    d2 = control.design_at(q, cs, damping_scale=2.0)
+    assert d2 is not d0 and not np.array_equal(d2.model.A, d0.model.A)
+    assert control.frozen_spectral_radius(damped, q, q_end) != r0
     control.clear_caches()
     assert control.frozen_spectral_radius(other_weight, q, q_end) == r1  # computed afresh
 
