@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 
 from cosim.fmu_plant import fmu_sha256
+from cosim.processes import process_alive
 from cosim.result import FAILURES, STATUSES, RunResult
 from cosim.settings import ROOT, Settings, settings_hash
 from cosim.trajectories import Array
@@ -409,16 +410,6 @@ def store(cache_dir: pathlib.Path, entry: Entry) -> pathlib.Path:
     return final
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # another user's process
-        return True
-    return True
-
-
 def remove_temporaries(cache_dir: pathlib.Path) -> list[pathlib.Path]:
     """Delete the temp files of writers that are gone (or older than
     :data:`STALE_TEMPORARY_SECONDS`); a live writer's file is left alone. Returns the removed."""
@@ -434,7 +425,7 @@ def remove_temporaries(cache_dir: pathlib.Path) -> list[pathlib.Path]:
             age = now - p.stat().st_mtime
         except (IndexError, ValueError, FileNotFoundError):
             pid, age = -1, math.inf
-        if pid <= 0 or not _alive(pid) or age > STALE_TEMPORARY_SECONDS:
+        if pid <= 0 or not process_alive(pid) or age > STALE_TEMPORARY_SECONDS:
             p.unlink(missing_ok=True)
             removed.append(p)
     return removed

@@ -25,6 +25,7 @@ import tempfile
 import threading
 from dataclasses import dataclass
 
+from cosim.processes import process_alive
 from cosim.result import ENVIRONMENT_ERRORS
 
 #: Prefix of the extraction directories (``<prefix><pid>-<random>``) in the temporary
@@ -143,15 +144,6 @@ def _sweep_dead() -> None:
     with contextlib.suppress(OSError):
         for p in root.glob(f"{PREFIX}*-*"):
             pid = p.name[len(PREFIX):].split("-", 1)[0]
-            if pid.isdigit() and int(pid) != os.getpid() and not _alive(int(pid)):
+            if pid.isdigit() and int(pid) != os.getpid() and not process_alive(int(pid)):
                 shutil.rmtree(p, ignore_errors=True)
 
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # another user's process
-        return True
-    return True

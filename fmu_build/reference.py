@@ -138,20 +138,27 @@ def compute_reference(elements: tuple[int, ...] = (1, 2, 2, 1), formulation: str
     return Reference(t_grid, xs, C, secs)
 
 
+def model_digest(solver: pathlib.Path, *extra: bytes) -> str:
+    """SHA-256 (hex) of what a cached reference solution depends on: the model definition
+    (every module of fmu_build/model, the formulations included), the module ``solver`` that
+    computes the solution, and ``extra`` (e.g. the mesh, the inputs)."""
+    h = hashlib.sha256()
+    here = pathlib.Path(__file__).resolve().parent
+    for p in sorted((here / "model").rglob("*.py")) + [solver.resolve()]:
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    for b in extra:
+        h.update(b)
+    return h.hexdigest()
+
+
 def cached_reference(elements: tuple[int, ...] = (1, 2, 2, 1), formulation: str = "erls",
                      cache_dir: pathlib.Path | None = None) -> Reference:
     """``compute_reference`` with an on-disk cache under build/ keyed by the model sources."""
     cache_dir = cache_dir or ROOT / "build" / "reference"
     cache_dir.mkdir(parents=True, exist_ok=True)
-    h = hashlib.sha256()
-    here = pathlib.Path(__file__).resolve().parent
-    # the model definition (every module of fmu_build/model, the formulations included) and
-    # this file
-    for p in sorted((here / "model").rglob("*.py")) + [pathlib.Path(__file__).resolve()]:
-        h.update(p.name.encode())
-        h.update(p.read_bytes())
-    h.update(repr((tuple(elements), formulation)).encode())
-    f = cache_dir / f"impulse_{formulation}_{'_'.join(map(str, elements))}_{h.hexdigest()[:12]}.npz"
+    digest = model_digest(pathlib.Path(__file__), repr((tuple(elements), formulation)).encode())
+    f = cache_dir / f"impulse_{formulation}_{'_'.join(map(str, elements))}_{digest[:12]}.npz"
     if f.exists():
         d = np.load(f)
         return Reference(d["t"], d["x"], d["C"], float(d["seconds"]))

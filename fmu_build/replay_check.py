@@ -17,7 +17,6 @@ tolerances. The Radau reference (about 1-3 minutes on one core) is cached under
 from __future__ import annotations
 
 import argparse
-import hashlib
 import pathlib
 import time
 from collections.abc import Sequence
@@ -26,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from fmu_build import interface as fv
-from fmu_build.reference import BAR, ROOT, Reference, compare
+from fmu_build.reference import BAR, ROOT, Reference, compare, model_digest
 
 #: Communication step [s] of the replay (the closed loop's sampling time).
 DT = 1e-3
@@ -65,14 +64,9 @@ def held_input_reference(tau: np.ndarray, elements: tuple[int, ...] = (1, 2, 2, 
 
     tau = _check_torques(tau)
     cache_dir = cache_dir or ROOT / "build" / "reference"
-    h = hashlib.sha256()
-    here = pathlib.Path(__file__).resolve().parent
-    for p in sorted((here / "model").rglob("*.py")) + [pathlib.Path(__file__).resolve()]:
-        h.update(p.name.encode())
-        h.update(p.read_bytes())
-    h.update(repr((tuple(elements), formulation)).encode())
-    h.update(np.ascontiguousarray(tau).tobytes())
-    f = cache_dir / f"replay_{formulation}_{'_'.join(map(str, elements))}_{h.hexdigest()[:12]}.npz"
+    digest = model_digest(pathlib.Path(__file__), repr((tuple(elements), formulation)).encode(),
+                          np.ascontiguousarray(tau).tobytes())
+    f = cache_dir / f"replay_{formulation}_{'_'.join(map(str, elements))}_{digest[:12]}.npz"
     if f.exists():
         d = np.load(f)
         return Reference(d["t"], d["x"], d["C"], float(d["seconds"]))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -109,6 +110,21 @@ LOOP_ORDER = ("E -20 %", "m +20 %", "nominal", "E +20 %", "m -20 %", "E, m -20 %
               "E, m +20 %")
 
 
+def frozen_loops(values: dict[str, Any], plants: tuple[str, ...]
+                 ) -> Iterator[tuple[str, str, Any, Any, Any]]:
+    """The frozen loops of the configuration (settings ``values`` on top of the defaults),
+    lazily: ``(plant, pose, controller, discrete plant, settings)`` for each plant of
+    ``plants`` ("nominal" or a name of :data:`ROBUSTNESS_PLANTS`, in that order) at each
+    test pose. One controller serves every loop."""
+    s = make_settings(values, check_fmu=False)
+    ctrl = fixed_controller(s)
+    table = {"nominal": (1.0, 1.0), **ROBUSTNESS_PLANTS}
+    for p in plants:
+        e, m = table[p]
+        for pose, q in test_poses().items():
+            yield p, pose, ctrl, discrete_plant(q, e, m, s.Ts), s
+
+
 def loop_radii(values: dict[str, Any],
                stop_at: float | None = None) -> dict[tuple[str, str], float]:
     """Spectral radius of the configuration's frozen loop (settings ``values`` on top of the
@@ -119,16 +135,11 @@ def loop_radii(values: dict[str, Any],
     visited so far, the last one that radius)."""
     from pycontroller.margins import loop_radius
 
-    s = make_settings(values, check_fmu=False)
-    ctrl = fixed_controller(s)
-    plants = {"nominal": (1.0, 1.0), **ROBUSTNESS_PLANTS}
     out: dict[tuple[str, str], float] = {}
-    for p in LOOP_ORDER:
-        e, m = plants[p]
-        for pose, q in test_poses().items():
-            out[(p, pose)] = r = loop_radius(ctrl, discrete_plant(q, e, m, s.Ts))
-            if stop_at is not None and r >= stop_at:
-                return out
+    for p, pose, ctrl, plant, _s in frozen_loops(values, LOOP_ORDER):
+        out[(p, pose)] = r = loop_radius(ctrl, plant)
+        if stop_at is not None and r >= stop_at:
+            return out
     return out
 
 
@@ -184,23 +195,17 @@ def increment_std(values: dict[str, Any], torque_psd: float = 1.0e-4,
 
     from pycontroller.closed_loop import closed_loop_matrix, spectral_radius
 
-    s = make_settings(values, check_fmu=False)
-    ctrl = fixed_controller(s)
-    table = {"nominal": (1.0, 1.0), **ROBUSTNESS_PLANTS}
     out: dict[tuple[str, str], float] = {}
-    for p in plants:
-        e, m = table[p]
-        for pose, q in test_poses().items():
-            plant = discrete_plant(q, e, m, s.Ts)
-            M = closed_loop_matrix(ctrl, plant)
-            if spectral_radius(M) >= 1.0:
-                out[(p, pose)] = math.inf
-                continue
-            n, nu = plant.n_states, plant.n_inputs
-            E = np.zeros((M.shape[0], nu))
-            E[:n] = plant.B
-            S = sla.solve_discrete_lyapunov(M, (torque_psd / s.Ts) * (E @ E.T))
-            D = M[-nu:].copy()              # w(k) - w(k-1) from the loop state
-            D[:, -nu:] -= np.eye(nu)
-            out[(p, pose)] = float(np.sqrt(np.diag(D @ S @ D.T)).max())
+    for p, pose, ctrl, plant, s in frozen_loops(values, plants):
+        M = closed_loop_matrix(ctrl, plant)
+        if spectral_radius(M) >= 1.0:
+            out[(p, pose)] = math.inf
+            continue
+        n, nu = plant.n_states, plant.n_inputs
+        E = np.zeros((M.shape[0], nu))
+        E[:n] = plant.B
+        S = sla.solve_discrete_lyapunov(M, (torque_psd / s.Ts) * (E @ E.T))
+        D = M[-nu:].copy()              # w(k) - w(k-1) from the loop state
+        D[:, -nu:] -= np.eye(nu)
+        out[(p, pose)] = float(np.sqrt(np.diag(D @ S @ D.T)).max())
     return out
