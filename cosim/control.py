@@ -24,13 +24,13 @@ how many outputs) comes from :func:`fmu_build.model.layout.layout_for`.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import math
 from functools import lru_cache
-from typing import TYPE_CHECKING, Protocol, TypeVar
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from cosim.memo import Memo, content_key, frozen
 from cosim.settings import Settings
 from fmu_build.model.layout import StateLayout, layout_for
 from fmu_build.model.linear import Array
@@ -42,8 +42,6 @@ if TYPE_CHECKING:  # pycontroller is imported lazily at run time (fast CLI start
     from pycontroller import Controller, ControllerSettings, Design, LinearModel
     from pycontroller.prediction import DiscreteModel
     from pycontroller.scheduling import ModelScheduler
-
-_T = TypeVar("_T")
 
 
 def model_elements(s: Settings) -> tuple[int, ...]:
@@ -106,7 +104,7 @@ def _linear(q1: float, q2: float, elements: tuple[int, ...] = DEFAULT_ELEMENTS,
 #: the mesh, the design model's damping scale and :meth:`Design.build_key` of the controller
 #: settings (not the MPC's weights and horizons, which the design does not depend on). The
 #: cached designs are read-only.
-_DESIGNS: dict[tuple[float, float, tuple[int, ...], float, tuple[object, ...]], Design] = {}
+_DESIGNS: Memo[Design] = Memo(513)
 
 
 def _design(q1: float, q2: float, csettings: ControllerSettings,
@@ -114,12 +112,8 @@ def _design(q1: float, q2: float, csettings: ControllerSettings,
     from pycontroller import Design
 
     key = (q1, q2, elements, damping_scale, Design.build_key(csettings))
-    if key not in _DESIGNS:
-        if len(_DESIGNS) > 512:
-            _DESIGNS.clear()
-        _DESIGNS[key] = frozen(Design.build(_linear(q1, q2, elements, damping_scale),
-                                            csettings))
-    return _DESIGNS[key]
+    return _DESIGNS.get(key, lambda: Design.build(_linear(q1, q2, elements, damping_scale),
+                                                  csettings))
 
 
 def clear_caches() -> None:
@@ -128,29 +122,9 @@ def clear_caches() -> None:
     _linear.cache_clear()
     for store in (_DESIGNS, _PLANTS, _RADII, _DISCRETE, _ANALYSIS, _PATH_POSES):
         store.clear()
+    from cosim import trajectories
 
-
-def frozen(obj: _T) -> _T:
-    """``obj`` with every numpy array it holds (through dataclass fields, tuples and lists)
-    made read-only, so that an object shared by the runs of a process cannot be changed by
-    one of them; returns ``obj``."""
-    seen: set[int] = set()
-
-    def walk(o: object) -> None:
-        if id(o) in seen:
-            return
-        seen.add(id(o))
-        if isinstance(o, np.ndarray):
-            o.flags.writeable = False
-        elif isinstance(o, tuple | list):
-            for v in o:
-                walk(v)
-        elif dataclasses.is_dataclass(o) and not isinstance(o, type):
-            for f in dataclasses.fields(o):
-                walk(getattr(o, f.name))
-
-    walk(obj)
-    return obj
+    trajectories.clear_caches()
 
 
 def linear_model_at(q: Array, elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> LinearModel:
@@ -166,7 +140,7 @@ def _plant_key(s: Settings, q: Array, params: Params | None) -> tuple[object, ..
     return pose if params is None else (*pose, repr(params), s.plant_formulation)
 
 
-_PLANTS: dict[tuple[object, ...], LinearModel] = {}
+_PLANTS: Memo[LinearModel] = Memo(257)
 
 
 def plant_linear_at(s: Settings, q: Array, params: Params | None = None) -> LinearModel:
@@ -176,15 +150,11 @@ def plant_linear_at(s: Settings, q: Array, params: Params | None = None) -> Line
     its inputs, read-only."""
     if params is None:
         return linear_model_at(q, plant_elements(s))
-    key = _plant_key(s, q, params)
-    if key not in _PLANTS:
-        from pycontroller.linear_model import plant_model
+    from pycontroller.linear_model import plant_model
 
-        if len(_PLANTS) > 256:
-            _PLANTS.clear()
-        _PLANTS[key] = frozen(plant_model(np.asarray(q, dtype=float), params,
-                                          plant_elements(s), s.plant_formulation))
-    return _PLANTS[key]
+    return _PLANTS.get(_plant_key(s, q, params),
+                       lambda: plant_model(np.asarray(q, dtype=float), params,
+                                           plant_elements(s), s.plant_formulation))
 
 
 def design_at(q: Array, csettings: ControllerSettings,
@@ -283,17 +253,11 @@ def path_poses(q_ref: Array, step: float) -> Array:
     new array (memoized per process by the content of ``q_ref`` and ``step``: a loop over the
     reference's rows, ~10 ms, once per run and path before)."""
     q_ref = np.ascontiguousarray(q_ref, dtype=float)
-    key = hashlib.sha256(repr((q_ref.shape, float(step))).encode() + q_ref.tobytes()).hexdigest()
-    got = _PATH_POSES.get(key)
-    if got is None:
-        got = frozen(_path_poses(q_ref, step))
-        if len(_PATH_POSES) > 256:
-            _PATH_POSES.clear()
-        _PATH_POSES[key] = got
-    return got.copy()
+    return _PATH_POSES.get(content_key(q_ref, extra=float(step)),
+                           lambda: _path_poses(q_ref, step)).copy()
 
 
-_PATH_POSES: dict[str, Array] = {}
+_PATH_POSES: Memo[Array] = Memo(257)
 
 
 def _path_poses(q_ref: Array, step: float) -> Array:
@@ -406,49 +370,36 @@ def frozen_spectral_radius(s: Settings, q_design: Array, q_plant: Array,
     nothing to share by reference)."""
     key = (repr(controller_settings(s)), float(q_design[0]), float(q_design[1]),
            model_elements(s), float(s.design_damping_scale), _plant_key(s, q_plant, params))
-    rho = _RADII.get(key)
-    if rho is None:
-        from pycontroller.closed_loop import closed_loop_matrix, spectral_radius
+    from pycontroller.closed_loop import closed_loop_matrix, spectral_radius
 
-        rho = float(spectral_radius(closed_loop_matrix(_analysis_controller(s, key[:5]),
-                                                       _plant_discrete(s, q_plant, params))))
-        if len(_RADII) > 4096:
-            _RADII.clear()
-        _RADII[key] = rho
-    return rho
+    return _RADII.get(key, lambda: float(spectral_radius(closed_loop_matrix(
+        _analysis_controller(s, key[:5]), _plant_discrete(s, q_plant, params)))))
 
 
-_RADII: dict[tuple[object, ...], float] = {}
-_ANALYSIS: dict[tuple[object, ...], Controller] = {}
+_RADII: Memo[float] = Memo(4097)
+_ANALYSIS: Memo[Controller] = Memo(65, freeze=False)
 
 
 def _analysis_controller(s: Settings, key: tuple[object, ...]) -> Controller:
     """The controller :func:`frozen_spectral_radius` reads the gains of (never stepped and
     never handed out: the same one serves every plant it is checked against), per ``key``
     (every controller setting, the design pose, the model mesh, its damping scale)."""
-    ctrl = _ANALYSIS.get(key)
-    if ctrl is None:
-        from pycontroller import Controller
+    from pycontroller import Controller
 
+    def build() -> Controller:
         _, q1, q2, mesh, damping = key
         cs = controller_settings(s)
-        ctrl = Controller(design_at(np.array([q1, q2]), cs, mesh, damping), cs)
-        if len(_ANALYSIS) > 64:
-            _ANALYSIS.clear()
-        _ANALYSIS[key] = ctrl
-    return ctrl
+        return Controller(design_at(np.array([q1, q2]), cs, mesh, damping), cs)
+
+    return _ANALYSIS.get(key, build)
 
 
-_DISCRETE: dict[tuple[object, ...], DiscreteModel] = {}
+_DISCRETE: Memo[DiscreteModel] = Memo(257)
 
 
 def _plant_discrete(s: Settings, q: Array, params: Params | None) -> DiscreteModel:
     """ZOH discretization at ``s.Ts`` of :func:`plant_linear_at` (cached like it, read-only)."""
-    key = (_plant_key(s, q, params), s.Ts)
-    if key not in _DISCRETE:
-        from pycontroller.prediction import discretize
+    from pycontroller.prediction import discretize
 
-        if len(_DISCRETE) > 256:
-            _DISCRETE.clear()
-        _DISCRETE[key] = frozen(discretize(plant_linear_at(s, q, params), s.Ts))
-    return _DISCRETE[key]
+    return _DISCRETE.get((_plant_key(s, q, params), s.Ts),
+                         lambda: discretize(plant_linear_at(s, q, params), s.Ts))

@@ -7,13 +7,13 @@ impulse profile that of :mod:`fmu_build.reference`.
 
 from __future__ import annotations
 
-import hashlib
 from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
+from cosim.memo import Memo, content_key
 from fmu_build.model.kinematics import inverse_kinematics, rigid_geometry
 from fmu_build.model.params import DEFAULT_PARAMS, Params
 
@@ -141,24 +141,18 @@ def joint_references_from_path(C: Array, Cd: Array, Cdd: Array,
         the runs of a batch share a few paths, and the inverse kinematics cost ~0.2 s each).
     """
     arrays = [np.ascontiguousarray(a, dtype=float) for a in (C, Cd, Cdd)]
-    h = hashlib.sha256(repr(params).encode())
-    for a in arrays:
-        h.update(repr(a.shape).encode())
-        h.update(a.tobytes())
-    key = h.hexdigest()
-    got = _IK_MEMO.get(key)
-    if got is None:
-        got = _joint_references(*arrays, params)
-        for a in got:
-            a.flags.writeable = False
-        if len(_IK_MEMO) >= 64:
-            _IK_MEMO.clear()
-        _IK_MEMO[key] = got
+    got = _IK_MEMO.get(content_key(*arrays, extra=params),
+                       lambda: _joint_references(*arrays, params))
     return got[0].copy(), got[1].copy(), got[2].copy()
 
 
 #: :func:`joint_references_from_path` of this process: content hash -> read-only (q, qd, qdd).
-_IK_MEMO: dict[str, tuple[Array, Array, Array]] = {}
+_IK_MEMO: Memo[tuple[Array, Array, Array]] = Memo(64)
+
+
+def clear_caches() -> None:
+    """Forget the inverse kinematics memoized in this process."""
+    _IK_MEMO.clear()
 
 
 def _joint_references(C: Array, Cd: Array, Cdd: Array,
