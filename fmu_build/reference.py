@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import pathlib
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -93,6 +94,15 @@ def solve_impulse(plant: Any, x0: np.ndarray, t_end: float = T_END, dt: float = 
                   params: Any = None, rtol: float = 1e-10) -> np.ndarray:
     """States (n + 1, n_x) on the grid k dt, k = 0..n, of ``plant`` driven by the impulse
     torques from ``x0``: scipy Radau between the switching times, the torque held in each."""
+    return solve_held(plant, x0, _breaks(t_end), impulse_torque, t_end, dt, params, rtol)
+
+
+def solve_held(plant: Any, x0: np.ndarray, breaks: list[float],
+               torque: Callable[[float], tuple[float, float]], t_end: float, dt: float,
+               params: Any = None, rtol: float = 1e-10) -> np.ndarray:
+    """States (n + 1, n_x) on the grid k dt, k = 0..n = t_end / dt, of ``plant`` from ``x0``
+    with the torques [N m] held between consecutive ``breaks`` [s] (sorted, from 0 to t_end;
+    ``torque(t)`` at each interval's midpoint): scipy Radau restarted at every break."""
     from scipy.integrate import solve_ivp
 
     from fmu_build.model.params import DEFAULT_PARAMS
@@ -108,9 +118,8 @@ def solve_impulse(plant: Any, x0: np.ndarray, t_end: float = T_END, dt: float = 
     t_grid = np.arange(n + 1) * dt
     xs = np.empty((n + 1, plant.n_x))
     xs[0] = x = np.asarray(x0, dtype=float)
-    br = _breaks(t_end)
-    for a, b in zip(br[:-1], br[1:], strict=True):
-        tau = np.array(impulse_torque(0.5 * (a + b)))
+    for a, b in zip(breaks[:-1], breaks[1:], strict=True):
+        tau = np.array(torque(0.5 * (a + b)))
         idx = np.nonzero((t_grid > a + 1e-12) & (t_grid <= b + 1e-12))[0]
         sol = solve_ivp(lambda _t, y, tau=tau: plant.rhs(y, tau, params),
                         (a, b), x, method="Radau", rtol=rtol, atol=atol,

@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 
 from fmu_build import interface as fv
-from fmu_build.reference import BAR, ROOT, Reference, compare, model_digest
+from fmu_build.bench import DEFAULT_FMU, FmuRunner
+from fmu_build.reference import BAR, ROOT, Reference, compare, model_digest, solve_held
 
 #: Communication step [s] of the replay (the closed loop's sampling time).
 DT = 1e-3
@@ -58,8 +59,6 @@ def held_input_reference(tau: np.ndarray, elements: tuple[int, ...] = (1, 2, 2, 
                          cache_dir: pathlib.Path | None = None) -> Reference:
     """Radau (rtol 1e-10, the impulse reference's tolerances) from home at rest with ``tau``
     (n, 2) [N m] held over each step of :data:`DT`: states on the grid (n + 1, n_x)."""
-    from scipy.integrate import solve_ivp
-
     from fmu_build.model.plant import Plant
 
     tau = _check_torques(tau)
@@ -71,18 +70,11 @@ def held_input_reference(tau: np.ndarray, elements: tuple[int, ...] = (1, 2, 2, 
         d = np.load(f)
         return Reference(d["t"], d["x"], d["C"], float(d["seconds"]))
     plant = Plant(elements, formulation, compiled=True)
-    atol = np.empty(plant.n_x)
-    atol[:plant.n_z] = 1e-10
-    atol[plant.n_z:] = 1e-13
+    n = tau.shape[0]
     t0 = time.perf_counter()
-    xs = np.empty((tau.shape[0] + 1, plant.n_x))
-    xs[0] = x = plant.state()
-    for k, tk in enumerate(tau):
-        sol = solve_ivp(lambda _t, y, tk=tk: plant.rhs(y, tk), (0.0, DT), x, method="Radau",
-                        rtol=1e-10, atol=atol, jac=lambda _t, y, tk=tk: plant.jacobian(y, tk))
-        if not sol.success:
-            raise RuntimeError(f"reference failed on step {k}: {sol.message}")
-        xs[k + 1] = x = sol.y[:, -1]
+    xs = solve_held(plant, plant.state(), list(np.arange(n + 1) * DT),
+                    lambda t: (float(tau[int(t / DT), 0]), float(tau[int(t / DT), 1])),
+                    n * DT, DT)
     ref = Reference(np.arange(tau.shape[0] + 1) * DT, xs,
                     np.array([plant.end_effector(xi) for xi in xs]), time.perf_counter() - t0)
     cache_dir.mkdir(parents=True, exist_ok=True)
@@ -92,28 +84,20 @@ def held_input_reference(tau: np.ndarray, elements: tuple[int, ...] = (1, 2, 2, 
     return ref
 
 
-def replay_errors(fmu: pathlib.Path | str, tau: np.ndarray, ref: Reference,
+def replay_errors(runner: FmuRunner, tau: np.ndarray, ref: Reference,
                   tol: float = fv.DEFAULT_TOL) -> tuple[dict[str, float], float]:
-    """Errors of the FMU (default integrator settings, ``integrator_tol`` = tol) driven by
-    ``tau`` (n, 2) [N m] against ``ref``, in the units of :data:`BAR`, and the doStep loop's
-    wall time per step [s]."""
-    from fmu_build.bench import FmuRunner
-
+    """Errors of the FMU of ``runner`` (default integrator settings, ``integrator_tol`` =
+    tol) driven by ``tau`` (n, 2) [N m] against ``ref``, in the units of :data:`BAR`, and the
+    doStep loop's wall time per step [s]."""
     tau = _check_torques(tau)
-    runner = FmuRunner(fmu)
-    try:
-        r = runner.run(tol=tol, t_end=tau.shape[0] * DT, dt=DT,
-                       torque=lambda t: (float(tau[int(round(t / DT)), 0]),
-                                         float(tau[int(round(t / DT)), 1])))
-    finally:
-        runner.close()
+    r = runner.run(tol=tol, t_end=tau.shape[0] * DT, dt=DT,
+                   torque=lambda t: (float(tau[int(round(t / DT)), 0]),
+                                     float(tau[int(round(t / DT)), 1])))
     return compare(ref, r.q, r.u1, r.utip, r.C), r.seconds / max(r.n_steps, 1)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Print the replay errors of the FMU for each tolerance against the bar."""
-    from fmu_build.bench import DEFAULT_FMU
-
     ap = argparse.ArgumentParser(prog="python -m fmu_build.replay_check", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--fmu", type=pathlib.Path, default=DEFAULT_FMU)
@@ -132,16 +116,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"  (reference computed in {ref.seconds:.0f} s)")
     print(f"{'integrator_tol':>14s} {'max|dq| rad':>12s} {'du1 %':>9s} {'dutip %':>9s} "
           f"{'dC um':>8s} {'bar':>4s} {'us/step':>8s}")
-    worst_default_ok = True
-    for tol in args.tol:
-        e, per_step = replay_errors(args.fmu, tau, ref, tol)
+    default_ok = True
+    runner = FmuRunner(args.fmu)
+    try:
+        rows = [(tol, *replay_errors(runner, tau, ref, tol)) for tol in args.tol]
+    finally:
+        runner.close()
+    for tol, e, per_step in rows:
         ok = all(e[k] <= BAR[k] for k in BAR)
         if tol == fv.DEFAULT_TOL:
-            worst_default_ok = ok
+            default_ok = ok
         print(f"{tol:14.1e} {e['dq']:12.2e} {100 * e['du1_rel']:9.5f} {100 * e['dutip_rel']:9.5f} "
               f"{1e6 * e['dC']:8.3f} {'yes' if ok else 'no':>4s} {1e6 * per_step:8.0f}",
               flush=True)
-    return 0 if worst_default_ok else 1
+    return 0 if default_ok else 1
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
-"""fmu_build.replay_check: the held-input Radau reference against the impulse reference (two
-independent integrations of the same equations), and its input checks."""
+"""fmu_build.replay_check: the held-input Radau reference against the impulse reference (the
+same equations and solver, restarted at every 1 ms step against at the four switching times,
+the torques indexed by step against taken from the impulse profile), and its input checks."""
 
 from __future__ import annotations
 
