@@ -203,3 +203,17 @@ def test_innovations_match_the_filters_own_prediction(model: AugmentedModel) -> 
     en = e / np.sqrt(np.diag(S))
     rho1 = np.sum(en[1:] * en[:-1], axis=0) / np.sum(en * en, axis=0)
     assert np.all(np.abs(rho1) < 5.0 / np.sqrt(N)), rho1
+
+
+def test_estimate_into_writes_the_estimate_and_the_disturbances(home, plant) -> None:
+    """What the master records per step (one write into the row) is bit for bit
+    ``[x_hat; disturbance_estimate]``, before and after a model swap (whose x_e differs)."""
+    ctrl = Controller(home, ControllerSettings())
+    target = plant.y_e + np.array([0.0, 0.0, 0.02, 0.01])
+    run_linear_loop(ctrl, plant, lambda k: target, 200, input_disturbance=[0.02, 0.0])
+    for _ in range(2):
+        out = np.full(ctrl.x_hat.size + ctrl.disturbance_estimate.size, np.nan)
+        assert ctrl.estimate_into(out) is out
+        want = np.concatenate([ctrl.x_hat, ctrl.disturbance_estimate])
+        assert np.array_equal(out, want) and np.array_equal(np.signbit(out), np.signbit(want))
+        ctrl.use_design(ctrl.design_for(plant_model(q_e=home.q_e + np.array([0.02, 0.01]))))
