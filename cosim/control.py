@@ -354,9 +354,15 @@ def build_controller(s: Settings, q_start: Array) -> Controller:
     """Controller with the fixed design of ``s``, estimate started at rest at ``q_start``."""
     from pycontroller import Controller
 
-    cs = controller_settings(s)
-    design = design_at(design_pose(s), cs, model_elements(s), s.design_damping_scale)
-    return Controller(design, cs, x0=state_layout(s).join(q=q_start))
+    return Controller(fixed_design(s), controller_settings(s),
+                      x0=state_layout(s).join(q=q_start))
+
+
+def fixed_design(s: Settings) -> Design:
+    """The fixed design of ``s``: at :func:`design_pose`, on the model mesh, with the design
+    model's damping scale (cached per process, read-only)."""
+    return design_at(design_pose(s), controller_settings(s), model_elements(s),
+                     s.design_damping_scale)
 
 
 def frozen_spectral_radius(s: Settings, q_design: Array, q_plant: Array,

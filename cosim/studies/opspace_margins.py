@@ -59,9 +59,7 @@ def fixed_controller(s: Settings):
     """The controller of ``s``'s fixed design (its unconstrained law is the loop's)."""
     from pycontroller import Controller
 
-    cs = control.controller_settings(s)
-    return Controller(control.design_at(control.design_pose(s), cs,
-                                       control.model_elements(s), s.design_damping_scale), cs)
+    return Controller(control.fixed_design(s), control.controller_settings(s))
 
 
 @dataclass(frozen=True)
