@@ -132,3 +132,16 @@ def test_the_path_inverse_kinematics_is_served_as_a_new_copy() -> None:
         assert np.array_equal(x, y)
     c.q_D[0, 0] = 99.0
     assert build(s).q_D[0, 0] == b.q_D[0, 0]
+
+
+def test_the_schedule_poses_are_served_as_a_new_copy() -> None:
+    """The memoized poses along a path equal a fresh computation and belong to the caller."""
+    from cosim.scenarios import build
+
+    q_ref = build(make_settings({"scenario": "cartesian"})).q_D
+    control.clear_caches()
+    fresh = control.path_poses(q_ref, 0.05)
+    served = control.path_poses(q_ref, 0.05)
+    assert np.array_equal(fresh, served) and served is not fresh
+    served[0, 0] = 99.0
+    assert control.path_poses(q_ref, 0.05)[0, 0] == fresh[0, 0]
