@@ -13,6 +13,11 @@ schedule decides which linear design it uses at each step:
   for the same spacing.
 - ``ltv``: time-varying prediction along the reference (designs along the path).
 
+With ``model_bank`` > 0 the fixed design comes with a bank of designs on models whose Young's
+modulus is scaled by ``model_bank_ratio ** i`` (:func:`build_bank`,
+:mod:`pycontroller.model_bank`): the controller takes the design whose predictor has matched the
+measured outputs best (plant-parameter identification; ``schedule`` 'fixed' only).
+
 Every schedule but the plain fixed one is a :class:`pycontroller.scheduling.ModelScheduler` on a
 :class:`~pycontroller.scheduling.PoseTable` of :func:`design_at` designs. The pose that selects
 the design is the estimate ``q_hat`` or the set-point ``q_D(k)`` (``schedule_from``); the
@@ -40,6 +45,7 @@ if TYPE_CHECKING:  # pycontroller is imported lazily at run time (fast CLI start
     from cosim.scenarios import Scenario
     from fmu_build.model.params import Params
     from pycontroller import Controller, ControllerSettings, Design, LinearModel
+    from pycontroller.model_bank import ModelBank
     from pycontroller.prediction import DiscreteModel
     from pycontroller.scheduling import ModelScheduler
 
@@ -88,15 +94,16 @@ def controller_settings(s: Settings) -> ControllerSettings:
 
 @lru_cache(maxsize=512)
 def _linear(q1: float, q2: float, elements: tuple[int, ...] = DEFAULT_ELEMENTS,
-            damping_scale: float = 1.0) -> LinearModel:
+            damping_scale: float = 1.0, e_scale: float = 1.0) -> LinearModel:
     from pycontroller.linear_model import plant_model
 
-    if damping_scale == 1.0:
+    if damping_scale == 1.0 and e_scale == 1.0:
         return frozen(plant_model(np.array([q1, q2]), elements=elements))
     from fmu_build.model.params import DEFAULT_PARAMS as P
 
     return frozen(plant_model(np.array([q1, q2]), P.with_(alpha=P.alpha * damping_scale,
-                                                          beta=P.beta * damping_scale),
+                                                          beta=P.beta * damping_scale,
+                                                          E=P.E * e_scale),
                               elements))
 
 
@@ -108,12 +115,13 @@ _DESIGNS: Memo[Design] = Memo(513)
 
 
 def _design(q1: float, q2: float, csettings: ControllerSettings,
-            elements: tuple[int, ...] = DEFAULT_ELEMENTS, damping_scale: float = 1.0) -> Design:
+            elements: tuple[int, ...] = DEFAULT_ELEMENTS, damping_scale: float = 1.0,
+            e_scale: float = 1.0) -> Design:
     from pycontroller import Design
 
-    key = (q1, q2, elements, damping_scale, Design.build_key(csettings))
-    return _DESIGNS.get(key, lambda: Design.build(_linear(q1, q2, elements, damping_scale),
-                                                  csettings))
+    key = (q1, q2, elements, damping_scale, e_scale, Design.build_key(csettings))
+    return _DESIGNS.get(key, lambda: Design.build(_linear(q1, q2, elements, damping_scale,
+                                                          e_scale), csettings))
 
 
 def clear_caches() -> None:
@@ -159,12 +167,14 @@ def plant_linear_at(s: Settings, q: Array, params: Params | None = None) -> Line
 
 def design_at(q: Array, csettings: ControllerSettings,
               elements: tuple[int, ...] = DEFAULT_ELEMENTS,
-              damping_scale: float = 1.0) -> Design:
+              damping_scale: float = 1.0, e_scale: float = 1.0) -> Design:
     """Nominal design (ZOH, augmentation, Kalman gain) at ``q`` on the mesh ``elements``
     (cached per process by everything the design depends on, read-only). ``damping_scale``
     multiplies the design model's Rayleigh damping (``alpha`` and ``beta``; the setting
-    ``design_damping_scale``, 1: the nominal model)."""
-    return _design(float(q[0]), float(q[1]), csettings, tuple(elements), float(damping_scale))
+    ``design_damping_scale``, 1: the nominal model); ``e_scale`` its Young's modulus (the
+    model bank's designs, :func:`bank_scales`)."""
+    return _design(float(q[0]), float(q[1]), csettings, tuple(elements), float(damping_scale),
+                   float(e_scale))
 
 
 def design_pose(s: Settings) -> Array:
@@ -363,6 +373,32 @@ def fixed_design(s: Settings) -> Design:
     model's damping scale (cached per process, read-only)."""
     return design_at(design_pose(s), controller_settings(s), model_elements(s),
                      s.design_damping_scale)
+
+
+def bank_scales(s: Settings) -> tuple[float, ...]:
+    """Young's-modulus scales of the model bank's designs: ``model_bank_ratio ** i`` for
+    ``i = -model_bank .. model_bank`` (the middle one, 1, is the fixed design); empty when
+    ``model_bank`` is 0 (no bank)."""
+    n = s.model_bank
+    return tuple(float(s.model_bank_ratio ** i) for i in range(-n, n + 1)) if n else ()
+
+
+def build_bank(s: Settings, q_start: Array) -> ModelBank | None:
+    """The model bank of ``s`` (``model_bank`` > 0), or None: the fixed design at each of
+    :func:`bank_scales` (cached per process like every design), the nominal one active,
+    every predictor started at rest at ``q_start``."""
+    scales = bank_scales(s)
+    if not scales:
+        return None
+    from pycontroller.model_bank import ModelBank
+
+    cs = controller_settings(s)
+    q = design_pose(s)
+    designs = [design_at(q, cs, model_elements(s), s.design_damping_scale, e)
+               for e in scales]
+    return ModelBank(designs, active=s.model_bank, Ts=s.Ts, memory=s.model_bank_memory,
+                     switch_ratio=s.model_bank_switch, measurement_std=cs.noise.measurement_std,
+                     x0=state_layout(s).join(q=q_start))
 
 
 def frozen_spectral_radius(s: Settings, q_design: Array, q_plant: Array,

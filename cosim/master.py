@@ -295,6 +295,9 @@ def run(settings: Settings, progress: bool = False,
     tau_noise, meas_noise = noise_sequences(s, N + 1, lay)
 
     ctrl = control.build_controller(s, sc.q_start)
+    bank = control.build_bank(s, sc.q_start) if closed else None
+    if bank is not None:
+        bank.prepare(ctrl)
     sched = schedule if schedule is not None else (
         control.build_schedule(s, sc.q_D[:N + 1], sc.qdd_D[:N + 1]) if closed
         else control.FixedSchedule())
@@ -365,7 +368,9 @@ def run(settings: Settings, progress: bool = False,
                 cc0 = time.thread_time()
                 cpu_before = cc0 - fc1
                 if closed:
-                    if not fixed:
+                    if bank is not None:
+                        design_index = bank.select(ctrl, k)
+                    elif not fixed:
                         # (the estimate x(k-1|k-1) of the last step: nothing changed it since)
                         new = sched.select(k, t_list[k], x_hat[lay.q], sc.q_D[k])
                         if new is not None:
@@ -373,6 +378,8 @@ def run(settings: Settings, progress: bool = False,
                         design_index = max(int(getattr(sched, "current", 0)), 0)
                     try:
                         tau, info = ctrl.step(y_m, setpoints[k:k + win], tau_prev)
+                        if bank is not None:
+                            bank.update(y_m, tau_prev)
                     except ENVIRONMENT_ERRORS:
                         raise
                     except Exception as exc:
@@ -458,7 +465,8 @@ def run(settings: Settings, progress: bool = False,
                  "real_time_factor": sim_time / t_loop if t_loop > 0 else math.nan,
                  "realtime": s.realtime, "deadline_misses": misses,
                  "rows": int(data.shape[0]), "motion_end": sc.motion_end,
-                 "design_swaps": int(getattr(sched, "swaps", 0)),
+                 "design_swaps": int(getattr(sched, "swaps", 0)) + (
+                     len(bank.switches) if bank is not None else 0),
                  "design_poses": np.asarray(getattr(sched, "poses", [control.design_pose(s)]))
                  .tolist()})
     f_fmu = d["t_fmu"][np.isfinite(d["t_fmu"])]
@@ -471,6 +479,11 @@ def run(settings: Settings, progress: bool = False,
                  "controller_cpu_seconds": ctrl_cpu,
                  "master_cpu_per_step": (cpu_loop - fmu_cpu - ctrl_cpu) / max(rows, 1),
                  "master_cpu_median": float(np.nanmedian(master_cpu)) if rows > 1 else math.nan})
+    if bank is not None:
+        scales = control.bank_scales(s)
+        meta["model_bank"] = {"E_scales": list(scales),
+                              "switches": [[k, scales[j]] for k, j in bank.switches],
+                              "final_E_scale": scales[bank.active]}
     if s.realtime:
         meta["pacing"] = pacing_figures(lateness[np.isfinite(lateness)], misses)
     if s.frozen_check and closed:

@@ -44,6 +44,15 @@ PRESETS: dict[str, Preset] = {
          "w_u1": 1400.0, "w_u18": 920.0, "w_q1": 240.0, "w_q2": 410.0,
          "obs_meas_std": 8.9e-4, "tau_max": 2.0, "dtau_max": 0.2},
     ),
+    "opspace-adaptive": Preset(
+        "opspace with an identifying model bank: the design whose Young's modulus (x 1.05^i, "
+        "i = -5..5) predicts the measured outputs best is used (robust to E and m +-20 %)",
+        {"Hp": 30, "Hc": 10, "w_ee": 9.1e4, "w_dtau": 14.0, "w_tau": 0.065,
+         "w_u1": 1400.0, "w_u18": 920.0, "w_q1": 240.0, "w_q2": 410.0,
+         "obs_meas_std": 8.9e-4, "tau_max": 2.0, "dtau_max": 0.2,
+         "model_bank": 5, "model_bank_ratio": 1.05, "model_bank_memory": 0.05,
+         "model_bank_switch": 1.5},
+    ),
     "opspace-robust": Preset(
         "MPC aiming at the end effector whose frozen loop is stable with E and m +-20 % "
         "(together and apart) at every test pose (tuned like opspace, that stability a hard "

@@ -190,6 +190,9 @@ def compute(s: Settings, key: str, fmu: str, columns: Sequence[str] | None,
         "frozen_rho_end": float(rho) if isinstance(rho, int | float) else math.nan,
         "design_swaps": int(res.meta.get("design_swaps", 0)),
     }
+    bank = res.meta.get("model_bank")
+    if bank is not None:
+        info["bank_final_E_scale"] = float(bank["final_E_scale"])
     if s.scenario != "observer":
         try:
             info.update(loop_diagnostics(s))

@@ -51,6 +51,10 @@ MAX_STEPS = 600_000
 #: ``ltv``): each takes 0.15-0.4 s on one core, so 300 designs is 1-2 min of setup. The
 #: straight line's 5 deg q1 x q2 grid needs 289.
 MAX_DESIGNS = 300
+#: Most bank models on each side of the fixed design (``model_bank``): 2 n + 1 predictors are
+#: stepped every period (about 1 µs each in one batched product) and each design takes
+#: 0.15-0.4 s to build.
+MAX_BANK = 10
 
 
 @dataclass(frozen=True)
@@ -238,6 +242,18 @@ class Settings:
     deformation_ff: bool = _f(False, "references of u1, u18 = quasi-static strain of the "
                                      "reference acceleration at the pose instead of 0 "
                                      "(pycontroller.scheduling; beyond the paper)")
+    model_bank: int = _f(0, "models on each side of the fixed design in the identifying "
+                            "model bank: designs with E x model_bank_ratio^i, i = -n..n; the "
+                            "controller takes the one whose predictor matches the measured "
+                            "outputs best (pycontroller.model_bank; schedule 'fixed' only; "
+                            "0: off)", Allowed(lo=0, hi=MAX_BANK))
+    model_bank_ratio: float = _f(1.05, "ratio of Young's moduli of neighbouring bank models "
+                                       "(> 1)", Allowed(lo=1.0, lo_open=True, hi=2.0))
+    model_bank_memory: float = _f(0.1, "forgetting time of the bank's prediction-error "
+                                        "scores [s]", POSITIVE)
+    model_bank_switch: float = _f(2.0, "the controller switches to the best bank model when "
+                                        "the active model's score exceeds the best one's by "
+                                        "this factor (>= 1; hysteresis)", Allowed(lo=1.0))
     # plant (FMU instance) mismatch and integrator
     plant_E_scale: float = _f(1.0, "plant Young's modulus / nominal (controller keeps nominal)",
                               POSITIVE)
@@ -389,6 +405,9 @@ def validate(s: Settings, check_fmu: bool = True) -> None:
         raise SettingsError(f"w_ee > 0 (end-effector term) needs schedule = 'fixed', got "
                             f"{s.schedule!r}: its reference is mapped into the fixed design's "
                             "linear frame")
+    if s.model_bank > 0 and s.schedule != "fixed":
+        raise SettingsError(f"model_bank > 0 needs schedule = 'fixed', got {s.schedule!r}: "
+                            "the bank scales the fixed design's model")
     if 0 <= s.duration < s.Ts:
         raise SettingsError(f"duration {s.duration} s is shorter than one step Ts = {s.Ts} s")
     steps = default_duration(s) / s.Ts

@@ -15,6 +15,7 @@ import numpy as np
 from fmu_build.model.layout import DEFAULT_LAYOUT, StateLayout
 from pycontroller.controller import Controller
 from pycontroller.linear_model import Array, output_slices
+from pycontroller.model_bank import ModelBank
 from pycontroller.prediction import DiscreteModel
 
 
@@ -23,7 +24,8 @@ class LoopRecord:
     """Recorded signals, one row per step ``k = 0..N-1``.
 
     Attributes:
-        y: (N, p) measured outputs (absolute). setpoint: (N, nz) s(k). tau: (N, m) torques.
+        y: (N, p) measured outputs (absolute). setpoint: (N, nz) s(k) (nz = p, or p + 2 with
+            the end effector controlled). tau: (N, m) torques.
         x: (N, n) true plant state (absolute). x_hat: (N, n) estimate x(k|k).
         status: (N,) MPC status strings. t_step: (N,) controller compute time per step [s].
     """
@@ -58,7 +60,7 @@ def run_linear_loop(ctrl: Controller, plant: DiscreteModel, setpoint: Callable[[
                     n_steps: int, x0: Array | None = None,
                     input_disturbance: Array | None = None, torque_noise_std: float = 0.0,
                     measurement_noise_std: Array | None = None, seed: int = 0,
-                    window: int | None = None) -> LoopRecord:
+                    window: int | None = None, bank: ModelBank | None = None) -> LoopRecord:
     """Run ``n_steps`` steps of ``ctrl`` on ``plant`` (deviation model around ``plant.x_e``).
 
     Args:
@@ -69,22 +71,29 @@ def run_linear_loop(ctrl: Controller, plant: DiscreteModel, setpoint: Callable[[
         torque_noise_std: std of white torque noise per sample [N m].
         measurement_noise_std: (p,) std of white noise on y [rad].
         window: number of set-point rows passed (default ``Hp + 1``).
+        bank: a model bank stepped like a master steps it (:meth:`ModelBank.select` before
+            the controller's step, :meth:`ModelBank.update` after it).
     """
     rng = np.random.default_rng(seed)
     n, m, p = plant.n_states, plant.n_inputs, plant.n_outputs
     x = np.array(plant.x_e if x0 is None else x0, dtype=float)
     d = np.zeros(m) if input_disturbance is None else np.asarray(input_disturbance, float)
     L = (ctrl.settings.mpc.Hp + 1) if window is None else window
-    rec = LoopRecord(np.empty((n_steps, p)), np.empty((n_steps, p)), np.empty((n_steps, m)),
-                     np.empty((n_steps, n)), np.empty((n_steps, n)), [], np.empty(n_steps))
     tau_prev: Array | None = None
     future = [setpoint(i) for i in range(L)]
+    nz = np.asarray(future[0]).shape[0]   # p, or p + 2 with the end effector controlled
+    rec = LoopRecord(np.empty((n_steps, p)), np.empty((n_steps, nz)), np.empty((n_steps, m)),
+                     np.empty((n_steps, n)), np.empty((n_steps, n)), [], np.empty(n_steps))
     for k in range(n_steps):
         y = plant.y_e + plant.C @ (x - plant.x_e)
         if measurement_noise_std is not None:
             y = y + rng.standard_normal(p) * measurement_noise_std
         win = np.array(future)
+        if bank is not None:
+            bank.select(ctrl, k)
         tau, info = ctrl.step(y, win, tau_prev)
+        if bank is not None:
+            bank.update(y, tau_prev)
         rec.y[k], rec.setpoint[k], rec.tau[k], rec.x[k] = y, future[0], tau, x
         rec.x_hat[k] = ctrl.x_hat
         rec.status.append(info.status)

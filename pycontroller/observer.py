@@ -358,6 +358,16 @@ class KalmanObserver:
         addition, no array made) and return it."""
         return np.add(self._x_e_aug, self.kf.x[:, 0], out=out)
 
+    def set_estimate(self, x_dev: Array) -> None:
+        """Replace the estimate by ``x_dev`` (na,) (deviations from this model's ``x_e``,
+        disturbances last), e.g. another observer's estimate on the same model; unlike
+        :meth:`reset` the next step still predicts, and ``P`` is kept."""
+        x = np.asarray(x_dev, dtype=float)
+        na = self._model.n_aug
+        if x.shape != (na,) or not np.all(np.isfinite(x)):
+            raise ValueError(f"expected a finite ({na},) estimate, got shape {x.shape}")
+        self._bind_state(x.reshape(na, 1).copy())
+
     def z_estimate(self) -> Array:
         """(p,) estimated outputs ``y_e + C xa`` (absolute, including output disturbances)."""
         return self._y_e[:, 0] + self._model.C @ self.kf.x[:, 0]

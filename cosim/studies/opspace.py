@@ -34,6 +34,7 @@ from cosim.studies.common import (
 from cosim.studies.opspace_margins import (
     ROBUSTNESS_PLANTS,
     SPLIT_LOOPS,
+    bank_radii,
     loop_radii,
     margins,
     mismatch_split,
@@ -47,9 +48,11 @@ SPAN = 0.15
 
 #: Configurations compared: name -> settings (the paper's = the defaults).
 def configs() -> dict[str, dict[str, Any]]:
-    """``paper`` (the defaults), ``opspace`` (the preset) and ``opspace-robust`` (the preset
-    whose frozen loop is stable on every robustness plant)."""
+    """``paper`` (the defaults), ``opspace`` (the preset), ``opspace-adaptive`` (the preset
+    with the identifying model bank) and ``opspace-robust`` (the preset whose frozen loop is
+    stable on every robustness plant)."""
     return {"paper": {}, "opspace": preset_values("opspace"),
+            "opspace-adaptive": preset_values("opspace-adaptive"),
             "opspace-robust": preset_values("opspace-robust")}
 
 
@@ -148,7 +151,7 @@ def _bound_rows(size: str) -> tuple[list[list[str]], list[dict[str, Any]]]:
     return rows, data
 
 
-def _steps_at_bound(r: RunRecord, tau_max: float) -> int:
+def steps_at_bound(r: RunRecord, tau_max: float) -> int:
     """Steps after the motion (t >= 0.6 s, the joint test's ramps end at 0.5 s) with a torque
     at its bound: a loop held only by the bound (a bounded oscillation), not a stable one."""
     if not math.isfinite(tau_max):
@@ -206,7 +209,7 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
             if not rs:
                 continue
             done = [r for r in rs if r.ok and status_cell(r) == "ok"]
-            held = [_steps_at_bound(r, tau_max) for r in done]
+            held = [steps_at_bound(r, tau_max) for r in done]
             stable = [r for r, h in zip(done, held, strict=True) if h == 0]
             k2 = [r.value("k2") for r in rs if r.ok]
             rob_rows.append([c, p, f"{len(done)}/{len(rs)}", f"{len(stable)}/{len(rs)}",
@@ -264,6 +267,25 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
                      "radii": {f"{p} / {q}": v for (p, q), v in radii.items()}})
     split = markdown_table(["config", "plant, pose", "loop (what is on the design model)",
                             "largest |z|", "its frequency [Hz]"], split_rows)
+    bank_rows = []
+    for c, values in configs().items():
+        if not values.get("model_bank"):
+            continue
+        radii_b = bank_radii(values)
+        for p, by_scale in radii_b.items():
+            rs = by_tag(records, config=c, test="robust", plant=p) if p != "nominal" else []
+            ended = [float(r.info["bank_final_E_scale"]) for r in rs
+                     if isinstance(r.info.get("bank_final_E_scale"), int | float)]
+            stable_e = [e for e, rho in by_scale.items() if rho < 1.0]
+            bank_rows.append([c, p, ", ".join(f"{e:.3f}" for e in stable_e) or "none",
+                              ", ".join(f"{e:.3f}" for e in ended) or "—",
+                              ", ".join(f"{by_scale[e]:.5f}" for e in ended) or "—"])
+            data.append({"config": c, "test": "bank", "plant": p,
+                         "radii": {f"{e:.4f}": v for e, v in by_scale.items()},
+                         "ended": ended})
+    bank = markdown_table(["config", "plant", "bank designs (E scale) with a stable frozen "
+                           "loop at all 4 test poses", "design each robustness run ended "
+                           "with (seeds 0-3)", "its worst frozen-loop radius"], bank_rows)
     b_rows, b_data = bound_rows(size)
     data += [{"test": "bound", **d} for d in b_data]
     bnd = markdown_table(["line", "span", "torque bound [N m]", "bound [mm]",
@@ -275,6 +297,9 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
                           "Robust stability of the frozen loop, and which part of the "
                           "controller fails on the worst robustness plant (observer and law "
                           "each also designed on the plant's own model):", split,
+                          "The adaptive preset's model bank: which designs stabilize each "
+                          "plant (frozen loop, worst of the 4 test poses), and the one the "
+                          "identification chose:", bank,
                           "Offline optimal-control bound (linearized plant, path known):",
                           bnd])
     by = {(d["config"], d["test"]): d for d in data if "ee_error_max" in d}
@@ -313,7 +338,18 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
             "stable, at the price of the tracking: max end-effector error "
             f"{fig_of('opspace-robust', 'line T=1 s', 'ee_error_max', MM)} mm at T = 1 s and "
             f"{fig_of('opspace-robust', 'line T=0.5 s', 'ee_error_max', MM)} mm at T = 0.5 s, "
-            f"joint-test k2 {fig_of('opspace-robust', 'joint', 'k2', MRAD)} mrad.")
+            f"joint-test k2 {fig_of('opspace-robust', 'joint', 'k2', MRAD)} mrad. The "
+            "opspace-adaptive preset keeps the opspace design and adds a bank of 11 designs "
+            "on models with E scaled by 1.05^i (i = -5..5); it takes the design whose "
+            "predictor matches the measured outputs best (pycontroller.model_bank, settings "
+            "chosen on held-out plants and seeds by cosim.studies.bank_tuning). Robustness "
+            f"runs stable: {rob_ok['opspace-adaptive'][0]}/{rob_ok['opspace-adaptive'][1]}; "
+            f"max end-effector error "
+            f"{fig_of('opspace-adaptive', 'line T=1 s', 'ee_error_max', MM)} mm at T = 1 s and "
+            f"{fig_of('opspace-adaptive', 'line T=0.5 s', 'ee_error_max', MM)} mm at "
+            f"T = 0.5 s, joint-test k2 {fig_of('opspace-adaptive', 'joint', 'k2', MRAD)} "
+            "mrad; on the refined-mesh and consistent plants "
+            f"{paired['opspace-adaptive'][0]}/{paired['opspace-adaptive'][1]}.")
     return StudyResult(
         "opspace", "Operational-space MPC: the end effector in the cost (beyond the paper)",
         path, tables, data,

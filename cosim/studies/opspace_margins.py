@@ -207,3 +207,24 @@ def increment_std(values: dict[str, Any], torque_psd: float = 1.0e-4,
         D[:, -nu:] -= np.eye(nu)
         out[(p, pose)] = float(np.sqrt(np.diag(D @ S @ D.T)).max())
     return out
+
+
+def bank_radii(values: dict[str, Any]) -> dict[str, dict[float, float]]:
+    """For a configuration with a model bank (``model_bank`` > 0): on the nominal plant and
+    each robustness plant, the worst frozen-loop spectral radius over the four test poses of
+    each bank design (the fixed design's settings on the model with E scaled):
+    ``plant -> {E scale of the design: radius}``."""
+    from pycontroller.margins import loop_radius
+
+    s = make_settings(values, check_fmu=False)
+    cs = control.controller_settings(s)
+    from pycontroller import Controller
+
+    ctrls = {e: Controller(control.design_at(control.design_pose(s), cs,
+                                             control.model_elements(s),
+                                             s.design_damping_scale, e), cs)
+             for e in control.bank_scales(s)}
+    table = {"nominal": (1.0, 1.0), **ROBUSTNESS_PLANTS}
+    return {p: {e: max(loop_radius(c, discrete_plant(q, pe, pm, s.Ts))
+                       for q in test_poses().values()) for e, c in ctrls.items()}
+            for p, (pe, pm) in table.items()}

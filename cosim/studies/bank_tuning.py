@@ -1,0 +1,141 @@
+"""Choose the model bank's identification settings of the ``opspace-adaptive`` preset.
+
+The bank's grid is set by the controller, not tuned: the ``opspace`` design's frozen loop stays
+stable for a Young's-modulus error of about +-5 % (``python -m cosim.studies.bank_tuning
+--stability``), so neighbouring models are 5 % apart (``model_bank_ratio`` 1.05) and
+``model_bank`` 5 covers 0.78 - 1.28. Two identification settings remain: the forgetting
+time of the prediction-error scores (``model_bank_memory``) and the factor by which the best
+model must predict better before the controller switches (``model_bank_switch``).
+
+Procedure: every pair of :data:`MEMORIES` x :data:`SWITCHES` runs the joint test with torque
+noise PSD 1e-4 on the held-out plants :data:`HELD_OUT_PLANTS` (E and m off by 10-15 %, none of
+the robustness test's) with the held-out seeds :data:`SEEDS` (the test uses 0-3), and the
+tuning tests without noise (the joint test and the T = 0.8 s line). The pair chosen has the
+most stable held-out runs (completed, not growing, no torque at its bound after the motion),
+then the smallest end-effector error on the tuning line, then the fewest switches on the
+tuning tests. The robustness test's plants and seeds are not looked at.
+
+    python -m cosim.studies.bank_tuning [--jobs N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import math
+from typing import Any
+
+from cosim.presets import preset_values
+from cosim.runner import RunRecord, RunSpec, run_specs
+from cosim.settings import make_settings
+from cosim.studies.common import status_cell
+
+#: Held-out plants: name -> (E scale, m scale); frequency factors sqrt(E/m) 0.92-1.11.
+HELD_OUT_PLANTS: dict[str, tuple[float, float]] = {
+    "E -15 %": (0.85, 1.0), "E +15 %": (1.15, 1.0), "m -15 %": (1.0, 0.85),
+    "m +15 %": (1.0, 1.15), "E -10 %, m +10 %": (0.9, 1.1), "E +10 %, m -10 %": (1.1, 0.9),
+}
+#: Held-out noise seeds.
+SEEDS = (100, 101, 102, 103)
+#: Candidate forgetting times [s] and switch factors.
+MEMORIES = (0.05, 0.1, 0.2)
+SWITCHES = (1.5, 2.0, 3.0)
+#: The preset whose bank settings are chosen (the rest of its values are kept).
+PRESET = "opspace-adaptive"
+TUNING_TESTS: dict[str, dict[str, Any]] = {"joint": {"scenario": "joint"},
+                                           "line T=0.8 s": {"scenario": "cartesian", "T": 0.8}}
+
+
+def specs() -> list[RunSpec]:
+    """Every run of the procedure, tagged with its pair, test, plant and seed."""
+    base = preset_values(PRESET)
+    out = []
+    for mem, sw in itertools.product(MEMORIES, SWITCHES):
+        cand = {**base, "model_bank_memory": mem, "model_bank_switch": sw}
+        tag = {"memory": mem, "switch": sw}
+        for t, tv in TUNING_TESTS.items():
+            out.append(RunSpec(f"{mem}/{sw}/{t}", make_settings({**cand, **tv}),
+                               {**tag, "test": t}))
+        for p, (e, m) in HELD_OUT_PLANTS.items():
+            for seed in SEEDS:
+                out.append(RunSpec(f"{mem}/{sw}/{p}/{seed}", make_settings(
+                    {**cand, "scenario": "joint", "plant_E_scale": e, "plant_m_scale": m,
+                     "torque_noise": True, "torque_psd": 1e-4, "seed": seed}),
+                    {**tag, "test": "held-out", "plant": p, "seed": seed}))
+    return out
+
+
+def stable(r: RunRecord, tau_max: float) -> bool:
+    """Completed, not growing, and no torque at its bound after the motion."""
+    from cosim.studies.opspace import steps_at_bound
+
+    return r.ok and status_cell(r) == "ok" and steps_at_bound(r, tau_max) == 0
+
+
+def rank(records: list[RunRecord]) -> list[dict[str, Any]]:
+    """One row per pair, best first (the order of the module's procedure)."""
+    tau_max = float(preset_values(PRESET)["tau_max"])
+    rows = []
+    for mem, sw in itertools.product(MEMORIES, SWITCHES):
+        mine = [r for r in records if r.spec.tags["memory"] == mem
+                and r.spec.tags["switch"] == sw]
+        held = [r for r in mine if r.spec.tags["test"] == "held-out"]
+        tests = {r.spec.tags["test"]: r for r in mine if r.spec.tags["test"] != "held-out"}
+        line = tests["line T=0.8 s"]
+        rows.append({"memory": mem, "switch": sw,
+                     "stable": sum(stable(r, tau_max) for r in held), "runs": len(held),
+                     "line_ee_max": line.value("ee_error_max"),
+                     "joint_k2": tests["joint"].value("k2"),
+                     "tuning_switches": sum(int(r.info.get("design_swaps", 0))
+                                            for r in tests.values())})
+
+    def key(row: dict[str, Any]) -> tuple[float, ...]:
+        e = row["line_ee_max"]
+        return (-row["stable"], e if math.isfinite(e) else math.inf, row["tuning_switches"])
+
+    return sorted(rows, key=key)
+
+
+def stability(scales: tuple[float, ...] = (0.9, 0.95, 1.0, 1.05, 1.1)
+              ) -> dict[float, float]:
+    """Worst frozen-loop spectral radius of the ``opspace`` design over the four test poses
+    against the nominal plant with E scaled: scale -> radius (< 1: stable)."""
+    from cosim.studies.opspace_margins import discrete_plant, fixed_controller, test_poses
+    from pycontroller.margins import loop_radius
+
+    s = make_settings(preset_values("opspace"), check_fmu=False)
+    ctrl = fixed_controller(s)
+    return {e: max(loop_radius(ctrl, discrete_plant(q, e, 1.0, s.Ts))
+                   for q in test_poses().values()) for e in scales}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the procedure (or the stability scan) and print the result."""
+    ap = argparse.ArgumentParser(prog="python -m cosim.studies.bank_tuning",
+                                 description=__doc__.splitlines()[0])
+    ap.add_argument("--jobs", type=int, default=None, help="worker processes (default: cores)")
+    ap.add_argument("--cache", default="build/run-cache", help="run cache directory")
+    ap.add_argument("--stability", action="store_true",
+                    help="print the opspace design's frozen-loop radius against E errors")
+    args = ap.parse_args(argv)
+    if args.stability:
+        for e, rho in stability().items():
+            print(f"E x {e:.2f}: worst frozen-loop radius {rho:.5f}"
+                  f"{'' if rho < 1 else '  (unstable)'}")
+        return 0
+    records, _ = run_specs(specs(), cache_dir=args.cache, jobs=args.jobs, desc="bank tuning")
+    rows = rank(records)
+    print(f"{'memory [s]':>10} {'switch':>6} {'stable':>8} {'line max e [mm]':>16} "
+          f"{'joint k2 [mrad]':>16} {'switches':>8}")
+    for r in rows:
+        print(f"{r['memory']:>10g} {r['switch']:>6g} {r['stable']:>4}/{r['runs']:<3} "
+              f"{1e3 * r['line_ee_max']:>16.4f} {1e3 * r['joint_k2']:>16.4f} "
+              f"{r['tuning_switches']:>8}")
+    best = rows[0]
+    print(f"chosen: model_bank_memory = {best['memory']:g}, model_bank_switch = "
+          f"{best['switch']:g}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
