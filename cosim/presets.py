@@ -51,7 +51,7 @@ PRESETS: dict[str, Preset] = {
          "w_u1": 1400.0, "w_u18": 920.0, "w_q1": 240.0, "w_q2": 410.0,
          "obs_meas_std": 8.9e-4, "tau_max": 2.0, "dtau_max": 0.2,
          "model_bank": 5, "model_bank_ratio": 1.05, "model_bank_memory": 0.05,
-         "model_bank_switch": 1.5},
+         "model_bank_switch": 1.2},
     ),
     "opspace-robust": Preset(
         "MPC aiming at the end effector whose frozen loop is stable with E and m +-20 % "

@@ -12,7 +12,8 @@ weighted squared innovations,
 
 (e_j: (p,) innovation y(k) - y_hat_j(k|k-1) [rad]; sigma_i: the observer's measurement-noise
 std). The controller keeps its design until the best-scoring one predicts better by the
-factor ``switch_ratio`` (J_active > switch_ratio J_best): then the controller takes that
+factor ``switch_ratio`` (J_active > switch_ratio J_best), at the earliest after one
+forgetting time: then the controller takes that
 design and that predictor's estimate (:meth:`ModelBank.hand_over`), so the estimate it
 continues from is the one the new model produced, not the old model's.
 
@@ -76,6 +77,7 @@ class ModelBank:
         self.switch_ratio = float(switch_ratio)
         self.switches: list[tuple[int, int]] = []     # (step, new active index)
         self._lam = math.exp(-Ts / memory)
+        self._warmup = math.ceil(memory / Ts - 1e-9)  # updates before the first switch
         self._w = 1.0 / std ** 2
         self._na, self._m, self._p = na, m, p
         K = len(designs)
@@ -129,7 +131,11 @@ class ModelBank:
 
     def proposal(self) -> int | None:
         """The design to switch to now (its score beats the active one's by the switch
-        ratio), or None."""
+        ratio), or None; None as well until the scores average over one forgetting time
+        (``memory / Ts`` updates): a decision on a few samples would be locked in by the
+        hysteresis."""
+        if self._steps < self._warmup:
+            return None
         b = int(np.argmin(self.scores))
         if b != self.active and self.scores[self.active] > self.switch_ratio * self.scores[b]:
             return b

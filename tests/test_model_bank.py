@@ -72,9 +72,16 @@ def test_scores_are_forgotten_means_of_weighted_squared_innovations():
     np.testing.assert_allclose(bank.scores, J, rtol=1e-12)
 
 
-def test_switch_needs_the_ratio():
+def test_switch_needs_the_ratio_and_one_forgetting_time():
     bank, _ = _bank()
     mid = bank.active
+    warm = round(SETTINGS.model_bank_memory / SETTINGS.Ts)
+    y, tau = _inputs(warm, seed=4)
+    for k in range(warm):
+        bank.scores[:] = 1.0
+        bank.scores[0] = 1e-6
+        assert bank.proposal() is None                   # not before one forgetting time
+        bank.update(y[k], tau[k - 1] if k else None)
     bank.scores[:] = 1.0
     assert bank.proposal() is None                       # all equal: keep
     bank.scores[0] = 1.0 / (SETTINGS.model_bank_switch * 1.01)
@@ -177,3 +184,19 @@ def test_bank_rejects_bad_arguments():
         ModelBank(d, 0, 1e-3, 0.1, 2.0, (1e-5,) * 3)
     with pytest.raises(ValueError, match="finite"):
         bank.designs[0] and _bank()[1].observer.set_estimate(np.full(d[0].model.n_aug, np.nan))
+
+
+def test_every_robustness_plant_has_stable_bank_designs():
+    """What the adaptive preset rests on: for the nominal plant and each robustness plant
+    (E, m +-20 % together and apart) at least two of the bank's designs have a frozen loop
+    stable at all four test poses, the fixed design (E x 1) among them on the nominal plant,
+    and on E -20 % the fixed design is not (the reason for the bank)."""
+    from cosim.studies.opspace_margins import bank_radii
+
+    radii = bank_radii(preset_values("opspace-adaptive"))
+    assert set(radii) == {"nominal", "E, m -20 %", "E, m +20 %", "E -20 %", "E +20 %",
+                          "m -20 %", "m +20 %"}
+    for plant, by_scale in radii.items():
+        assert sum(rho < 1.0 for rho in by_scale.values()) >= 2, (plant, by_scale)
+    assert radii["nominal"][1.0] < 1.0
+    assert radii["E -20 %"][1.0] > 1.0

@@ -1,19 +1,21 @@
 """Choose the model bank's identification settings of the ``opspace-adaptive`` preset.
 
-The bank's grid is set by the controller, not tuned: the ``opspace`` design's frozen loop stays
-stable for a Young's-modulus error of about +-5 % (``python -m cosim.studies.bank_tuning
---stability``), so neighbouring models are 5 % apart (``model_bank_ratio`` 1.05) and
-``model_bank`` 5 covers 0.78 - 1.28. Two identification settings remain: the forgetting
+The bank spans E x 0.78 - 1.28 (the robustness plants' frequencies and a margin). Its step
+starts from the controller: the ``opspace`` design's frozen loop is stable from E x 1 to about
+E x 1.1 but not at E x 0.95 (``python -m cosim.studies.bank_tuning --stability``), so
+neighbouring models 5 % apart (``model_bank_ratio`` 1.05, ``model_bank`` 5) or 2.5 % apart
+(1.025, 10) are the candidates. Three settings are chosen here: that ratio, the forgetting
 time of the prediction-error scores (``model_bank_memory``) and the factor by which the best
 model must predict better before the controller switches (``model_bank_switch``).
 
-Procedure: every pair of :data:`MEMORIES` x :data:`SWITCHES` runs the joint test with torque
-noise PSD 1e-4 on the held-out plants :data:`HELD_OUT_PLANTS` (E and m off by 10-15 %, none of
-the robustness test's) with the held-out seeds :data:`SEEDS` (the test uses 0-3), and the
-tuning tests without noise (the joint test and the T = 0.8 s line). The pair chosen has the
-most stable held-out runs (completed, not growing, no torque at its bound after the motion),
-then the smallest end-effector error on the tuning line, then the fewest switches on the
-tuning tests. The robustness test's plants and seeds are not looked at.
+Procedure: every candidate of :data:`RATIOS` x :data:`MEMORIES` x :data:`SWITCHES` runs the
+joint test with torque noise PSD 1e-4 on the held-out plants :data:`HELD_OUT_PLANTS` (E and m
+off by 10-15 %, none of the robustness test's) with the held-out seeds :data:`SEEDS` (the test
+uses 0-3), and the tuning tests without noise (the joint test and the T = 0.8 s line). The
+candidate chosen meets the joint test's target (k2 <= 0.1 mrad) and has the most stable
+held-out runs (completed, not growing, no torque at its bound after the motion), then the
+smallest end-effector error on the tuning line, then the fewest switches on the tuning tests.
+The robustness test's plants and seeds are not looked at.
 
     python -m cosim.studies.bank_tuning [--jobs N]
 """
@@ -37,9 +39,13 @@ HELD_OUT_PLANTS: dict[str, tuple[float, float]] = {
 }
 #: Held-out noise seeds.
 SEEDS = (100, 101, 102, 103)
+#: Candidate ratios of neighbouring bank models (the bank covers E x 0.78 - 1.28 with each).
+RATIOS = (1.05, 1.025)
 #: Candidate forgetting times [s] and switch factors.
-MEMORIES = (0.05, 0.1, 0.2)
-SWITCHES = (1.5, 2.0, 3.0)
+MEMORIES = (0.03, 0.05, 0.07, 0.1)
+SWITCHES = (1.1, 1.2, 1.5)
+#: The joint test's target [rad]: a pair that misses it on the tuning test ranks last.
+K2_TARGET = 1.0e-4
 #: The preset whose bank settings are chosen (the rest of its values are kept).
 PRESET = "opspace-adaptive"
 TUNING_TESTS: dict[str, dict[str, Any]] = {"joint": {"scenario": "joint"},
@@ -50,19 +56,26 @@ def specs() -> list[RunSpec]:
     """Every run of the procedure, tagged with its pair, test, plant and seed."""
     base = preset_values(PRESET)
     out = []
-    for mem, sw in itertools.product(MEMORIES, SWITCHES):
-        cand = {**base, "model_bank_memory": mem, "model_bank_switch": sw}
-        tag = {"memory": mem, "switch": sw}
+    for ratio, mem, sw in itertools.product(RATIOS, MEMORIES, SWITCHES):
+        cand = {**base, "model_bank_ratio": ratio, "model_bank": bank_size(ratio),
+                "model_bank_memory": mem, "model_bank_switch": sw}
+        tag = {"ratio": ratio, "memory": mem, "switch": sw}
         for t, tv in TUNING_TESTS.items():
-            out.append(RunSpec(f"{mem}/{sw}/{t}", make_settings({**cand, **tv}),
+            out.append(RunSpec(f"{ratio}/{mem}/{sw}/{t}", make_settings({**cand, **tv}),
                                {**tag, "test": t}))
         for p, (e, m) in HELD_OUT_PLANTS.items():
             for seed in SEEDS:
-                out.append(RunSpec(f"{mem}/{sw}/{p}/{seed}", make_settings(
+                out.append(RunSpec(f"{ratio}/{mem}/{sw}/{p}/{seed}", make_settings(
                     {**cand, "scenario": "joint", "plant_E_scale": e, "plant_m_scale": m,
                      "torque_noise": True, "torque_psd": 1e-4, "seed": seed}),
                     {**tag, "test": "held-out", "plant": p, "seed": seed}))
     return out
+
+
+def bank_size(ratio: float, span: float = 1.28) -> int:
+    """Models on each side (``model_bank``) for the bank of ``ratio`` to reach E x ``span``
+    and 1 / ``span``: 5 for 1.05, 10 for 1.025."""
+    return round(math.log(span) / math.log(ratio))
 
 
 def stable(r: RunRecord, tau_max: float) -> bool:
@@ -73,16 +86,16 @@ def stable(r: RunRecord, tau_max: float) -> bool:
 
 
 def rank(records: list[RunRecord]) -> list[dict[str, Any]]:
-    """One row per pair, best first (the order of the module's procedure)."""
+    """One row per candidate, best first (the order of the module's procedure)."""
     tau_max = float(preset_values(PRESET)["tau_max"])
     rows = []
-    for mem, sw in itertools.product(MEMORIES, SWITCHES):
-        mine = [r for r in records if r.spec.tags["memory"] == mem
-                and r.spec.tags["switch"] == sw]
+    for ratio, mem, sw in itertools.product(RATIOS, MEMORIES, SWITCHES):
+        mine = [r for r in records if (r.spec.tags["ratio"], r.spec.tags["memory"],
+                                       r.spec.tags["switch"]) == (ratio, mem, sw)]
         held = [r for r in mine if r.spec.tags["test"] == "held-out"]
         tests = {r.spec.tags["test"]: r for r in mine if r.spec.tags["test"] != "held-out"}
         line = tests["line T=0.8 s"]
-        rows.append({"memory": mem, "switch": sw,
+        rows.append({"ratio": ratio, "size": bank_size(ratio), "memory": mem, "switch": sw,
                      "stable": sum(stable(r, tau_max) for r in held), "runs": len(held),
                      "line_ee_max": line.value("ee_error_max"),
                      "joint_k2": tests["joint"].value("k2"),
@@ -90,8 +103,9 @@ def rank(records: list[RunRecord]) -> list[dict[str, Any]]:
                                             for r in tests.values())})
 
     def key(row: dict[str, Any]) -> tuple[float, ...]:
-        e = row["line_ee_max"]
-        return (-row["stable"], e if math.isfinite(e) else math.inf, row["tuning_switches"])
+        e, k2 = row["line_ee_max"], row["joint_k2"]
+        return (0 if k2 <= K2_TARGET else 1, -row["stable"], e if math.isfinite(e) else math.inf,
+                row["tuning_switches"])
 
     return sorted(rows, key=key)
 
@@ -125,15 +139,16 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     records, _ = run_specs(specs(), cache_dir=args.cache, jobs=args.jobs, desc="bank tuning")
     rows = rank(records)
-    print(f"{'memory [s]':>10} {'switch':>6} {'stable':>8} {'line max e [mm]':>16} "
-          f"{'joint k2 [mrad]':>16} {'switches':>8}")
+    print(f"{'ratio':>6} {'models':>6} {'memory [s]':>10} {'switch':>6} {'stable':>8} "
+          f"{'line max e [mm]':>16} {'joint k2 [mrad]':>16} {'switches':>8}")
     for r in rows:
-        print(f"{r['memory']:>10g} {r['switch']:>6g} {r['stable']:>4}/{r['runs']:<3} "
+        print(f"{r['ratio']:>6g} {2 * r['size'] + 1:>6} {r['memory']:>10g} {r['switch']:>6g} "
+              f"{r['stable']:>4}/{r['runs']:<3} "
               f"{1e3 * r['line_ee_max']:>16.4f} {1e3 * r['joint_k2']:>16.4f} "
               f"{r['tuning_switches']:>8}")
     best = rows[0]
-    print(f"chosen: model_bank_memory = {best['memory']:g}, model_bank_switch = "
-          f"{best['switch']:g}")
+    print(f"chosen: model_bank = {best['size']}, model_bank_ratio = {best['ratio']:g}, "
+          f"model_bank_memory = {best['memory']:g}, model_bank_switch = {best['switch']:g}")
     return 0
 
 
