@@ -398,7 +398,7 @@ def build_bank(s: Settings, q_start: Array) -> ModelBank | None:
                for e in scales]
     return ModelBank(designs, active=s.model_bank, Ts=s.Ts, memory=s.model_bank_memory,
                      switch_ratio=s.model_bank_switch, measurement_std=cs.noise.measurement_std,
-                     x0=state_layout(s).join(q=q_start))
+                     x0=state_layout(s).join(q=q_start), warmup=s.model_bank_warmup)
 
 
 def frozen_spectral_radius(s: Settings, q_design: Array, q_plant: Array,

@@ -251,6 +251,8 @@ class Settings:
                                        "(> 1)", Allowed(lo=1.0, lo_open=True, hi=2.0))
     model_bank_memory: float = _f(0.1, "forgetting time of the bank's prediction-error "
                                         "scores [s]", POSITIVE)
+    model_bank_warmup: float = _f(0.05, "no bank switch before this time from the start [s]",
+                                  NON_NEGATIVE)
     model_bank_switch: float = _f(2.0, "the controller switches to the best bank model when "
                                         "the active model's score exceeds the best one's by "
                                         "this factor (>= 1; hysteresis)", Allowed(lo=1.0))

@@ -32,6 +32,7 @@ import gc
 import os
 import platform
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -39,6 +40,7 @@ import numpy as np
 from fmu_build.model.layout import DEFAULT_LAYOUT, StateLayout
 from pycontroller.controller import Controller, ControllerSettings
 from pycontroller.linear_model import Array, LinearModel, output_slices
+from pycontroller.model_bank import ModelBank
 from pycontroller.mpc_settings import MpcSettings
 from pycontroller.prediction import discretize
 from pycontroller.qp_kernel import CFLAGS, compiler
@@ -155,8 +157,10 @@ def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: st
         force_qp: bool = False, torque_psd: float = 0.0, seed: int = 0,
         disable_gc: bool = True, reference: ReferenceQp | None = None,
         numpy_exact: bool = False, design: LinearModel | None = None,
-        meas_std: float | None = None) -> BenchResult:
-    """Closed loop of ``steps`` steps; the timed span is ``Controller.step`` only.
+        meas_std: float | None = None,
+        bank: Callable[[Controller], ModelBank] | None = None) -> BenchResult:
+    """Closed loop of ``steps`` steps; the timed span is ``Controller.step`` only (with a
+    model bank: its :meth:`~ModelBank.select` and :meth:`~ModelBank.update` too).
 
     ``torque_psd``: torque-noise PSD [N^2 m^2 s] (variance PSD / Ts per sample).
     ``reference``: exact solver for the deviation of the constrained steps' moves.
@@ -164,6 +168,7 @@ def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: st
     instead of the compiled one (the reference of the speed-up).
     ``design``: the controller's model (default ``linear``, the plant's).
     ``meas_std``: std of the simulated measurement noise [rad] (default the observer's).
+    ``bank``: builds the model bank for the controller (stepped like a master steps it).
     """
     plant = discretize(linear, settings.Ts)
     layout = linear.layout if linear.layout is not None else DEFAULT_LAYOUT
@@ -174,6 +179,7 @@ def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: st
     ctrl = Controller(linear if design is None else design, settings)
     if numpy_exact:
         ctrl.mpc.use_numpy_exact()
+    mb = bank(ctrl) if bank is not None else None
     rng = np.random.default_rng(seed)
     sp = back_and_forth(plant.y_e, settings.Ts, layout)
     L = settings.mpc.Hp + 1
@@ -196,7 +202,11 @@ def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: st
             win = table[k:k + L]
             c0 = time.thread_time()
             t0 = time.perf_counter()
+            if mb is not None:
+                mb.select(ctrl, k)
             tau, info = ctrl.step(y, win, tau_prev)
+            if mb is not None:
+                mb.update(y, tau_prev)
             stats.record(k, time.perf_counter() - t0, time.thread_time() - c0, info,
                          float(np.linalg.norm(x[q_x] - win[0, q_y])))
             stats.check(ctrl, tau, info)
@@ -441,9 +451,15 @@ def main_preset(args: argparse.Namespace) -> int:
     nd = Hc * 2
     ref = None if args.no_reference else ReferenceQp(nd, 4 * nd)
 
+    def bank(ctrl: Controller) -> ModelBank:
+        b = control.build_bank(cs, control.design_pose(cs))
+        assert b is not None
+        b.prepare(ctrl)
+        return b
+
     def timed(*a, **kw) -> BenchResult:  # noqa: ANN002, ANN003
         return checked(run, ref, linear, *a, disable_gc=gc_off, design=design,
-                       meas_std=1e-5, **kw)
+                       meas_std=1e-5, bank=bank if cs.model_bank else None, **kw)
 
     nominal = timed(s, args.steps, "nominal")
     others = [timed(s, args.steps, "torque noise PSD 1e-4", torque_psd=1e-4),

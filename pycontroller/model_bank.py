@@ -10,10 +10,12 @@ weighted squared innovations,
 
     J_j(k) = lam J_j(k-1) + (1 - lam) sum_i (e_j,i(k) / sigma_i)^2,   lam = exp(-Ts / T_mem)
 
+(the plain mean of the first updates until ``lam`` is reached: lam(k) = min(lam, 1 - 1/k))
+
 (e_j: (p,) innovation y(k) - y_hat_j(k|k-1) [rad]; sigma_i: the observer's measurement-noise
 std). The controller keeps its design until the best-scoring one predicts better by the
-factor ``switch_ratio`` (J_active > switch_ratio J_best), at the earliest after one
-forgetting time: then the controller takes that
+factor ``switch_ratio`` (J_active > switch_ratio J_best), at the earliest after the warm-up
+time: then the controller takes that
 design and that predictor's estimate (:meth:`ModelBank.hand_over`), so the estimate it
 continues from is the one the new model produced, not the old model's.
 
@@ -46,6 +48,7 @@ class ModelBank:
         measurement_std: (p,) output weights ``sigma`` [rad] (> 0).
         x0: (n,) initial absolute plant-state estimate of every predictor (default: each
             design's linearization state); disturbances start at zero.
+        warmup: no switch before this time [s] (default ``memory``).
 
     Raises:
         ValueError: no designs, designs of different shapes, or a bad number.
@@ -53,7 +56,7 @@ class ModelBank:
 
     def __init__(self, designs: Sequence[Design], active: int, Ts: float, memory: float,
                  switch_ratio: float, measurement_std: Sequence[float],
-                 x0: Array | None = None) -> None:
+                 x0: Array | None = None, warmup: float | None = None) -> None:
         if not designs:
             raise ValueError("a model bank needs at least one design")
         models = [d.model for d in designs]
@@ -77,7 +80,10 @@ class ModelBank:
         self.switch_ratio = float(switch_ratio)
         self.switches: list[tuple[int, int]] = []     # (step, new active index)
         self._lam = math.exp(-Ts / memory)
-        self._warmup = math.ceil(memory / Ts - 1e-9)  # updates before the first switch
+        wu = memory if warmup is None else warmup
+        if not (math.isfinite(wu) and wu >= 0):
+            raise ValueError(f"warmup must be finite and >= 0, got {wu}")
+        self._warmup = math.ceil(wu / Ts - 1e-9)  # updates before the first switch
         self._w = 1.0 / std ** 2
         self._na, self._m, self._p = na, m, p
         K = len(designs)
@@ -124,16 +130,17 @@ class ModelBank:
             np.matmul(self._W0, xi, out=self._out)
         xi[:, :na, 0] = self._out[:, :na, 0]
         e = self._out[:, na:, 0]
-        lam = self._lam
+        # the exponentially weighted mean; until one forgetting time has passed, the plain
+        # mean of the updates so far (the weight of the first ones is not diluted by zeros)
+        lam = min(self._lam, 1.0 - 1.0 / (self._steps + 1))
         self.scores *= lam
         self.scores += (1.0 - lam) * ((e * e) @ self._w)
         self._steps += 1
 
     def proposal(self) -> int | None:
         """The design to switch to now (its score beats the active one's by the switch
-        ratio), or None; None as well until the scores average over one forgetting time
-        (``memory / Ts`` updates): a decision on a few samples would be locked in by the
-        hysteresis."""
+        ratio), or None; None as well during the warm-up (``warmup / Ts`` updates): a decision
+        on a few samples would be locked in by the hysteresis."""
         if self._steps < self._warmup:
             return None
         b = int(np.argmin(self.scores))

@@ -61,26 +61,30 @@ def test_batched_predictors_equal_separate_observers():
 
 def test_scores_are_forgotten_means_of_weighted_squared_innovations():
     bank, _ = _bank()
-    y, tau = _inputs(30, seed=1)
+    y, tau = _inputs(80, seed=1)
     lam = np.exp(-SETTINGS.Ts / SETTINGS.model_bank_memory)
     w = 1.0 / np.asarray(control.controller_settings(SETTINGS).noise.measurement_std) ** 2
-    J = np.zeros(bank.size)
+    E = []
     for k in range(len(y)):
         bank.update(y[k], tau[k - 1] if k else None)
-        e = bank.innovations
-        J = lam * J + (1 - lam) * (e ** 2 @ w)
-    np.testing.assert_allclose(bank.scores, J, rtol=1e-12)
+        E.append((bank.innovations ** 2) @ w)
+        # the plain mean until the forgetting factor is reached, then exponential forgetting
+        n_plain = min(k + 1, int(np.floor(1.0 / (1.0 - lam))))
+        J = np.mean(E[:n_plain], axis=0)
+        for e2 in E[n_plain:]:
+            J = lam * J + (1 - lam) * e2
+        np.testing.assert_allclose(bank.scores, J, rtol=1e-10)
 
 
-def test_switch_needs_the_ratio_and_one_forgetting_time():
+def test_switch_needs_the_ratio_and_the_warm_up():
     bank, _ = _bank()
     mid = bank.active
-    warm = round(SETTINGS.model_bank_memory / SETTINGS.Ts)
+    warm = round(SETTINGS.model_bank_warmup / SETTINGS.Ts)
     y, tau = _inputs(warm, seed=4)
     for k in range(warm):
         bank.scores[:] = 1.0
         bank.scores[0] = 1e-6
-        assert bank.proposal() is None                   # not before one forgetting time
+        assert bank.proposal() is None                   # not during the warm-up
         bank.update(y[k], tau[k - 1] if k else None)
     bank.scores[:] = 1.0
     assert bank.proposal() is None                       # all equal: keep
@@ -180,6 +184,8 @@ def test_bank_rejects_bad_arguments():
         ModelBank(d, 0, 1e-3, 0.0, 2.0, std)
     with pytest.raises(ValueError, match="switch_ratio"):
         ModelBank(d, 0, 1e-3, 0.1, 0.9, std)
+    with pytest.raises(ValueError, match="warmup"):
+        ModelBank(d, 0, 1e-3, 0.1, 2.0, std, warmup=-1.0)
     with pytest.raises(ValueError, match="measurement_std"):
         ModelBank(d, 0, 1e-3, 0.1, 2.0, (1e-5,) * 3)
     with pytest.raises(ValueError, match="finite"):

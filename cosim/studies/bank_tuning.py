@@ -42,7 +42,7 @@ SEEDS = (100, 101, 102, 103)
 #: Candidate ratios of neighbouring bank models (the bank covers E x 0.78 - 1.28 with each).
 RATIOS = (1.05, 1.025)
 #: Candidate forgetting times [s] and switch factors.
-MEMORIES = (0.03, 0.05, 0.07, 0.1)
+MEMORIES = (0.03, 0.05, 0.1, 0.2, 0.4)
 SWITCHES = (1.1, 1.2, 1.5)
 #: The joint test's target [rad]: a pair that misses it on the tuning test ranks last.
 K2_TARGET = 1.0e-4
