@@ -56,6 +56,9 @@ def configs() -> dict[str, dict[str, Any]]:
             "opspace-robust": preset_values("opspace-robust")}
 
 
+#: The test poses the robustness runs (joint test) visit.
+JOINT_POSES = ("home", "joint end")
+
 #: The tests: name -> settings. Targets of the preset in the comments.
 TESTS: dict[str, dict[str, Any]] = {
     "joint": {"scenario": "joint"},                               # k2 <= 0.1 mrad
@@ -272,6 +275,7 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
         if not values.get("model_bank"):
             continue
         radii_b = bank_radii(values)
+        radii_j = bank_radii(values, JOINT_POSES)
         for p, by_scale in radii_b.items():
             rs = by_tag(records, config=c, test="robust", plant=p) if p != "nominal" else []
             ended = [float(r.info["bank_final_E_scale"]) for r in rs
@@ -279,13 +283,16 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
             stable_e = [e for e, rho in by_scale.items() if rho < 1.0]
             bank_rows.append([c, p, ", ".join(f"{e:.3f}" for e in stable_e) or "none",
                               ", ".join(f"{e:.3f}" for e in ended) or "—",
+                              ", ".join(f"{radii_j[p][e]:.5f}" for e in ended) or "—",
                               ", ".join(f"{by_scale[e]:.5f}" for e in ended) or "—"])
             data.append({"config": c, "test": "bank", "plant": p,
                          "radii": {f"{e:.4f}": v for e, v in by_scale.items()},
+                         "radii_joint_poses": {f"{e:.4f}": v for e, v in radii_j[p].items()},
                          "ended": ended})
     bank = markdown_table(["config", "plant", "bank designs (E scale) with a stable frozen "
                            "loop at all 4 test poses", "design each robustness run ended "
-                           "with (seeds 0-3)", "its worst frozen-loop radius"], bank_rows)
+                           "with (seeds 0-3)", "its radius at the joint test's poses (home, "
+                           "joint end)", "its worst radius over the 4 test poses"], bank_rows)
     b_rows, b_data = bound_rows(size)
     data += [{"test": "bound", **d} for d in b_data]
     bnd = markdown_table(["line", "span", "torque bound [N m]", "bound [mm]",

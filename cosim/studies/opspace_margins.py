@@ -209,11 +209,13 @@ def increment_std(values: dict[str, Any], torque_psd: float = 1.0e-4,
     return out
 
 
-def bank_radii(values: dict[str, Any]) -> dict[str, dict[float, float]]:
+def bank_radii(values: dict[str, Any], poses: tuple[str, ...] | None = None
+               ) -> dict[str, dict[float, float]]:
     """For a configuration with a model bank (``model_bank`` > 0): on the nominal plant and
-    each robustness plant, the worst frozen-loop spectral radius over the four test poses of
-    each bank design (the fixed design's settings on the model with E scaled):
-    ``plant -> {E scale of the design: radius}``."""
+    each robustness plant, the worst frozen-loop spectral radius over the test poses
+    ``poses`` (names of :func:`test_poses`; default all four) of each bank design (the fixed
+    design's settings on the model with E scaled): ``plant -> {E scale of the design:
+    radius}``."""
     from pycontroller.margins import loop_radius
 
     s = make_settings(values, check_fmu=False)
@@ -225,6 +227,7 @@ def bank_radii(values: dict[str, Any]) -> dict[str, dict[float, float]]:
                                              s.design_damping_scale, e), cs)
              for e in control.bank_scales(s)}
     table = {"nominal": (1.0, 1.0), **ROBUSTNESS_PLANTS}
-    return {p: {e: max(loop_radius(c, discrete_plant(q, pe, pm, s.Ts))
-                       for q in test_poses().values()) for e, c in ctrls.items()}
+    qs = [q for name, q in test_poses().items() if poses is None or name in poses]
+    return {p: {e: max(loop_radius(c, discrete_plant(q, pe, pm, s.Ts)) for q in qs)
+                for e, c in ctrls.items()}
             for p, (pe, pm) in table.items()}
