@@ -221,7 +221,11 @@ def test_a_worker_killed_mid_batch_loses_only_its_runs_which_are_retried_once(
 def test_a_run_whose_workers_die_twice_is_reported_and_the_rest_completes(
         tmp_path: pathlib.Path) -> None:
     base = make_settings({**SHORT, "duration": 0.3})
-    specs = [RunSpec(f"Hc={hc}", base.replace(Hc=hc)) for hc in (1, 2, 3)]
+    # the target runs long (1.5 s simulated, about 0.5 s of work) so that a worker seen
+    # processing it is still computing it when it is killed: a run that finished just before
+    # the kill is a lost result (recomputed), not a run whose worker died while it ran
+    specs = [RunSpec(f"Hc={hc}", base.replace(Hc=hc, duration=1.5 if hc == 1 else 0.3))
+             for hc in (1, 2, 3)]
     target = f"cosim-run-{cache.run_key(specs[0].settings)}"
     client = cluster.client(2)
     client.wait_for_workers(2, timeout=60)
