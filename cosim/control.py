@@ -94,16 +94,17 @@ def controller_settings(s: Settings) -> ControllerSettings:
 
 @lru_cache(maxsize=512)
 def _linear(q1: float, q2: float, elements: tuple[int, ...] = DEFAULT_ELEMENTS,
-            damping_scale: float = 1.0, e_scale: float = 1.0) -> LinearModel:
+            damping_scale: float = 1.0, e_scale: float = 1.0,
+            m_scale: float = 1.0) -> LinearModel:
     from pycontroller.linear_model import plant_model
 
-    if damping_scale == 1.0 and e_scale == 1.0:
+    if damping_scale == 1.0 and e_scale == 1.0 and m_scale == 1.0:
         return frozen(plant_model(np.array([q1, q2]), elements=elements))
     from fmu_build.model.params import DEFAULT_PARAMS as P
 
     return frozen(plant_model(np.array([q1, q2]), P.with_(alpha=P.alpha * damping_scale,
                                                           beta=P.beta * damping_scale,
-                                                          E=P.E * e_scale),
+                                                          E=P.E * e_scale, m=P.m * m_scale),
                               elements))
 
 
@@ -116,12 +117,12 @@ _DESIGNS: Memo[Design] = Memo(513)
 
 def _design(q1: float, q2: float, csettings: ControllerSettings,
             elements: tuple[int, ...] = DEFAULT_ELEMENTS, damping_scale: float = 1.0,
-            e_scale: float = 1.0) -> Design:
+            e_scale: float = 1.0, m_scale: float = 1.0) -> Design:
     from pycontroller import Design
 
-    key = (q1, q2, elements, damping_scale, e_scale, Design.build_key(csettings))
+    key = (q1, q2, elements, damping_scale, e_scale, m_scale, Design.build_key(csettings))
     return _DESIGNS.get(key, lambda: Design.build(_linear(q1, q2, elements, damping_scale,
-                                                          e_scale), csettings))
+                                                          e_scale, m_scale), csettings))
 
 
 def clear_caches() -> None:
@@ -167,14 +168,23 @@ def plant_linear_at(s: Settings, q: Array, params: Params | None = None) -> Line
 
 def design_at(q: Array, csettings: ControllerSettings,
               elements: tuple[int, ...] = DEFAULT_ELEMENTS,
-              damping_scale: float = 1.0, e_scale: float = 1.0) -> Design:
+              damping_scale: float = 1.0, e_scale: float = 1.0,
+              m_scale: float = 1.0) -> Design:
     """Nominal design (ZOH, augmentation, Kalman gain) at ``q`` on the mesh ``elements``
     (cached per process by everything the design depends on, read-only). ``damping_scale``
     multiplies the design model's Rayleigh damping (``alpha`` and ``beta``; the setting
-    ``design_damping_scale``, 1: the nominal model); ``e_scale`` its Young's modulus (the
-    model bank's designs, :func:`bank_scales`)."""
+    ``design_damping_scale``, 1: the nominal model); ``e_scale`` and ``m_scale`` its Young's
+    modulus and mass per length (``design_E_scale``, ``design_m_scale``, and the model bank's
+    designs, :func:`bank_scales`)."""
     return _design(float(q[0]), float(q[1]), csettings, tuple(elements), float(damping_scale),
-                   float(e_scale))
+                   float(e_scale), float(m_scale))
+
+
+def settings_design_at(s: Settings, q: Array, e_factor: float = 1.0) -> Design:
+    """:func:`design_at` ``q`` with the design model of ``s``: its mesh, damping scale, E and
+    m scales (``e_factor`` multiplies E on top: a bank design)."""
+    return design_at(q, controller_settings(s), model_elements(s), s.design_damping_scale,
+                     s.design_E_scale * e_factor, s.design_m_scale)
 
 
 def design_pose(s: Settings) -> Array:
@@ -343,7 +353,6 @@ def model_scheduler(s: Settings, q_ref: Array, qdd_ref: Array | None = None) -> 
     (N, 2) [rad/s^2] is given."""
     from pycontroller.scheduling import ModelScheduler, PoseTable
 
-    cs = controller_settings(s)
     step = math.radians(s.schedule_step_deg)
     if s.schedule == "fixed":
         poses = design_pose(s)[None, :]
@@ -352,8 +361,7 @@ def model_scheduler(s: Settings, q_ref: Array, qdd_ref: Array | None = None) -> 
     else:
         poses = path_poses(q_ref, step)
     axes = (np.unique(poses[:, 0]), np.unique(poses[:, 1])) if s.schedule == "grid" else None
-    mesh = model_elements(s)
-    table = PoseTable.build(poses, lambda q: design_at(q, cs, mesh, s.design_damping_scale),
+    table = PoseTable.build(poses, lambda q: settings_design_at(s, q),
                             "grid" if s.schedule == "grid" else "path", axes)
     mode = "ltv" if s.schedule == "ltv" else (
         "interpolated" if s.schedule_interpolate and s.schedule != "fixed" else "nearest")
@@ -370,9 +378,8 @@ def build_controller(s: Settings, q_start: Array) -> Controller:
 
 def fixed_design(s: Settings) -> Design:
     """The fixed design of ``s``: at :func:`design_pose`, on the model mesh, with the design
-    model's damping scale (cached per process, read-only)."""
-    return design_at(design_pose(s), controller_settings(s), model_elements(s),
-                     s.design_damping_scale)
+    model's damping, E and m scales (cached per process, read-only)."""
+    return settings_design_at(s, design_pose(s))
 
 
 def bank_scales(s: Settings) -> tuple[float, ...]:
@@ -394,8 +401,7 @@ def build_bank(s: Settings, q_start: Array) -> ModelBank | None:
 
     cs = controller_settings(s)
     q = design_pose(s)
-    designs = [design_at(q, cs, model_elements(s), s.design_damping_scale, e)
-               for e in scales]
+    designs = [settings_design_at(s, q, e) for e in scales]
     return ModelBank(designs, active=s.model_bank, Ts=s.Ts, memory=s.model_bank_memory,
                      switch_ratio=s.model_bank_switch, measurement_std=cs.noise.measurement_std,
                      x0=state_layout(s).join(q=q_start), warmup=s.model_bank_warmup)
@@ -411,11 +417,12 @@ def frozen_spectral_radius(s: Settings, q_design: Array, q_plant: Array,
     and its damping scale, the plant's pose, mesh, parameters and formulation (a float:
     nothing to share by reference)."""
     key = (repr(controller_settings(s)), float(q_design[0]), float(q_design[1]),
-           model_elements(s), float(s.design_damping_scale), _plant_key(s, q_plant, params))
+           model_elements(s), float(s.design_damping_scale), float(s.design_E_scale),
+           float(s.design_m_scale), _plant_key(s, q_plant, params))
     from pycontroller.closed_loop import closed_loop_matrix, spectral_radius
 
     return _RADII.get(key, lambda: float(spectral_radius(closed_loop_matrix(
-        _analysis_controller(s, key[:5]), _plant_discrete(s, q_plant, params)))))
+        _analysis_controller(s, key[:7]), _plant_discrete(s, q_plant, params)))))
 
 
 _RADII: Memo[float] = Memo(4097)
@@ -429,9 +436,10 @@ def _analysis_controller(s: Settings, key: tuple[object, ...]) -> Controller:
     from pycontroller import Controller
 
     def build() -> Controller:
-        _, q1, q2, mesh, damping = key
+        _, q1, q2, mesh, damping, e_scale, m_scale = key
         cs = controller_settings(s)
-        return Controller(design_at(np.array([q1, q2]), cs, mesh, damping), cs)
+        return Controller(design_at(np.array([q1, q2]), cs, mesh, damping, e_scale, m_scale),
+                          cs)
 
     return _ANALYSIS.get(key, build)
 

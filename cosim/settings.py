@@ -239,6 +239,12 @@ class Settings:
                                           "than the plant's widens the observer's and the "
                                           "law's resonances (robustness to frequency error); "
                                           "1: the nominal model", POSITIVE)
+    design_E_scale: float = _f(1.0, "Young's modulus of the controller's design model / "
+                                    "nominal (e.g. the plant's own: the controller perfect "
+                                    "identification would give; 1: the nominal model)",
+                               POSITIVE)
+    design_m_scale: float = _f(1.0, "mass per length of the controller's design model / "
+                                    "nominal (1: the nominal model)", POSITIVE)
     deformation_ff: bool = _f(False, "references of u1, u18 = quasi-static strain of the "
                                      "reference acceleration at the pose instead of 0 "
                                      "(pycontroller.scheduling; beyond the paper)")

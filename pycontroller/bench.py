@@ -437,8 +437,7 @@ def main_preset(args: argparse.Namespace) -> int:
 
     cs = make_settings(preset_values(args.preset), check_fmu=False)
     s = control.controller_settings(cs)
-    design = control.design_at(control.design_pose(cs), s, control.model_elements(cs),
-                               cs.design_damping_scale).linear
+    design = control.fixed_design(cs).linear
     linear = plant_model()
     Hp, Hc = s.mpc.Hp, s.mpc.Hc
     print(f"pycontroller bench, preset {args.preset}: Hp={Hp} Hc={Hc} Ts=1 ms, {args.steps} "

@@ -206,3 +206,22 @@ def test_every_robustness_plant_has_stable_bank_designs():
         assert sum(rho < 1.0 for rho in by_scale.values()) >= 2, (plant, by_scale)
     assert radii["nominal"][1.0] < 1.0
     assert radii["E -20 %"][1.0] > 1.0
+
+
+def test_design_model_scales_move_the_frequencies_by_the_square_root_of_e_over_m():
+    """``design_E_scale`` and ``design_m_scale`` build the design model on scaled E and m
+    (the study's perfect-identification reference): its modes' |lambda| scale by
+    sqrt(E/m), here 1.1 for E x 1.21 and 1 for E and m both x 1.21; the defaults are the
+    nominal design itself (the same cached object)."""
+    def omegas(values: dict) -> np.ndarray:
+        ev = np.linalg.eigvals(control.fixed_design(make_settings(values,
+                                                                  check_fmu=False)).linear.F)
+        return np.sort(np.abs(ev[ev.imag > 1.0]))
+
+    w0 = omegas({})
+    np.testing.assert_allclose(omegas({"design_E_scale": 1.21}) / w0, 1.1, rtol=1e-9)
+    np.testing.assert_allclose(omegas({"design_E_scale": 1.21, "design_m_scale": 1.21}) / w0,
+                               1.0, rtol=1e-9)
+    nominal = make_settings({}, check_fmu=False)
+    assert control.fixed_design(nominal) is control.design_at(
+        control.design_pose(nominal), control.controller_settings(nominal))

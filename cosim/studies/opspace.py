@@ -56,6 +56,10 @@ def configs() -> dict[str, dict[str, Any]]:
             "opspace-robust": preset_values("opspace-robust")}
 
 
+#: The robustness runs' reference: ``opspace`` designed on each plant's own E and m (what a
+#: perfect identification would give the bank).
+ORACLE = "opspace on the plant's E, m"
+
 #: The test poses the robustness runs (joint test) visit.
 JOINT_POSES = ("home", "joint end")
 
@@ -86,9 +90,10 @@ PAIRED_TESTS = ("joint", "line T=1 s")
 
 
 def opspace_specs(size: str) -> list[RunSpec]:
-    """Every test for both configurations, and the robustness runs (joint test, each plant
+    """Every test for each configuration, and the robustness runs (joint test, each plant
     of :data:`ROBUSTNESS_PLANTS` with torque noise PSD 1e-4, seeds 0-3; reduced: T = 1 s
-    and one robustness run per configuration)."""
+    and one robustness run per configuration), also for :data:`ORACLE` (``opspace``
+    designed on each plant's own E and m)."""
     tests = TESTS if size == "full" else {"line T=1 s": TESTS["line T=1 s"]}
     plants = ROBUSTNESS_PLANTS if size == "full" else {"E -20 %": ROBUSTNESS_PLANTS["E -20 %"]}
     seeds = range(4) if size == "full" else (0,)
@@ -103,6 +108,14 @@ def opspace_specs(size: str) -> list[RunSpec]:
                     {**values, "scenario": "joint", "plant_E_scale": e, "plant_m_scale": m,
                      "torque_noise": True, "torque_psd": 1e-4, "seed": seed}),
                     {"config": c, "test": "robust", "plant": p, "seed": seed}))
+        if c == "opspace":
+            for p, (e, m) in plants.items():
+                for seed in seeds:
+                    out.append(RunSpec(f"{ORACLE}/robust/{p}/{seed}", make_settings(
+                        {**values, "scenario": "joint", "plant_E_scale": e,
+                         "plant_m_scale": m, "design_E_scale": e, "design_m_scale": m,
+                         "torque_noise": True, "torque_psd": 1e-4, "seed": seed}),
+                        {"config": ORACLE, "test": "robust", "plant": p, "seed": seed}))
         for p, pv in (PAIRED_PLANTS if size == "full" else {}).items():
             for t in PAIRED_TESTS:
                 out.append(RunSpec(f"{c}/paired/{p}/{t}", make_settings(
@@ -205,7 +218,7 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
                             "k1 [mrad]", "k2 [mrad]", "peak torque [N m]",
                             "controller CPU p99.9 [µs]", "target met"], rows)
     rob_rows = []
-    for c, values in configs().items():
+    for c, values in {**configs(), ORACLE: preset_values("opspace")}.items():
         tau_max = float(values.get("tau_max", math.inf))
         for p in ROBUSTNESS_PLANTS:
             rs = by_tag(records, config=c, test="robust", plant=p)
@@ -317,7 +330,7 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
 
     rob_ok = {c: (sum(d["ok"] for d in data if d.get("test") == "robust" and d["config"] == c),
                   sum(d["runs"] for d in data if d.get("test") == "robust" and d["config"] == c))
-              for c in cfgs}
+              for c in [*cfgs, ORACLE]}
     paired = {c: (sum(d["stable"] for d in data if d.get("test") == "paired"
                       and d["config"] == c),
                   sum(1 for d in data if d.get("test") == "paired" and d["config"] == c))
@@ -356,7 +369,9 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
             f"{fig_of('opspace-adaptive', 'line T=0.5 s', 'ee_error_max', MM)} mm at "
             f"T = 0.5 s, joint-test k2 {fig_of('opspace-adaptive', 'joint', 'k2', MRAD)} "
             "mrad; on the refined-mesh and consistent plants "
-            f"{paired['opspace-adaptive'][0]}/{paired['opspace-adaptive'][1]}.")
+            f"{paired['opspace-adaptive'][0]}/{paired['opspace-adaptive'][1]}. With a perfect "
+            "identification (the opspace design built on each plant's own E and m, no bank) "
+            f"{rob_ok[ORACLE][0]}/{rob_ok[ORACLE][1]} robustness runs are stable.")
     return StudyResult(
         "opspace", "Operational-space MPC: the end effector in the cost (beyond the paper)",
         path, tables, data,

@@ -222,9 +222,7 @@ def bank_radii(values: dict[str, Any], poses: tuple[str, ...] | None = None
     cs = control.controller_settings(s)
     from pycontroller import Controller
 
-    ctrls = {e: Controller(control.design_at(control.design_pose(s), cs,
-                                             control.model_elements(s),
-                                             s.design_damping_scale, e), cs)
+    ctrls = {e: Controller(control.settings_design_at(s, control.design_pose(s), e), cs)
              for e in control.bank_scales(s)}
     table = {"nominal": (1.0, 1.0), **ROBUSTNESS_PLANTS}
     qs = [q for name, q in test_poses().items() if poses is None or name in poses]
