@@ -1,8 +1,8 @@
 """A bank of design models that identifies online which one the plant behaves like.
 
 The operational-space MPC is sensitive to the plant's elastic frequencies: its frozen loop
-stays stable for a Young's-modulus error of only about +-5 % (a frequency error of +-2.5 %),
-while the same controller designed on the plant's own model is stable. The bank runs one
+is stable only for a plant from about E x 1 to E x 1.1 of its design model's (unstable at
+E x 0.95), while the same controller designed on the plant's own model is stable. The bank runs one
 steady-state Kalman predictor per design (the same observer the controller uses, on models
 whose E is scaled in steps), all fed with the measured outputs and the applied torques, and
 scores each by its recent one-step prediction error: an exponentially forgotten mean of the
@@ -10,14 +10,13 @@ weighted squared innovations,
 
     J_j(k) = lam J_j(k-1) + (1 - lam) sum_i (e_j,i(k) / sigma_i)^2,   lam = exp(-Ts / T_mem)
 
-(the plain mean of the first updates until ``lam`` is reached: lam(k) = min(lam, 1 - 1/k))
-
 (e_j: (p,) innovation y(k) - y_hat_j(k|k-1) [rad]; sigma_i: the observer's measurement-noise
-std). The controller keeps its design until the best-scoring one predicts better by the
+std; the plain mean of the first updates until ``lam`` is reached: lam(k) = min(lam,
+1 - 1/k)). The controller keeps its design until the best-scoring one predicts better by the
 factor ``switch_ratio`` (J_active > switch_ratio J_best), at the earliest after the warm-up
-time: then the controller takes that
-design and that predictor's estimate (:meth:`ModelBank.hand_over`), so the estimate it
-continues from is the one the new model produced, not the old model's.
+time. Then the controller takes that design and that predictor's estimate
+(:meth:`ModelBank.hand_over`), so it continues from the estimate the new model produced, not
+the old model's.
 
 All K predictors are stepped by one batched product (``(K, na + p, na + m + p)`` fused
 matrices, :func:`pycontroller.observer.fused_step_matrix`).
@@ -160,8 +159,9 @@ class ModelBank:
         return self.active
 
     def prepare(self, ctrl: Controller) -> None:
-        """Form the QP data of every design for ``ctrl``'s MPC now (about 1 ms each at
-        Hp = 30), so that a switch during the run costs ~0.05 ms instead."""
+        """Form the QP data of every design for ``ctrl``'s MPC now (about 0.5 ms each at
+        Hp = 30), so that a switch during the run only installs them and the observer's
+        matrices (0.2-0.5 ms measured) instead of also forming them (about 1 ms more)."""
         self.designs = tuple(replace(d, mpc_prepared=ctrl.mpc.prepare(d.model))
                              for d in self.designs)
 
