@@ -18,6 +18,7 @@ smallest end-effector error on the tuning line, then the fewest switches on the 
 The robustness test's plants and seeds are not looked at.
 
     python -m cosim.studies.bank_tuning [--jobs N]
+    python -m cosim.studies.bank_tuning --versus-known 0 20   # the bank vs known E, m
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from cosim.presets import preset_values
 from cosim.runner import RunRecord, RunSpec, run_specs
 from cosim.settings import make_settings
 from cosim.studies.common import status_cell
+from cosim.studies.opspace import robust_settings, steps_at_bound
 
 #: Held-out plants: name -> (E scale, m scale); frequency factors sqrt(E/m) 0.92-1.11.
 HELD_OUT_PLANTS: dict[str, tuple[float, float]] = {
@@ -65,10 +67,9 @@ def specs() -> list[RunSpec]:
                                {**tag, "test": t}))
         for p, (e, m) in HELD_OUT_PLANTS.items():
             for seed in SEEDS:
-                out.append(RunSpec(f"{ratio}/{mem}/{sw}/{p}/{seed}", make_settings(
-                    {**cand, "scenario": "joint", "plant_E_scale": e, "plant_m_scale": m,
-                     "torque_noise": True, "torque_psd": 1e-4, "seed": seed}),
-                    {**tag, "test": "held-out", "plant": p, "seed": seed}))
+                out.append(RunSpec(f"{ratio}/{mem}/{sw}/{p}/{seed}",
+                                   robust_settings(cand, e, m, seed),
+                                   {**tag, "test": "held-out", "plant": p, "seed": seed}))
     return out
 
 
@@ -80,8 +81,6 @@ def bank_size(ratio: float, span: float = 1.28) -> int:
 
 def stable(r: RunRecord, tau_max: float) -> bool:
     """Completed, not growing, and no torque at its bound after the motion."""
-    from cosim.studies.opspace import steps_at_bound
-
     return r.ok and status_cell(r) == "ok" and steps_at_bound(r, tau_max) == 0
 
 
@@ -123,6 +122,25 @@ def stability(scales: tuple[float, ...] = (0.9, 0.95, 1.0, 1.05, 1.1)
                    for q in test_poses().values()) for e in scales}
 
 
+def versus_known(seeds: range, jobs: int | None, cache_dir: str) -> dict[str, dict[str, int]]:
+    """The robustness test's plants with ``seeds``: stable runs of :data:`PRESET` and of
+    ``opspace`` designed on each plant's own E and m (a perfect identification), per plant:
+    ``config -> {plant: stable runs}``."""
+    from cosim.studies.opspace import ORACLE
+    from cosim.studies.opspace_margins import ROBUSTNESS_PLANTS
+
+    configs = {PRESET: (preset_values(PRESET), False), ORACLE: (preset_values("opspace"), True)}
+    specs = [RunSpec(f"{c}/{p}/{seed}", robust_settings(v, e, m, seed, known),
+                     {"config": c, "plant": p})
+             for c, (v, known) in configs.items()
+             for p, (e, m) in ROBUSTNESS_PLANTS.items() for seed in seeds]
+    records, _ = run_specs(specs, cache_dir=cache_dir, jobs=jobs, desc="bank vs known E, m")
+    tau_max = {c: float(v["tau_max"]) for c, (v, _k) in configs.items()}
+    return {c: {p: sum(stable(r, tau_max[c]) for r in records
+                       if r.spec.tags == {"config": c, "plant": p})
+                for p in ROBUSTNESS_PLANTS} for c in configs}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the procedure (or the stability scan) and print the result."""
     ap = argparse.ArgumentParser(prog="python -m cosim.studies.bank_tuning",
@@ -131,7 +149,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cache", default="build/run-cache", help="run cache directory")
     ap.add_argument("--stability", action="store_true",
                     help="print the opspace design's frozen-loop radius against E errors")
+    ap.add_argument("--versus-known", nargs=2, type=int, metavar=("FIRST", "END"),
+                    help="compare the preset with opspace designed on each robustness plant's "
+                         "own E and m, over seeds FIRST..END-1")
     args = ap.parse_args(argv)
+    if args.versus_known:
+        first, end = args.versus_known
+        if not 0 <= first < end:
+            ap.error(f"--versus-known needs 0 <= FIRST < END, got {first} {end}")
+        counts = versus_known(range(first, end), args.jobs, args.cache)
+        for c, by_plant in counts.items():
+            cells = ", ".join(f"{p}: {n}" for p, n in by_plant.items())
+            print(f"{c}: {sum(by_plant.values())}/{(end - first) * len(by_plant)} stable "
+                  f"({cells}; {end - first} seeds each)")
+        return 0
     if args.stability:
         for e, rho in stability().items():
             print(f"E x {e:.2f}: worst frozen-loop radius {rho:.5f}"

@@ -19,7 +19,7 @@ import numpy as np
 
 from cosim.presets import preset_values
 from cosim.runner import RunRecord, RunSpec
-from cosim.settings import make_settings
+from cosim.settings import Settings, make_settings
 from cosim.studies.common import (
     Study,
     StudyResult,
@@ -89,6 +89,17 @@ PAIRED_PLANTS: dict[str, dict[str, Any]] = {
 PAIRED_TESTS = ("joint", "line T=1 s")
 
 
+def robust_settings(values: dict[str, Any], e_scale: float, m_scale: float, seed: int,
+                    known: bool = False) -> Settings:
+    """A robustness run of the configuration ``values``: the joint test on the plant with E
+    and m scaled, torque noise PSD 1e-4 with ``seed``; ``known``: the design model built on
+    the plant's own E and m (what a perfect identification would give)."""
+    design = {"design_E_scale": e_scale, "design_m_scale": m_scale} if known else {}
+    return make_settings({**values, "scenario": "joint", "plant_E_scale": e_scale,
+                          "plant_m_scale": m_scale, "torque_noise": True, "torque_psd": 1e-4,
+                          "seed": seed, **design})
+
+
 def opspace_specs(size: str) -> list[RunSpec]:
     """Every test for each configuration, and the robustness runs (joint test, each plant
     of :data:`ROBUSTNESS_PLANTS` with torque noise PSD 1e-4, seeds 0-3; reduced: T = 1 s
@@ -102,20 +113,13 @@ def opspace_specs(size: str) -> list[RunSpec]:
         for t, tv in tests.items():
             out.append(RunSpec(f"{c}/{t}", make_settings({**values, **tv}),
                                {"config": c, "test": t}))
-        for p, (e, m) in plants.items():
-            for seed in seeds:
-                out.append(RunSpec(f"{c}/robust/{p}/{seed}", make_settings(
-                    {**values, "scenario": "joint", "plant_E_scale": e, "plant_m_scale": m,
-                     "torque_noise": True, "torque_psd": 1e-4, "seed": seed}),
-                    {"config": c, "test": "robust", "plant": p, "seed": seed}))
-        if c == "opspace":
+        for name, known in ((c, False), *(((ORACLE, True),) if c == "opspace" else ())):
             for p, (e, m) in plants.items():
                 for seed in seeds:
-                    out.append(RunSpec(f"{ORACLE}/robust/{p}/{seed}", make_settings(
-                        {**values, "scenario": "joint", "plant_E_scale": e,
-                         "plant_m_scale": m, "design_E_scale": e, "design_m_scale": m,
-                         "torque_noise": True, "torque_psd": 1e-4, "seed": seed}),
-                        {"config": ORACLE, "test": "robust", "plant": p, "seed": seed}))
+                    out.append(RunSpec(f"{name}/robust/{p}/{seed}",
+                                       robust_settings(values, e, m, seed, known),
+                                       {"config": name, "test": "robust", "plant": p,
+                                        "seed": seed}))
         for p, pv in (PAIRED_PLANTS if size == "full" else {}).items():
             for t in PAIRED_TESTS:
                 out.append(RunSpec(f"{c}/paired/{p}/{t}", make_settings(
