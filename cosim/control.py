@@ -390,10 +390,12 @@ def bank_scales(s: Settings) -> tuple[float, ...]:
     return tuple(float(s.model_bank_ratio ** i) for i in range(-n, n + 1)) if n else ()
 
 
-def build_bank(s: Settings, q_start: Array) -> ModelBank | None:
+def build_bank(s: Settings, q_start: Array, ctrl: Controller | None = None
+               ) -> ModelBank | None:
     """The model bank of ``s`` (``model_bank`` > 0), or None: the fixed design at each of
     :func:`bank_scales` (cached per process like every design), the nominal one active,
-    every predictor started at rest at ``q_start``."""
+    every predictor started at rest at ``q_start``; with ``ctrl``, the QP data of every
+    design prepared for it (:meth:`~pycontroller.model_bank.ModelBank.prepare`)."""
     scales = bank_scales(s)
     if not scales:
         return None
@@ -402,9 +404,12 @@ def build_bank(s: Settings, q_start: Array) -> ModelBank | None:
     cs = controller_settings(s)
     q = design_pose(s)
     designs = [settings_design_at(s, q, e) for e in scales]
-    return ModelBank(designs, active=s.model_bank, Ts=s.Ts, memory=s.model_bank_memory,
+    bank = ModelBank(designs, active=s.model_bank, Ts=s.Ts, memory=s.model_bank_memory,
                      switch_ratio=s.model_bank_switch, measurement_std=cs.noise.measurement_std,
                      x0=state_layout(s).join(q=q_start), warmup=s.model_bank_warmup)
+    if ctrl is not None:
+        bank.prepare(ctrl)
+    return bank
 
 
 def frozen_spectral_radius(s: Settings, q_design: Array, q_plant: Array,

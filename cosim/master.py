@@ -295,9 +295,7 @@ def run(settings: Settings, progress: bool = False,
     tau_noise, meas_noise = noise_sequences(s, N + 1, lay)
 
     ctrl = control.build_controller(s, sc.q_start)
-    bank = control.build_bank(s, sc.q_start) if closed else None
-    if bank is not None:
-        bank.prepare(ctrl)
+    bank = control.build_bank(s, sc.q_start, ctrl) if closed else None
     sched = schedule if schedule is not None else (
         control.build_schedule(s, sc.q_D[:N + 1], sc.qdd_D[:N + 1]) if closed
         else control.FixedSchedule())
@@ -368,18 +366,19 @@ def run(settings: Settings, progress: bool = False,
                 cc0 = time.thread_time()
                 cpu_before = cc0 - fc1
                 if closed:
-                    if bank is not None:
-                        design_index = bank.select(ctrl, k)
-                    elif not fixed:
+                    if bank is None and not fixed:
                         # (the estimate x(k-1|k-1) of the last step: nothing changed it since)
                         new = sched.select(k, t_list[k], x_hat[lay.q], sc.q_D[k])
                         if new is not None:
                             ctrl.use_design(new)
                         design_index = max(int(getattr(sched, "current", 0)), 0)
                     try:
-                        tau, info = ctrl.step(y_m, setpoints[k:k + win], tau_prev)
-                        if bank is not None:
-                            bank.update(y_m, tau_prev)
+                        if bank is None:
+                            tau, info = ctrl.step(y_m, setpoints[k:k + win], tau_prev)
+                        else:
+                            tau, info = bank.control_step(ctrl, k, y_m, setpoints[k:k + win],
+                                                          tau_prev)
+                            design_index = bank.active
                     except ENVIRONMENT_ERRORS:
                         raise
                     except Exception as exc:

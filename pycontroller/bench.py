@@ -160,7 +160,7 @@ def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: st
         meas_std: float | None = None,
         bank: Callable[[Controller], ModelBank] | None = None) -> BenchResult:
     """Closed loop of ``steps`` steps; the timed span is ``Controller.step`` only (with a
-    model bank: its :meth:`~ModelBank.select` and :meth:`~ModelBank.update` too).
+    model bank: :meth:`ModelBank.control_step`, the bank's work included).
 
     ``torque_psd``: torque-noise PSD [N^2 m^2 s] (variance PSD / Ts per sample).
     ``reference``: exact solver for the deviation of the constrained steps' moves.
@@ -202,11 +202,8 @@ def run(linear: LinearModel, settings: ControllerSettings, steps: int, label: st
             win = table[k:k + L]
             c0 = time.thread_time()
             t0 = time.perf_counter()
-            if mb is not None:
-                mb.select(ctrl, k)
-            tau, info = ctrl.step(y, win, tau_prev)
-            if mb is not None:
-                mb.update(y, tau_prev)
+            tau, info = (ctrl.step(y, win, tau_prev) if mb is None
+                         else mb.control_step(ctrl, k, y, win, tau_prev))
             stats.record(k, time.perf_counter() - t0, time.thread_time() - c0, info,
                          float(np.linalg.norm(x[q_x] - win[0, q_y])))
             stats.check(ctrl, tau, info)
@@ -451,9 +448,8 @@ def main_preset(args: argparse.Namespace) -> int:
     ref = None if args.no_reference else ReferenceQp(nd, 4 * nd)
 
     def bank(ctrl: Controller) -> ModelBank:
-        b = control.build_bank(cs, control.design_pose(cs))
+        b = control.build_bank(cs, control.design_pose(cs), ctrl)
         assert b is not None
-        b.prepare(ctrl)
         return b
 
     def timed(*a, **kw) -> BenchResult:  # noqa: ANN002, ANN003

@@ -71,8 +71,7 @@ def run_linear_loop(ctrl: Controller, plant: DiscreteModel, setpoint: Callable[[
         torque_noise_std: std of white torque noise per sample [N m].
         measurement_noise_std: (p,) std of white noise on y [rad].
         window: number of set-point rows passed (default ``Hp + 1``).
-        bank: a model bank stepped like a master steps it (:meth:`ModelBank.select` before
-            the controller's step, :meth:`ModelBank.update` after it).
+        bank: a model bank, stepped with the controller (:meth:`ModelBank.control_step`).
     """
     rng = np.random.default_rng(seed)
     n, m, p = plant.n_states, plant.n_inputs, plant.n_outputs
@@ -89,11 +88,8 @@ def run_linear_loop(ctrl: Controller, plant: DiscreteModel, setpoint: Callable[[
         if measurement_noise_std is not None:
             y = y + rng.standard_normal(p) * measurement_noise_std
         win = np.array(future)
-        if bank is not None:
-            bank.select(ctrl, k)
-        tau, info = ctrl.step(y, win, tau_prev)
-        if bank is not None:
-            bank.update(y, tau_prev)
+        tau, info = (ctrl.step(y, win, tau_prev) if bank is None
+                     else bank.control_step(ctrl, k, y, win, tau_prev))
         rec.y[k], rec.setpoint[k], rec.tau[k], rec.x[k] = y, future[0], tau, x
         rec.x_hat[k] = ctrl.x_hat
         rec.status.append(info.status)

@@ -30,7 +30,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from pycontroller.controller import Controller, Design
+from pycontroller.controller import Controller, Design, StepInfo
 from pycontroller.linear_model import Array
 from pycontroller.observer import fused_step_matrix
 
@@ -84,7 +84,7 @@ class ModelBank:
             raise ValueError(f"warmup must be finite and >= 0, got {wu}")
         self._warmup = math.ceil(wu / Ts - 1e-9)  # updates before the first switch
         self._w = 1.0 / std ** 2
-        self._na, self._m, self._p = na, m, p
+        self._na, self._m = na, m
         K = len(designs)
         self._W = np.stack([fused_step_matrix(mod.A, mod.B, mod.C, d.gain[0])
                             for mod, d in zip(models, designs, strict=True)])
@@ -147,16 +147,20 @@ class ModelBank:
             return b
         return None
 
-    def select(self, ctrl: Controller, step: int = -1) -> int:
-        """Before the controller's step: hand the controller the design :meth:`proposal`
-        names, if any (from the scores and estimates up to the last period, so the estimate
-        handed over is ``x(k-1|k-1)``). Returns the active index. The per-period protocol of
-        a master: ``select``, then ``ctrl.step(y, ..., tau_prev)``, then
-        ``update(y, tau_prev)`` with the same ``y`` and ``tau_prev``."""
+    def control_step(self, ctrl: Controller, step: int, y: Array, reference: Array,
+                     tau_prev: Array | None) -> tuple[Array, StepInfo]:
+        """One control period with the bank, in place of ``ctrl.step(y, reference,
+        tau_prev)``: first the controller takes the design :meth:`proposal` names, if any
+        (from the scores and estimates up to the last period, so the estimate handed over is
+        ``x(k-1|k-1)``), then it steps, then every predictor is updated with the same ``y``
+        (p,) [rad] and ``tau_prev`` (m,) [N m]. Returns the controller's ``(tau, info)``;
+        :attr:`active` is the design it used."""
         j = self.proposal()
         if j is not None:
             self.hand_over(ctrl, j, step)
-        return self.active
+        out = ctrl.step(y, reference, tau_prev)
+        self.update(y, tau_prev)
+        return out
 
     def prepare(self, ctrl: Controller) -> None:
         """Form the QP data of every design for ``ctrl``'s MPC now (about 0.5 ms each at

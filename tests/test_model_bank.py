@@ -23,12 +23,10 @@ SETTINGS = make_settings({**preset_values("opspace-adaptive"), "model_bank": 2},
                          check_fmu=False)
 
 
-def _bank(**kw) -> tuple[ModelBank, Controller]:
+def _bank() -> tuple[ModelBank, Controller]:
     q0 = control.design_pose(SETTINGS)
     bank = control.build_bank(SETTINGS, q0)
     assert bank is not None
-    for k, v in kw.items():
-        setattr(bank, k, v)
     return bank, control.build_controller(SETTINGS, q0)
 
 
@@ -139,9 +137,7 @@ def test_bank_finds_the_plant_and_holds_the_loop(e_scale: float):
 
     def run(with_bank: bool):
         ctrl = control.build_controller(s, q0)
-        bank = control.build_bank(s, q0) if with_bank else None
-        if bank is not None:
-            bank.prepare(ctrl)
+        bank = control.build_bank(s, q0, ctrl) if with_bank else None
         rec = run_linear_loop(ctrl, plant, lambda k: row, n, torque_noise_std=std, seed=3,
                               bank=bank)
         return rec, bank
@@ -173,7 +169,7 @@ def test_bank_settings_are_checked():
 
 
 def test_bank_rejects_bad_arguments():
-    bank, _ = _bank()
+    bank, ctrl = _bank()
     d = bank.designs
     std = (1e-5,) * 4
     with pytest.raises(ValueError, match="at least one"):
@@ -189,7 +185,7 @@ def test_bank_rejects_bad_arguments():
     with pytest.raises(ValueError, match="measurement_std"):
         ModelBank(d, 0, 1e-3, 0.1, 2.0, (1e-5,) * 3)
     with pytest.raises(ValueError, match="finite"):
-        bank.designs[0] and _bank()[1].observer.set_estimate(np.full(d[0].model.n_aug, np.nan))
+        ctrl.observer.set_estimate(np.full(d[0].model.n_aug, np.nan))
 
 
 def test_every_robustness_plant_has_stable_bank_designs():
