@@ -34,10 +34,11 @@ from cosim.studies.common import (
 from cosim.studies.opspace_margins import (
     ROBUSTNESS_PLANTS,
     SPLIT_LOOPS,
-    bank_radii,
+    bank_pose_radii,
     loop_radii,
     margins,
     mismatch_split,
+    worst_over,
 )
 from cosim.units import MM, MRAD
 
@@ -291,8 +292,8 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
     for c, values in configs().items():
         if not values.get("model_bank"):
             continue
-        radii_b = bank_radii(values)
-        radii_j = bank_radii(values, JOINT_POSES)
+        per_pose = bank_pose_radii(values)
+        radii_b, radii_j = worst_over(per_pose), worst_over(per_pose, JOINT_POSES)
         for p, by_scale in radii_b.items():
             rs = by_tag(records, config=c, test="robust", plant=p) if p != "nominal" else []
             ended = [float(r.info["bank_final_E_scale"]) for r in rs

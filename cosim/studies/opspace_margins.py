@@ -209,23 +209,35 @@ def increment_std(values: dict[str, Any], torque_psd: float = 1.0e-4,
     return out
 
 
-def bank_radii(values: dict[str, Any], poses: tuple[str, ...] | None = None
-               ) -> dict[str, dict[float, float]]:
-    """For a configuration with a model bank (``model_bank`` > 0): on the nominal plant and
-    each robustness plant, the worst frozen-loop spectral radius over the test poses
-    ``poses`` (names of :func:`test_poses`; default all four) of each bank design (the fixed
-    design's settings on the model with E scaled): ``plant -> {E scale of the design:
-    radius}``."""
+def bank_pose_radii(values: dict[str, Any]) -> dict[str, dict[float, dict[str, float]]]:
+    """For a configuration with a model bank (``model_bank`` > 0): the frozen-loop spectral
+    radius of each bank design (the fixed design's settings on the model with E scaled) on
+    the nominal plant and each robustness plant at each test pose:
+    ``plant -> {E scale of the design: {pose: radius}}``."""
+    from pycontroller import Controller
     from pycontroller.margins import loop_radius
 
     s = make_settings(values, check_fmu=False)
     cs = control.controller_settings(s)
-    from pycontroller import Controller
-
     ctrls = {e: Controller(control.settings_design_at(s, control.design_pose(s), e), cs)
              for e in control.bank_scales(s)}
     table = {"nominal": (1.0, 1.0), **ROBUSTNESS_PLANTS}
-    qs = [q for name, q in test_poses().items() if poses is None or name in poses]
-    return {p: {e: max(loop_radius(c, discrete_plant(q, pe, pm, s.Ts)) for q in qs)
-                for e, c in ctrls.items()}
+    return {p: {e: {name: loop_radius(c, discrete_plant(q, pe, pm, s.Ts))
+                    for name, q in test_poses().items()} for e, c in ctrls.items()}
             for p, (pe, pm) in table.items()}
+
+
+def worst_over(radii: dict[str, dict[float, dict[str, float]]],
+               poses: tuple[str, ...] | None = None) -> dict[str, dict[float, float]]:
+    """:func:`bank_pose_radii` reduced to the worst radius over ``poses`` (default all):
+    ``plant -> {E scale: radius}``."""
+    return {p: {e: max(r for name, r in by_pose.items() if poses is None or name in poses)
+                for e, by_pose in by_scale.items()} for p, by_scale in radii.items()}
+
+
+def bank_radii(values: dict[str, Any], poses: tuple[str, ...] | None = None
+               ) -> dict[str, dict[float, float]]:
+    """The worst frozen-loop radius over the test poses ``poses`` (names of
+    :func:`test_poses`; default all four) of each bank design on the nominal plant and each
+    robustness plant: ``plant -> {E scale of the design: radius}``."""
+    return worst_over(bank_pose_radii(values), poses)
