@@ -143,7 +143,7 @@ T = np.arange(0.0, 1.0 + 1e-9, 1e-3)  # a joint test: the reference stops moving
 
 
 def _osc(envelope: np.ndarray) -> np.ndarray:
-    return envelope * np.sin(2 * np.pi * 47.0 * T)
+    return envelope * np.sin(2 * np.pi * 50.0 * T)  # whole cycles in every 0.1 s window
 
 
 def _record(u1: np.ndarray, status: str = "ok") -> RunRecord:
@@ -166,9 +166,20 @@ def test_envelope_growth_of_growing_decaying_and_steady_oscillations() -> None:
     assert envelope_growth(T, _osc(np.ones_like(T)), me) == pytest.approx(1.0, abs=0.01)
     # a straight line's test: 0.2 s after the motion, so the windows are its two halves
     t = np.arange(0.0, 1.2 + 1e-9, 1e-3)
-    y = np.where(t > 1.1, 3.0, 1.0) * np.sin(2 * np.pi * 47.0 * t)
+    y = np.where(t > 1.1, 3.0, 1.0) * np.sin(2 * np.pi * 50.0 * t)
     y[t < 1.0] = 100.0  # the motion itself never enters the windows
     assert envelope_growth(t, y, 1.0) == pytest.approx(3.0, rel=0.01)
+
+
+def test_a_burst_of_a_few_cycles_is_not_growth() -> None:
+    """Under torque noise a window's peak is set by a few cycles: a steady vibration with one
+    burst of 3 cycles at twice its amplitude in the last window has a peak ratio of 2 but is
+    not growing; the rms ratio stays near 1 (3 of the window's 10 cycles, rms x sqrt(1.9))."""
+    env = np.ones_like(T)
+    env[(T > 0.90) & (T <= 0.96)] = 2.0   # 3 cycles at 50 Hz
+    y = _osc(env)
+    assert envelope_growth(T, y, 0.5) == pytest.approx(np.sqrt((7 + 3 * 4) / 10), rel=0.01)
+    assert growth(_record(0.02 * y)) is None
 
 
 def test_growing_run_is_bounded_but_growing_and_others_are_not() -> None:

@@ -96,8 +96,10 @@ def with_pairing(specs: list[RunSpec], pairing: dict[str, Any] | None) -> list[R
 
 
 #: Growth rule of a completed run: the windows' length as a fraction of the test, the ratio of
-#: the envelopes (last window / the one before) above which the run counts as growing, and the
-#: share of the signal's whole-run peak the last window must reach to count at all.
+#: the signal's levels (rms, last window / the one before) above which the run counts as
+#: growing, and the share of the signal's whole-run peak the last window's peak must reach to
+#: count at all. The level is the rms, not the peak: under torque noise the peak over a window
+#: is set by a few cycles and varies by half from one window to the next in a stationary run.
 GROWTH_WINDOW = 0.2
 GROWTH_RATIO = 1.5
 GROWTH_FLOOR = 0.1
@@ -128,12 +130,13 @@ def growth_windows(t: np.ndarray, motion_end: float,
 
 def envelope_growth(t: np.ndarray, y: np.ndarray, motion_end: float,
                     window: float = GROWTH_WINDOW) -> float:
-    """Ratio of max|y| over the last window (:func:`growth_windows`) to max|y| over the one
-    before; NaN without windows, ``inf`` if the earlier window is all zero and the last not."""
+    """Ratio of the rms of ``y`` over the last window (:func:`growth_windows`) to its rms over
+    the one before; NaN without windows, ``inf`` if the earlier window is all zero and the last
+    not."""
     win = growth_windows(t, motion_end, window)
     if win is None:
         return math.nan
-    a, b = (float(np.max(np.abs(y[m]))) for m in win)
+    a, b = (float(np.sqrt(np.mean(np.square(y[m])))) for m in win)
     if b == 0.0:
         return math.inf if a > 0.0 else 1.0
     return a / b
@@ -148,7 +151,7 @@ def growth_signals(r: RunRecord) -> dict[str, np.ndarray]:
 def growth(r: RunRecord, ratio: float = GROWTH_RATIO,
            floor: float = GROWTH_FLOOR) -> tuple[str, float] | None:
     """``(signal, envelope ratio)`` of the fastest-growing watched signal of a completed run if
-    it grows (:func:`envelope_growth` above ``ratio``, with the last window's envelope at least
+    it grows (:func:`envelope_growth` above ``ratio``, with the last window's peak at least
     ``floor`` times the signal's whole-run peak), else None."""
     s = r.signals
     if not r.ok or s.get("t") is None or s["t"].size < 4:

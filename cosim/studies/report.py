@@ -183,11 +183,13 @@ def run_report(size: str = "full", md_path: pathlib.Path = DOCS / "results.md",
         "loop.",
         "",
         "A run that completes is **ok**, or *bounded but growing* when what its plot shows "
-        "is still growing at the end: the envelope (max |x|) of the joint error ||q_D − q||, "
+        "is still growing at the end: the rms of the joint error ||q_D − q||, "
         f"u1 or u18 over the last {GROWTH_WINDOW:.0%} of the test exceeds {GROWTH_RATIO:g} "
-        f"times its envelope over the {GROWTH_WINDOW:.0%} before (both windows after the end "
-        "of the motion: halves of the time after it if that is shorter) and reaches "
-        f"{GROWTH_FLOOR:.0%} of that signal's peak over the run. The status names the signal "
+        f"times its rms over the {GROWTH_WINDOW:.0%} before (both windows after the end "
+        "of the motion: halves of the time after it if that is shorter) and its peak in the "
+        f"last window reaches {GROWTH_FLOOR:.0%} of that signal's peak over the run (the rms "
+        "rather than the peak because under torque noise the peak over a window varies by "
+        "half between the windows of a stationary run). The status names the signal "
         "and the ratio; the figures of merit of such a run are kept (it did not diverge within "
         "the test), but they would grow with a longer test.",
         "",
