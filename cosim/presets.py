@@ -11,6 +11,10 @@ deformation, torque and joint terms. Its values come from the tuning procedure o
 :mod:`cosim.studies.opspace_tuning` (on the T = 0.8 s line and the joint test only) with the
 screen's constraint on the nominal plant only.
 
+``opspace-adaptive``: ``opspace``'s weights over a 60-step horizon with an identifying model
+bank (:mod:`pycontroller.model_bank`); the horizon and the bank's settings come from
+:mod:`cosim.studies.bank_tuning` (held-out plants and seeds).
+
 ``opspace-robust``: the same procedure with the frozen loop stable on the nominal plant and on
 every robustness plant (E, m +-20 % together and apart) at the four test poses as the
 screen's hard constraint; a design model with 2.6 times the nominal damping and the
@@ -45,9 +49,10 @@ PRESETS: dict[str, Preset] = {
          "obs_meas_std": 8.9e-4, "tau_max": 2.0, "dtau_max": 0.2},
     ),
     "opspace-adaptive": Preset(
-        "opspace with an identifying model bank: the design whose Young's modulus (x 1.05^i, "
-        "i = -5..5) predicts the measured outputs best is used (robust to E and m +-20 %)",
-        {"Hp": 30, "Hc": 10, "w_ee": 9.1e4, "w_dtau": 14.0, "w_tau": 0.065,
+        "opspace's weights over Hp = 60 with an identifying model bank: the design whose "
+        "Young's modulus (x 1.05^i, i = -5..5) predicts the measured outputs best is used "
+        "(robust to E and m +-20 %)",
+        {"Hp": 60, "Hc": 10, "w_ee": 9.1e4, "w_dtau": 14.0, "w_tau": 0.065,
          "w_u1": 1400.0, "w_u18": 920.0, "w_q1": 240.0, "w_q2": 410.0,
          "obs_meas_std": 8.9e-4, "tau_max": 2.0, "dtau_max": 0.2,
          "model_bank": 5, "model_bank_ratio": 1.05, "model_bank_memory": 0.05,

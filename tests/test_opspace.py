@@ -132,12 +132,14 @@ def test_gain_margin_brackets_the_stable_range(home) -> None:
         assert loop_radius(ctrl, plant, g.high * 1.01) >= 1.0
 
 
-def test_preset_loop_is_stable_at_the_test_poses() -> None:
-    """The preset's frozen loop (design at home, unconstrained law, steady-state observer) on
-    the nominal plant at home, the joint test's end pose and the line's two ends."""
+@pytest.mark.parametrize("preset", ["opspace", "opspace-adaptive"])
+def test_preset_loop_is_stable_at_the_test_poses(preset: str) -> None:
+    """The preset's frozen loop (design at home, unconstrained law, steady-state observer; the
+    bank's nominal design for ``opspace-adaptive``) on the nominal plant at home, the joint
+    test's end pose and the line's two ends."""
     from cosim.studies.opspace_margins import margins
 
-    mg = margins(preset_values("opspace"), with_gain=False)
+    mg = margins(preset_values(preset), with_gain=False)
     assert all(rho < 1.0 for rho in mg.nominal.values()), mg.nominal
 
 

@@ -57,9 +57,14 @@ def configs() -> dict[str, dict[str, Any]]:
             "opspace-robust": preset_values("opspace-robust")}
 
 
-#: The robustness runs' reference: ``opspace`` designed on each plant's own E and m (what a
-#: perfect identification would give the bank).
-ORACLE = "opspace on the plant's E, m"
+#: The robustness runs' reference: ``opspace-adaptive``'s law without its bank, designed on
+#: each plant's own E and m (what a perfect identification would give the bank).
+ORACLE = "opspace-adaptive's law on the plant's E, m"
+
+
+def oracle_values() -> dict[str, Any]:
+    """The settings of :data:`ORACLE` (its runs add the plant's scales to the design's)."""
+    return {**preset_values("opspace-adaptive"), "model_bank": 0}
 
 #: The test poses the robustness runs (joint test) visit.
 JOINT_POSES = ("home", "joint end")
@@ -90,22 +95,30 @@ PAIRED_PLANTS: dict[str, dict[str, Any]] = {
 PAIRED_TESTS = ("joint", "line T=1 s")
 
 
+#: Length of a robustness run [s]: the joint test (ramps over 0.5 s) held to 3 s. At the
+#: test's own 1 s the noise response of the slowest closed-loop modes (time constants
+#: 0.9-1.7 s) is still building up, so a stable loop looks like a growing one, and a
+#: saturated oscillation that the noise starts after 1.5-2.5 s is not seen (docs/controller.md).
+ROBUST_DURATION = 3.0
+
+
 def robust_settings(values: dict[str, Any], e_scale: float, m_scale: float, seed: int,
                     known: bool = False) -> Settings:
-    """A robustness run of the configuration ``values``: the joint test on the plant with E
-    and m scaled, torque noise PSD 1e-4 with ``seed``; ``known``: the design model built on
-    the plant's own E and m (what a perfect identification would give)."""
+    """A robustness run of the configuration ``values``: the joint test held to
+    :data:`ROBUST_DURATION` on the plant with E and m scaled, torque noise PSD 1e-4 with
+    ``seed``; ``known``: the design model built on the plant's own E and m (what a perfect
+    identification would give)."""
     design = {"design_E_scale": e_scale, "design_m_scale": m_scale} if known else {}
-    return make_settings({**values, "scenario": "joint", "plant_E_scale": e_scale,
-                          "plant_m_scale": m_scale, "torque_noise": True, "torque_psd": 1e-4,
-                          "seed": seed, **design})
+    return make_settings({**values, "scenario": "joint", "duration": ROBUST_DURATION,
+                          "plant_E_scale": e_scale, "plant_m_scale": m_scale,
+                          "torque_noise": True, "torque_psd": 1e-4, "seed": seed, **design})
 
 
 def opspace_specs(size: str) -> list[RunSpec]:
     """Every test for each configuration, and the robustness runs (joint test, each plant
     of :data:`ROBUSTNESS_PLANTS` with torque noise PSD 1e-4, seeds 0-3; reduced: T = 1 s
-    and one robustness run per configuration), also for :data:`ORACLE` (``opspace``
-    designed on each plant's own E and m)."""
+    and one robustness run per configuration), also for :data:`ORACLE` (designed on each
+    plant's own E and m)."""
     tests = TESTS if size == "full" else {"line T=1 s": TESTS["line T=1 s"]}
     plants = ROBUSTNESS_PLANTS if size == "full" else {"E -20 %": ROBUSTNESS_PLANTS["E -20 %"]}
     seeds = range(4) if size == "full" else (0,)
@@ -114,11 +127,12 @@ def opspace_specs(size: str) -> list[RunSpec]:
         for t, tv in tests.items():
             out.append(RunSpec(f"{c}/{t}", make_settings({**values, **tv}),
                                {"config": c, "test": t}))
-        for name, known in ((c, False), *(((ORACLE, True),) if c == "opspace" else ())):
+        oracle = ((ORACLE, oracle_values(), True),) if c == "opspace-adaptive" else ()
+        for name, vals, known in ((c, values, False), *oracle):
             for p, (e, m) in plants.items():
                 for seed in seeds:
                     out.append(RunSpec(f"{name}/robust/{p}/{seed}",
-                                       robust_settings(values, e, m, seed, known),
+                                       robust_settings(vals, e, m, seed, known),
                                        {"config": name, "test": "robust", "plant": p,
                                         "seed": seed}))
         for p, pv in (PAIRED_PLANTS if size == "full" else {}).items():
@@ -172,15 +186,22 @@ def _bound_rows(size: str) -> tuple[list[list[str]], list[dict[str, Any]]]:
     return rows, data
 
 
+#: Start [s] of "after the motion" in a robustness run (the joint test's ramps end at 0.5 s).
+AFTER_MOTION = 0.6
+
+
+def torques_after_motion(r: RunRecord) -> np.ndarray:
+    """(k, 2) |tau1|, |tau2| [N m] of the steps at t >= :data:`AFTER_MOTION`."""
+    s = r.signals
+    return np.abs(np.column_stack([s["tau1"], s["tau2"]]))[s["t"] >= AFTER_MOTION]
+
+
 def steps_at_bound(r: RunRecord, tau_max: float) -> int:
-    """Steps after the motion (t >= 0.6 s, the joint test's ramps end at 0.5 s) with a torque
-    at its bound: a loop held only by the bound (a bounded oscillation), not a stable one."""
+    """Steps after the motion (:data:`AFTER_MOTION`) with a torque at its bound: a loop held
+    only by the bound (a bounded oscillation), not a stable one."""
     if not math.isfinite(tau_max):
         return 0
-    s = r.signals
-    after = s["t"] >= 0.6
-    tau = np.abs(np.column_stack([s["tau1"], s["tau2"]]))[after]
-    return int(np.sum(np.any(tau >= tau_max * (1 - 1e-9), axis=1)))
+    return int(np.sum(np.any(torques_after_motion(r) >= tau_max * (1 - 1e-9), axis=1)))
 
 
 def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
@@ -223,7 +244,7 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
                             "k1 [mrad]", "k2 [mrad]", "peak torque [N m]",
                             "controller CPU p99.9 [µs]", "target met"], rows)
     rob_rows = []
-    for c, values in {**configs(), ORACLE: preset_values("opspace")}.items():
+    for c, values in {**configs(), ORACLE: oracle_values()}.items():
         tau_max = float(values.get("tau_max", math.inf))
         for p in ROBUSTNESS_PLANTS:
             rs = by_tag(records, config=c, test="robust", plant=p)
@@ -341,6 +362,8 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
                   sum(1 for d in data if d.get("test") == "paired" and d["config"] == c))
               for c in cfgs}
     hp = configs()["opspace"].get("Hp", 10)
+    ada = configs()["opspace-adaptive"]
+    hp_a, n_a, r_a = ada["Hp"], ada["model_bank"], ada["model_bank_ratio"]
     ours = (f"The preset weighs C − C_D over Hp = {hp} steps. On the T = 1 s line its max "
             f"end-effector error is {fig_of('opspace', 'line T=1 s', 'ee_error_max', MM)} mm "
             f"against {fig_of('paper', 'line T=1 s', 'ee_error_max', MM)} mm for the paper's "
@@ -351,9 +374,9 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
             f"{rob_ok['opspace'][0]}/{rob_ok['opspace'][1]} (paper: {rob_ok['paper'][0]}/"
             f"{rob_ok['paper'][1]}); on the refined-mesh and consistent plants "
             f"{paired['opspace'][0]}/{paired['opspace'][1]} runs complete without growing "
-            f"(paper: {paired['paper'][0]}/{paired['paper'][1]}). The robustness runs that "
-            "are not stable complete (the preset's) but end in an oscillation held by the "
-            "torque bound (the frozen loop on those plants is unstable, margins table). The "
+            f"(paper: {paired['paper'][0]}/{paired['paper'][1]}). The preset's robustness "
+            "runs that are not stable end in an oscillation held by the torque bounds or "
+            "diverge; on E or m alone its frozen loop is unstable (margins table). The "
             "offline bound with torques no larger than the paper's peak is a few µm: the "
             "targets are not out of reach on the linearized plant; what limits the preset is "
             "robustness to the plant mismatch. The opspace-robust preset, tuned by the same "
@@ -364,10 +387,13 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
             f"{fig_of('opspace-robust', 'line T=1 s', 'ee_error_max', MM)} mm at T = 1 s and "
             f"{fig_of('opspace-robust', 'line T=0.5 s', 'ee_error_max', MM)} mm at T = 0.5 s, "
             f"joint-test k2 {fig_of('opspace-robust', 'joint', 'k2', MRAD)} mrad. The "
-            "opspace-adaptive preset keeps the opspace design and adds a bank of 11 designs "
-            "on models with E scaled by 1.05^i (i = -5..5); it takes the design whose "
+            f"opspace-adaptive preset has the opspace weights with Hp = {hp_a} and adds a bank "
+            f"of {2 * n_a + 1} designs on models with E scaled by {r_a:g}^i (i = -{n_a}..{n_a}); "
+            "it takes the design whose "
             "predictor matches the measured outputs best (pycontroller.model_bank, settings "
-            "chosen on held-out plants and seeds by cosim.studies.bank_tuning). Robustness "
+            "chosen on held-out plants and seeds by cosim.studies.bank_tuning, which also "
+            "chose the longer horizon: with 30 steps the noisy loop can fall into an "
+            "oscillation held by the torque bounds after 1.5-3 s). Robustness "
             f"runs stable: {rob_ok['opspace-adaptive'][0]}/{rob_ok['opspace-adaptive'][1]}; "
             f"max end-effector error "
             f"{fig_of('opspace-adaptive', 'line T=1 s', 'ee_error_max', MM)} mm at T = 1 s and "
@@ -375,7 +401,7 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
             f"T = 0.5 s, joint-test k2 {fig_of('opspace-adaptive', 'joint', 'k2', MRAD)} "
             "mrad; on the refined-mesh and consistent plants "
             f"{paired['opspace-adaptive'][0]}/{paired['opspace-adaptive'][1]}. With a perfect "
-            "identification (the opspace design built on each plant's own E and m, no bank) "
+            "identification (its law designed on each plant's own E and m, no bank) "
             f"{rob_ok[ORACLE][0]}/{rob_ok[ORACLE][1]} robustness runs are stable.")
     return StudyResult(
         "opspace", "Operational-space MPC: the end effector in the cost (beyond the paper)",
@@ -384,9 +410,9 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
         "reports < 0.6 mm on the T = 1 s line.", ours,
         ["Figure: end-effector error |C − C_D| on the lines and u1 on the joint test, paper's "
          "configuration and the opspace preset (`--preset opspace`).",
-         "Robustness runs: joint test, torque noise PSD 1e-4, seeds 0-3 (reduced: seed 0); a "
-         "run counts as stable when it completes, is not still growing at its end, and no "
-         "torque sits at its bound after the motion (t >= 0.6 s)."])
+         f"Robustness runs: joint test held to {ROBUST_DURATION:g} s, torque noise PSD 1e-4, "
+         "seeds 0-3 (reduced: seed 0); a run counts as stable when it completes, is not still "
+         "growing at its end, and no torque sits at its bound after the motion (t >= 0.6 s)."])
 
 
 STUDIES: list[Study] = [
