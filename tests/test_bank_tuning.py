@@ -9,6 +9,7 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
+import pytest
 
 from cosim.runner import RunRecord, RunSpec
 from cosim.settings import make_settings
@@ -74,3 +75,14 @@ def test_rank_orders_by_k2_then_stability_then_headroom_then_tracking():
     assert first["stable"] == first["runs"] == 3
     assert abs(first["peak_after"] - 1.1) < 1e-3      # the largest of its runs' peaks [N m]
     assert rows[-2]["stable"] == 2
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--versus-known", "3", "3"], "0 <= FIRST < END"),
+    (["--versus-known", "0", "2", "--hold", "0.5"], "at least 1 s"),
+    (["--versus-known", "0", "2", "--hold", "nan"], "at least 1 s"),
+])
+def test_bad_arguments_are_refused_before_any_run(args, message, capsys):
+    with pytest.raises(SystemExit) as exc:
+        bt.main(args)
+    assert exc.value.code == 2 and message in capsys.readouterr().err

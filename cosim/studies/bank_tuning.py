@@ -26,6 +26,7 @@ tests. The robustness test's plants and seeds are not used.
 
     python -m cosim.studies.bank_tuning [--jobs N]
     python -m cosim.studies.bank_tuning --versus-known 0 20   # the bank vs known E, m
+    python -m cosim.studies.bank_tuning --versus-known 0 10 --hold 6   # the same over 6 s
 """
 
 from __future__ import annotations
@@ -39,7 +40,12 @@ from cosim.presets import preset_values
 from cosim.runner import RunRecord, RunSpec, run_specs
 from cosim.settings import make_settings
 from cosim.studies.common import status_cell
-from cosim.studies.opspace import robust_settings, steps_at_bound, torques_after_motion
+from cosim.studies.opspace import (
+    ROBUST_DURATION,
+    robust_settings,
+    steps_at_bound,
+    torques_after_motion,
+)
 
 #: Held-out plants: name -> (E scale, m scale); frequency factors sqrt(E/m) 0.92-1.11.
 HELD_OUT_PLANTS: dict[str, tuple[float, float]] = {
@@ -137,18 +143,19 @@ def stability(scales: tuple[float, ...] = (0.9, 0.95, 1.0, 1.05, 1.1)
                    for q in test_poses().values()) for e in scales}
 
 
-def versus_known(seeds: range, jobs: int | None, cache_dir: str) -> dict[str, dict[str, int]]:
+def versus_known(seeds: range, jobs: int | None, cache_dir: str,
+                 hold: float = ROBUST_DURATION) -> dict[str, dict[str, int]]:
     """Stable runs with ``seeds`` on the nominal plant (a control: its frozen loops are stable)
     and on the robustness test's plants, per plant, of :data:`PRESET`, of its law designed on
     each plant's own E and m (a perfect identification) and of ``opspace`` (the law the bank
-    started from): ``config -> {plant: stable runs}``."""
+    started from), each run held to ``hold`` [s]: ``config -> {plant: stable runs}``."""
     from cosim.studies.opspace import ORACLE, oracle_values
     from cosim.studies.opspace_margins import ROBUSTNESS_PLANTS
 
     configs = {PRESET: (preset_values(PRESET), False), ORACLE: (oracle_values(), True),
                "opspace": (preset_values("opspace"), False)}
     plants = {"nominal": (1.0, 1.0), **ROBUSTNESS_PLANTS}
-    specs = [RunSpec(f"{c}/{p}/{seed}", robust_settings(v, e, m, seed, known),
+    specs = [RunSpec(f"{c}/{p}/{seed}", robust_settings(v, e, m, seed, known, hold),
                      {"config": c, "plant": p})
              for c, (v, known) in configs.items()
              for p, (e, m) in plants.items() for seed in seeds]
@@ -171,12 +178,17 @@ def main(argv: list[str] | None = None) -> int:
                     help="stable runs of the preset, of its law designed on each plant's own "
                          "E and m, and of opspace, on the nominal and the robustness plants "
                          "over seeds FIRST..END-1")
+    ap.add_argument("--hold", type=float, default=ROBUST_DURATION, metavar="SECONDS",
+                    help=f"length of each --versus-known run (default {ROBUST_DURATION:g} s, "
+                         "the robustness test's; at least 1 s)")
     args = ap.parse_args(argv)
     if args.versus_known:
         first, end = args.versus_known
         if not 0 <= first < end:
             ap.error(f"--versus-known needs 0 <= FIRST < END, got {first} {end}")
-        counts = versus_known(range(first, end), args.jobs, args.cache)
+        if not (math.isfinite(args.hold) and args.hold >= 1.0):
+            ap.error(f"--hold must be at least 1 s (the joint test's motion), got {args.hold}")
+        counts = versus_known(range(first, end), args.jobs, args.cache, args.hold)
         for c, by_plant in counts.items():
             robust = {p: n for p, n in by_plant.items() if p != "nominal"}
             cells = ", ".join(f"{p}: {n}" for p, n in robust.items())

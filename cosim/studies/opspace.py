@@ -103,13 +103,13 @@ ROBUST_DURATION = 3.0
 
 
 def robust_settings(values: dict[str, Any], e_scale: float, m_scale: float, seed: int,
-                    known: bool = False) -> Settings:
-    """A robustness run of the configuration ``values``: the joint test held to
-    :data:`ROBUST_DURATION` on the plant with E and m scaled, torque noise PSD 1e-4 with
-    ``seed``; ``known``: the design model built on the plant's own E and m (what a perfect
-    identification would give)."""
+                    known: bool = False, duration: float = ROBUST_DURATION) -> Settings:
+    """A robustness run of the configuration ``values``: the joint test held to ``duration``
+    [s] on the plant with E and m scaled, torque noise PSD 1e-4 with ``seed``; ``known``: the
+    design model built on the plant's own E and m (what a perfect identification would
+    give)."""
     design = {"design_E_scale": e_scale, "design_m_scale": m_scale} if known else {}
-    return make_settings({**values, "scenario": "joint", "duration": ROBUST_DURATION,
+    return make_settings({**values, "scenario": "joint", "duration": duration,
                           "plant_E_scale": e_scale, "plant_m_scale": m_scale,
                           "torque_noise": True, "torque_psd": 1e-4, "seed": seed, **design})
 
