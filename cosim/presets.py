@@ -40,23 +40,24 @@ class Preset:
     values: dict[str, Any] = field(default_factory=dict)
 
 
+#: The ``opspace`` preset's values (``opspace-adaptive`` starts from them).
+_OPSPACE: dict[str, Any] = {
+    "Hp": 30, "Hc": 10, "w_ee": 9.1e4, "w_dtau": 14.0, "w_tau": 0.065,
+    "w_u1": 1400.0, "w_u18": 920.0, "w_q1": 240.0, "w_q2": 410.0,
+    "obs_meas_std": 8.9e-4, "tau_max": 2.0, "dtau_max": 0.2}
+
 PRESETS: dict[str, Preset] = {
     "opspace": Preset(
         "MPC aiming at the end effector: C - C_D weighed over the horizon (tuned on the "
         "T = 0.8 s line and the joint test)",
-        {"Hp": 30, "Hc": 10, "w_ee": 9.1e4, "w_dtau": 14.0, "w_tau": 0.065,
-         "w_u1": 1400.0, "w_u18": 920.0, "w_q1": 240.0, "w_q2": 410.0,
-         "obs_meas_std": 8.9e-4, "tau_max": 2.0, "dtau_max": 0.2},
+        dict(_OPSPACE),
     ),
     "opspace-adaptive": Preset(
         "opspace's weights over Hp = 60 with an identifying model bank: the design whose "
         "Young's modulus (x 1.05^i, i = -5..5) predicts the measured outputs best is used "
         "(robust to E and m +-20 %)",
-        {"Hp": 60, "Hc": 10, "w_ee": 9.1e4, "w_dtau": 14.0, "w_tau": 0.065,
-         "w_u1": 1400.0, "w_u18": 920.0, "w_q1": 240.0, "w_q2": 410.0,
-         "obs_meas_std": 8.9e-4, "tau_max": 2.0, "dtau_max": 0.2,
-         "model_bank": 5, "model_bank_ratio": 1.05, "model_bank_memory": 0.05,
-         "model_bank_switch": 1.2},
+        {**_OPSPACE, "Hp": 60, "model_bank": 5, "model_bank_ratio": 1.05,
+         "model_bank_memory": 0.05, "model_bank_switch": 1.2},
     ),
     "opspace-robust": Preset(
         "MPC aiming at the end effector whose frozen loop is stable with E and m +-20 % "

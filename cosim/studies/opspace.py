@@ -66,6 +66,7 @@ def oracle_values() -> dict[str, Any]:
     """The settings of :data:`ORACLE` (its runs add the plant's scales to the design's)."""
     return {**preset_values("opspace-adaptive"), "model_bank": 0}
 
+
 #: The test poses the robustness runs (joint test) visit.
 JOINT_POSES = ("home", "joint end")
 
@@ -412,7 +413,8 @@ def opspace_render(records: list[RunRecord], fig_dir: pathlib.Path,
          "configuration and the opspace preset (`--preset opspace`).",
          f"Robustness runs: joint test held to {ROBUST_DURATION:g} s, torque noise PSD 1e-4, "
          "seeds 0-3 (reduced: seed 0); a run counts as stable when it completes, is not still "
-         "growing at its end, and no torque sits at its bound after the motion (t >= 0.6 s)."])
+         "growing at its end, and no torque sits at its bound after the motion "
+         f"(t >= {AFTER_MOTION:g} s)."])
 
 
 STUDIES: list[Study] = [
