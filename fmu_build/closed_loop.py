@@ -28,7 +28,7 @@ import numpy as np
 
 from fmu_build import interface as fv
 
-#: The tight reference: error control at integrator_tol = 1e-10 with no substep floor, the
+#: The tight reference: error control at integrator_tol = 1e-10 with integrator_hmin = 0, the
 #: other integrator settings as they were before the closed-loop defaults (stated in full so
 #: that the reference does not move with the defaults).
 TIGHT: dict[str, float | int] = {"integrator_method": 5, "integrator_error_control": 1,

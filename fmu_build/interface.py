@@ -46,7 +46,11 @@ DEFAULT_JAC_INTERVAL = 0
 DEFAULT_RESTART_LEVELS = 2
 DEFAULT_RESTART_DTAU = 0.1
 DEFAULT_TOL = 5e-8
+#: Accepted values of integrator_tol (the runtime checks them too).
+TOL_RANGE = (1e-14, 1e-2)
 DEFAULT_HMIN = 1e-4
+#: Accepted values of integrator_hmin [s] (the runtime checks them too).
+HMIN_RANGE = (0.0, 1.0)
 DEFAULT_ERROR_CONTROL = 1
 DEFAULT_ERROR_NORM = 1
 
@@ -225,12 +229,16 @@ def variables(info: dict[str, Any]) -> list[Variable]:
         Variable("integrator_tol", VR_TOL, "Real", "parameter", "fixed",
                  "error control of the substeps (integrator_error_control = 1): local error "
                  "tolerance on positions (rates weighted by 1000 rad/s), substeps up to "
-                 "integrator_hmax", "exact", DEFAULT_TOL, None, {"min": 1e-14, "max": 1e-2},
+                 "integrator_hmax", "exact", DEFAULT_TOL, None,
+                 {"min": TOL_RANGE[0], "max": TOL_RANGE[1]},
                  source="integ.tol"),
         Variable("integrator_hmin", VR_HMIN, "Real", "parameter", "fixed",
-                 "error control: smallest substep, a substep of this size is accepted whatever "
-                 "its error estimate (bounds the cost after input jumps); 0 = no floor",
-                 "exact", DEFAULT_HMIN, "s", {"min": 0.0, "max": 1.0}, source="integ.hmin"),
+                 "error control: a substep this short or shorter is accepted whatever its "
+                 "error estimate, and a rejected one is retried no shorter (bounds the cost "
+                 "after input jumps; the substeps after such an acceptance may be shorter); "
+                 "0 = every substep meets the tolerance",
+                 "exact", DEFAULT_HMIN, "s", {"min": HMIN_RANGE[0], "max": HMIN_RANGE[1]},
+                 source="integ.hmin"),
         Variable("tau1", VR_TAU1, "Real", "input", "continuous",
                  "motor torque on crank 1 (q1), held constant over a communication step", None,
                  0.0, "N.m", source="tau[0]"),

@@ -133,5 +133,6 @@ def test_noisy_input_accuracy_and_bounded_cost(fmu_dir, model_description, vr) -
     q_fix, _ = run({vr["integrator_hmax"]: 2e-4}, {vr["integrator_error_control"]: 0})
     assert np.max(np.abs(q_def - q_ref)) < 1e-6
     assert np.max(np.abs(q_fix - q_ref)) > np.max(np.abs(q_def - q_ref))
-    # hmin = 0.1 ms: about H/hmin substeps per step at most (plus the end-of-step splits)
+    # hmin = 0.1 ms bounds the work: about 13 substeps per step (accepted substeps shrink by
+    # 0.9 each from 0.1 ms until the next jump), against 52 with no threshold
     assert n_def <= 300 * 20 and n_def < 0.5 * n_ref

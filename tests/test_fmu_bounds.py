@@ -81,8 +81,9 @@ def test_a_step_beyond_the_maximum_work_is_refused_at_once(fmu_dir, model_descri
 
 def test_error_control_stops_at_the_maximum_work_within_a_step(fmu_dir,
                                                                model_description) -> None:
-    """A tolerance of 1e-14 with substeps at the 0.1 ms floor: 19 s would need 190000 substeps;
-    the call stops after 20000 (2 s of simulated time) with fmi2Discard and that state."""
+    """A tolerance of 1e-14 with substeps near the 0.1 ms integrator_hmin: 19 s would need
+    about 190000 substeps; the call stops after 20000 (2 s of simulated time) with fmi2Discard
+    and that state."""
     out = _run(fmu_dir, model_description,
                reals={"integrator_tol": 1e-14, "integrator_hmin": 1e-4}, tau1=0.005, H=19.0,
                timeout=120.0)

@@ -1,8 +1,8 @@
 """The FMU's default integrator settings in the closed loop they are chosen for.
 
 With the defaults, the paper-tuning figures of the closed-loop joint test (k1, k2, the largest
-end-effector error) agree within 0.2 % with a tight reference run (integrator_tol = 1e-10, no
-substep floor, set on the FMU instance), and the defaults do less integrator work per step
+end-effector error) agree within 0.2 % with a tight reference run (integrator_tol = 1e-10,
+integrator_hmin = 0, set on the FMU instance), and the defaults do less integrator work per step
 than that reference. Measured: the figures agree to 1e-5 relative, with about 7 substeps per
 step against the reference's 28 (docs/fmu.md, "The closed loop"). The same check runs over
 the cartesian and noisy tests in ``python -m fmu_build.bench``.
