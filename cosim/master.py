@@ -49,6 +49,7 @@ import numpy as np
 
 from cosim import control, merit, plant_fmu
 from cosim.fmu_plant import SCALED_PARAMS, FmuError, FmuPlant
+from cosim.plant_integrator import integrator_parameters
 from cosim.recorder import Recorder
 from cosim.result import ENVIRONMENT_ERRORS, RunResult
 from cosim.scenarios import Scenario, build
@@ -307,11 +308,13 @@ def run(settings: Settings, progress: bool = False,
     t_loop = 0.0
     bar = None
     try:
-        plant = FmuPlant(s.fmu, sc.q_start, {**plant_parameters(s), **(plant_overrides or {})},
+        plant = FmuPlant(s.fmu, sc.q_start, {**plant_parameters(s), **integrator_parameters(s),
+                                             **(plant_overrides or {})},
                          {"formulation": formulation_index(s.plant_formulation)}, s.Ts,
                          layout=plant_lay, measured=names)
         meta["fmu"] = plant.info()
         meta["plant_parameters"] = plant_parameters(s)
+        meta["plant_integrator"] = integrator_parameters(s)
         if plant_overrides:
             meta["plant_overrides"] = dict(plant_overrides)
         meta["setup_seconds"] = time.perf_counter() - t_setup

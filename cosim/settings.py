@@ -22,6 +22,8 @@ import typing
 from dataclasses import dataclass, field
 from typing import Any
 
+from cosim.plant_integrator import SETTINGS as INTEGRATOR_SETTINGS
+from cosim.plant_integrator import problem as integrator_problem
 from fmu_build.model.formulations import names as formulation_names
 from fmu_build.model.mesh import DEFAULT_ELEMENTS
 
@@ -44,6 +46,8 @@ FORMULATIONS: tuple[str, ...] = formulation_names()
 SCHEDULE_SOURCES = ("estimate", "reference")
 INF = math.inf
 
+_TOL = INTEGRATOR_SETTINGS["plant_integrator_tol"][1]
+_HMIN = INTEGRATOR_SETTINGS["plant_integrator_hmin"][1]
 #: Longest run [steps]: the record keeps about 1 kB per step in memory (114 columns of float64)
 #: and about 1.3 kB per step in the CSV, so 600 000 steps (10 min at Ts = 1 ms) is ~0.6 GB.
 MAX_STEPS = 600_000
@@ -268,6 +272,13 @@ class Settings:
     plant_m_scale: float = _f(1.0, "plant mass per length / nominal", POSITIVE)
     plant_alpha_scale: float = _f(1.0, "plant Rayleigh alpha / nominal", NON_NEGATIVE)
     plant_beta_scale: float = _f(1.0, "plant Rayleigh beta / nominal", NON_NEGATIVE)
+    plant_integrator_tol: float = _f(-1.0, "the plant FMU's integrator_tol (error-control "
+                                           f"tolerance, {_TOL[0]:g} .. {_TOL[1]:g}); < 0: the "
+                                           "FMU's default", FINITE)
+    plant_integrator_hmin: float = _f(-1.0, "the plant FMU's integrator_hmin (substeps this "
+                                            "short are accepted whatever their error, "
+                                            f"{_HMIN[0]:g} .. {_HMIN[1]:g}; 0: none) [s]; < 0: "
+                                            "the FMU's default", FINITE)
     # plant and controller model (docs/cosim.md, "Plant and controller model")
     plant_elements: str = _f(DEFAULT_MESH, "plant mesh: beam elements per link n1,n2,n3,n4 "
                                            f"(each 1..{MAX_ELEMENTS}); the FMU of that mesh is "
@@ -416,6 +427,10 @@ def validate(s: Settings, check_fmu: bool = True) -> None:
     if s.model_bank > 0 and s.schedule != "fixed":
         raise SettingsError(f"model_bank > 0 needs schedule = 'fixed', got {s.schedule!r}: "
                             "the bank scales the fixed design's model")
+    for name, (_, accepted) in INTEGRATOR_SETTINGS.items():
+        problem = integrator_problem(getattr(s, name), accepted)
+        if problem is not None:
+            raise _fail(name, problem, getattr(s, name))
     if 0 <= s.duration < s.Ts:
         raise SettingsError(f"duration {s.duration} s is shorter than one step Ts = {s.Ts} s")
     steps = default_duration(s) / s.Ts

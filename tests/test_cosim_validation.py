@@ -78,6 +78,12 @@ def test_limits_are_enforced_at_the_edges(name: str) -> None:
     (["design_dq1_deg=170"], "design pose"),
     (["Hp=1e3"], "'Hp' must be of type int"),
     (["T=1e400"], "'T' must be a finite number > 0"),
+    (["plant_integrator_tol=0"], "'plant_integrator_tol' must be < 0 (the FMU's default) or "
+                                 "in [1e-14, 0.01], got 0.0"),
+    (["plant_integrator_tol=0.5"], "'plant_integrator_tol' must be < 0"),
+    (["plant_integrator_hmin=2"], "'plant_integrator_hmin' must be < 0 (the FMU's default) or "
+                                  "in [0, 1], got 2.0"),
+    (["plant_integrator_hmin=nan"], "'plant_integrator_hmin' must be a finite number"),
 ])
 def test_cli_refuses_bad_values_in_one_line(sets: list[str], fragment: str,
                                             tmp_path: pathlib.Path,

@@ -15,6 +15,7 @@ import sys
 
 from cosim.settings import ROOT, SettingsError
 from cosim.studies import STUDIES
+from cosim.studies.common import PAIRING_KEYS
 
 #: Where studies write by default (full size, reduced size).
 BUILD_DIRS = {"full": ROOT / "build" / "studies", "reduced": ROOT / "build" / "study-reduced"}
@@ -53,8 +54,8 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cache", default=None, help="cache dir (default build/run-cache)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="plant/model pairing for every run (plant_elements, "
-                        "plant_formulation, model_elements; not with --docs)")
+                   help="plant/model pairing for every run ("
+                        f"{', '.join(PAIRING_KEYS)}; not with --docs)")
 
 
 def output_paths(args: argparse.Namespace) -> tuple[pathlib.Path, pathlib.Path]:

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from cosim.plant_integrator import SETTINGS as INTEGRATOR_SETTINGS
 from cosim.runner import RunRecord, RunSpec
 from cosim.settings import Settings, make_settings
 
@@ -75,9 +76,11 @@ class Study:
     offline: Callable[[str], object] | None = None
 
 
-#: Settings that choose the plant and the controller's model: ``--set`` of ``study``/``report``
-#: applies them to every run of the studies that do not choose them themselves.
-PAIRING_KEYS: tuple[str, ...] = ("plant_elements", "plant_formulation", "model_elements")
+#: Settings that choose the plant (its mesh, equations and integrator) and the controller's
+#: model: ``--set`` of ``study``/``report`` applies them to every run of the studies that do
+#: not choose them themselves.
+PAIRING_KEYS: tuple[str, ...] = ("plant_elements", "plant_formulation", "model_elements",
+                                 *INTEGRATOR_SETTINGS)
 
 
 def with_pairing(specs: list[RunSpec], pairing: dict[str, Any] | None) -> list[RunSpec]:
