@@ -30,6 +30,9 @@ from cosim.settings import Settings, make_settings
 
 TIGHT_REFERENCE = {"integrator_tol": 1e-10}
 """FMU parameters of the tight reference run (the accuracy the defaults are compared with)."""
+LOOSE_PLANT = {"plant_integrator_tol": 1e-6}
+"""Settings of a third, faster run with a looser plant integrator (docs/fmu.md, "The closed
+loop": enough for the paper tuning's figures, not for every figure of the report)."""
 BOUND_RTF = 10.0
 """Real-time factor of the closed-loop joint test, as fast as possible (lower bound)."""
 BOUND_FMU_STEP = 15e-6
@@ -94,20 +97,21 @@ def _best(runs: list[RunResult]) -> RunResult:
 
 
 def loop_bench(repeat: int = 3, settings: Settings | None = None) -> dict[str, Any]:
-    """Closed-loop ``joint`` runs: ``repeat`` pairs (defaults, tight reference) interleaved,
-    the fastest of each kept; then paced runs (normal scheduler, and ``SCHED_FIFO`` where
-    permitted).
+    """Closed-loop ``joint`` runs: ``repeat`` triples (defaults, tight reference, looser plant
+    :data:`LOOSE_PLANT`) interleaved, the fastest of each kept; then paced runs (normal
+    scheduler, and ``SCHED_FIFO`` where permitted).
 
     Returns:
-        ``{"default": figures, "tight": figures, "status": ..., "paced": [(label, pacing
-        figures of :func:`cosim.master.pacing_figures`), ...]}``.
+        ``{"default": figures, "tight": figures, "loose": figures, "status": ..., "paced":
+        [(label, pacing figures of :func:`cosim.master.pacing_figures`), ...]}``.
     """
     fast = settings if settings is not None else make_settings(
         {"scenario": "joint", "frozen_check": False})
-    default, tight = [], []
+    default, tight, loose = [], [], []
     for _ in range(repeat):
         default.append(run(fast))
         tight.append(run(fast, plant_overrides=TIGHT_REFERENCE))
+        loose.append(run(fast.replace(**LOOSE_PLANT)))
     best_d, best_t = _best(default), _best(tight)
     paced = [("normal scheduler", run(fast.replace(realtime=True)).meta["pacing"])]
     with fifo_scheduling() as label:
@@ -115,9 +119,9 @@ def loop_bench(repeat: int = 3, settings: Settings | None = None) -> dict[str, A
             paced.append((label, run(fast.replace(realtime=True)).meta["pacing"]))
         else:
             paced.append((label, None))
-    status = "ok" if all(r.status == "ok" for r in default + tight) else "failed"
+    status = "ok" if all(r.status == "ok" for r in default + tight + loose) else "failed"
     return {"status": status, "steps": best_d.meta["n_steps"], "default": _figures(best_d),
-            "tight": _figures(best_t), "paced": paced}
+            "tight": _figures(best_t), "loose": _figures(_best(loose)), "paced": paced}
 
 
 def _us(x: float) -> str:
@@ -159,6 +163,12 @@ def print_loop(r: dict[str, Any]) -> bool:
         checks.append(ok)
         print(f"  {key + ' [' + unit + ']':<38s} {d[key] * scale:9.4f} | {t[key] * scale:9.4f} | "
               f"difference {rel:.2%} (<= {BOUND_FIGURES:.1%}: {_verdict(ok)})")
+    lo = r["loose"]
+    rels = ", ".join(f"{k} {(lo[k] - t[k]) / t[k]:+.3%}" for k in ("k1", "k2", "ee_error_max"))
+    print(f"  looser plant ({', '.join(f'{k} = {v:g}' for k, v in LOOSE_PLANT.items())}; not "
+          f"the default): real-time factor {lo['real_time_factor']:.2f} (>= {BOUND_RTF:g}: "
+          f"{_verdict(lo['real_time_factor'] >= BOUND_RTF)}), FMU doStep median "
+          f"{_us(lo['fmu_median'])}; vs tight reference: {rels}")
     for label, p in r["paced"]:
         if p is None:
             print(f"paced at 1 kHz, {label}")

@@ -100,7 +100,7 @@ def test_loop_bench_prints_every_figure_with_its_bound(short, capsys) -> None:  
     print_loop(r)
     out = capsys.readouterr().out
     for name in ("real-time factor", "FMU doStep median", "master own CPU per step (mean)",
-                 "controller CPU median", "k1", "paced at 1 kHz"):
+                 "controller CPU median", "k1", "paced at 1 kHz", "looser plant"):
         assert name in out
     bounded = [ln for ln in out.splitlines() if "(>=" in ln or "(<=" in ln]
     assert len(bounded) >= 7 and all("met" in ln for ln in bounded)
