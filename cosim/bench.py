@@ -31,8 +31,9 @@ from cosim.settings import Settings, make_settings
 TIGHT_REFERENCE = {"integrator_tol": 1e-10}
 """FMU parameters of the tight reference run (the accuracy the defaults are compared with)."""
 LOOSE_PLANT = {"plant_integrator_tol": 1e-6}
-"""Settings of a third, faster run with a looser plant integrator (docs/fmu.md, "The closed
-loop": enough for the paper tuning's figures, not for every figure of the report)."""
+"""Settings of a third, faster run with a looser plant integrator (docs/fmu.md, "Looser
+settings in the closed loop": enough for the paper tuning's figures, not for every figure of
+the report)."""
 BOUND_RTF = 10.0
 """Real-time factor of the closed-loop joint test, as fast as possible (lower bound)."""
 BOUND_FMU_STEP = 15e-6

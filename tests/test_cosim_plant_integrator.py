@@ -5,9 +5,9 @@ whatever their error) unless it sets ``plant_integrator_tol`` or ``plant_integra
 what it sets reaches the FMU instance and the run's record. The closed-loop figures of a
 setting are judged against a tight run (integrator_tol 1e-10, no threshold) within
 ``fmu_build.closed_loop.AGREEMENT`` (0.2 %), on the operational-space preset's joint test:
-its k2 (about 0.1 mrad, ten times the paper tuning's) is the most sensitive figure of a stable
-loop in the report. The FMU's defaults agree (+0.003 %), tol 1e-6 does not (+0.43 %;
-docs/fmu.md, "The closed loop").
+its k2 (about 0.1 mrad, a tenth of the paper tuning's) is among the most sensitive figures of
+a stable loop in the report. The FMU's defaults agree (+0.003 %), tol 1e-6 does not (+0.43 %;
+docs/fmu.md, "Looser settings in the closed loop").
 """
 
 from __future__ import annotations
