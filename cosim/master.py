@@ -49,7 +49,7 @@ import numpy as np
 
 from cosim import control, merit, plant_fmu
 from cosim.fmu_plant import SCALED_PARAMS, FmuError, FmuPlant
-from cosim.plant_integrator import integrator_parameters
+from cosim.plant_integrator import SETTINGS as INTEGRATOR_SETTINGS
 from cosim.recorder import Recorder
 from cosim.result import ENVIRONMENT_ERRORS, RunResult
 from cosim.scenarios import Scenario, build
@@ -130,6 +130,14 @@ def plant_parameters(s: Settings) -> dict[str, float]:
         if scale != 1.0:
             out[name] = float(getattr(DEFAULT_PARAMS, name)) * scale
     return out
+
+
+def integrator_parameters(s: Settings) -> dict[str, float]:
+    """Integrator parameters set on the plant's FMU instance: FMU parameter name -> value of
+    each of :data:`cosim.plant_integrator.SETTINGS` that ``s`` sets (>= 0); {} keeps the FMU's
+    own defaults."""
+    return {name: float(getattr(s, setting)) for setting, (name, _) in INTEGRATOR_SETTINGS.items()
+            if getattr(s, setting) >= 0}
 
 
 def noise_sequences(s: Settings, n: int,

@@ -3,22 +3,18 @@
 The FMU's defaults (``integrator_tol`` 5e-8 and a substep acceptance threshold
 ``integrator_hmin`` of 0.1 ms; docs/fmu.md) are chosen by the open-loop accuracy bar of the
 impulse test against Radau, and every run keeps them unless it sets ``plant_integrator_tol`` or
-``plant_integrator_hmin`` (each < 0 by default: the FMU's value). What other values cost and
-gain in the closed loop is measured in docs/fmu.md ("Looser settings in the closed loop"): a
-looser tolerance makes the loop faster (``plant_integrator_tol=1e-6``: the paper's joint test
-at about twice the speed), at an accuracy that is enough for some figures and not for others;
-no threshold (``plant_integrator_hmin=0``) makes the refined plants' figures agree with a
-tight run.
+``plant_integrator_hmin`` (each < 0 by default: the FMU's value;
+:func:`cosim.master.integrator_parameters` turns them into the instance's parameters). What
+other values cost and gain in the closed loop is measured in docs/fmu.md ("Looser settings in
+the closed loop"): a looser tolerance makes the loop faster (``plant_integrator_tol=1e-6``:
+the paper's joint test at about twice the speed), at an accuracy that is enough for some
+figures and not for others; no threshold (``plant_integrator_hmin=0``) makes the refined
+plants' figures agree with a tight run.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from fmu_build.interface import HMIN_RANGE, TOL_RANGE
-
-if TYPE_CHECKING:
-    from cosim.settings import Settings
 
 #: Setting -> (FMU parameter set on the plant's instance, its accepted range).
 SETTINGS: dict[str, tuple[str, tuple[float, float]]] = {
@@ -34,9 +30,3 @@ def problem(value: float, accepted: tuple[float, float]) -> str | None:
         return None
     return f"must be < 0 (the FMU's default) or in [{accepted[0]:g}, {accepted[1]:g}]"
 
-
-def integrator_parameters(s: Settings) -> dict[str, float]:
-    """FMU parameter name -> value set on the plant's instance for ``s`` ({}: the FMU's own
-    defaults)."""
-    return {name: float(getattr(s, setting)) for setting, (name, _) in SETTINGS.items()
-            if getattr(s, setting) >= 0}

@@ -1,4 +1,5 @@
-"""The plant FMU's integrator settings of a run (``cosim.plant_integrator``).
+"""The plant FMU's integrator settings of a run (``cosim.plant_integrator``,
+``cosim.master.integrator_parameters``).
 
 A run keeps the FMU's defaults (integrator_tol 5e-8, substeps of 0.1 ms or less accepted
 whatever their error) unless it sets ``plant_integrator_tol`` or ``plant_integrator_hmin``;
@@ -14,8 +15,7 @@ from __future__ import annotations
 
 import pytest
 
-from cosim.master import run
-from cosim.plant_integrator import integrator_parameters
+from cosim.master import integrator_parameters, run
 from cosim.presets import preset_values
 from cosim.settings import DEFAULT_FMU, make_settings
 from fmu_build import closed_loop
