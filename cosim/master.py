@@ -316,13 +316,14 @@ def run(settings: Settings, progress: bool = False,
     t_loop = 0.0
     bar = None
     try:
-        plant = FmuPlant(s.fmu, sc.q_start, {**plant_parameters(s), **integrator_parameters(s),
+        integrator = integrator_parameters(s)
+        plant = FmuPlant(s.fmu, sc.q_start, {**plant_parameters(s), **integrator,
                                              **(plant_overrides or {})},
                          {"formulation": formulation_index(s.plant_formulation)}, s.Ts,
                          layout=plant_lay, measured=names)
         meta["fmu"] = plant.info()
         meta["plant_parameters"] = plant_parameters(s)
-        meta["plant_integrator"] = integrator_parameters(s)
+        meta["plant_integrator"] = integrator
         if plant_overrides:
             meta["plant_overrides"] = dict(plant_overrides)
         meta["setup_seconds"] = time.perf_counter() - t_setup

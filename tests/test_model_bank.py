@@ -195,9 +195,9 @@ def test_every_robustness_plant_has_stable_bank_designs():
     (E, m +-20 % together and apart) at least two of the bank's designs have a frozen loop
     stable at all four test poses, the fixed design (E x 1) among them on the nominal plant,
     and on E -20 % the fixed design is not (the reason for the bank)."""
-    from cosim.studies.opspace_margins import bank_radii
+    from cosim.studies.opspace_margins import bank_pose_radii, worst_over
 
-    radii = bank_radii(preset_values("opspace-adaptive"))
+    radii = worst_over(bank_pose_radii(preset_values("opspace-adaptive")))
     assert set(radii) == {"nominal", "E, m -20 %", "E, m +20 %", "E -20 %", "E +20 %",
                           "m -20 %", "m +20 %"}
     for plant, by_scale in radii.items():

@@ -102,11 +102,13 @@ def stable(r: RunRecord, tau_max: float) -> bool:
 def rank(records: list[RunRecord]) -> list[dict[str, Any]]:
     """One row per candidate, best first (the order of the module's procedure)."""
     tau_max = float(preset_values(PRESET)["tau_max"])
+    by_candidate: dict[tuple[Any, ...], list[RunRecord]] = {}
+    for r in records:
+        t = r.spec.tags
+        by_candidate.setdefault((t["Hp"], t["ratio"], t["memory"], t["switch"]), []).append(r)
     rows = []
     for hp, ratio, mem, sw in itertools.product(HORIZONS, RATIOS, MEMORIES, SWITCHES):
-        mine = [r for r in records if (r.spec.tags["Hp"], r.spec.tags["ratio"],
-                                       r.spec.tags["memory"], r.spec.tags["switch"])
-                == (hp, ratio, mem, sw)]
+        mine = by_candidate.get((hp, ratio, mem, sw), [])
         held = [r for r in mine if r.spec.tags["test"] == "held-out"]
         tests = {r.spec.tags["test"]: r for r in mine if r.spec.tags["test"] != "held-out"}
         line = tests["line T=0.8 s"]

@@ -233,11 +233,3 @@ def worst_over(radii: dict[str, dict[float, dict[str, float]]],
     ``plant -> {E scale: radius}``."""
     return {p: {e: max(r for name, r in by_pose.items() if poses is None or name in poses)
                 for e, by_pose in by_scale.items()} for p, by_scale in radii.items()}
-
-
-def bank_radii(values: dict[str, Any], poses: tuple[str, ...] | None = None
-               ) -> dict[str, dict[float, float]]:
-    """The worst frozen-loop radius over the test poses ``poses`` (names of
-    :func:`test_poses`; default all four) of each bank design on the nominal plant and each
-    robustness plant: ``plant -> {E scale of the design: radius}``."""
-    return worst_over(bank_pose_radii(values), poses)
