@@ -214,9 +214,10 @@ def _raise_check(s: Settings, t: float, obs_error: Array, y: Array, closed: bool
     g1, g2 = lay.gauge_names
     err = np.abs(obs_error)
     if np.max(err) > s.observer_bound:
+        i = int(np.argmax(err))
         raise RunFailureError("observer", f"observer diverged at t = {t:.3f} s: "
-                              f"|y - y_hat| = {np.max(err):.3g} rad > observer_bound "
-                              f"{s.observer_bound} rad")
+                              f"|y - y_hat| = {err[i]:.3g} rad on {lay.output_names[i]} > "
+                              f"observer_bound {s.observer_bound} rad")
     ug = np.abs(y[y_gauge])
     if np.max(ug) > s.elastic_bound:
         raise RunFailureError("diverged", f"closed loop diverged at t = {t:.3f} s: "
@@ -225,8 +226,9 @@ def _raise_check(s: Settings, t: float, obs_error: Array, y: Array, closed: bool
     if closed:
         qe = np.abs(q_D - y[y_q])
         if np.max(qe) > s.joint_error_bound:
+            j = int(np.argmax(qe)) + 1
             raise RunFailureError("diverged", f"closed loop diverged at t = {t:.3f} s:"
-                                  f" joint error {np.max(qe):.3g} rad > "
+                                  f" joint error |q{j}D - q{j}| = {qe[j - 1]:.3g} rad > "
                                   f"joint_error_bound {s.joint_error_bound} rad")
         if solver_fail >= MAX_SOLVER_FAILURES:
             raise RunFailureError("solver", f"MPC solver failed {solver_fail} steps in "
