@@ -58,7 +58,8 @@ def _integer_parameters() -> set[str]:
     """Names of the FMU's Integer parameters (from the interface table)."""
     from fmu_build.model.mesh import DEFAULT_ELEMENTS
 
-    return {v.name for v in fv.variables(fv.model_info(DEFAULT_ELEMENTS)) if v.type == "Integer"}
+    return {v.name for v in fv.variables(fv.model_info(DEFAULT_ELEMENTS))
+            if v.type == "Integer" and v.causality == "parameter"}
 
 
 @dataclass(frozen=True)
@@ -105,8 +106,8 @@ def fmu_start_values(values: dict[str, float | int]) -> Iterator[list[tuple[floa
 
         def close(self) -> None:
             if self._alive:
-                n = self.slave.getReal([self.vr["integrator_substeps"],
-                                        self.vr["integrator_rejected"]])
+                n = self.slave.getInteger([self.vr["integrator_substeps"],
+                                           self.vr["integrator_rejected"]])
                 stats.append((float(n[0]), float(n[1])))
             super().close()
 

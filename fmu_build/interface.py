@@ -14,6 +14,7 @@ stored in a spare slot of the state (how a new parameter is first declared).
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -76,11 +77,14 @@ class Variable:
     """One FMI 2.0 ScalarVariable.
 
     Attributes:
-        attrs: ``min``/``max`` of the variable (also checked by the C runtime).
-        min_exclusive: the value must be strictly above ``min`` (FMI has no such attribute: the
-            XML says ``min``, the runtime refuses ``min`` itself).
+        attrs: ``min``/``max`` of the variable (inclusive, as in FMI 2.0; the C runtime checks
+            the same numbers).
         source: where the C runtime keeps the value (see the module docstring).
-        modelica: declared in the Modelica model (parameters and inputs the plant reads).
+        stored_as: ``"double"`` for an Integer the runtime keeps as a double in its state (the
+            variable table converts on fmi2GetInteger); ``None``: stored as its own type.
+        enumeration: the :class:`Enumeration` whose choices an Integer parameter takes: the XML
+            declares it as an FMI 2.0 enumeration type (still read and written with
+            fmi2GetInteger/fmi2SetInteger).
     """
 
     name: str
@@ -93,17 +97,29 @@ class Variable:
     start: float | int | None = None
     unit: str | None = None
     attrs: dict[str, Any] = field(default_factory=dict)
-    min_exclusive: bool = False
     source: str | None = None
+    stored_as: str | None = None
+    enumeration: Enumeration | None = None
+
+
+#: Error control switch (Integer parameter ``integrator_error_control``), id -> (name,
+#: description).
+ERROR_CONTROLS: dict[int, tuple[str, str]] = {
+    0: ("FIXED", "fixed substeps: each communication step H split into ceil(H/integrator_hmax) "
+                 "equal substeps"),
+    1: ("ERROR_CONTROLLED", "error-controlled substeps with integrator_tol (RODAS methods)"),
+}
 
 
 @dataclass(frozen=True)
 class Enumeration:
-    """An Integer parameter whose values name choices: ``choices[id] = (name, description)``."""
+    """An Integer parameter whose values name choices: ``choices[id] = (name, description)``;
+    ``type_name`` names its FMI 2.0 enumeration type in modelDescription.xml."""
 
     variable: str
     c_prefix: str
     choices: tuple[tuple[str, str], ...]
+    type_name: str
 
     def names(self) -> tuple[str, ...]:
         """The choice names in id order."""
@@ -111,16 +127,28 @@ class Enumeration:
 
 
 def enumerations() -> tuple[Enumeration, ...]:
-    """The Integer enumerations of the FMU: formulations (from the registry) and methods."""
+    """The Integer enumerations of the FMU: formulations (from the registry), methods, error
+    norms and the error control switch."""
     from fmu_build.model import formulations
 
     return (
         Enumeration("formulation", "FFB_FORM_",
-                    tuple((f.NAME, f.DESCRIPTION) for f in formulations.registry())),
-        Enumeration("integrator_method", "FFB_METHOD_", tuple(METHODS[k] for k in sorted(METHODS))),
+                    tuple((f.NAME, f.DESCRIPTION) for f in formulations.registry()),
+                    "Formulation"),
+        Enumeration("integrator_method", "FFB_METHOD_", tuple(METHODS[k] for k in sorted(METHODS)),
+                    "IntegratorMethod"),
         Enumeration("integrator_error_norm", "FFB_ERRNORM_",
-                    tuple(ERROR_NORMS[k] for k in sorted(ERROR_NORMS))),
+                    tuple(ERROR_NORMS[k] for k in sorted(ERROR_NORMS)), "IntegratorErrorNorm"),
+        Enumeration("integrator_error_control", "FFB_ERRCTRL_",
+                    tuple(ERROR_CONTROLS[k] for k in sorted(ERROR_CONTROLS)),
+                    "IntegratorErrorControl"),
     )
+
+
+#: ``min`` of a parameter that must be positive: the smallest positive normal double. FMI 2.0
+#: bounds are inclusive, so the XML declares this number and the runtime refuses values below
+#: it (0 included) with the same number from the variable table.
+POSITIVE_MIN: float = sys.float_info.min
 
 
 #: Sign constraints of the model parameters, by name (from :data:`PARAM_SIGNS`): "positive"
@@ -174,10 +202,11 @@ def variables(info: dict[str, Any]) -> list[Variable]:
     out: list[Variable] = []
     for k, p in enumerate(info["params"]):
         sign = PARAM_SIGN.get(p["name"])
-        attrs: dict[str, Any] = {"min": 0.0} if sign else {}
+        attrs: dict[str, Any] = {}
+        if sign:
+            attrs["min"] = POSITIVE_MIN if sign == "positive" else 0.0
         out.append(Variable(p["name"], k, "Real", "parameter", "fixed", p["description"],
-                            "exact", float(p["default"]), p["unit"], attrs,
-                            min_exclusive=sign == "positive", source=f"p[{k}]"))
+                            "exact", float(p["default"]), p["unit"], attrs, source=f"p[{k}]"))
     q_home = info["home_q"]
     out += [
         Variable("q1_start", VR_Q1_START, "Real", "parameter", "fixed",
@@ -273,15 +302,15 @@ def variables(info: dict[str, Any]) -> list[Variable]:
                  "rad/s", source="x[FFB_X_QD + 0]"),
         Variable("qd2", VR_QD2, "Real", "local", "continuous", "crank rate dq2/dt", None, None,
                  "rad/s", source="x[FFB_X_QD + 1]"),
-        Variable("integrator_substeps", VR_N_SUBSTEPS, "Real", "local", "discrete",
+        Variable("integrator_substeps", VR_N_SUBSTEPS, "Integer", "local", "discrete",
                  "statistics: accepted internal substeps since initialization", None, None,
-                 None, source="integ.n_steps"),
-        Variable("integrator_rejected", VR_N_REJECTED, "Real", "local", "discrete",
+                 None, source="integ.n_steps", stored_as="double"),
+        Variable("integrator_rejected", VR_N_REJECTED, "Integer", "local", "discrete",
                  "statistics: substeps rejected by the error control", None, None, None,
-                 source="integ.n_rejected"),
-        Variable("integrator_jacobians", VR_N_JACOBIANS, "Real", "local", "discrete",
+                 source="integ.n_rejected", stored_as="double"),
+        Variable("integrator_jacobians", VR_N_JACOBIANS, "Integer", "local", "discrete",
                  "statistics: Jacobian evaluations", None, None, None,
-                 source="integ.n_jac"),
+                 source="integ.n_jac", stored_as="double"),
         Variable("energy", VR_ENERGY, "Real", "local", "continuous",
                  "mechanical energy (kinetic + elastic + gravity) of the selected formulation",
                  None, None, "J", source="computed:ENERGY"),
@@ -298,6 +327,9 @@ def variables(info: dict[str, Any]) -> list[Variable]:
         out.append(Variable(f"ud[{i + 1}]", VR_UD_BASE + i, "Real", "local", "continuous",
                             f"rate of elastic DOF {i + 1} ({lab})", None, None,
                             _dof_unit(lab) + "/s", source=f"x[FFB_X_UD + {i}]"))
+    enums = {e.variable: e for e in enumerations()}
+    for v in out:
+        v.enumeration = enums.get(v.name)
     return out
 
 

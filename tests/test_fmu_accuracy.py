@@ -124,7 +124,7 @@ def test_noisy_input_accuracy_and_bounded_cost(fmu_dir, model_description, vr) -
             s.setReal([vr["tau1"], vr["tau2"]], list(tau[k]))
             s.doStep(k * 1e-3, (k + 1) * 1e-3 - k * 1e-3)
         q = np.array(s.getReal([vr["q1"], vr["q2"]]))
-        n_sub = s.getReal([vr["integrator_substeps"]])[0]
+        n_sub = s.getInteger([vr["integrator_substeps"]])[0]
         s.freeInstance()
         return q, n_sub
 

@@ -129,6 +129,6 @@ def test_fixed_substeps_are_chosen_explicitly(fmu_dir, model_description) -> Non
     initialize(s, reals={vrs["integrator_hmax"]: 2.5e-4},
                ints={vrs["integrator_error_control"]: 0})
     run_impulse(s, vrs, 10)
-    n_sub = s.getReal([vrs["integrator_substeps"]])[0]
+    n_sub = s.getInteger([vrs["integrator_substeps"]])[0]
     s.freeInstance()
     assert n_sub == 10 * 4 + 2  # 4 substeps per ms, the graded start adds 2 at the jump

@@ -73,8 +73,19 @@ def test_variables(model_description) -> None:
               "q1_start", "q2_start", "qd1_start", "qd2_start", "integrator_hmax"):
         assert v[n].causality == "parameter" and v[n].variability == "fixed", n
         assert v[n].description
-    for n in ("formulation", "integrator_method", "jacobian_interval"):
-        assert v[n].type == "Integer" and v[n].causality == "parameter"
+    assert v["jacobian_interval"].type == "Integer"
+    assert v["jacobian_interval"].causality == "parameter"
+    # the choice switches are FMI enumeration types whose items are the interface's tables
+    from fmu_build import interface as fv
+
+    for e in fv.enumerations():
+        var = v[e.variable]
+        assert var.type == "Enumeration" and var.causality == "parameter", e.variable
+        assert var.declaredType.name == e.type_name
+        assert [(i.name, int(i.value), i.description) for i in var.declaredType.items] == [
+            (name, k, desc) for k, (name, desc) in enumerate(e.choices)], e.variable
+    for n in ("integrator_substeps", "integrator_rejected", "integrator_jacobians"):
+        assert v[n].type == "Integer" and v[n].causality == "local", n
     assert float(v["q1_start"].start) == pytest.approx(2.950359, abs=1e-6)
     assert float(v["q2_start"].start) == pytest.approx(0.191234, abs=1e-6)
     assert float(v["E"].start) == 200e9
@@ -84,6 +95,30 @@ def test_variables(model_description) -> None:
     inits = {u.variable.name: u for u in model_description.initialUnknowns}
     assert set(inits) == outs
     assert {d.name for d in inits["xC"].dependencies} >= {"q1_start", "q2_start", "L2"}
+    import tomllib
+
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    assert model_description.version == project["version"]
+    assert model_description.author == ", ".join(a["name"] for a in project["authors"])
+
+
+def test_documentation_page_stands_alone(fmu_dir: pathlib.Path, model_description) -> None:
+    """documentation/index.html links nothing outside the FMU and lists every variable, the
+    range of every bounded parameter as the XML declares it, and every elastic DOF with its
+    value reference."""
+    import html
+
+    page = (fmu_dir / "documentation" / "index.html").read_text()
+    assert not re.search(r"\b(href|src)\s*=", page)
+    assert "docs/" not in page and ".md" not in page
+    for v in model_description.modelVariables:
+        assert f"<td>{html.escape(v.name)}</td>" in page, v.name
+    for v in model_description.modelVariables:
+        if v.causality == "parameter" and v.min is not None:
+            assert repr(float(v.min)) in page or str(v.min) in page, v.name
+    n_u = sum(1 for v in model_description.modelVariables if v.name.startswith("u["))
+    for i in range(1, n_u + 1):
+        assert f"<td>u[{i}]</td><td>{999 + i}</td>" in page
 
 
 def _extra_parameter() -> Any:

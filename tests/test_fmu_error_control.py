@@ -40,7 +40,7 @@ def test_default_accuracy_and_substeps_close_to_measurement(fmu_dir, model_descr
     initialize(s)
     first = s.getReal([vr[k] for k in ("q1", "q2", "u1", "u18", "xC", "yC")])
     out = np.vstack([first, run_impulse(s, vr, 1000)])
-    n_sub, n_rej = s.getReal([vr["integrator_substeps"], vr["integrator_rejected"]])
+    n_sub, n_rej = s.getInteger([vr["integrator_substeps"], vr["integrator_rejected"]])
     s.terminate()
     s.freeInstance()
     err = compare(reference, out[:, 0:2], out[:, 2], out[:, 3], out[:, 4:6])
@@ -57,7 +57,7 @@ def _per_step(s, vr, torques) -> tuple[list[int], list[int]]:
     for k, t1 in enumerate(torques):
         s.setReal([vr["tau1"]], [t1])
         s.doStep(k * 1e-3, (k + 1) * 1e-3 - k * 1e-3)
-        n, r = s.getReal([vr["integrator_substeps"], vr["integrator_rejected"]])
+        n, r = s.getInteger([vr["integrator_substeps"], vr["integrator_rejected"]])
         acc.append(int(n - prev[0]))
         rej.append(int(r - prev[1]))
         prev = (n, r)

@@ -9,6 +9,8 @@ the lower bounds of the interface table (``min`` in modelDescription.xml) must s
 
 from __future__ import annotations
 
+import math
+import sys
 from typing import Any
 
 import numpy as np
@@ -89,9 +91,33 @@ def test_every_parameter_is_validated_at_initialization(fmu_dir, model_descripti
 
 @pytest.mark.parametrize("name", PARAM_NAMES)
 def test_interface_lower_bounds_agree_with_the_model(model_description, name: str) -> None:
+    """``min`` is inclusive in FMI 2.0: a non-negative parameter declares 0, a positive one the
+    smallest positive normal double (0 is below it), and the model accepts the value declared."""
     var = next(v for v in model_description.modelVariables if v.name == name)
     cls = parameter_class(name)
     if cls == "free":
         assert var.min is None
-    else:
-        assert var.min is not None and float(var.min) == 0.0
+        return
+    lo = float(var.min)
+    assert lo == {"positive": sys.float_info.min, "non-negative": 0.0}[cls], (name, lo)
+    assert _accepted(PARAM_NAMES.index(name), lo)
+
+
+@pytest.mark.parametrize("name", [n for n in PARAM_NAMES if parameter_class(n) != "free"])
+def test_the_fmu_accepts_its_declared_min_and_refuses_the_double_below(
+        fmu_dir, model_description, vr, name: str) -> None:
+    """The runtime's range check uses the number the XML declares: ``min`` itself passes it, the
+    next double below is refused with a message naming the parameter. (At ``min`` a length
+    may still give a start pose that cannot be assembled: only the range check is asserted.)"""
+    var = next(v for v in model_description.modelVariables if v.name == name)
+    lo = float(var.min)
+
+    def range_errors(errors: list[str]) -> list[str]:
+        return [m for m in errors if f"parameter {name} = " in m and "must be" in m]
+
+    _, errors, s = _init(fmu_dir, model_description, vr, name, lo)
+    s.freeInstance()
+    assert not range_errors(errors), (name, lo, errors)
+    ok, errors, s = _init(fmu_dir, model_description, vr, name, math.nextafter(lo, -math.inf))
+    s.freeInstance()
+    assert not ok and range_errors(errors), (name, errors)

@@ -184,7 +184,8 @@ def _plant_declarations(text: str) -> dict[str, dict[str, Any]]:
 
 def test_plant_has_the_fmus_variables(model_description: Any) -> None:
     """Every FMU variable except the FMU integrator's own settings and counters is declared in
-    Plant with the same causality, type, unit and (parameters) default."""
+    Plant with the same causality, type (Integer for an enumeration), unit and (parameters)
+    default."""
     decl = _plant_declarations(MODEL_FILE.read_text())
     seen = set()
     for v in model_description.modelVariables:
@@ -201,7 +202,9 @@ def test_plant_has_the_fmus_variables(model_description: Any) -> None:
         d = decl[v.name]
         seen.add(v.name)
         assert d["prefix"] == v.causality, (v.name, d["prefix"], v.causality)
-        assert d["type"] == v.type, (v.name, d["type"], v.type)
+        # an FMI enumeration (the formulation switch) is an Integer with min/max in Modelica
+        fmu_type = "Integer" if v.type == "Enumeration" else v.type
+        assert d["type"] == fmu_type, (v.name, d["type"], v.type)
         if v.unit is not None and not d["size"]:
             assert d["unit"] == v.unit, (v.name, d["unit"], v.unit)
         if v.causality == "parameter":

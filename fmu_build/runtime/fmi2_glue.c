@@ -11,6 +11,8 @@
  *     returns fmi2Discard with the state of the last good point.
  * FMU-state copies and their serialization are in fmu_state.c, logging in fmu_log.c.
  */
+#include <float.h>
+#include <limits.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -104,9 +106,40 @@ static double *fmu_real_at(fmu_instance *in, const fmu_variable *v)
     return (double *)(void *)((unsigned char *)in->state + v->offset);
 }
 
-static int *fmu_int_at(fmu_instance *in, const fmu_variable *v)
+/* The value of stored variable v as a double, whatever its type and storage. */
+static double fmu_stored_value(const void *state, const fmu_variable *v)
 {
-    return (int *)(void *)((unsigned char *)in->state + v->offset);
+    const unsigned char *at = (const unsigned char *)state + v->offset;
+    if (v->type == FMU_REAL || v->storage == FMU_STORE_DOUBLE) {
+        double d;
+        memcpy(&d, at, sizeof(d));
+        return d;
+    } else {
+        int i;
+        memcpy(&i, at, sizeof(i));
+        return (double)i;
+    }
+}
+
+/* Writes value (exact for an Integer) into the state slot of stored variable v. */
+static void fmu_store_value(void *state, const fmu_variable *v, double value)
+{
+    unsigned char *at = (unsigned char *)state + v->offset;
+    if (v->type == FMU_REAL || v->storage == FMU_STORE_DOUBLE) {
+        memcpy(at, &value, sizeof(value));
+    } else {
+        const int i = (int)value;
+        memcpy(at, &i, sizeof(i));
+    }
+}
+
+/* An Integer variable's value; one kept as a double is truncated, saturated at the int range. */
+static fmi2Integer fmu_integer_value(const fmu_instance *in, const fmu_variable *v)
+{
+    const double d = fmu_stored_value(in->state, v);
+    if (!(d > (double)INT_MIN)) return INT_MIN; /* NaN too */
+    if (d >= (double)INT_MAX) return INT_MAX;
+    return (fmi2Integer)d;
 }
 
 /* Zeroes the state, writes the start values of the table, lets the model complete it. */
@@ -119,8 +152,7 @@ static void fmu_defaults(fmu_instance *in)
     for (k = 0; k < fmu_n_variables; k++) {
         const fmu_variable *v = &fmu_variables[k];
         if (v->computed >= 0 || !v->has_start) continue;
-        if (v->type == FMU_REAL) *fmu_real_at(in, v) = v->start;
-        else *fmu_int_at(in, v) = (int)v->start;
+        fmu_store_value(in->state, v, v->start);
     }
     fmu_model_defaults(in);
 }
@@ -134,13 +166,13 @@ static fmi2Status fmu_range_error(fmu_instance *in, const char *fn, const fmu_va
         return fmu_fail(in, fn, "%s%s = %g must be in %g..%g", what, v->name, value, v->min,
                         v->max);
     }
-    if ((v->range & FMU_HAS_MIN) && v->min == 0.0) {
+    /* min 0: non-negative; min DBL_MIN, the smallest positive normal double: positive */
+    if ((v->range & FMU_HAS_MIN) && (v->min == 0.0 || v->min == DBL_MIN)) {
         return fmu_fail(in, fn, "%s%s = %g must be %s", what, v->name, value,
-                        (v->range & FMU_MIN_EXCLUSIVE) ? "positive" : "non-negative");
+                        v->min == 0.0 ? "non-negative" : "positive");
     }
     if (v->range & FMU_HAS_MIN) {
-        return fmu_fail(in, fn, "%s%s = %g must be %s %g", what, v->name, value,
-                        (v->range & FMU_MIN_EXCLUSIVE) ? ">" : ">=", v->min);
+        return fmu_fail(in, fn, "%s%s = %g must be >= %g", what, v->name, value, v->min);
     }
     return fmu_fail(in, fn, "%s%s = %g must be <= %g", what, v->name, value, v->max);
 }
@@ -153,7 +185,7 @@ static fmi2Status fmu_check_parameters(fmu_instance *in, const char *fn)
         const fmu_variable *v = &fmu_variables[k];
         double value;
         if (v->causality != FMU_PARAMETER || v->computed >= 0) continue;
-        value = v->type == FMU_REAL ? *fmu_real_at(in, v) : (double)*fmu_int_at(in, v);
+        value = fmu_stored_value(in->state, v);
         if (!isfinite(value)) {
             return fmu_fail(in, fn, "parameter %s = %g is not finite", v->name, value);
         }
@@ -167,16 +199,9 @@ const char *fmu_check_table_values(const void *state, int check_ranges, char *bu
     size_t k;
     for (k = 0; k < fmu_n_variables; k++) {
         const fmu_variable *v = &fmu_variables[k];
-        const unsigned char *at = (const unsigned char *)state + v->offset;
         double value;
         if (v->computed >= 0) continue;
-        if (v->type == FMU_REAL) {
-            memcpy(&value, at, sizeof(value));
-        } else {
-            int iv;
-            memcpy(&iv, at, sizeof(iv));
-            value = (double)iv;
-        }
+        value = fmu_stored_value(state, v);
         if (!isfinite(value)) {
             snprintf(buf, n, "%s = %g is not finite", v->name, value);
             return buf;
@@ -401,7 +426,7 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
         if (!v || v->computed >= 0) {
             return fmu_fail(in, fn, "unknown Integer value reference %u", vr[i]);
         }
-        value[i] = *fmu_int_at(in, v);
+        value[i] = fmu_integer_value(in, v);
     }
     return fmi2OK;
 }
@@ -501,7 +526,7 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
         if (!fmu_settable(in, fn, v, (double)value[i])) return fmi2Error;
     }
     for (i = 0; i < nvr; i++) {
-        *fmu_int_at(in, fmu_find_variable(FMU_INTEGER, vr[i])) = value[i];
+        fmu_store_value(in->state, fmu_find_variable(FMU_INTEGER, vr[i]), (double)value[i]);
     }
     if (nvr > 0) fmu_model_parameters_changed(in);
     return fmi2OK;

@@ -25,13 +25,7 @@ const fmu_variable *fmu_find_variable(fmu_type type, fmi2ValueReference vr)
 
 int fmu_in_range(const fmu_variable *var, double v)
 {
-    if (var->range & FMU_HAS_MIN) {
-        if (var->range & FMU_MIN_EXCLUSIVE) {
-            if (!(v > var->min)) return 0;
-        } else if (!(v >= var->min)) {
-            return 0;
-        }
-    }
+    if ((var->range & FMU_HAS_MIN) && !(v >= var->min)) return 0;
     if ((var->range & FMU_HAS_MAX) && !(v <= var->max)) return 0;
     return 1;
 }
