@@ -35,19 +35,48 @@ if TYPE_CHECKING:
 EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
-def _settings_table() -> str:
+#: Width of the settings table (``--help``, ``settings``): fits a 100-column terminal.
+HELP_WIDTH = 100
+#: Column of the defaults in that table; a wider default gets a line of its own.
+_DEFAULT_WIDTH = 12
+
+
+def _settings_table(width: int = HELP_WIDTH) -> str:
+    """Name, default and help of every setting, no line wider than ``width`` columns."""
+    fields = field_help()
+    name_w = max(len(n) for n, _, _ in fields)
+    help_col = 2 + name_w + 1 + _DEFAULT_WIDTH + 1
     rows = []
-    for name, default, help_ in field_help():
-        wrapped = textwrap.wrap(help_, 60) or [""]
-        rows.append(f"  {name:<20s} {default:<24s} {wrapped[0]}")
-        rows += [" " * 48 + w for w in wrapped[1:]]
+    for name, default, help_ in fields:
+        wrapped = textwrap.wrap(help_, width - help_col) or [""]
+        if len(default) <= _DEFAULT_WIDTH:
+            rows.append(f"  {name:<{name_w}s} {default:<{_DEFAULT_WIDTH}s} {wrapped[0]}".rstrip())
+            wrapped = wrapped[1:]
+        else:  # (a path): on the name's line, broken where it must be
+            parts = textwrap.wrap(default, width - name_w - 3, break_on_hyphens=False)
+            rows.append(f"  {name:<{name_w}s} {parts[0]}")
+            rows += [" " * (name_w + 3) + w for w in parts[1:]]
+        rows += [" " * help_col + w for w in wrapped]
+    return "\n".join(rows)
+
+
+def _entries(items: list[tuple[str, str]], key_w: int = 0, width: int = HELP_WIDTH) -> str:
+    """``key  text`` rows, the text wrapped in a column after the widest key (or ``key_w``)."""
+    key_w = max([key_w, *(len(k) for k, _ in items)])
+    rows = []
+    for k, text in items:
+        lines = textwrap.wrap(text, width - key_w - 3) or [""]
+        rows.append(f"  {k:<{key_w}s} {lines[0]}")
+        rows += [" " * (key_w + 3) + w for w in lines[1:]]
     return "\n".join(rows)
 
 
 def _epilog() -> str:
-    sc = "\n".join(f"  {k:<10s} {v}" for k, v in SCENARIOS.items())
-    pre = "\n".join(f"  {k:<10s} {v.description}\n" + "\n".join(
-        f"             {n} = {x}" for n, x in v.values.items()) for k, v in PRESETS.items())
+    sc = _entries(list(SCENARIOS.items()))
+    key_w = max(len(k) for k in PRESETS)
+    pre = "\n".join(_entries([(k, v.description)], key_w) + "".join(
+        f"\n{' ' * (key_w + 5)}{n} = {x}" for n, x in v.values.items())
+        for k, v in PRESETS.items())
     return (f"scenarios:\n{sc}\n\npresets (--preset NAME):\n{pre}\n\n"
             "settings (--set key=value; defaults: the paper's Table IV "
             f"tuning, MATLAB weight convention):\n{_settings_table()}\n\n"
@@ -81,8 +110,14 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--cache", metavar="DIR", default=None,
                    help="serve the run from, and store it into, the run cache DIR (e.g. "
                         "build/run-cache); default: always run, store nothing")
-    d = sub.add_parser("demo", help="run joint (with and without lookahead) and cartesian")
-    d.add_argument("--out", default="results")
+    d = sub.add_parser(
+        "demo", help="run joint (with and without lookahead) and cartesian; write their records "
+                     "and plots into --out",
+        description="Run the joint test with and without lookahead and the cartesian test in "
+                    "this process, print each run's summary and write into --out joint, "
+                    "joint_nolookahead and cartesian (.csv, .json and .png plots each) and "
+                    "joint_lookahead_comparison.png.")
+    d.add_argument("--out", default="results", help="output directory (default: results)")
     sub.add_parser("settings", help="list the settings and their defaults")
     from cosim.studies.cli import add_parsers as _study_parsers  # study, report
 

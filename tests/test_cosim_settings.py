@@ -78,6 +78,32 @@ def test_help_lists_scenarios_and_every_setting(capsys: pytest.CaptureFixture[st
         assert f"  {name} " in text
 
 
+@pytest.mark.parametrize("argv", [["--help"], ["settings"], ["run", "--help"],
+                                  ["study", "--help"], ["report", "--help"], ["demo", "--help"]])
+def test_help_fits_a_100_column_terminal(argv: list[str], monkeypatch: pytest.MonkeyPatch,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    """No line of the help (argparse's own wrapping at COLUMNS=100, and the settings, scenario
+    and preset tables laid out by cosim.cli) is wider than 100 columns."""
+    monkeypatch.setenv("COLUMNS", "100")
+    try:
+        main(argv)
+    except SystemExit:
+        pass
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) > 5
+    wide = [ln for ln in lines if len(ln) > 100]
+    assert not wide, wide[:3]
+
+
+def test_study_and_demo_help_say_what_they_write(capsys: pytest.CaptureFixture[str]) -> None:
+    for argv, words in ((["study", "--help"], ("stdout", "figure", "build/studies/figures")),
+                        (["demo", "--help"], ("--out", "joint_nolookahead", "cartesian"))):
+        with pytest.raises(SystemExit):
+            main(argv)
+        text = " ".join(capsys.readouterr().out.split())
+        assert all(w in text for w in words), (argv, text)
+
+
 def test_config_file_then_set(tmp_path: pathlib.Path) -> None:
     cfg = tmp_path / "c.toml"
     cfg.write_text("Hp = 12\n[plant]\nplant_E_scale = 0.8\nplant_m_scale = 0.8\n")

@@ -23,9 +23,16 @@ BUILD_DIRS = {"full": ROOT / "build" / "studies", "reduced": ROOT / "build" / "s
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
     """Add the ``study`` and ``report`` subcommands to the cosim CLI's subparsers."""
-    st = sub.add_parser("study", help="run one study of the paper (cached, parallel): "
-                                      + ", ".join(STUDIES))
-    st.add_argument("name", choices=list(STUDIES))
+    st = sub.add_parser(
+        "study", help="run one study of the paper (cached, parallel), print its Markdown "
+                      "section, draw its figure",
+        description="Run the co-simulations of one study of the paper on a Dask cluster "
+                    "(through the run cache), print its Markdown section (title, table, the "
+                    "paper's and our reading) on stdout and draw its figure into --fig-dir "
+                    "(default build/studies/figures/). It writes no results.md: `report` "
+                    "does.")
+    st.add_argument("name", choices=list(STUDIES), metavar="NAME",
+                    help="the study: " + ", ".join(STUDIES))
     _common(st)
     st.add_argument("--fig-dir", default=None, help="figure directory (default "
                                                     "build/studies/figures; "
