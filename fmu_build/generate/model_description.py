@@ -189,9 +189,9 @@ def documentation_html(info: dict[str, Any], variables: list[fv.Variable]) -> st
     param_rows = "\n".join(
         "<tr>" + "".join(cell(c) for c in (
             esc(v.name), "Enumeration" if v.enumeration else v.type, start(v),
-            esc(v.unit or ""), _range_text(v),
-            esc(v.description) if v.enumeration is None
-            else f"{esc(v.description.split(':', 1)[0])}: {_choices_html(v.enumeration)}"))
+            esc(v.unit or ""),
+            _range_text(v) if v.enumeration is None else _choices_html(v.enumeration),
+            esc(v.description)))
         + "</tr>"
         for v in variables if v.causality == "parameter")
     dof_rows = "\n".join(
