@@ -648,7 +648,7 @@ static void refresh_q(fmi2Component c, model_state *m)
 static const fmi2ValueReference real_readable[] = {
     FFB_VR_Q1, FFB_VR_Q2, FFB_VR_U1, FFB_VR_U18, FFB_VR_XC, FFB_VR_YC, FFB_VR_QD1, FFB_VR_QD2,
     FFB_VR_ENERGY, FFB_VR_TAU1, FFB_VR_TAU2, FFB_VR_INTEGRATOR_HMAX, FFB_VR_INTEGRATOR_TOL,
-    FFB_VR_E, FFB_VR_Q1_START, FFB_VR_U_BASE, FFB_VR_UD_BASE + FFB_N_U - 1, FFB_VR_INTEGRATOR_SUBSTEPS};
+    FFB_VR_E, FFB_VR_Q1_START, FFB_VR_U_BASE, FFB_VR_UD_BASE + FFB_N_U - 1};
 #define N_READABLE ((int)(sizeof(real_readable) / sizeof(real_readable[0])))
 
 /* One random call; returns 0, or -1 when the sequence cannot continue (instance freed). */
@@ -746,10 +746,11 @@ static void random_call(fmi2Component c, model_state *m, saved_state *saved, int
         break;
     }
     case C_GETINT: {
-        static const fmi2ValueReference ivrs[4] = {
+        /* the parameters and a counter the runtime keeps as a double */
+        static const fmi2ValueReference ivrs[5] = {
             FFB_VRI_FORMULATION, FFB_VRI_INTEGRATOR_METHOD, FFB_VRI_JACOBIAN_INTERVAL,
-            FFB_VRI_INTEGRATOR_RESTART_LEVELS};
-        for (k = 0; k < (int)nvr; k++) vr[k] = ivrs[rndi(4)];
+            FFB_VRI_INTEGRATOR_RESTART_LEVELS, FFB_VRI_INTEGRATOR_SUBSTEPS};
+        for (k = 0; k < (int)nvr; k++) vr[k] = ivrs[rndi(5)];
         if (!good) vr[0] = 77u, nvr = 1;
         rc = fmi2GetInteger(c, vr, nvr, iv);
         if (legal && good && m->state == S_ERROR && !m->q_known) expect_ok = -1;
