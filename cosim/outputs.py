@@ -26,12 +26,14 @@ import pathlib
 import re
 import shutil
 import tempfile
+import textwrap
 import warnings
 from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
 
+from cosim.provenance import provenance
 from cosim.recorder import column_groups
 from cosim.result import RunResult
 from cosim.settings import to_dict
@@ -185,14 +187,16 @@ def write_csv(res: RunResult, path: pathlib.Path) -> dict[str, Any]:
 
 def write_json(res: RunResult, path: pathlib.Path, files: list[str],
                csv: dict[str, Any] | None = None) -> None:
-    """Settings, versions, figures of merit, status, the column groups and (``csv``) the
-    CSV's row count and checksum. Writes ``path`` in place."""
+    """Settings, what shaped the run (``shaped_by``: :func:`cosim.provenance.provenance`),
+    versions, figures of merit, status, the column groups and (``csv``) the CSV's row count
+    and checksum. Writes ``path`` in place."""
     doc = {
         "scenario": res.settings.scenario,
         "status": res.status,
         "failure": res.failure,
         "message": res.message,
         "settings": to_dict(res.settings),
+        "shaped_by": provenance(res.settings).to_json(),
         "settings_hash": res.meta.get("settings_hash"),
         "figures_of_merit": res.merit,
         "meta": {k: v for k, v in res.meta.items() if k not in ("settings",)},
@@ -348,15 +352,17 @@ def _rho_verdict(rho: float, Ts: float) -> str:
             "the nonlinear run can still settle within a short test)")
 
 
+#: Width of the summary's wrapped lines [characters].
+SUMMARY_WIDTH = 100
+
+
 def summary_text(res: RunResult) -> str:
-    """One-screen summary: outcome, tracking, end effector, vibration, latency, speed."""
+    """One-screen summary: outcome, what shaped the run (:func:`cosim.provenance.provenance`),
+    tracking, end effector, vibration, latency, speed."""
     m, s, meta = res.merit, res.settings, res.meta
     lines = [f"== {s.scenario}  [{res.status}]  {res.message}"]
-    lines.append(f"   Hp={s.Hp} Hc={s.Hc} weights {s.weight_convention} lookahead={s.lookahead} "
-                 f"schedule={s.schedule} plant E x{s.plant_E_scale:g} m x{s.plant_m_scale:g}"
-                 f" torque noise={f'PSD {s.torque_psd:g}' if s.torque_noise else 'off'}")
-    if s.scenario == "cartesian":
-        lines[-1] += f" T={s.T:g} s order={s.order}"
+    lines += textwrap.wrap(provenance(s).text(), SUMMARY_WIDTH, initial_indent="   ",
+                           subsequent_indent="     ", break_on_hyphens=False)
     if meta.get("plant_mesh", meta.get("model_mesh")) != meta.get("model_mesh") or \
             meta.get("plant_formulation", "erls") != "erls":
         lines.append(f"   plant mesh {s.plant_elements} ({s.plant_formulation}, gauges "

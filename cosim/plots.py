@@ -2,10 +2,14 @@
 
 Conventions shared by every figure of a run:
 
-- the title names the figure, then the settings that shaped it (the MPC's only for the
-  closed-loop scenarios), then, for a run that stopped early, the failure with its time;
-- every time axis marks the end of the reference motion (black dotted line, labelled) and,
-  for a failed run, the time it was stopped (red dashed line, labelled);
+- the title names the figure, then what shaped the run (the preset and every setting that
+  differs from the paper's configuration, :mod:`cosim.provenance`), then, for a run that
+  stopped early, the failure with its time;
+- every time axis marks the end of the reference motion (black dotted line) and, for a failed
+  run, the time it was stopped (red dashed line), each labelled above the axes, outside the
+  data;
+- torques are drawn as held over each step (zero-order hold, as the FMU receives them);
+- every panel of the joint error, the quantity k2 is taken over, shades the k2 window;
 - a panel whose actual signal has isolated spikes far outside the planned one (the finite-
   difference accelerations at the start) gets robust limits (:func:`robust_limits`); the
   samples beyond them are drawn as triangles on the axis edge.
@@ -26,8 +30,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import matplotlib.transforms as mtransforms  # noqa: E402
 import numpy as np  # noqa: E402
 
+from cosim.provenance import provenance  # noqa: E402
 from cosim.result import RunResult  # noqa: E402
-from cosim.settings import FORMULATIONS  # noqa: E402
 from cosim.units import MM, MRAD
 
 DEG = 180.0 / np.pi
@@ -59,6 +63,11 @@ def stop_time(res: RunResult) -> float:
     return float(res.data[-1, 0]) if res.data.size else math.nan
 
 
+def k2_window(res: RunResult) -> tuple[float, float]:
+    """The run's k2 window (``k2_start``, ``k2_end``) [s]."""
+    return res.settings.k2_start, res.settings.k2_end
+
+
 def title_width(fig: plt.Figure, fontsize: float = TITLE_SIZE) -> int:
     """Characters of a ``fontsize`` title line that fit the figure's width (DejaVu Sans averages
     about 0.6 em per character)."""
@@ -75,94 +84,79 @@ def failure_text(res: RunResult, width: int, max_lines: int = 3) -> str:
 
 
 def settings_text(res: RunResult) -> str:
-    """The settings that shaped the figure: the observer's for the open-loop test, the MPC's
-    otherwise, and any plant mismatch or noise."""
-    s = res.settings
-    if s.scenario == "observer":
-        parts = [f"{s.scenario}: open loop (prescribed impulse torques, no MPC)",
-                 f"impulse {s.impulse:g} N m", f"observer meas. std {s.obs_meas_std:g} rad"]
-    else:
-        parts = [f"{s.scenario}: MPC Hp={s.Hp}, Hc={s.Hc}", f"{s.weight_convention} weights",
-                 f"lookahead {'on' if s.lookahead else 'off'}", f"schedule {s.schedule}"]
-        if s.deformation_ff:
-            parts.append("deformation feedforward")
-        if s.scenario == "cartesian":
-            parts.append(f"T = {s.T:g} s, order {s.order}")
-    scales = [(n, getattr(s, f)) for n, f in (("E", "plant_E_scale"), ("m", "plant_m_scale"),
-                                              ("alpha", "plant_alpha_scale"),
-                                              ("beta", "plant_beta_scale"))]
-    plant = [f"{n} x{v:g}" for n, v in scales if v != 1.0]
-    if plant:
-        parts.append("plant " + ", ".join(plant))
-    if s.torque_noise:
-        parts.append(f"torque noise PSD {s.torque_psd:g}")
-    if s.meas_noise_std > 0:
-        parts.append(f"meas. noise {s.meas_noise_std:g} rad")
-    if s.plant_formulation != FORMULATIONS[0]:
-        parts.append(f"{s.plant_formulation} equations")
-    if s.plant_elements != s.model_elements:
-        parts.append(f"plant mesh {s.plant_elements}, model mesh {s.model_elements}")
-    return ", ".join(parts)
+    """What shaped the run, for a title: the loop, the preset and every setting that differs
+    from the paper's configuration (:func:`cosim.provenance.provenance`; without the settings
+    the scenario ignores and those that do not change the numbers)."""
+    return provenance(res.settings).text(detail=False)
 
 
 def suptitle(fig: plt.Figure, heading: str, res: RunResult) -> None:
     """Figure title: ``heading``, the settings and (failed run) the failure, each wrapped."""
     w = title_width(fig)
-    lines = [heading, textwrap.fill(settings_text(res), width=w)]
+    lines = [heading, textwrap.fill(settings_text(res), width=w, break_on_hyphens=False)]
     if not res.ok:
         lines.append(failure_text(res, w))
     fig.suptitle("\n".join(lines), fontsize=TITLE_SIZE,
                  color="k" if res.ok else STOP_COLOR)
 
 
-def _vline_label(ax: plt.Axes, x: float, text: str, color: str, where: str,
-                 side: str) -> None:
+#: Font size of the event labels above the axes [pt], and the gap between their rows [pt].
+EVENT_SIZE, EVENT_ROW = 7.0, 9.0
+
+
+def _vline_label(ax: plt.Axes, x: float, text: str, color: str, row: int,
+                 ha: str | None = None) -> None:
+    """``text`` above the axes' top edge at data x (row 0 just above it, row 1 above that):
+    outside the data, so it never covers a curve or a legend inside the axes. ``ha``: the
+    alignment on ``x``; by default centred, or flush with the nearer side near an edge."""
+    if ha is None:
+        x0, x1 = ax.get_xlim()
+        f = (x - x0) / (x1 - x0) if x1 != x0 else 0.5
+        ha = "left" if f < 0.15 else "right" if f > 0.85 else "center"
     tr = mtransforms.blended_transform_factory(ax.transData, ax.transAxes)
-    top = where == "top"
-    ax.text(x, 0.97 if top else 0.03, text, transform=tr, rotation=90,
-            va="top" if top else "bottom", ha=side, fontsize=7, color=color,
-            bbox={"fc": "white", "ec": "none", "alpha": 0.75, "pad": 1.0})
+    ax.annotate(text, (x, 1.0), xycoords=tr, xytext=(0.0, 1.5 + row * EVENT_ROW),
+                textcoords="offset points", ha=ha, va="bottom", fontsize=EVENT_SIZE,
+                color=color, annotation_clip=False)
 
 
-def _free_end(ax: plt.Axes, x: float) -> str:
-    """``"top"`` or ``"bottom"``: the end of a vertical line at ``x`` farther from the data
-    drawn so far within 3 % of the x-range around it."""
-    x0, x1 = ax.get_xlim() if ax.lines else (x - 1.0, x + 1.0)
-    halfw = 0.03 * abs(x1 - x0)
-    ys = []
-    for ln in ax.lines:
-        if ln.get_transform() != ax.transData:  # event lines themselves (axes-fraction y)
-            continue
-        xd = np.asarray(ln.get_xdata(), dtype=float)
-        yd = np.asarray(ln.get_ydata(), dtype=float)
-        if xd.shape != yd.shape or xd.size < 2:
-            continue
-        m = np.abs(xd - x) <= halfw
-        ys.append(yd[m & np.isfinite(yd)])
-    y = np.concatenate(ys) if ys else np.zeros(0)
-    if y.size == 0:
-        return "top"
-    lo, hi = ax.get_ylim()
-    f = (np.clip(y, lo, hi) - lo) / (hi - lo)
-    return "top" if 1.0 - f.max() >= f.min() else "bottom"
-
-
-def mark_events(ax: plt.Axes, res: RunResult, motion_end: bool = True,
-                where: str = "auto") -> None:
+def mark_events(ax: plt.Axes, res: RunResult, motion_end: bool = True) -> None:
     """Mark the end of the reference motion (dotted) and a failed run's stop (dashed, red) on a
-    time axis [s], each with a text label at the ``where`` end of the line (``top``,
-    ``bottom`` or ``auto``: the end away from the data). The stop's label goes right of its
-    line, into the empty margin after the last sample. Call after the data is drawn."""
+    time axis [s], each labelled above the axes (:func:`_vline_label`; the stop's label one row
+    higher, ending at its line). Call after the data is drawn."""
     t_stop = stop_time(res)
     me = res.meta.get("motion_end")
+    row = 0
     if motion_end and me is not None and me < t_stop:
         ax.axvline(me, color="k", lw=0.7, ls=":")
-        _vline_label(ax, me, f"end of motion ({me:g} s)", "k",
-                     _free_end(ax, me) if where == "auto" else where, "right")
+        _vline_label(ax, me, f"end of motion ({me:g} s)", "k", row)
+        row += 1
     if not res.ok and math.isfinite(t_stop):
         ax.axvline(t_stop, color=STOP_COLOR, lw=1.0, ls="--")
         _vline_label(ax, t_stop, f"stopped: {res.failure or res.status} at {t_stop:.3f} s",
-                     STOP_COLOR, _free_end(ax, t_stop) if where == "auto" else where, "left")
+                     STOP_COLOR, row, "right")
+
+
+#: Colour of the k2 window's span.
+K2_COLOR = "0.88"
+
+
+def mark_k2_window(ax: plt.Axes, window: tuple[float, float], t_end: float) -> bool:
+    """Shade the k2 window (paper Eq. 30: ``window`` = (k2_start, k2_end) [s]) on a time axis
+    of a signal recorded up to ``t_end`` [s], labelled for the legend; returns False (nothing
+    drawn) if the window starts after ``t_end``. The x-limits are kept."""
+    start, end = window
+    if not (math.isfinite(t_end) and start < t_end):
+        return False
+    lim = ax.get_xlim()
+    ax.axvspan(start, min(end, t_end), color=K2_COLOR, zorder=0, lw=0,
+               label=f"k2 window ({start:g}-{end:g} s)")
+    ax.set_xlim(*lim)
+    return True
+
+
+def step_torque(ax: plt.Axes, t: np.ndarray, tau: np.ndarray, **kw: object) -> None:
+    """Draw a torque held over each step (zero-order hold: ``tau[k]`` on ``[t[k], t[k+1])``)."""
+    ax.step(t, tau, where="post", **kw)
 
 
 def robust_limits(whole: Sequence[np.ndarray], robust: Sequence[np.ndarray],
@@ -218,16 +212,13 @@ def _save(fig: plt.Figure, path: pathlib.Path) -> pathlib.Path:
 
 
 def _torque_plot(res: RunResult, out: pathlib.Path, name: str, title: str,
-                 t_scale: float = 1.0, xlim: tuple[float, float] | None = None,
-                 step: bool = False) -> pathlib.Path:
+                 t_scale: float = 1.0, xlim: tuple[float, float] | None = None
+                 ) -> pathlib.Path:
     d = res.signals()
     t = d["t"] * t_scale
     fig, ax = plt.subplots(figsize=(8, 3.6), layout="constrained")
     for k in ("tau1", "tau2"):
-        if step:
-            ax.step(t, d[k], where="post", label=k)
-        else:
-            ax.plot(t, d[k], label=k)
+        step_torque(ax, t, d[k], label=f"{k} (held over each step)")
     if xlim is not None:
         ax.set_xlim(*xlim)
     ax.set(xlabel="t [ms]" if t_scale != 1.0 else "t [s]", ylabel="torque [N m]")
@@ -248,7 +239,7 @@ def plot_observer(res: RunResult, out: pathlib.Path, name: str) -> dict[str, pat
     d = res.signals()
     t = d["t"]
     files = {"png_torques": _torque_plot(res, out, name, "Impulsive torques (paper Fig. 2)",
-                                         t_scale=1e3, xlim=(0, 60), step=True)}
+                                         t_scale=1e3, xlim=(0, 60))}
     fig, axs = plt.subplot_mosaic([["q1", "e_q1"], ["q2", "e_q2"], ["u8", "e_u8"],
                                    ["z0", "z1"]], figsize=(11, 10), layout="constrained")
     units = res.meta.get("fmu", {}).get("dof_units") or []
@@ -339,6 +330,8 @@ def plot_joint(res: RunResult, out: pathlib.Path, name: str) -> dict[str, pathli
         mark_events(axs[0, j], res)
         mark_events(axs[1, j], res)
         axs[0, j].legend(fontsize=8, loc="best")
+        if mark_k2_window(axs[1, j], k2_window(res), stop_time(res)):
+            axs[1, j].legend(fontsize=8, loc="best")
     suptitle(fig, "Joint-space tracking (paper Fig. 8a, 10)", res)
     files["png_positions"] = _save(fig, out / f"{name}_positions.png")
     files["png_deformation"] = _plot_deformation(res, out, name, "paper Fig. 8b")
@@ -351,14 +344,15 @@ def _plot_deformation(res: RunResult, out: pathlib.Path, name: str, ref: str) ->
     t = d["t"]
     fig, axs = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True, layout="constrained")
     for i, u in enumerate(("u1", "u18")):
-        axs[i].plot(t, d[f"true_{u}"] * MRAD, label=f"{u} (FMU)")
-        axs[i].plot(t, d[f"est_{u}"] * MRAD, "--", lw=0.8, label=f"{u} estimated")
+        axs[i].plot(t, d[f"true_{u}"] * MRAD, label="true (FMU)")
+        axs[i].plot(t, d[f"est_{u}"] * MRAD, "--", lw=0.8, label="estimated (observer)")
         axs[i].set_ylabel(f"{u} [mrad]")
         axs[i].grid(alpha=0.3)
         mark_events(axs[i], res)
-        axs[i].legend(fontsize=8, loc="lower right", bbox_to_anchor=(1.0, 1.0), ncol=2,
-                      frameon=False, borderaxespad=0.2)  # above the panel: data fills it
     axs[1].set_xlabel("t [s]")
+    # one legend below the panels (the same two styles in both; the data fills each panel)
+    fig.legend(*axs[0].get_legend_handles_labels(), loc="outside lower center", ncol=2,
+               fontsize=8, frameon=False)
     suptitle(fig, f"Strain-gauge rotations u1, u18 ({ref})", res)
     return _save(fig, out / f"{name}_deformation.png")
 
@@ -428,7 +422,8 @@ def plot_path(res: RunResult, out: pathlib.Path, name: str) -> pathlib.Path:
         ax.plot(d["xC"][-1] * MM, d["yC"][-1] * MM, "x", color=STOP_COLOR, ms=9, mew=2,
                 zorder=5, label=f"C where the run stopped ({stop_time(res):.3f} s)")
     ax.set_aspect("equal")
-    ax.set(xlabel="x [mm]", ylabel="y [mm]", title="mechanism scale")
+    ax.set(xlabel="x [mm]", ylabel="y [mm]",
+           title="the mechanism and the end-effector path, drawn to scale")
     lo, hi = ax.get_ylim()
     ax.set_ylim(lo - 0.25 * (hi - lo), hi + 0.05 * (hi - lo))  # room for the legend below
     ax.legend(fontsize=8, loc="lower center")
@@ -520,7 +515,8 @@ def plot_run(res: RunResult, out: pathlib.Path, name: str) -> dict[str, pathlib.
 
 
 def plot_lookahead(with_la: RunResult, without: RunResult, path: pathlib.Path) -> pathlib.Path:
-    """Fig. 10: q1 and q2 tracking with and without reference lookahead."""
+    """Fig. 10: q1 and q2 tracking with and without reference lookahead; the title says what
+    shaped the runs (the run with lookahead's settings; the other differs in ``lookahead``)."""
     fig, axs = plt.subplots(2, 2, figsize=(11, 7), sharex=True, layout="constrained")
     for j, q in enumerate(("q1", "q2")):
         for res, label, style in ((with_la, "lookahead", "-"), (without, "no lookahead", "-.")):
@@ -532,10 +528,20 @@ def plot_lookahead(with_la: RunResult, without: RunResult, path: pathlib.Path) -
         axs[0, j].set_ylabel(f"{q} [deg]")
         axs[1, j].set_ylabel(f"{q}D - {q} [mrad]")
         axs[1, j].set_xlabel("t [s]")
+        mark_k2_window(axs[1, j], k2_window(with_la),
+                       max(stop_time(with_la), stop_time(without)))
         for a in axs[:, j]:
             mark_events(a, with_la)
             a.grid(alpha=0.3)
             a.legend(fontsize=8, loc="best")
-    fig.suptitle("Reference tracking with and without lookahead (paper Fig. 10)",
-                 fontsize=10)
+    w = title_width(fig)
+    lines = ["Reference tracking with and without lookahead (paper Fig. 10)",
+             textwrap.fill(f"{settings_text(with_la)}; compared with the same run with "
+                           "lookahead=false", width=w, break_on_hyphens=False)]
+    for res, label in ((with_la, "with lookahead"), (without, "without lookahead")):
+        if not res.ok:
+            lines.append(failure_text(res, w, max_lines=2).replace("RUN FAILED",
+                                                                   f"RUN {label} FAILED", 1))
+    ok = with_la.ok and without.ok
+    fig.suptitle("\n".join(lines), fontsize=TITLE_SIZE, color="k" if ok else STOP_COLOR)
     return _save(fig, path)

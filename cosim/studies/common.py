@@ -232,6 +232,17 @@ def plot_signal(ax: Any, r: RunRecord, y: np.ndarray, label: str, **kw: Any) -> 
         ax.plot(t[n - 1], y[n - 1], "x", color=line.get_color(), ms=8)
 
 
+def mark_k2(ax: Any, records: list[RunRecord]) -> None:
+    """Shade the k2 window of ``records`` (joint errors against time; the window of the first
+    record's settings, up to the longest record; :func:`cosim.plots.mark_k2_window`). Call
+    before the legend."""
+    from cosim.plots import mark_k2_window
+
+    if records:
+        s = records[0].spec.settings
+        mark_k2_window(ax, (s.k2_start, s.k2_end), max(r.t_end for r in records))
+
+
 #: Distinct line styles cycled with the qualitative colours of :func:`series_styles`.
 LINESTYLES = ("-", "--", "-.", ":")
 

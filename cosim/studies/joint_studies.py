@@ -20,6 +20,7 @@ from cosim.studies.common import (
     growth,
     integer_axes,
     joint_error,
+    mark_k2,
     markdown_table,
     num,
     one,
@@ -75,6 +76,7 @@ def lookahead_render(records: list[RunRecord], fig_dir: pathlib.Path, size: str)
             ax[i, j].set_title(f"{q}D - {q} [mrad], {c} design")
             ax[i, j].set_xlabel("t [s]")
             ax[i, j].grid(alpha=0.3)
+            mark_k2(ax[i, j], by_tag(records, config=c))
             ax[i, j].legend(fontsize=8)
     path = save(fig, fig_dir / "study_lookahead.png")
     table = markdown_table(["config", "lookahead", "status", "k1 [mrad]", "k2 [mrad]",
@@ -142,6 +144,7 @@ def _horizon_figure(records: list[RunRecord], key: str, fig_path: pathlib.Path,
             ax[i, j].set_title(f"{name}, {c} design, {fixed_text}", fontsize=9)
             ax[i, j].grid(alpha=0.3)
             ax[i, j].set_xlabel("t [s]")
+        mark_k2(ax[i, 0], rs)
         ax[i, 0].legend(fontsize=6, ncol=2 if len(rs) <= 10 else 3)
     return save(fig, fig_path), cfgs
 
@@ -353,7 +356,10 @@ def horizon_map_render(records: list[RunRecord], fig_dir: pathlib.Path,
         done = {(r.spec.tags["Hp"], r.spec.tags["Hc"]) for r in rs}
         for j, metric in enumerate(("k1", "k2")):
             cells = {(r.spec.tags["Hp"], r.spec.tags["Hc"]): r.value(metric) * MRAD for r in rs}
-            _map_panel(fig, ax[i, j], cells, done, f"{metric}, {c} design (hatched: diverged, "
+            what = (metric if metric == "k1" else
+                    f"k2 (max ||qD - q|| over {rs[0].spec.settings.k2_start:g}-"
+                    f"{rs[0].spec.settings.k2_end:g} s)")
+            _map_panel(fig, ax[i, j], cells, done, f"{what}, {c} design (hatched: diverged, "
                        "*: smallest)", f"{metric} [mrad]", True, True)
             best, val = _argmin(cells)
             n_div = sum(1 for r in rs if not r.ok)

@@ -28,6 +28,7 @@ from cosim.studies.common import (
     by_tag,
     figure,
     joint_error,
+    mark_k2,
     markdown_table,
     num,
     plot_signal,
@@ -139,11 +140,13 @@ def render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyR
               for j, std in enumerate(OBS_STD)]
     for sc, std, i, j in panels:
         a = ax[i, j]
+        shown = []
         for v in ("fixed", "path5", "ltv") + (("path5-ff",) if sc == "cartesian" else ()):
             rs = by_tag(records, scenario=sc, variant=v, std=std, wide=False)
             if not rs:
                 continue
             r = rs[0]
+            shown.append(r)
             y = MRAD * joint_error(r) if sc == "joint" else MM * r.signals.get(
                 "ee_error", np.zeros(0))
             plot_signal(a, r, y, v, **LINE_STYLES[v])
@@ -152,6 +155,8 @@ def render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyR
         a.set_title(f"{what}, obs. std {std:g} rad", fontsize=9)
         a.set_xlabel("t [s]")
         a.grid(alpha=0.3)
+        if sc == "joint":
+            mark_k2(a, shown)
         if a.lines:
             a.legend(fontsize=8)
         if sc == "joint":

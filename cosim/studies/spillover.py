@@ -34,6 +34,7 @@ from cosim.studies.common import (
     by_tag,
     figure,
     joint_error,
+    mark_k2,
     markdown_table,
     num,
     plot_signal,
@@ -141,12 +142,14 @@ def render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyR
     for i, sc in enumerate(SCENARIOS):
         for j, ctl in enumerate(CONTROLLERS):
             a = ax[i, j]
+            shown = []
             for k, mesh in enumerate(PLANTS):
                 rs = by_tag(records, scenario=sc, controller=ctl, plant=mesh,
                             formulation=FORMULATIONS[0])
                 if not rs:
                     continue
                 r = rs[0]
+                shown.append(r)
                 y = MRAD * joint_error(r) if sc == "joint" else MM * r.signals.get(
                     "ee_error", np.zeros(0))
                 plot_signal(a, r, y, f"plant {mesh}", color=f"C{k}", lw=1.0)
@@ -154,6 +157,8 @@ def render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyR
             a.set_title(f"{ctl}, {sc} test: {what}", fontsize=9)
             a.set_xlabel("t [s]")
             a.grid(alpha=0.3)
+            if sc == "joint":
+                mark_k2(a, shown)
             if a.lines:
                 a.legend(fontsize=8)
     path = save(fig, fig_dir / "study_spillover.png")
