@@ -362,7 +362,8 @@ def summary_text(res: RunResult) -> str:
     m, s, meta = res.merit, res.settings, res.meta
     lines = [f"== {s.scenario}  [{res.status}]  {res.message}"]
     lines += textwrap.wrap(provenance(s).text(), SUMMARY_WIDTH, initial_indent="   ",
-                           subsequent_indent="     ", break_on_hyphens=False)
+                           subsequent_indent="     ", break_on_hyphens=False,
+                           break_long_words=False)
     if meta.get("plant_mesh", meta.get("model_mesh")) != meta.get("model_mesh") or \
             meta.get("plant_formulation", "erls") != "erls":
         lines.append(f"   plant mesh {s.plant_elements} ({s.plant_formulation}, gauges "

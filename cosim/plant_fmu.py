@@ -32,6 +32,7 @@ import hashlib
 import json
 import os
 import pathlib
+import sys
 import time
 import zipfile
 from typing import Any
@@ -155,10 +156,12 @@ def ensure_fmu(elements: tuple[int, ...], cache_dir: pathlib.Path = FMU_CACHE,
                 return fmu
             if log:
                 print(f"[cosim] building the plant FMU for mesh {_mesh_text(elements)} into "
-                      f"{fmu.parent} (once; later runs find it)", flush=True)
+                      f"{fmu.parent} (once; later runs find it; a few minutes)",
+                      file=sys.stderr, flush=True)
             load = os.getloadavg()
             t0, c0 = time.perf_counter(), _cpu_seconds()
-            built = build(tuple(elements), fmu.parent, not build_options()["win64"])
+            built = build(tuple(elements), fmu.parent, not build_options()["win64"],
+                          progress=log)
             wall, cpu = time.perf_counter() - t0, _cpu_seconds() - c0
             if built != fmu:
                 built.replace(fmu)
@@ -173,33 +176,81 @@ def ensure_fmu(elements: tuple[int, ...], cache_dir: pathlib.Path = FMU_CACHE,
             fcntl.flock(lock, fcntl.LOCK_UN)
 
 
-def build(elements: tuple[int, ...], out_dir: pathlib.Path, no_win64: bool) -> pathlib.Path:
+#: Seconds without a line from the builder after which the relay says it is still at work.
+HEARTBEAT = 30.0
+
+
+def build(elements: tuple[int, ...], out_dir: pathlib.Path, no_win64: bool,
+          progress: bool = False) -> pathlib.Path:
     """Build the FMU of ``elements`` into ``out_dir`` with ``python -m fmu_build`` in a child
     process (the run never imports the packaging); return its path.
+
+    With ``progress``, the builder's own progress lines are relayed to stderr as they come,
+    prefixed ``[cosim] plant FMU <mesh>:``, with a line of the elapsed time after each
+    :data:`HEARTBEAT` seconds without one (stdout stays the run's summary).
 
     Raises:
         SettingsError: the build failed (its last output lines are in the message, e.g. a
             missing compiler).
     """
     import subprocess
-    import sys
 
     from fmu_build.model.mesh import DEFAULT_ELEMENTS
     from fmu_build.package.toolchain import ENV_REQUIRE_WIN64
 
-    cmd = [sys.executable, "-m", "fmu_build", "--elements", _mesh_text(elements), "--out",
+    mesh = _mesh_text(elements)
+    cmd = [sys.executable, "-m", "fmu_build", "--elements", mesh, "--out",
            str(out_dir)] + (["--no-win64"] if no_win64 else [])
     env = dict(os.environ)
     if no_win64:  # the requirement is the distributed FMU's, not a run's plant
         env.pop(ENV_REQUIRE_WIN64, None)
-    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=False, env=env)
-    if res.returncode != 0:
-        tail = " | ".join((res.stderr or res.stdout).strip().splitlines()[-3:])
-        raise SettingsError(f"building the plant FMU for mesh {_mesh_text(elements)} failed "
-                           f"(exit {res.returncode}): {tail}")
+    env["PYTHONUNBUFFERED"] = "1"  # its lines as they are printed
+    with subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                          text=True, env=env) as child:
+        lines = _relay(child, f"[cosim] plant FMU {mesh}: " if progress else None)
+    if child.returncode != 0:
+        tail = " | ".join(ln.strip() for ln in lines[-3:])
+        raise SettingsError(f"building the plant FMU for mesh {mesh} failed "
+                            f"(exit {child.returncode}): {tail}")
     name = "FlexibleFiveBar" if tuple(elements) == DEFAULT_ELEMENTS else \
         "FlexibleFiveBar_" + "_".join(map(str, elements))
     return out_dir / f"{name}.fmu"
+
+
+def _relay(child: Any, prefix: str | None) -> list[str]:
+    """Read ``child``'s output to its end; with a ``prefix``, write each line to stderr with
+    it, and the elapsed time after :data:`HEARTBEAT` s of silence. Returns the lines."""
+    import queue
+    import threading
+
+    lines: list[str] = []
+    q: queue.Queue[str | None] = queue.Queue()
+
+    def read() -> None:
+        for ln in child.stdout:
+            q.put(ln)
+        q.put(None)
+
+    threading.Thread(target=read, daemon=True).start()
+    t0 = last = time.monotonic()
+    while True:
+        try:
+            ln = q.get(timeout=1.0)
+        except queue.Empty:
+            now = time.monotonic()
+            if prefix is not None and now - last >= HEARTBEAT:
+                print(f"{prefix}still building ({now - t0:.0f} s)", file=sys.stderr, flush=True)
+                last = now
+            continue
+        if ln is None:
+            break
+        lines.append(ln.rstrip("\n"))
+        if prefix is not None and ln.strip():
+            print(prefix + ln.strip().removeprefix("[fmu_build]").strip(), file=sys.stderr,
+                  flush=True)
+            last = time.monotonic()
+    child.wait()
+    return lines
 
 
 def _cpu_seconds() -> float:

@@ -93,7 +93,8 @@ def settings_text(res: RunResult) -> str:
 def suptitle(fig: plt.Figure, heading: str, res: RunResult) -> None:
     """Figure title: ``heading``, the settings and (failed run) the failure, each wrapped."""
     w = title_width(fig)
-    lines = [heading, textwrap.fill(settings_text(res), width=w, break_on_hyphens=False)]
+    lines = [heading, textwrap.fill(settings_text(res), width=w, break_on_hyphens=False,
+                                   break_long_words=False)]
     if not res.ok:
         lines.append(failure_text(res, w))
     fig.suptitle("\n".join(lines), fontsize=TITLE_SIZE,
@@ -537,7 +538,8 @@ def plot_lookahead(with_la: RunResult, without: RunResult, path: pathlib.Path) -
     w = title_width(fig)
     lines = ["Reference tracking with and without lookahead (paper Fig. 10)",
              textwrap.fill(f"{settings_text(with_la)}; compared with the same run with "
-                           "lookahead=false", width=w, break_on_hyphens=False)]
+                           "lookahead=false", width=w, break_on_hyphens=False,
+                           break_long_words=False)]
     for res, label in ((with_la, "with lookahead"), (without, "without lookahead")):
         if not res.ok:
             lines.append(failure_text(res, w, max_lines=2).replace("RUN FAILED",
