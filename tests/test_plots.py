@@ -71,7 +71,7 @@ def test_failure_text_is_wrapped_to_the_figure_and_states_the_stop_time() -> Non
 def test_observer_title_shows_no_mpc_settings() -> None:
     obs, joint = settings_text(_result("observer")), settings_text(_result("joint"))
     assert "open loop" in obs and "Hp=" not in obs and "lookahead" not in obs
-    assert "Hp=10" in joint and "Hc=5" in joint
+    assert "closed loop (observer + MPC)" in joint and "the paper's configuration" in joint
 
 
 def test_failed_run_marks_stop_and_motion_end_with_labels() -> None:
@@ -194,3 +194,154 @@ def test_growing_run_is_bounded_but_growing_and_others_are_not() -> None:
     assert growth(_record(tiny)) is None
     failed = _record(0.02 * _osc(np.exp((T - 1.0) / 0.14)), status="failed")
     assert growth(failed) is None and status_cell(failed).startswith("**")
+
+
+# ------------------------------------------------------------- the figures of short runs
+EVENT_PREFIXES = ("end of motion", "stopped:")
+
+
+@pytest.fixture(scope="module")
+def short_runs() -> dict[str, RunResult]:
+    """Short real runs of each scenario, with the motion ending and the k2 window inside them,
+    and the joint run cut at 0.1 s as a failed run (stopped inside its k2 window)."""
+    from cosim.master import run
+
+    joint = run(make_settings({"scenario": "joint", "duration": 0.12, "dq1_deg": 5.0,
+                               "dq2_deg": 3.0, "ramp_time": 0.06, "k2_start": 0.08,
+                               "k2_end": 0.12}))
+    cut = joint.data[joint.data[:, 0] <= 0.1 + 1e-9]
+    failed = RunResult(joint.settings, "failed", "diverged", "closed loop diverged at "
+                       "t = 0.1 s (cut by the test)", joint.columns, cut, joint.merit,
+                       joint.meta, joint.layout)
+    return {
+        "joint": joint, "joint_failed": failed,
+        "cartesian": run(make_settings({"scenario": "cartesian", "T": 0.3, "duration": 0.35,
+                                        "Cf_x": 0.0, "k2_start": 0.25, "k2_end": 0.35})),
+        "observer": run(make_settings({"scenario": "observer", "duration": 0.06})),
+    }
+
+
+def _figures(monkeypatch, make) -> list[plt.Figure]:
+    """The figures ``make()`` saves, drawn and kept open (cosim.plots._save replaced)."""
+    import cosim.plots as plots
+
+    figs: list[plt.Figure] = []
+
+    def keep(fig: plt.Figure, path):
+        fig.canvas.draw()
+        figs.append(fig)
+        return path
+
+    monkeypatch.setattr(plots, "_save", keep)
+    make()
+    return figs
+
+
+def _same(line, y: np.ndarray) -> bool:
+    yd = np.asarray(line.get_ydata(), dtype=float)
+    return yd.shape == y.shape and bool(np.allclose(yd, y, equal_nan=True))
+
+
+def _run_figures(monkeypatch, tmp_path, res: RunResult) -> list[plt.Figure]:
+    from cosim.plots import plot_run
+
+    return _figures(monkeypatch, lambda: plot_run(res, tmp_path, "r"))
+
+
+def test_torques_are_drawn_as_held_steps_in_every_figure(short_runs, monkeypatch,
+                                                         tmp_path) -> None:
+    assert all(r.ok for n, r in short_runs.items() if n != "joint_failed")
+    for name, res in short_runs.items():
+        d = res.signals()
+        found = 0
+        for fig in _run_figures(monkeypatch, tmp_path, res):
+            for ax in fig.axes:
+                for ln in ax.lines:
+                    if _same(ln, d["tau1"]) or _same(ln, d["tau2"]):
+                        assert ln.get_drawstyle() == "steps-post", (name, ln.get_label())
+                        found += 1
+            plt.close(fig)
+        # tau1 and tau2 in the torque figure (the straight line's figures show no torque)
+        assert found == (0 if res.settings.scenario == "cartesian" else 2), name
+
+
+def _k2_spans(ax) -> list:
+    return [p for p in ax.patches if str(p.get_label()).startswith("k2 window")]
+
+
+def _joint_error_axes(fig, d: dict[str, np.ndarray]) -> list:
+    from cosim.units import MRAD
+
+    errs = [(d[f"{q}D"] - d[f"true_{q}"]) * MRAD for q in ("q1", "q2")]
+    return [ax for ax in fig.axes if any(_same(ln, e) for ln in ax.lines for e in errs)]
+
+
+def test_the_k2_window_is_shaded_on_every_joint_error_panel(short_runs, monkeypatch,
+                                                            tmp_path) -> None:
+    from cosim.plots import plot_lookahead
+
+    for name in ("joint", "joint_failed"):
+        res = short_runs[name]
+        s, d = res.settings, res.signals()
+        figs = _run_figures(monkeypatch, tmp_path, res)
+        figs += _figures(monkeypatch, lambda r=res: plot_lookahead(r, r, tmp_path / "c.png"))
+        panels = [ax for fig in figs for ax in _joint_error_axes(fig, d)]
+        assert len(panels) == 4  # two in the positions figure, two in the comparison
+        t_end = float(d["t"][-1])
+        for ax in panels:
+            (span,) = _k2_spans(ax)
+            x0, x1 = span.get_x(), span.get_x() + span.get_width()  # data x (a Rectangle)
+            assert x0 == pytest.approx(s.k2_start)
+            assert x1 == pytest.approx(min(s.k2_end, t_end))
+            assert ax.get_xlim()[1] < s.k2_end + 0.05 * t_end or t_end >= s.k2_end
+            assert any(t.get_text().startswith("k2 window") for t in ax.get_legend().texts)
+        for fig in figs:
+            plt.close(fig)
+
+
+def _overlap(a, b) -> bool:
+    return a.x0 < b.x1 and b.x0 < a.x1 and a.y0 < b.y1 and b.y0 < a.y1
+
+
+def test_event_labels_cover_no_curve_legend_title_or_other_label(short_runs, monkeypatch,
+                                                                 tmp_path) -> None:
+    """Each "end of motion" / "stopped" label lies outside every axes (curves are clipped to
+    their axes) and overlaps no legend, title or other label of its figure."""
+    from cosim.plots import plot_lookahead
+
+    n = 0
+    for res in short_runs.values():
+        figs = _run_figures(monkeypatch, tmp_path, res)
+        if res.settings.scenario == "joint":
+            figs += _figures(monkeypatch, lambda r=res: plot_lookahead(r, r, tmp_path / "c.png"))
+        for fig in figs:
+            r = fig.canvas.get_renderer()
+            labels = [t for ax in fig.axes for t in ax.texts
+                      if t.get_text().startswith(EVENT_PREFIXES)]
+            legends = [ax.get_legend() for ax in fig.axes if ax.get_legend()] + fig.legends
+            others = [fig._suptitle] + [ax.title for ax in fig.axes if ax.get_title()]
+            for i, lab in enumerate(labels):
+                bb = lab.get_window_extent(r)
+                for ax in fig.axes:
+                    assert not _overlap(bb, ax.get_window_extent(r)), lab.get_text()
+                for other in legends + others:
+                    assert not _overlap(bb, other.get_window_extent(r)), lab.get_text()
+                for lab2 in labels[i + 1:]:
+                    assert not _overlap(bb, lab2.get_window_extent(r)), lab.get_text()
+                assert fig.bbox.x0 <= bb.x0 and bb.x1 <= fig.bbox.x1
+                n += 1
+            plt.close(fig)
+    assert n >= 20  # every time axis of the closed-loop figures, and the failed run's stops
+
+
+def test_the_lookahead_comparison_is_titled_with_its_settings(short_runs, monkeypatch,
+                                                              tmp_path) -> None:
+    from cosim.plots import plot_lookahead
+
+    res = short_runs["joint"]
+    (fig,) = _figures(monkeypatch, lambda: plot_lookahead(res, res, tmp_path / "c.png"))
+    title = " ".join(fig._suptitle.get_text().split())
+    assert ("settings that differ from the paper's: duration=0.12, dq1_deg=5, dq2_deg=3, "
+            "ramp_time=0.06, k2_start=0.08, k2_end=0.12") in title
+    assert "lookahead=false" in title
+    plt.close(fig)
