@@ -24,7 +24,7 @@ from cosim.plots import (  # noqa: E402
     suptitle,
 )
 from cosim.runner import RunRecord, RunSpec  # noqa: E402
-from cosim.settings import make_settings  # noqa: E402
+from cosim.settings import Settings, make_settings  # noqa: E402
 from cosim.studies.common import (  # noqa: E402
     envelope_growth,
     growth,
@@ -345,3 +345,39 @@ def test_the_lookahead_comparison_is_titled_with_its_settings(short_runs, monkey
             "ramp_time=0.06, k2_start=0.08, k2_end=0.12") in title
     assert "lookahead=false" in title
     plt.close(fig)
+
+
+def _tagged(u1_scale: float, **tags: object) -> RunRecord:
+    r = _record(u1_scale * _osc(np.exp(-T / 0.1)))
+    r.signals["true_q1"] = r.signals["q1D"] - 1e-3 * _osc(np.exp(-T / 0.2))  # a joint error
+    return RunRecord(RunSpec("synthetic", r.spec.settings, tags), "key", "ok", None, "",
+                     r.t_end, {}, r.signals, {}, False)
+
+
+def test_study_figures_of_the_joint_error_shade_the_k2_window(monkeypatch, tmp_path) -> None:
+    """The lookahead study's and the horizon studies' joint-error panels shade the k2 window
+    of their runs' settings; the panels of u1, u18 do not."""
+    import cosim.studies.joint_studies as js
+
+    figs: list[plt.Figure] = []
+
+    def keep(fig: plt.Figure, path):
+        figs.append(fig)
+        return path
+
+    monkeypatch.setattr(js, "save", keep)
+    js.lookahead_render([_tagged(0.01, config="fixed", lookahead=la) for la in (True, False)],
+                        tmp_path, "reduced")
+    js._horizon_figure([_tagged(0.01 * hc, config="fixed", Hc=hc) for hc in (1, 5)], "Hc",
+                       tmp_path / "h.png", "Hp=10")
+    look, horizon = figs
+    s = Settings()
+    for ax in (*look.axes, horizon.axes[0]):
+        (span,) = [p for p in ax.patches if str(p.get_label()).startswith("k2 window")]
+        assert (span.get_x(), span.get_x() + span.get_width()) == pytest.approx(
+            (s.k2_start, s.k2_end))
+        assert "k2 window (0.9-1 s)" in [t.get_text() for t in ax.get_legend().texts]
+    for ax in horizon.axes[1:]:
+        assert not ax.patches  # u1, u18: no k2 there
+    for fig in figs:
+        plt.close(fig)

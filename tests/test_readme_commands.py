@@ -161,3 +161,40 @@ def test_command_works_as_written(doc: str, kind: str, text: str) -> None:
         res = _run(text)
     assert res.returncode == 0, (f"{doc}: {text}\nexit {res.returncode}\n{res.stdout[-3000:]}\n"
                                  f"{res.stderr[-3000:]}")
+
+
+def _readme_refined_runs() -> list[list[str]]:
+    """argv after ``python -m cosim`` of the README's runs against another plant mesh."""
+    out = []
+    for doc, kind, text in CASES:
+        argv = shlex.split(text)
+        if doc == "README.md" and kind == "sh" and argv[1:4] == ["-m", "cosim", "run"] \
+                and any(a.startswith("plant_elements=") for a in argv):
+            out.append(argv[3:])
+    return out
+
+
+def test_the_readme_refined_pairing_is_stable_and_the_papers_design_is_not() -> None:
+    """The README's refined-plant run builds a plant FMU (minutes), so it is checked by its
+    frozen loop instead: designed as the command says, the loop on the refined plant is
+    stable at the start and the end of the test (spectral radius <= 1); with the paper's
+    design model (the command without ``model_elements``) it is not, as the README says."""
+    from cosim import control
+    from cosim.cli import parser
+    from cosim.scenarios import build
+    from cosim.settings import make_settings, parse_assignments
+
+    runs = _readme_refined_runs()
+    assert runs, "the README shows a run against a refined plant"
+    for argv in runs:
+        args = parser().parse_args(argv)
+        values = {**parse_assignments(args.sets), "scenario": args.scenario}
+        assert values["model_elements"] == values["plant_elements"]
+        paper = {k: v for k, v in values.items() if k != "model_elements"}
+        for vals, stable in ((values, True), (paper, False)):
+            s = make_settings(vals, check_fmu=False)
+            sc = build(s)
+            rho = [control.frozen_spectral_radius(s, control.design_pose(s), sc.q_D[k])
+                   for k in (0, sc.n_steps)]
+            assert all(r <= 1.0 for r in rho) == stable and \
+                (stable or all(r > 1.0 for r in rho)), (argv, vals, rho)
