@@ -12,7 +12,9 @@ without a ``--set duration=`` of at most 0.1 s, ``python -m fmu_build`` with ``-
 ``python -m fmu_build.model.convergence`` and the benchmarks (``cosim.bench``,
 ``fmu_build.bench``). Those are still checked cheaply: a make target
 with ``make -n`` (it exists and its prerequisites resolve), a Python command line with
-``--help`` on its module and subcommand (it exists and parses).
+``--help`` on its module and subcommand (it exists and parses). The README's run against a
+refined plant is also checked by its pairing's frozen loop (stable, and unstable with the
+paper's design model, as the README says).
 """
 
 from __future__ import annotations
