@@ -182,7 +182,8 @@ def test_concurrent_requests_build_the_fmu_once(tmp_path: pathlib.Path,
     """Two callers asking for the same missing FMU at once: one build, both get the file."""
     calls = []
 
-    def fake_build(elements: tuple, out_dir: pathlib.Path, no_win64: bool) -> pathlib.Path:
+    def fake_build(elements: tuple, out_dir: pathlib.Path, no_win64: bool,
+                   progress: bool = False) -> pathlib.Path:
         calls.append(elements)
         time.sleep(0.3)
         out_dir.mkdir(parents=True, exist_ok=True)
