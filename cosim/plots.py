@@ -155,6 +155,13 @@ def mark_k2_window(ax: plt.Axes, window: tuple[float, float], t_end: float) -> b
     return True
 
 
+def headroom(ax: plt.Axes, fraction: float = 0.3) -> None:
+    """Raise the top y-limit by ``fraction`` of the range: room for a legend above data that
+    fills the panel."""
+    lo, hi = ax.get_ylim()
+    ax.set_ylim(lo, hi + fraction * (hi - lo))
+
+
 def step_torque(ax: plt.Axes, t: np.ndarray, tau: np.ndarray, **kw: object) -> None:
     """Draw a torque held over each step (zero-order hold: ``tau[k]`` on ``[t[k], t[k+1])``)."""
     ax.step(t, tau, where="post", **kw)
@@ -258,7 +265,11 @@ def plot_observer(res: RunResult, out: pathlib.Path, name: str) -> dict[str, pat
         a.plot(t, y_tr, lw=1.0, label="true (FMU)")
         a.plot(t, y_es, "--", lw=1.0, label="estimated")
         a.set_ylabel(ylabel)
-        a.legend(fontsize=8, loc="best")
+        if col == "u8":  # a band of oscillation over the whole panel: the legend above it
+            headroom(a)
+            a.legend(fontsize=8, loc="upper right", ncol=2)
+        else:
+            a.legend(fontsize=8, loc="best")
         a.grid(alpha=0.3)
         e = axs[f"e_{col}"]
         e.plot(t, (tr - es) * 1e3, color="C3", lw=1.0)
@@ -287,7 +298,8 @@ def plot_observer(res: RunResult, out: pathlib.Path, name: str) -> dict[str, pat
         z.set(xlabel="t [ms]", ylabel=f"u8 [{u8_unit}]",
               title=f"zoom {tag}: u8, {t0 * 1e3:.0f}-{t1 * 1e3:.0f} ms (grey band above)")
         z.title.set_fontsize(9)
-        z.legend(fontsize=8, loc="upper right")
+        headroom(z)
+        z.legend(fontsize=8, loc="upper right", ncol=2)
         z.grid(alpha=0.3)
     suptitle(fig, "Observer: true vs estimated (paper Figs. 3-5)", res)
     files["png_states"] = _save(fig, out / f"{name}_states.png")
