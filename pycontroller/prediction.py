@@ -51,6 +51,10 @@ class DiscreteModel:
         layout: the state layout of the continuous model (None for a stand-in model).
         C_ee: (2, n) end-effector rows ``C - ee_e = C_ee (x - x_e)`` (from
             :attr:`LinearModel.H_ee`; None for a stand-in model). ee_e: (2,) ``C(x_e)`` [m].
+        extra_states: states after the continuous model's (the drive's applied torques and
+            the actuation delay's held torques, :mod:`pycontroller.delay`); 0: none.
+        B_noise: (n, m) how white torque noise enters (the undelayed ZOH input matrix on the
+            continuous model's states, zero on the extra ones); None: ``B``.
     """
 
     A: Array
@@ -63,6 +67,8 @@ class DiscreteModel:
     layout: StateLayout | None = None
     C_ee: Array | None = None
     ee_e: Array | None = None
+    extra_states: int = 0
+    B_noise: Array | None = None
 
     @property
     def n_states(self) -> int:
@@ -78,6 +84,11 @@ class DiscreteModel:
     def n_outputs(self) -> int:
         """Number of outputs ``p``."""
         return self.C.shape[0]
+
+    @property
+    def n_model_states(self) -> int:
+        """States of the continuous model (the layout's), ``n - extra_states``."""
+        return self.A.shape[0] - self.extra_states
 
 
 def discretize(model: LinearModel, Ts: float = TS_DEFAULT) -> DiscreteModel:
