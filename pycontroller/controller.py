@@ -28,6 +28,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from pycontroller.delay import discretize_delayed
 from pycontroller.disturbance import (
     AugmentedModel,
     DisturbanceSettings,
@@ -38,7 +39,7 @@ from pycontroller.linear_model import Array, LinearModel
 from pycontroller.mpc import CondensedMpc
 from pycontroller.mpc_settings import MpcSettings
 from pycontroller.observer import KalmanObserver, NoiseSettings, steady_state_gain
-from pycontroller.prediction import TS_DEFAULT, discretize
+from pycontroller.prediction import TS_DEFAULT
 from pycontroller.qp_data import PreparedModel
 from pycontroller.reference import ReferenceShaper, approach_factor
 
@@ -55,6 +56,10 @@ class ControllerSettings:
         disturbance: disturbance integrators of the observer / prediction model.
         noise: observer noise covariances.
         observer_time_varying: full Kalman recursion instead of the steady-state gain.
+        design_delay: actuation delay the design model includes [s] (the torque commanded
+            at ``t_k`` acts from ``t_k + design_delay``; :mod:`pycontroller.delay`); 0: none.
+        drive_time_constant: first-order drive lag the design model includes [s]; 0: an
+            ideal drive.
     """
 
     Ts: float = TS_DEFAULT
@@ -62,6 +67,8 @@ class ControllerSettings:
     disturbance: DisturbanceSettings = field(default_factory=DisturbanceSettings)
     noise: NoiseSettings = field(default_factory=NoiseSettings)
     observer_time_varying: bool = False
+    design_delay: float = 0.0
+    drive_time_constant: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -84,10 +91,12 @@ class Design:
 
     @classmethod
     def build(cls, linear: LinearModel, settings: ControllerSettings) -> Design:
-        """Discretize, augment (raises ``UnobservableDisturbanceError``), append the end
-        effector to the controlled outputs when the MPC weighs it, and design the gain (on
-        the measured outputs)."""
-        model = augment(discretize(linear, settings.Ts), settings.disturbance)
+        """Discretize (with the design's actuation delay and drive lag, if any), augment
+        (raises ``UnobservableDisturbanceError``), append the end effector to the controlled
+        outputs when the MPC weighs it, and design the gain (on the measured outputs)."""
+        model = augment(discretize_delayed(linear, settings.Ts, settings.design_delay,
+                                           settings.drive_time_constant),
+                        settings.disturbance)
         if settings.mpc.end_effector:
             model = with_end_effector(model)
         return cls(linear=linear, model=model, gain=steady_state_gain(model, settings.noise))
@@ -95,11 +104,11 @@ class Design:
     @staticmethod
     def build_key(settings: ControllerSettings) -> tuple[object, ...]:
         """Every controller setting :meth:`build` reads (the period, the disturbance model,
-        the noise model, whether the end effector is controlled), as a hashable value: two
-        settings with the same key give the same design for the same linear model (the
-        MPC's weights, horizons and bounds do not enter it)."""
+        the noise model, whether the end effector is controlled, the design's delay and
+        drive lag), as a hashable value: two settings with the same key give the same design
+        for the same linear model (the MPC's weights, horizons and bounds do not enter it)."""
         return (settings.Ts, repr(settings.disturbance), repr(settings.noise),
-                settings.mpc.end_effector)
+                settings.mpc.end_effector, settings.design_delay, settings.drive_time_constant)
 
 
 @dataclass(slots=True)
@@ -228,7 +237,9 @@ class Controller:
                 design's linear frame when the MPC weighs it).
             tau_applied_prev: (m,) torque actually applied over [k-1, k] [N m]; None on the
                 first step (the observer then skips its predict); None later means "what I
-                commanded last" is taken as applied.
+                commanded last" is taken as applied. With a ``design_delay`` or a
+                ``drive_time_constant`` it is the torque commanded at k-1 (after any
+                clipping): the design model delays it and holds the earlier ones itself.
 
         Returns:
             ``(tau, info)``: (m,) torque to apply over [k, k+1] [N m], never NaN; and a

@@ -45,8 +45,9 @@ class ModelBank:
         memory: forgetting time ``T_mem`` of the scores [s] (> 0).
         switch_ratio: a switch needs ``J_active > switch_ratio * J_best`` (> 1: hysteresis).
         measurement_std: (p,) output weights ``sigma`` [rad] (> 0).
-        x0: (n,) initial absolute plant-state estimate of every predictor (default: each
-            design's linearization state); disturbances start at zero.
+        x0: (n,) initial absolute plant-state estimate of every predictor, or only the
+            continuous model's states (default: each design's linearization state);
+            disturbances start at zero.
         warmup: no switch before this time [s] (default ``memory``).
 
     Raises:
@@ -99,7 +100,10 @@ class ModelBank:
         self._steps = 0
         n = models[0].n_plant
         if x0 is not None:
-            self._xi[:, :n, 0] = np.asarray(x0, dtype=float)[None, :] - self._x_e
+            x0 = np.asarray(x0, dtype=float)
+            if x0.shape != (n,):  # the continuous model's states only: held torques at tau_e
+                n = models[0].base.n_model_states
+            self._xi[:, :n, 0] = x0[None, :] - self._x_e[:, :n]
 
     @property
     def size(self) -> int:

@@ -70,12 +70,15 @@ def noise_covariances(model: AugmentedModel, noise: NoiseSettings) -> tuple[Arra
     """Process (na, na) and measurement (p, p) covariances of ``noise`` for ``model``."""
     n, na = model.n_plant, model.n_aug
     no = len(model.output_idx)
-    Bp = model.base.B
+    base = model.base
+    Bp = base.B if base.B_noise is None else base.B_noise
     tv = np.asarray(noise.torque_var, dtype=float)
     if tv.shape != (Bp.shape[1],):
         raise ValueError(f"torque_var must have {Bp.shape[1]} entries")
     Q = np.zeros((na, na))
-    Q[:n, :n] = Bp @ np.diag(tv) @ Bp.T + noise.state_var * np.eye(n)
+    S = noise.state_var * np.eye(n)
+    S[base.n_model_states:] = 0.0  # drive and held torques: known, no model error
+    Q[:n, :n] = Bp @ np.diag(tv) @ Bp.T + S
     Q[n:n + no, n:n + no] = noise.output_disturbance_var * np.eye(no)
     Q[n + no:, n + no:] = noise.input_disturbance_var * np.eye(na - n - no)
     p = model.C.shape[0]
@@ -247,6 +250,9 @@ class KalmanObserver:
         # x_e, then -0.0 for the disturbances: adding -0.0 changes no number (not even the
         # sign of a zero), so one addition gives [x_abs; disturbances] (estimate_into)
         self._x_e_aug = np.concatenate([model.base.x_e, np.full(model.n_aug - self._n, -0.0)])
+        # estimate_into skips the drive and held-torque states (None: none to skip)
+        n_x = model.base.n_model_states
+        self._record_idx = None if n_x == self._n else np.r_[0:n_x, self._n:model.n_aug]
         self._tau_e = model.base.tau_e.reshape(-1, 1)
         self._y_e = model.base.y_e.reshape(-1, 1)
         self._tau_e1 = model.base.tau_e
@@ -281,13 +287,16 @@ class KalmanObserver:
 
     def reset(self, x0: Array | None = None, disturbances: Array | None = None,
               P0: Array | None = None) -> None:
-        """Set the estimate: ``x0`` (n,) absolute plant state, ``disturbances`` (na - n,),
-        and (time-varying mode) the a-priori covariance ``P0`` (na, na), default the
-        steady-state one."""
+        """Set the estimate: ``x0`` (n,) absolute plant state (or only the continuous
+        model's states, the drive and held torques then at ``tau_e``), ``disturbances``
+        (na - n,), and (time-varying mode) the a-priori covariance ``P0`` (na, na), default
+        the steady-state one."""
         n, na = self._model.n_plant, self._model.n_aug
         x = np.zeros((na, 1))
         if x0 is not None:
-            x[:n, 0] = np.asarray(x0, dtype=float) - self._x_e
+            x0 = np.asarray(x0, dtype=float)
+            k = self._model.base.n_model_states if x0.shape != (n,) else n
+            x[:k, 0] = x0 - self._x_e[:k]
         if disturbances is not None:
             x[n:, 0] = disturbances
         self._bind_state(x)
@@ -355,8 +364,13 @@ class KalmanObserver:
 
     def estimate_into(self, out: Array) -> Array:
         """Write ``[x_abs; disturbances]`` (na,) into ``out`` (e.g. a record's row: one
-        addition, no array made) and return it."""
-        return np.add(self._x_e_aug, self.kf.x[:, 0], out=out)
+        addition, no array made) and return it. With drive or held-torque states (which the
+        controller knows) only the continuous model's states and the disturbances are
+        written (na minus those)."""
+        idx = self._record_idx
+        if idx is None:
+            return np.add(self._x_e_aug, self.kf.x[:, 0], out=out)
+        return np.add(self._x_e_aug[idx], self.kf.x[idx, 0], out=out)
 
     def set_estimate(self, x_dev: Array) -> None:
         """Replace the estimate by ``x_dev`` (na,) (deviations from this model's ``x_e``,
@@ -397,7 +411,8 @@ class KalmanObserver:
             self._set_fused(A, B, K)
         else:
             self._W, self._W0 = fused
-        if self.time_varying:
+        if self.time_varying and self._model.base.B_noise is None:
+            # (with a drive or a delay B is not how the noise enters: Q is kept)
             n = self._model.n_plant
             Bp = B[:n]
             tv = np.asarray(self.noise.torque_var, dtype=float)
