@@ -9,7 +9,9 @@ or any other model, e.g. a linearization at another pose) is linear. Loop state
     w(k)    = w(k-1) + L_x xa(k|k) + L_w w(k-1)          (regulation, T = 0)
     x(k+1)  = Ap x(k) + Bp w(k)
 
-Its spectral radius decides stability of the frozen loop (docs/controller.md).
+Its spectral radius decides stability of the frozen loop (docs/controller.md). A plant with an
+actuation delay or a drive lag is the exact discretization of :mod:`pycontroller.delay` (its
+state then carries the held torques): :func:`delayed_loop_matrix`.
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ from __future__ import annotations
 import numpy as np
 
 from pycontroller.controller import Controller
-from pycontroller.linear_model import Array
+from pycontroller.delay import discretize_delayed
+from pycontroller.linear_model import Array, LinearModel
 from pycontroller.prediction import DiscreteModel
 
 
@@ -59,6 +62,16 @@ def closed_loop_matrix(ctrl: Controller, plant: DiscreteModel | None = None,
     M[n + na:, n:n + na] = Wa
     M[n + na:, n + na:] = Ww
     return M
+
+
+def delayed_loop_matrix(ctrl: Controller, plant: LinearModel, delay: float,
+                        drive_time_constant: float = 0.0) -> Array:
+    """:func:`closed_loop_matrix` of ``ctrl`` on the continuous ``plant`` discretized at the
+    controller's period with an actuation ``delay`` [s] and a drive lag of time constant
+    ``drive_time_constant`` [s] (the plant's, which may differ from the design's
+    ``design_delay``); square of size ``n + N m + na + m`` (``N`` held torques)."""
+    p = discretize_delayed(plant, ctrl.settings.Ts, delay, drive_time_constant)
+    return closed_loop_matrix(ctrl, p)
 
 
 def state_feedback_matrix(ctrl: Controller, plant: DiscreteModel) -> Array:
