@@ -151,7 +151,7 @@ def discretize_delayed(model: LinearModel, Ts: float, delay: float = 0.0,
 
     The state is ``[x (n); tau_a (m, with a drive); u(k-1); ...; u(k-N)]``, each held torque
     at ``tau_e`` in the linearization point; ``extra_states`` counts the states after ``x``
-    and ``B_noise`` is the undelayed ZOH input matrix of ``x`` (torque noise acts on the
+    and ``B_applied`` is the undelayed ZOH input matrix of ``x`` (torque noise acts on the
     mechanism as it is applied; zero on the drive and the held torques). The layout still
     indexes ``x``. With ``delay = 0`` and no drive the result is ``discretize(model, Ts)``.
 
@@ -172,8 +172,8 @@ def discretize_delayed(model: LinearModel, Ts: float, delay: float = 0.0,
     nd = Ad.shape[0]
     extra = nd - n
     n_held = nd - base.n_states
-    B_noise = np.zeros((nd, m))
-    B_noise[:n] = zoh_discretize(model.F, model.G, Ts)[1]
+    B_applied = np.zeros((nd, m))
+    B_applied[:n] = zoh_discretize(model.F, model.G, Ts)[1]
 
     def pad(M: Array | None) -> Array | None:
         return None if M is None else np.hstack([M, np.zeros((M.shape[0], n_held))])
@@ -182,4 +182,4 @@ def discretize_delayed(model: LinearModel, Ts: float, delay: float = 0.0,
     C = pad(base.C)
     assert C is not None
     return replace(base, A=Ad, B=Bd, C=C, x_e=x_e, C_ee=pad(base.C_ee), layout=model.layout,
-                   extra_states=extra, B_noise=B_noise)
+                   extra_states=extra, B_applied=B_applied)

@@ -2,13 +2,15 @@
 
 Augmented state ``xa = [dx (n); d_out (no); d_in (ni)]`` (``dx`` the plant state deviation)::
 
-    dx(k+1)    = A dx(k) + B (dw(k) + E_in d_in(k))      input (torque) offsets [N*m]
+    dx(k+1)    = A dx(k) + B dw(k) + B_a E_in d_in(k)    input (torque) offsets [N*m]
     d_out(k+1) = d_out(k) + noise                          output offsets (y units)
     d_in(k+1)  = d_in(k)  + noise
     dy(k)      = C dx(k) + E_out d_out(k)
 
-``E_out`` selects the measured outputs that get an integrated-white-noise disturbance (MATLAB MPC
-Toolbox's default output disturbance), ``E_in`` the torques that get an integrated input
+``B_a`` is ``B`` unless the model has an actuation delay or a drive (then the offset acts on the
+applied torque, :attr:`DiscreteModel.B_applied`, not on the held commands). ``E_out`` selects
+the measured outputs that get an integrated-white-noise disturbance (MATLAB MPC Toolbox's
+default output disturbance), ``E_in`` the torques that get an integrated input
 disturbance. An integrator is only useful if the augmented pair stays observable; the new modes
 sit at eigenvalue 1, so the check is the PBH test there. On the five-bar, integrators on the
 q outputs fail it (q already is the sum of qdot: an offset on q is indistinguishable from a
@@ -127,8 +129,9 @@ def _build(dm: DiscreteModel, out_idx: tuple[int, ...],
     C[:, :n] = dm.C
     for j, i in enumerate(out_idx):
         C[i, n + j] = 1.0
+    B_in = dm.B if dm.B_applied is None else dm.B_applied  # offsets on the applied torque
     for j, i in enumerate(in_idx):
-        A[:n, n + no + j] = dm.B[:, i]
+        A[:n, n + no + j] = B_in[:, i]
     return A, B, C
 
 

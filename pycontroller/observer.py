@@ -71,7 +71,7 @@ def noise_covariances(model: AugmentedModel, noise: NoiseSettings) -> tuple[Arra
     n, na = model.n_plant, model.n_aug
     no = len(model.output_idx)
     base = model.base
-    Bp = base.B if base.B_noise is None else base.B_noise
+    Bp = base.B if base.B_applied is None else base.B_applied
     tv = np.asarray(noise.torque_var, dtype=float)
     if tv.shape != (Bp.shape[1],):
         raise ValueError(f"torque_var must have {Bp.shape[1]} entries")
@@ -411,7 +411,7 @@ class KalmanObserver:
             self._set_fused(A, B, K)
         else:
             self._W, self._W0 = fused
-        if self.time_varying and self._model.base.B_noise is None:
+        if self.time_varying and self._model.base.B_applied is None:
             # (with a drive or a delay B is not how the noise enters: Q is kept)
             n = self._model.n_plant
             Bp = B[:n]

@@ -53,8 +53,9 @@ class DiscreteModel:
             :attr:`LinearModel.H_ee`; None for a stand-in model). ee_e: (2,) ``C(x_e)`` [m].
         extra_states: states after the continuous model's (the drive's applied torques and
             the actuation delay's held torques, :mod:`pycontroller.delay`); 0: none.
-        B_noise: (n, m) how white torque noise enters (the undelayed ZOH input matrix on the
-            continuous model's states, zero on the extra ones); None: ``B``.
+        B_applied: (n, m) how a torque added to the applied one (noise, an offset) enters:
+            the undelayed ZOH input matrix on the continuous model's states, zero on the
+            extra ones; None: ``B``.
     """
 
     A: Array
@@ -68,7 +69,7 @@ class DiscreteModel:
     C_ee: Array | None = None
     ee_e: Array | None = None
     extra_states: int = 0
-    B_noise: Array | None = None
+    B_applied: Array | None = None
 
     @property
     def n_states(self) -> int:
