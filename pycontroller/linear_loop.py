@@ -26,7 +26,9 @@ class LoopRecord:
     Attributes:
         y: (N, p) measured outputs (absolute). setpoint: (N, nz) s(k) (nz = p, or p + 2 with
             the end effector controlled). tau: (N, m) torques.
-        x: (N, n) true plant state (absolute). x_hat: (N, n) estimate x(k|k).
+        x: (N, n) true plant state (absolute). x_hat: (N, nx) estimate x(k|k) of the
+            continuous model's states (``nx = plant.n_model_states``: without the held
+            torques of a delayed plant or design).
         status: (N,) MPC status strings. t_step: (N,) controller compute time per step [s].
     """
 
@@ -75,6 +77,7 @@ def run_linear_loop(ctrl: Controller, plant: DiscreteModel, setpoint: Callable[[
     """
     rng = np.random.default_rng(seed)
     n, m, p = plant.n_states, plant.n_inputs, plant.n_outputs
+    nx = plant.n_model_states
     x = np.array(plant.x_e if x0 is None else x0, dtype=float)
     d = np.zeros(m) if input_disturbance is None else np.asarray(input_disturbance, float)
     L = (ctrl.settings.mpc.Hp + 1) if window is None else window
@@ -82,7 +85,7 @@ def run_linear_loop(ctrl: Controller, plant: DiscreteModel, setpoint: Callable[[
     future = [setpoint(i) for i in range(L)]
     nz = np.asarray(future[0]).shape[0]   # p, or p + 2 with the end effector controlled
     rec = LoopRecord(np.empty((n_steps, p)), np.empty((n_steps, nz)), np.empty((n_steps, m)),
-                     np.empty((n_steps, n)), np.empty((n_steps, n)), [], np.empty(n_steps))
+                     np.empty((n_steps, n)), np.empty((n_steps, nx)), [], np.empty(n_steps))
     for k in range(n_steps):
         y = plant.y_e + plant.C @ (x - plant.x_e)
         if measurement_noise_std is not None:
@@ -91,7 +94,7 @@ def run_linear_loop(ctrl: Controller, plant: DiscreteModel, setpoint: Callable[[
         tau, info = (ctrl.step(y, win, tau_prev) if bank is None
                      else bank.control_step(ctrl, k, y, win, tau_prev))
         rec.y[k], rec.setpoint[k], rec.tau[k], rec.x[k] = y, future[0], tau, x
-        rec.x_hat[k] = ctrl.x_hat
+        rec.x_hat[k] = ctrl.x_hat[:nx]
         rec.status.append(info.status)
         rec.t_step[k] = info.t_total
         w = tau + d + torque_noise_std * rng.standard_normal(m)
