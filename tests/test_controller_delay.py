@@ -17,7 +17,8 @@ import pytest
 import scipy.linalg as sla
 
 from cosim import control
-from cosim.settings import Settings
+from cosim.presets import preset_values
+from cosim.settings import Settings, make_settings
 from fmu_build.model.linear import LinearModel
 from pycontroller import Controller, ControllerSettings, Design, MpcSettings
 from pycontroller.closed_loop import closed_loop_matrix, delayed_loop_matrix, spectral_radius
@@ -220,12 +221,12 @@ def test_observer_knows_the_torque_that_acts(home_model: LinearModel, delay: flo
     assert np.array_equal(out[n:], ctrl.disturbance_estimate)
 
 
-def _paper_controller(design_delay: float = 0.0) -> Controller:
-    """The paper's design at home, built the way the co-simulation builds it, with
-    ``design_delay`` [s]."""
-    cs = dataclasses.replace(control.controller_settings(PAPER), design_delay=design_delay)
-    q = control.design_pose(PAPER)
-    design = Design.build(control.linear_model_at(q, control.model_elements(PAPER)), cs)
+def _paper_controller(design_delay: float = 0.0, s: Settings = PAPER) -> Controller:
+    """The fixed design of ``s`` (default the paper's) at home, built the way the
+    co-simulation builds it, with ``design_delay`` [s]."""
+    cs = dataclasses.replace(control.controller_settings(s), design_delay=design_delay)
+    q = control.design_pose(s)
+    design = Design.build(control.linear_model_at(q, control.model_elements(s)), cs)
     return Controller(design, cs)
 
 
@@ -265,6 +266,19 @@ def test_delay_beyond_the_margin_destabilizes_and_compensation_restores(
     assert delay_radius(paper, home_plant, margin.delay + 0.01 * TS) >= 1.0
     cm = delay_margin(comp, home_plant)
     assert cm.low < d < cm.delay and cm.stable
+
+
+def test_operational_space_design_compensates_a_whole_sample(home_plant: LinearModel) -> None:
+    """The operational-space MPC (end effector in the cost, ``--preset opspace``): its
+    frozen loop is unstable with a one-sample delay, the design with ``design_delay = Ts``
+    (end-effector rows padded over the held torques) is stable there, and its delay margin
+    lies beyond the sample."""
+    s = make_settings(preset_values("opspace"), check_fmu=False)
+    plain, comp = _paper_controller(0.0, s), _paper_controller(TS, s)
+    assert comp.observer.model.has_end_effector
+    assert delay_radius(plain, home_plant, TS) > 1.0
+    assert delay_radius(comp, home_plant, TS) < 1.0
+    assert delay_margin(comp, home_plant, step=0.25).delay > TS
 
 
 def test_delayed_loop_matrix_on_a_discretized_plant(paper: Controller,
