@@ -22,9 +22,11 @@ from cosim.presets import PRESETS, preset_values
 from cosim.settings import (
     SCENARIOS,
     SettingsError,
+    check_applies,
     field_help,
     load_toml,
     make_settings,
+    not_applying,
     parse_assignments,
 )
 
@@ -92,17 +94,36 @@ def parser() -> argparse.ArgumentParser:
 
 def _settings_from(scenario: str, sets: list[str], config: str | None,
                    preset: str | None = None):
+    """The run's settings from the preset, the config file and ``--set``, checked.
+
+    A setting given with ``--config`` or ``--set`` that does not apply to ``scenario`` is
+    refused; a preset's is left out with a one-line warning (a preset stays usable with
+    every scenario). A ``plant_elements`` given with ``--set fmu=FILE`` must be that file's
+    mesh, and the file a loadable FMU.
+    """
+    given: dict = {}
+    if config is not None:
+        given.update(load_toml(config))
+    given.update(parse_assignments(sets))
+    if "scenario" in given and given["scenario"] != scenario:
+        raise SettingsError(f"scenario given twice: {scenario!r} and {given['scenario']!r}")
+    check_applies(scenario, given)
     values = preset_values(preset)
-    if config:
-        values.update(load_toml(config))
-    values.update(parse_assignments(sets))
-    if "scenario" in values and values["scenario"] != scenario:
-        raise SettingsError(f"scenario given twice: {scenario!r} and {values['scenario']!r}")
+    ignored = not_applying(scenario, values)
+    if ignored:
+        print(f"warning: preset {preset}: {', '.join(ignored)} "
+              f"{'does' if len(ignored) == 1 else 'do'} not apply to the {scenario} "
+              "scenario, left at the default", file=sys.stderr)
+    values = {k: v for k, v in values.items() if k not in ignored}
+    values.update(given)
     values["scenario"] = scenario
     s = make_settings(values)
     from cosim.control import check_schedule_size
+    from cosim.plant_fmu import is_default_fmu, resolve
 
     check_schedule_size(s)  # needs the sampled reference: not part of make_settings
+    if not is_default_fmu(s.fmu):  # (the default one: found or built when the run starts)
+        resolve(s, mesh_given="plant_elements" in given)
     return s
 
 
@@ -132,10 +153,15 @@ def _write(res: RunResult, place, name: str, plots: bool) -> dict[str, pathlib.P
 def cmd_run(args: argparse.Namespace) -> int:
     """``run``: validate settings and outputs, run (through the runner), write files, print the
     summary."""
-    from cosim.outputs import Reservation, summary_text
+    from cosim.outputs import Reservation, check_dir, check_name, check_out_dir, summary_text
     from cosim.runner import run_one
     from cosim.stop import StopRequest
 
+    check_out_dir(args.out)  # the paths first: nothing is computed for a command refused
+    if args.name is not None:
+        check_name(args.name)
+    if args.cache is not None:
+        check_dir(args.cache, "--cache")
     s = _settings_from(args.scenario, args.sets, args.config, args.preset)
     name = s.scenario if args.name is None else args.name
     with Reservation(args.out, [name]) as place, StopRequest().on_signals() as stop:

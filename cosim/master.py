@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 
 from cosim import control, merit, plant_fmu
+from cosim.divergence import growth
 from cosim.fmu_plant import SCALED_PARAMS, FmuError, FmuPlant
 from cosim.plant_integrator import SETTINGS as INTEGRATOR_SETTINGS
 from cosim.recorder import Recorder
@@ -231,6 +232,20 @@ def _raise_check(s: Settings, t: float, obs_error: Array, y: Array, closed: bool
         if solver_fail >= MAX_SOLVER_FAILURES:
             raise RunFailureError("solver", f"MPC solver failed {solver_fail} steps in "
                                   f"a row (last status {last_status!r}) at t = {t:.3f} s")
+
+
+def _grown(rows: Array, rec: Recorder, lay: StateLayout) -> str | None:
+    """What grew over the last recorded ``rows`` (``cosim.divergence.growth``): the commanded
+    torques, the measured gauge rotations and the joint errors."""
+    ix = rec.index
+    meas = [ix[f"meas_{n}"] for n in lay.output_names]
+    (ig1, ig2), (iq1, iq2) = _output_positions(lay)
+    g1, g2 = lay.gauge_names
+    return growth(rows[:, ix["t"]], {
+        "tau1": (rows[:, ix["tau1"]], "N m"), "tau2": (rows[:, ix["tau2"]], "N m"),
+        g1: (rows[:, meas[ig1]], "rad"), g2: (rows[:, meas[ig2]], "rad"),
+        "q1D - q1": (rows[:, ix["q1D"]] - rows[:, meas[iq1]], "rad"),
+        "q2D - q2": (rows[:, ix["q2D"]] - rows[:, meas[iq2]], "rad")})
 
 
 def run(settings: Settings, progress: bool = False,
@@ -457,6 +472,11 @@ def run(settings: Settings, progress: bool = False,
         failure, message = exc.kind, str(exc)
     except FmuError as exc:
         status, failure, message = "failed", "fmu", str(exc)
+        grew = _grown(data[:rec.rows], rec, lay) if closed else None
+        if grew:  # the loop diverged and the FMU gave up first: say both
+            failure = "diverged"
+            message = (f"closed loop diverged at t = {t_col[rec.rows - 1]:.3f} s: {grew}, "
+                       f"then the FMU gave up: {exc}")
     finally:
         if bar is not None:
             bar.close()

@@ -56,23 +56,46 @@ def check_name(name: str) -> str:
     return name
 
 
-def check_out_dir(out: str | pathlib.Path) -> pathlib.Path:
-    """``out`` as a path if it is, or can be created as, a writable directory; else
-    :class:`OutputError`. Nothing is created."""
-    p = pathlib.Path(out)
+def check_dir(path: str | pathlib.Path, option: str) -> pathlib.Path:
+    """``path`` as a path if it is, or can be created as, a writable directory; else
+    :class:`OutputError` naming the command-line ``option`` (e.g. ``--cache``). Nothing is
+    created."""
+    if not str(path).strip():
+        raise OutputError(f"{option} is empty: give a directory (e.g. {option} .)")
+    p = pathlib.Path(path)
     if p.exists() and not p.is_dir():
-        raise OutputError(f"--out {p} exists and is not a directory")
+        raise OutputError(f"{option} {p} exists and is not a directory")
     existing = p
     while not existing.exists():
         if existing.parent == existing:
             break
         existing = existing.parent
     if not existing.is_dir():
-        raise OutputError(f"--out {p}: {existing} is not a directory")
+        raise OutputError(f"{option} {p}: {existing} is not a directory")
     if not os.access(existing, os.W_OK | os.X_OK):
         what = "is not writable" if existing == p else f"cannot be created ({existing} is not " \
                                                       "writable)"
-        raise OutputError(f"--out {p} {what}")
+        raise OutputError(f"{option} {p} {what}")
+    return p
+
+
+def check_out_dir(out: str | pathlib.Path) -> pathlib.Path:
+    """``out`` as a path if it is, or can be created as, a writable directory; else
+    :class:`OutputError`. Nothing is created."""
+    return check_dir(out, "--out")
+
+
+def check_out_file(path: str | pathlib.Path, option: str) -> pathlib.Path:
+    """``path`` as a path if a file can be written there (not a directory; its directory
+    exists or can be created, writable); else :class:`OutputError`. Nothing is created."""
+    if not str(path).strip():
+        raise OutputError(f"{option} is empty: give a file name")
+    p = pathlib.Path(path)
+    if p.is_dir():
+        raise OutputError(f"{option} {p} is a directory, not a file")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise OutputError(f"{option} {p} is not writable")
+    check_dir(p.parent, f"{option} {p}: directory")
     return p
 
 
@@ -92,6 +115,9 @@ class Reservation:
         self.out = check_out_dir(out)
         self.names = [check_name(n) for n in names]
         self._locks: list[tuple[pathlib.Path, int]] = []
+        # the directories this reservation creates, deepest first: removed on release if
+        # nothing was written into them (a refused or interrupted run leaves no empty --out)
+        self._created = [d for d in (self.out, *self.out.parents) if not d.exists()]
         try:
             self.out.mkdir(parents=True, exist_ok=True)
             for n in self.names:
@@ -134,6 +160,10 @@ class Reservation:
             with contextlib.suppress(OSError):
                 path.unlink()  # while still holding the lock: nobody else owns this file
             os.close(fd)
+        while self._created:
+            with contextlib.suppress(OSError):  # (not empty: something was written)
+                self._created[0].rmdir()
+            self._created.pop(0)
 
     def __enter__(self) -> Reservation:
         return self

@@ -217,27 +217,89 @@ def build_record(fmu: str | os.PathLike[str]) -> dict[str, Any] | None:
         return None
 
 
-def _is_default_fmu(path: str) -> bool:
+def is_default_fmu(path: str) -> bool:
+    """``path`` names the distributed FMU, ``dist/FlexibleFiveBar.fmu``."""
     try:
         return pathlib.Path(path).resolve() == DEFAULT_FMU.resolve()
     except OSError:
         return False
 
 
-def resolve(s: Settings, allow_build: bool = True) -> Settings:
+@functools.lru_cache(maxsize=32)
+def _archive_problem(path: str, ino: int, mtime_ns: int, size: int) -> str | None:
+    """Why the file ``path`` cannot be loaded as an FMU on this machine, or None."""
+    del ino, mtime_ns, size  # the memo key: one file version
+    import xml.etree.ElementTree as ET
+    import zlib
+
+    from fmpy import platform, sharedLibraryExtension
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = z.namelist()
+            for n in names:
+                parts = pathlib.PurePosixPath(n.replace("\\", "/")).parts
+                if n.startswith(("/", "\\")) or ".." in parts or (parts and ":" in parts[0]):
+                    return f"has the member {n!r} outside its directory: refused"
+            if "modelDescription.xml" not in names:
+                return "has no modelDescription.xml: not an FMU"
+            broken = z.testzip()
+            if broken is not None:
+                return f"is corrupt: its member {broken} fails the CRC check"
+            root = ET.fromstring(z.read("modelDescription.xml"))
+    except zipfile.BadZipFile as exc:
+        return f"is not a zip archive, or a truncated one ({exc}): not a loadable FMU"
+    except (zlib.error, EOFError) as exc:
+        return f"is corrupt: a member does not decompress ({exc})"
+    except ET.ParseError as exc:
+        return f"has a modelDescription.xml that is not XML ({exc})"
+    except OSError as exc:
+        return f"cannot be read: {exc.strerror or exc}"
+    cs = root.find("CoSimulation")
+    if cs is None or not cs.get("modelIdentifier"):
+        return "has no co-simulation interface"
+    binary = f"binaries/{platform}/{cs.get('modelIdentifier')}{sharedLibraryExtension}"
+    if binary not in names:
+        return f"has no binary for this platform ({binary})"
+    return None
+
+
+def check_archive(path: str | os.PathLike[str]) -> None:
+    """Refuse (one-line :class:`SettingsError`) a file that cannot be loaded as an FMU here:
+    not a zip archive or truncated, a member with a bad CRC or that does not decompress, a
+    member outside the archive's directory, no model description, no co-simulation interface
+    or no binary for this platform. Checked once per file version."""
+    try:
+        problem = _archive_problem(*_file_version(path))
+    except OSError as exc:
+        problem = f"cannot be read: {exc.strerror or exc}"
+    if problem:
+        raise SettingsError(f"fmu {path} {problem}")
+
+
+def resolve(s: Settings, allow_build: bool = True, mesh_given: bool = False) -> Settings:
     """The settings a run uses: ``fmu`` the plant's FMU file, ``plant_elements`` its mesh.
 
     Args:
         s: validated settings.
         allow_build: build a missing cached FMU (False: raise instead).
+        mesh_given: ``plant_elements`` was given explicitly (also when it is the default
+            mesh), so an ``fmu`` file of another mesh is refused.
 
     Raises:
         SettingsError: ``fmu`` names a file of another mesh than ``plant_elements``, the file
-            does not state its mesh, the FMU of the mesh cannot be built, or (``allow_build``
-            False) is not built yet.
+            is not a loadable FMU (:func:`check_archive`) or does not state its mesh, the FMU
+            of the mesh cannot be built, or (``allow_build`` False) is not built yet.
     """
+    out = _resolve(s, allow_build, mesh_given)
+    check_archive(out.fmu)
+    return out
+
+
+def _resolve(s: Settings, allow_build: bool, mesh_given: bool) -> Settings:
+    """:func:`resolve` without the archive check."""
     wanted = parse_mesh(s.plant_elements)
-    default = _is_default_fmu(s.fmu)
+    default = is_default_fmu(s.fmu)
     exists = pathlib.Path(s.fmu).is_file()
     if default and s.plant_elements != DEFAULT_MESH:
         if exists and fmu_elements(s.fmu) == wanted:
@@ -251,7 +313,7 @@ def resolve(s: Settings, allow_build: bool = True) -> Settings:
         return s
     if default:  # dist/FlexibleFiveBar.fmu rebuilt for another mesh: the cache has this one
         return _cached(s, wanted, allow_build)
-    if s.plant_elements != DEFAULT_MESH:
+    if s.plant_elements != DEFAULT_MESH or mesh_given:
         raise SettingsError(f"fmu {s.fmu} is the mesh {_mesh_text(has)}, plant_elements "
                             f"is {s.plant_elements}: set one of them")
     return dataclasses.replace(s, plant_elements=_mesh_text(has))

@@ -165,8 +165,17 @@ class MeshAllowed(Allowed):
 MESH = MeshAllowed()
 
 
-def _f(default: Any, help_: str, allowed: Allowed | None = None) -> Any:
-    return field(default=default, metadata={"help": help_, "allowed": allowed})
+#: The scenarios with a controller in the loop (the observer scenario runs open loop).
+CLOSED_LOOP = ("joint", "cartesian")
+JOINT, CARTESIAN, OBSERVER = ("joint",), ("cartesian",), ("observer",)
+
+
+def _f(default: Any, help_: str, allowed: Allowed | None = None,
+       scenarios: tuple[str, ...] | None = None) -> Any:
+    """A field with its help, its :class:`Allowed` values and the scenarios it applies to
+    (None: every scenario)."""
+    return field(default=default, metadata={"help": help_, "allowed": allowed,
+                                            "scenarios": scenarios})
 
 
 @dataclass(frozen=True)
@@ -184,41 +193,46 @@ class Settings:
     Ts: float = _f(1e-3, "control period = FMU communication step [s]",
                    Allowed(lo=0.0, lo_open=True, hi=0.1))
     # joint scenario
-    dq1_deg: float = _f(45.0, "joint: q1 rotation [deg]", HALF_TURN)
-    dq2_deg: float = _f(30.0, "joint: q2 rotation [deg]", HALF_TURN)
-    ramp_time: float = _f(0.5, "joint: duration of the constant-speed ramps [s]", POSITIVE)
+    dq1_deg: float = _f(45.0, "q1 rotation [deg]", HALF_TURN, scenarios=JOINT)
+    dq2_deg: float = _f(30.0, "q2 rotation [deg]", HALF_TURN, scenarios=JOINT)
+    ramp_time: float = _f(0.5, "duration of the constant-speed ramps [s]", POSITIVE,
+                          scenarios=JOINT)
     # cartesian scenario
-    T: float = _f(1.0, "cartesian: motion time [s]", POSITIVE)
-    order: int = _f(3, "cartesian: polynomial time-law order (3, 5 or 7)", one_of(3, 5, 7))
-    C0_x: float = _f(-0.100, "cartesian: start x [m]", FINITE)
-    C0_y: float = _f(0.460, "cartesian: start y [m]", FINITE)
-    Cf_x: float = _f(0.400, "cartesian: end x [m]", FINITE)
-    Cf_y: float = _f(0.460, "cartesian: end y [m]", FINITE)
+    T: float = _f(1.0, "motion time [s]", POSITIVE, scenarios=CARTESIAN)
+    order: int = _f(3, "polynomial time-law order (3, 5 or 7)", one_of(3, 5, 7),
+                    scenarios=CARTESIAN)
+    C0_x: float = _f(-0.100, "start x [m]", FINITE, scenarios=CARTESIAN)
+    C0_y: float = _f(0.460, "start y [m]", FINITE, scenarios=CARTESIAN)
+    Cf_x: float = _f(0.400, "end x [m]", FINITE, scenarios=CARTESIAN)
+    Cf_y: float = _f(0.460, "end y [m]", FINITE, scenarios=CARTESIAN)
     # observer scenario
-    impulse: float = _f(0.5, "observer: impulse torque amplitude [N m] (tau1 +a on 0-10 ms, "
-                             "tau2 -a on 20-30 ms)", FINITE)
+    impulse: float = _f(0.5, "impulse torque amplitude [N m] (tau1 +a on 0-10 ms, "
+                             "tau2 -a on 20-30 ms)", FINITE, scenarios=OBSERVER)
     # controller
-    Hp: int = _f(10, "prediction horizon [samples]", HORIZON)
-    Hc: int = _f(5, "control horizon [samples], 1 <= Hc <= Hp", HORIZON)
-    w_u1: float = _f(3000.0, "weight on u1", NON_NEGATIVE)
-    w_u18: float = _f(2000.0, "weight on u18", NON_NEGATIVE)
-    w_q1: float = _f(4000.0, "weight on q1", NON_NEGATIVE)
-    w_q2: float = _f(7000.0, "weight on q2", NON_NEGATIVE)
+    Hp: int = _f(10, "prediction horizon [samples]", HORIZON, scenarios=CLOSED_LOOP)
+    Hc: int = _f(5, "control horizon [samples], 1 <= Hc <= Hp", HORIZON, scenarios=CLOSED_LOOP)
+    w_u1: float = _f(3000.0, "weight on u1", NON_NEGATIVE, scenarios=CLOSED_LOOP)
+    w_u18: float = _f(2000.0, "weight on u18", NON_NEGATIVE, scenarios=CLOSED_LOOP)
+    w_q1: float = _f(4000.0, "weight on q1", NON_NEGATIVE, scenarios=CLOSED_LOOP)
+    w_q2: float = _f(7000.0, "weight on q2", NON_NEGATIVE, scenarios=CLOSED_LOOP)
     w_tau: float = _f(0.1, "weight on each torque (w_tau or w_dtau > 0: the QP must be "
-                           "strictly convex)", NON_NEGATIVE)
-    w_dtau: float = _f(0.1, "weight on each torque increment", NON_NEGATIVE)
+                           "strictly convex)", NON_NEGATIVE, scenarios=CLOSED_LOOP)
+    w_dtau: float = _f(0.1, "weight on each torque increment", NON_NEGATIVE, scenarios=CLOSED_LOOP)
     w_ee: float = _f(0.0, "weight on each end-effector coordinate error C - C_D (x and y) "
                           "[per m]; 0 (default): the cost weighs u1, u18, q1, q2 only, as in the "
                           "paper; > 0 adds the end effector to the controlled outputs (schedule "
-                          "'fixed' only)", NON_NEGATIVE)
+                          "'fixed' only)", NON_NEGATIVE, scenarios=CLOSED_LOOP)
     weight_convention: str = _f("matlab", "weights enter squared ('matlab') or as given "
-                                          "('unsquared')", one_of(*WEIGHT_CONVENTIONS))
-    lookahead: bool = _f(True, "reference lookahead (future set-points over the horizon)")
+                                          "('unsquared')", one_of(*WEIGHT_CONVENTIONS),
+                                scenarios=CLOSED_LOOP)
+    lookahead: bool = _f(True, "reference lookahead (future set-points over the horizon)",
+                         scenarios=CLOSED_LOOP)
     T_ref: float = _f(0.0, "reference-trajectory time constant, paper Eq. 10 [s]; 0 = set-point",
-                      NON_NEGATIVE)
-    tau_max: float = _f(INF, "torque bound |tau| <= tau_max [N m] (inf: none)", POSITIVE_OR_INF)
+                      NON_NEGATIVE, scenarios=CLOSED_LOOP)
+    tau_max: float = _f(INF, "torque bound |tau| <= tau_max [N m] (inf: none)", POSITIVE_OR_INF,
+                        scenarios=CLOSED_LOOP)
     dtau_max: float = _f(INF, "torque increment bound per sample [N m] (inf: none)",
-                         POSITIVE_OR_INF)
+                         POSITIVE_OR_INF, scenarios=CLOSED_LOOP)
     design_dq1_deg: float = _f(0.0, "linearization pose of the fixed design: q1 = home + this "
                                     "[deg]", HALF_TURN)
     design_dq2_deg: float = _f(0.0, "linearization pose of the fixed design: q2 = home + this "
@@ -228,13 +242,15 @@ class Settings:
                                 "(designs along the reference); nearest one is used; 'ltv' "
                                 "(time-varying prediction along the reference over the "
                                 "horizon, path designs, pycontroller.scheduling); at most "
-                                f"{MAX_DESIGNS} designs", one_of(*SCHEDULES))
-    schedule_step_deg: float = _f(5.0, "grid/path spacing of the design poses [deg]", POSITIVE)
+                                f"{MAX_DESIGNS} designs", one_of(*SCHEDULES), scenarios=CLOSED_LOOP)
+    schedule_step_deg: float = _f(5.0, "grid/path spacing of the design poses [deg]", POSITIVE,
+                                  scenarios=CLOSED_LOOP)
     schedule_from: str = _f("estimate", "pose that selects the design: 'estimate' or "
-                                        "'reference'", one_of(*SCHEDULE_SOURCES))
+                                        "'reference'", one_of(*SCHEDULE_SOURCES),
+                            scenarios=CLOSED_LOOP)
     schedule_interpolate: bool = _f(False, "grid/path: blend the models and MPC laws of the "
                                            "neighbouring design poses instead of the nearest "
-                                           "(pycontroller.scheduling)")
+                                           "(pycontroller.scheduling)", scenarios=CLOSED_LOOP)
     obs_meas_std: float = _f(1e-5, "observer's measurement-noise std on u1, u18, q1, q2 [rad] "
                                    "(Kalman tuning; 1e-6 makes the fixed design diverge)",
                              POSITIVE)
@@ -251,21 +267,24 @@ class Settings:
                                     "nominal (1: the nominal model)", POSITIVE)
     deformation_ff: bool = _f(False, "references of u1, u18 = quasi-static strain of the "
                                      "reference acceleration at the pose instead of 0 "
-                                     "(pycontroller.scheduling; beyond the paper)")
+                                     "(pycontroller.scheduling; beyond the paper)",
+                              scenarios=CLOSED_LOOP)
     model_bank: int = _f(0, "models on each side of the fixed design in the identifying "
                             "model bank: designs with E x model_bank_ratio^i, i = -n..n; the "
                             "controller takes the one whose predictor matches the measured "
                             "outputs best (pycontroller.model_bank; schedule 'fixed' only; "
-                            "0: off)", Allowed(lo=0, hi=MAX_BANK))
+                            "0: off)", Allowed(lo=0, hi=MAX_BANK), scenarios=CLOSED_LOOP)
     model_bank_ratio: float = _f(1.05, "ratio of Young's moduli of neighbouring bank models "
-                                       "(> 1)", Allowed(lo=1.0, lo_open=True, hi=2.0))
+                                       "(> 1)", Allowed(lo=1.0, lo_open=True, hi=2.0),
+                                 scenarios=CLOSED_LOOP)
     model_bank_memory: float = _f(0.1, "forgetting time of the bank's prediction-error "
-                                        "scores [s]", POSITIVE)
+                                        "scores [s]", POSITIVE, scenarios=CLOSED_LOOP)
     model_bank_warmup: float = _f(0.05, "no bank switch before this time from the start [s]",
-                                  NON_NEGATIVE)
+                                  NON_NEGATIVE, scenarios=CLOSED_LOOP)
     model_bank_switch: float = _f(2.0, "the controller switches to the best bank model when "
                                         "the active model's score exceeds the best one's by "
-                                        "this factor (>= 1; hysteresis)", Allowed(lo=1.0))
+                                        "this factor (>= 1; hysteresis)", Allowed(lo=1.0),
+                                  scenarios=CLOSED_LOOP)
     # plant (FMU instance) mismatch and integrator
     plant_E_scale: float = _f(1.0, "plant Young's modulus / nominal (controller keeps nominal)",
                               POSITIVE)
@@ -302,10 +321,13 @@ class Settings:
     elastic_bound: float = _f(0.05, "stop if |u1| or |u18| exceeds this (divergence) [rad]",
                               POSITIVE_OR_INF)
     joint_error_bound: float = _f(0.5, "stop if |qD - q| exceeds this on a joint [rad]",
-                                  POSITIVE_OR_INF)
-    k2_start: float = _f(0.9, "start of the k2 window [s] (paper Eq. 30: 0.9 s)", NON_NEGATIVE)
-    k2_end: float = _f(1.0, "end of the k2 window [s] (paper Eq. 30: 1 s)", NON_NEGATIVE)
-    frozen_check: bool = _f(True, "report the frozen-loop spectral radius at the final pose")
+                                  POSITIVE_OR_INF, scenarios=CLOSED_LOOP)
+    k2_start: float = _f(0.9, "start of the k2 window [s] (paper Eq. 30: 0.9 s)", NON_NEGATIVE,
+                         scenarios=CLOSED_LOOP)
+    k2_end: float = _f(1.0, "end of the k2 window [s] (paper Eq. 30: 1 s)", NON_NEGATIVE,
+                       scenarios=CLOSED_LOOP)
+    frozen_check: bool = _f(True, "report the frozen-loop spectral radius at the final pose",
+                            scenarios=CLOSED_LOOP)
     fmu: str = _f(str(DEFAULT_FMU), "path of the FMU (built by python -m fmu_build)")
 
     def replace(self, **changes: Any) -> Settings:
@@ -330,11 +352,35 @@ def field_help() -> list[tuple[str, str, str]]:
     out = []
     for f in FIELDS.values():
         help_ = f.metadata.get("help", "")
+        if f.metadata.get("scenarios"):
+            help_ = f"{', '.join(f.metadata['scenarios'])}: {help_}"
         allowed = f.metadata.get("allowed")
         if allowed is not None and not allowed.choices:
             help_ += f"; {allowed.describe(_HINTS[f.name] is int)}"
         out.append((f.name, repr(f.default), help_))
     return out
+
+
+def applies_to(name: str) -> tuple[str, ...]:
+    """The scenarios the setting ``name`` applies to (its field's ``scenarios``; all if none
+    are declared)."""
+    return FIELDS[name].metadata.get("scenarios") or tuple(SCENARIOS)
+
+
+def not_applying(scenario: str, keys: typing.Iterable[str]) -> list[str]:
+    """The known settings among ``keys`` that do nothing in ``scenario`` (in their order)."""
+    return [k for k in keys if k in FIELDS and scenario not in applies_to(k)]
+
+
+def check_applies(scenario: str, keys: typing.Iterable[str]) -> None:
+    """Refuse (:class:`SettingsError`, one line) settings given for ``scenario`` that do not
+    apply to it, e.g. ``T`` (the cartesian scenario's) in a joint run."""
+    bad = not_applying(scenario, keys)
+    if bad:
+        where = ", ".join(applies_to(bad[0]))
+        more = f" (and {', '.join(map(repr, bad[1:]))})" if len(bad) > 1 else ""
+        raise SettingsError(f"setting {bad[0]!r}{more} does not apply to the {scenario} "
+                            f"scenario: it is a setting of {where} only; remove it")
 
 
 def _coerce(name: str, value: Any) -> Any:
@@ -535,7 +581,11 @@ def load_toml(path: str | pathlib.Path) -> dict[str, Any]:
     Raises:
         SettingsError: missing, unreadable, too large, not UTF-8 text, or not valid TOML.
     """
+    if not str(path).strip():
+        raise SettingsError("--config is empty: give a TOML file")
     p = pathlib.Path(path)
+    if p.is_dir():
+        raise SettingsError(f"config file {p} is a directory, not a TOML file")
     if not p.is_file():
         raise SettingsError(f"config file {p} not found")
     try:
@@ -556,7 +606,34 @@ def load_toml(path: str | pathlib.Path) -> dict[str, Any]:
         raise SettingsError(f"config file {p} is not valid TOML: {exc}") from None
     out: dict[str, Any] = {}
     _flatten(data, out)
+    for k, v in out.items():
+        problem = _toml_type_problem(k, v)
+        if problem:
+            raise SettingsError(f"config file {p}: setting {k!r} {problem}, got {v!r} "
+                                f"(a TOML {_TOML_TYPES.get(type(v), type(v).__name__)})")
     return out
+
+
+#: The TOML type of a parsed value, in words.
+_TOML_TYPES = {bool: "boolean", int: "integer", float: "float", str: "string"}
+
+
+def _toml_type_problem(name: str, value: Any) -> str | None:
+    """Why the TOML value ``value`` has the wrong type for the setting ``name``, or None
+    (unknown names: :func:`make_settings` refuses them). TOML is typed: an integer is a
+    number, but a string is no number or boolean and a float no integer."""
+    if name not in FIELDS:
+        return None
+    tp = _HINTS[name]
+    if tp is bool:
+        return None if isinstance(value, bool) else "must be a boolean (true or false)"
+    if tp is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+        return None if ok else "must be an integer (no quotes, no decimal point)"
+    if tp is float:
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        return None if ok else "must be a number (no quotes; no limit is written inf)"
+    return None if isinstance(value, str) else "must be a string (in quotes)"
 
 
 def parse_assignments(pairs: list[str]) -> dict[str, str]:

@@ -103,6 +103,19 @@ def main(args: argparse.Namespace) -> int:
         return _run(args)
 
 
+def _check_paths(args: argparse.Namespace, md: pathlib.Path, fig_dir: pathlib.Path
+                 ) -> pathlib.Path | None:
+    """Refuse (``OutputError``, one line) a cache, figure directory or (``report``) Markdown
+    file that cannot be written, before any run; the cache directory (None: the default)."""
+    from cosim.outputs import check_dir, check_out_file
+
+    cache = None if args.cache is None else check_dir(args.cache, "--cache")
+    check_dir(fig_dir, "--fig-dir")
+    if args.cmd == "report":
+        check_out_file(md, "--out")
+    return cache
+
+
 def _run(args: argparse.Namespace) -> int:
     """``main`` within the cluster chosen by ``--scheduler``."""
     from cosim.settings import SettingsError, parse_assignments
@@ -114,7 +127,7 @@ def _run(args: argparse.Namespace) -> int:
     if pairing and getattr(args, "docs", False):
         raise SettingsError("--docs writes the committed report of the paper's pairing: not "
                             "with --set")
-    cache = pathlib.Path(args.cache) if args.cache else None
+    cache = _check_paths(args, md, fig_dir)
     fig_dir.mkdir(parents=True, exist_ok=True)
     progress = not args.quiet and sys.stderr.isatty()  # a bar in a log file is noise
     if args.cmd == "study":
