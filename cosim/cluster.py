@@ -94,10 +94,13 @@ def use_scheduler(address: str | None) -> Iterator[None]:
     """Within the block, batches go to the scheduler at ``address`` (None: no change).
 
     Raises:
-        ClusterError: ``address`` is empty or blank.
+        ClusterError: ``address`` is empty or blank, or its TCP port does not accept a
+            connection (checked at once: nothing is prepared for a cluster that is not there).
     """
     if address is not None and not address.strip():
         raise ClusterError("--scheduler needs an address such as tcp://127.0.0.1:8786")
+    if address:
+        _probe(address.strip(), PROBE_TIMEOUT)
     _override.append(address.strip() if address else None)
     try:
         yield
@@ -105,12 +108,29 @@ def use_scheduler(address: str | None) -> Iterator[None]:
         _override.pop()
 
 
+@contextlib.contextmanager
+def _workers_ignore_sigint() -> Iterator[None]:
+    """Ignore SIGINT while the worker processes are started, so they inherit that: a Ctrl-C
+    (sent to the whole process group) reaches this process alone, which closes the cluster,
+    instead of every worker printing its traceback."""
+    import signal
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def _start_local(n: int) -> tuple[Client, Any]:
     import dask
     from distributed import Client, LocalCluster
 
     try:
-        with dask.config.set(LOCAL_CONFIG):
+        with dask.config.set(LOCAL_CONFIG), _workers_ignore_sigint():
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    host="127.0.0.1", dashboard_address="127.0.0.1:0")
     except Exception as exc:  # e.g. a script without a main guard: its workers re-run it
@@ -136,10 +156,35 @@ def connect_timeout() -> float:
     return float(parse_timedelta(dask.config.get("distributed.comm.timeouts.connect"), "s"))
 
 
+#: Longest wait for the scheduler's TCP port to accept a connection [s] (a refused port
+#: answers at once; a host that drops the packets is given this long).
+PROBE_TIMEOUT = 5.0
+
+
+def _probe(address: str, wait: float) -> None:
+    """Refuse (:class:`ClusterError`) a scheduler whose TCP port does not accept a connection,
+    before a Dask client waits for it (its retries take the whole ``connect_timeout``)."""
+    import socket
+
+    from distributed.comm import get_address_host_port
+
+    try:
+        host, port = get_address_host_port(address)
+    except (ValueError, NotImplementedError, TypeError):
+        return  # not a TCP address: Dask's own timeout applies
+    try:
+        socket.create_connection((host, port), timeout=min(wait, PROBE_TIMEOUT)).close()
+    except OSError as exc:
+        raise ClusterError(f"cannot reach the Dask scheduler at {address}: "
+                           f"{exc.strerror or exc} (start one with `dask scheduler`, see "
+                           "docs/cosim.md)") from None
+
+
 def _connect(address: str) -> Client:
     from distributed import Client
 
     wait = connect_timeout()
+    _probe(address, wait)
     try:
         client = Client(address, timeout=wait, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:

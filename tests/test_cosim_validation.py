@@ -1,11 +1,12 @@
 """Every setting is checked before anything runs, from the settings' one description; FMU load
-failures are run failures that leave nothing behind."""
+files that cannot be loaded are refused before anything runs and leave nothing behind."""
 
 from __future__ import annotations
 
 import math
 import os
 import pathlib
+import re
 import tempfile
 import typing
 import zipfile
@@ -21,7 +22,9 @@ from cosim.settings import (
     Allowed,
     Settings,
     SettingsError,
+    load_toml,
     make_settings,
+    parse_assignments,
     validate,
 )
 
@@ -62,11 +65,11 @@ def test_limits_are_enforced_at_the_edges(name: str) -> None:
 
 
 @pytest.mark.parametrize(("sets", "fragment"), [
-    (["T=inf"], "'T' must be a finite number > 0"),
+    (["ramp_time=inf"], "'ramp_time' must be a finite number > 0"),
     (["duration=nan"], "'duration' must be a finite number"),
     (["k2_start=nan"], "'k2_start' must be a finite number >= 0"),
     (["dq1_deg=nan"], "'dq1_deg' must be a finite number >= -180"),
-    (["impulse=nan"], "'impulse' must be a finite number"),
+    (["T_ref=nan"], "'T_ref' must be a finite number >= 0"),
     (["torque_psd=inf"], "'torque_psd' must be a finite number > 0"),
     (["design_dq1_deg=nan"], "'design_dq1_deg' must be a finite number"),
     (["seed=-1"], "'seed' must be an integer >= 0"),
@@ -77,7 +80,7 @@ def test_limits_are_enforced_at_the_edges(name: str) -> None:
     (["dq1_deg=170"], "leaves the workspace"),
     (["design_dq1_deg=170"], "design pose"),
     (["Hp=1e3"], "'Hp' must be of type int"),
-    (["T=1e400"], "'T' must be a finite number > 0"),
+    (["ramp_time=1e400"], "'ramp_time' must be a finite number > 0"),
     (["plant_integrator_tol=0"], "'plant_integrator_tol' must be < 0 (the FMU's default) or "
                                  "in [1e-14, 0.01], got 0.0"),
     (["plant_integrator_tol=0.5"], "'plant_integrator_tol' must be < 0"),
@@ -113,9 +116,16 @@ def test_cartesian_line_through_the_unreachable_core_is_refused(
 @pytest.mark.parametrize(("content", "fragment"), [
     (b"\x00\x01\xff\xfe\x80binary", "is not UTF-8 text"),
     (b"Hp = = 3\n", "is not valid TOML"),
-    (b"Hp = [1, 2]\n", "'Hp' must be of type int"),
-    (b"T = nan\n", "'T' must be a finite number > 0"),
+    (b"Hp = [1, 2]\n", "'Hp' must be an integer"),
+    (b"ramp_time = nan\n", "'ramp_time' must be a finite number > 0"),
     (b"[a]\nHp = 3\n[b]\nHp = 4\n", "given twice"),
+    # TOML is typed: a string is no number or boolean, a float no integer
+    (b'duration = "0.01"\n', "'duration' must be a number (no quotes"),
+    (b'lookahead = "false"\n', "'lookahead' must be a boolean (true or false), got 'false'"),
+    (b"Hp = 12.0\n", "'Hp' must be an integer (no quotes, no decimal point), got 12.0"),
+    (b"seed = true\n", "'seed' must be an integer"),
+    (b"plant_elements = 2\n", "'plant_elements' must be a string"),
+    (b"T = 0.5\n", "'T' does not apply to the joint scenario"),
 ])
 def test_cli_refuses_bad_config_files(content: bytes, fragment: str, tmp_path: pathlib.Path,
                                       capsys: pytest.CaptureFixture[str]) -> None:
@@ -124,6 +134,20 @@ def test_cli_refuses_bad_config_files(content: bytes, fragment: str, tmp_path: p
     assert main(["run", "joint", "--config", str(cfg), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1 and fragment in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_typed_toml_values_of_the_right_type_are_taken(tmp_path: pathlib.Path) -> None:
+    """An integer where a number is expected, inf and a mesh string are TOML values of the
+    right type; ``--set`` values stay text, coerced."""
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('duration = 1\ntau_max = inf\nHp = 12\nlookahead = false\n'
+                   'model_elements = "1,2,2,1"\n')
+    values = load_toml(cfg)
+    s = make_settings(values, check_fmu=False)
+    assert (s.duration, s.tau_max, s.Hp, s.lookahead) == (1.0, math.inf, 12, False)
+    s = make_settings(parse_assignments(["Hp=12", "lookahead=false"]), check_fmu=False)
+    assert (s.Hp, s.lookahead) == (12, False)
 
 
 @pytest.mark.parametrize("schedule", ["grid", "path", "ltv"])
@@ -169,36 +193,65 @@ def _rewrite(src: pathlib.Path, dst: pathlib.Path, drop: str = "", extra: str = 
             zout.writestr(zipfile.ZipInfo(extra), b"outside the unzip directory")
 
 
+def _stored_copy(src: pathlib.Path, dst: pathlib.Path) -> None:
+    """Copy the FMU ``src`` to ``dst`` uncompressed, then flip a byte inside the binary's
+    data: the archive stays readable and its member fails its CRC check."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_STORED) as zout:
+        for item in zin.infolist():
+            zout.writestr(item.filename, zin.read(item.filename), zipfile.ZIP_STORED)
+    with zipfile.ZipFile(dst) as z:
+        info = next(i for i in z.infolist() if i.filename.startswith("binaries/linux64/"))
+    raw = bytearray(dst.read_bytes())
+    head = raw[info.header_offset:info.header_offset + 30]
+    start = info.header_offset + 30 + int.from_bytes(head[26:28], "little") + \
+        int.from_bytes(head[28:30], "little")
+    raw[start + info.file_size // 2] ^= 0xFF
+    dst.write_bytes(bytes(raw))
+
+
+#: Each broken FMU and what its one-line refusal says.
+BAD_FMUS = {"absolute path": "outside its directory",
+            "no linux64 binary": "has no binary for this platform (binaries/linux64/",
+            "not a zip": "is not a zip archive",
+            "truncated": "is not a zip archive, or a truncated one",
+            "bad CRC": "fails the CRC check",
+            "bad deflate": "does not decompress"}
+
+
 @pytest.fixture()
 def bad_fmus(tmp_path: pathlib.Path) -> dict[str, pathlib.Path]:
     if not DEFAULT_FMU.is_file():
         pytest.fail("dist/FlexibleFiveBar.fmu missing: run `make fmu` first")
-    out = {"absolute path": tmp_path / "abs.fmu", "no linux64 binary": tmp_path / "nobin.fmu",
-           "not a zip": tmp_path / "text.fmu"}
+    out = {k: tmp_path / f"{k.replace(' ', '_')}.fmu" for k in BAD_FMUS}
     _rewrite(DEFAULT_FMU, out["absolute path"], extra="/tmp/cosim-evil/x.txt")
     _rewrite(DEFAULT_FMU, out["no linux64 binary"], drop="binaries/linux64/")
     out["not a zip"].write_text("this is not an FMU\n")
+    good = DEFAULT_FMU.read_bytes()
+    out["truncated"].write_bytes(good[:len(good) * 2 // 3])
+    _stored_copy(DEFAULT_FMU, out["bad CRC"])
+    with zipfile.ZipFile(DEFAULT_FMU) as z:  # a byte of the compressed binary flipped
+        info = next(i for i in z.infolist() if i.filename.startswith("binaries/linux64/"))
+    raw = bytearray(good)
+    raw[info.header_offset + 30 + len(info.filename) + len(info.extra) + 100] ^= 0xFF
+    out["bad deflate"].write_bytes(bytes(raw))
     return out
 
 
-@pytest.mark.parametrize("kind", ["absolute path", "no linux64 binary", "not a zip"])
-def test_fmu_load_failure_is_a_run_failure_and_leaves_no_files(
+@pytest.mark.parametrize("kind", list(BAD_FMUS))
+def test_a_broken_fmu_file_is_refused_before_anything_runs(
         kind: str, bad_fmus: dict[str, pathlib.Path], tmp_path: pathlib.Path,
         monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
-    """The CLI reports it like any run failure (exit 1, one line), keeps an earlier record of
-    the same name, and removes the extracted files."""
+    """One line ``error: fmu FILE ...`` naming the problem, exit 2, no summary, no temporary
+    path; an earlier record of the same name is kept and nothing is extracted."""
     from cosim.master import run
 
     scratch = tmp_path / "tmp"
     scratch.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(scratch))
-    res = run(make_settings({"scenario": "joint", "duration": 0.01, "frozen_check": False,
-                             "fmu": str(bad_fmus[kind])}))
-    assert res.status == "failed" and res.failure == "fmu", res.message
-    assert "\n" not in res.message
-    assert list(scratch.iterdir()) == []  # the extraction directory is gone
-    assert not pathlib.Path("/tmp/cosim-evil").exists()
-
+    with pytest.raises(SettingsError, match=re.escape(BAD_FMUS[kind])):
+        run(make_settings({"scenario": "joint", "duration": 0.01, "frozen_check": False,
+                           "fmu": str(bad_fmus[kind])}))
+    assert list(scratch.iterdir()) == []
     out = tmp_path / "out"
     out.mkdir()
     good = {"joint.csv": b"t\n0\n", "joint.json": b"{}"}  # stands for an earlier record
@@ -206,12 +259,34 @@ def test_fmu_load_failure_is_a_run_failure_and_leaves_no_files(
         (out / n).write_bytes(b)
     code = main(["run", "joint", "--set", f"fmu={bad_fmus[kind]}", "--set", "duration=0.01",
                  "--out", str(out), "--quiet", "--no-plots"])
-    assert code == 1
-    err = capsys.readouterr().err
-    assert err.startswith("RUN FAILED (fmu): ") and err.count("\n") == 1, err
-    assert "no files written" in err
+    assert code == 2
+    cap = capsys.readouterr()
+    assert cap.out == ""  # no summary of placeholders
+    assert cap.err == f"error: fmu {bad_fmus[kind]} " + cap.err.split(" ", 3)[3], cap.err
+    assert cap.err.count("\n") == 1 and BAD_FMUS[kind] in cap.err, cap.err
+    assert str(scratch) not in cap.err and tempfile.gettempdir() not in cap.err.replace(
+        str(tmp_path), "")
     assert {p.name: p.read_bytes() for p in out.iterdir()} == good
     assert list(scratch.iterdir()) == []
+    assert not pathlib.Path("/tmp/cosim-evil").exists()
+
+
+@pytest.mark.parametrize("kind", ["absolute path", "no linux64 binary", "not a zip"])
+def test_the_plant_removes_what_it_extracted_from_a_broken_fmu(
+        kind: str, bad_fmus: dict[str, pathlib.Path], tmp_path: pathlib.Path,
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """Loaded without the check (``FmuPlant`` directly), a broken FMU fails with FmuError
+    and leaves no extraction directory."""
+    from cosim.fmu_plant import FmuError, FmuPlant
+    from fmu_build.model.plant import home_q
+
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    with pytest.raises(FmuError):
+        FmuPlant(str(bad_fmus[kind]), home_q())
+    assert list(scratch.iterdir()) == []
+    assert not pathlib.Path("/tmp/cosim-evil").exists()
 
 
 def test_validation_is_cheap_for_the_default_and_bounded_for_schedules() -> None:
