@@ -110,19 +110,23 @@ def use_scheduler(address: str | None) -> Iterator[None]:
 
 @contextlib.contextmanager
 def _workers_ignore_sigint() -> Iterator[None]:
-    """Ignore SIGINT while the worker processes are started, so they inherit that: a Ctrl-C
-    (sent to the whole process group) reaches this process alone, which closes the cluster,
-    instead of every worker printing its traceback."""
+    """Ignore SIGINT while the cluster's worker processes are started, so they inherit
+    that: a Ctrl-C (sent to the whole process group) reaches this process alone, which closes
+    the cluster, instead of every worker printing its traceback. SIGINT is also blocked
+    meanwhile, so one that comes during the start is kept (the kernel queues a blocked
+    signal even while it is ignored) and delivered once the handler is back."""
     import signal
 
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, old)
+        signal.signal(signal.SIGINT, handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
 def _start_local(n: int) -> tuple[Client, Any]:

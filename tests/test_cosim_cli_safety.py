@@ -350,3 +350,244 @@ def test_libcosim_example_of_the_docs_is_quiet(fmu: str) -> None:
                          timeout=120)
     assert res.returncode == 0, res.stderr
     assert res.stdout == "" and res.stderr == "", (res.stdout + res.stderr)[:2000]
+
+
+# --- bad paths, refused before any work ----------------------------------------------------------
+
+def _root_sees(monkeypatch: pytest.MonkeyPatch, *read_only: pathlib.Path) -> None:
+    """As root writes anywhere, make the permission check see what a user sees."""
+    if os.geteuid() == 0:
+        real = os.access
+        monkeypatch.setattr(os, "access", lambda p, m, *a, **k: False if pathlib.Path(p) in
+                            read_only else real(p, m, *a, **k))
+
+
+def _one_line_refusal(argv: list[str], fragment: str, capsys: pytest.CaptureFixture[str]
+                      ) -> None:
+    t0 = time.perf_counter()
+    assert main(argv) == 2, argv
+    assert time.perf_counter() - t0 < 10, argv  # refused before the runs, not after them
+    cap = capsys.readouterr()
+    assert cap.err.startswith("error: ") and cap.err.count("\n") == 1, cap.err
+    assert fragment in cap.err, cap.err
+    assert cap.out == ""
+
+
+def test_empty_out_is_refused_and_nothing_is_written(tmp_path: pathlib.Path) -> None:
+    """``--out ''`` would be the current directory: refused, nothing written there."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    p = subprocess.run([PY, "-m", "cosim", "run", "joint", "--out", "", "--set",
+                        "duration=0.01", "--quiet"], cwd=tmp_path, env=env,
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2, (p.stdout, p.stderr)
+    assert p.stderr == "error: --out is empty: give a directory (e.g. --out .)\n"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_cache_that_is_a_file_or_unwritable_is_refused(tmp_path: pathlib.Path,
+                                                       monkeypatch: pytest.MonkeyPatch,
+                                                       capsys: pytest.CaptureFixture[str]
+                                                       ) -> None:
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    _root_sees(monkeypatch, ro)
+    out, figs = tmp_path / "out", tmp_path / "figs"
+    cases = {a_file: "--cache " + str(a_file) + " exists and is not a directory",
+             ro: "is not writable", ro / "sub": "cannot be created", "": "--cache is empty"}
+    for cache, fragment in cases.items():
+        _one_line_refusal(["run", "joint", "--out", str(out), "--cache", str(cache),
+                           "--quiet"], fragment, capsys)
+        _one_line_refusal(["study", "lookahead", "--reduced", "--quiet", "--cache", str(cache),
+                           "--fig-dir", str(figs)], fragment, capsys)
+    assert not out.exists() and not figs.exists() and list(ro.iterdir()) == []
+
+
+def test_figure_dir_and_report_file_that_cannot_be_written_are_refused(
+        tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    _root_sees(monkeypatch, ro)
+    cache = tmp_path / "cache"
+    for figs, fragment in {a_file: "--fig-dir " + str(a_file) + " exists and is not a dir",
+                           ro / "f": "--fig-dir " + str(ro / "f") + " cannot be created",
+                           "": "--fig-dir is empty"}.items():
+        _one_line_refusal(["study", "lookahead", "--reduced", "--quiet", "--cache", str(cache),
+                           "--fig-dir", str(figs)], fragment, capsys)
+        _one_line_refusal(["report", "--reduced", "--quiet", "--cache", str(cache),
+                           "--out", str(tmp_path / "r.md"), "--fig-dir", str(figs)], fragment,
+                          capsys)
+    for md, fragment in {tmp_path: "is a directory, not a file",
+                         ro / "r.md": "is not writable", a_file / "r.md": "is not a directory",
+                         "": "--out is empty"}.items():
+        _one_line_refusal(["report", "--reduced", "--quiet", "--cache", str(cache), "--out",
+                           str(md), "--fig-dir", str(tmp_path / "figs")], fragment, capsys)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "ro"]
+    assert list(ro.iterdir()) == []
+
+
+def test_config_that_is_a_directory_says_so(tmp_path: pathlib.Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    _one_line_refusal(["run", "joint", "--config", str(tmp_path), "--out",
+                       str(tmp_path / "out")],
+                      f"config file {tmp_path} is a directory, not a TOML file", capsys)
+    _one_line_refusal(["run", "joint", "--config", "", "--out", str(tmp_path / "out")],
+                      "--config is empty", capsys)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_run_refused_or_interrupted_at_its_start_leaves_no_out_directory(
+        tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """A refusal found when the run starts (e.g. the FMU of a refined plant cannot be
+    built) and an interrupt before the first step remove the directories the run created,
+    and keep the ones that were there."""
+    import cosim.runner
+    from cosim.settings import SettingsError
+
+    def refused(*a, **k):
+        raise SettingsError("building the plant FMU failed")
+
+    def interrupted(s, *a, **k):
+        return RunResult(s, "interrupted", "interrupted", "interrupted by SIGINT before the "
+                         "first step", Recorder(1).columns,
+                         np.zeros((0, len(Recorder(1).columns))), {}, {}), False
+
+    there = tmp_path / "there"
+    there.mkdir()
+    (there / "keep.txt").write_text("x")
+    for fake, code in ((refused, 2), (interrupted, 130)):
+        monkeypatch.setattr(cosim.runner, "run_one", fake)
+        for out in (tmp_path / "new" / "deeper", there):
+            assert main(["run", "joint", "--out", str(out), "--quiet"]) == code
+            capsys.readouterr()
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["there"]
+        assert [p.name for p in there.iterdir()] == ["keep.txt"]
+
+
+# --- settings that do not apply ------------------------------------------------------------------
+
+@pytest.mark.parametrize(("argv", "fragment"), [
+    (["run", "joint", "--set", "T=0.5"],
+     "setting 'T' does not apply to the joint scenario: it is a setting of cartesian only"),
+    (["run", "joint", "--set", "impulse=-5"],
+     "setting 'impulse' does not apply to the joint scenario: it is a setting of observer"),
+    (["run", "observer", "--set", "w_ee=1"],
+     "setting 'w_ee' does not apply to the observer scenario: it is a setting of joint, "
+     "cartesian only"),
+    (["run", "cartesian", "--set", "dq1_deg=10", "--set", "ramp_time=0.3"],
+     "setting 'dq1_deg' (and 'ramp_time') does not apply to the cartesian scenario"),
+    (["run", "observer", "--set", "Hp=12"], "'Hp' does not apply to the observer scenario"),
+])
+def test_settings_that_do_not_apply_are_refused(argv: list[str], fragment: str,
+                                                tmp_path: pathlib.Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    _one_line_refusal([*argv, "--out", str(tmp_path / "out"), "--quiet"], fragment, capsys)
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_help_says_where_a_setting_applies() -> None:
+    from cosim.settings import applies_to, field_help
+
+    helps = {n: h for n, _, h in field_help()}
+    assert helps["T"].startswith("cartesian: ") and helps["impulse"].startswith("observer: ")
+    assert helps["w_ee"].startswith("joint, cartesian: ")
+    assert not helps["plant_E_scale"].startswith(("joint", "cartesian", "observer"))
+    assert applies_to("plant_E_scale") == ("observer", "joint", "cartesian")
+
+
+def test_a_presets_setting_that_does_not_apply_is_left_out_with_a_warning(
+        fmu: str, tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--preset opspace`` (MPC settings) with the open-loop observer scenario runs, with one
+    warning line, and its settings are the defaults there."""
+    from cosim.presets import PRESETS
+    from cosim.settings import not_applying
+
+    code = main(["run", "observer", "--preset", "opspace", "--set", "duration=0.01",
+                 "--out", str(tmp_path), "--no-plots", "--quiet"])
+    assert code == 0
+    err = capsys.readouterr().err
+    assert err.startswith("warning: preset opspace: ") and err.count("\n") == 1, err
+    ignored = not_applying("observer", PRESETS["opspace"].values)
+    assert "w_ee" in ignored and all(k in err for k in ignored), err
+    doc = json.loads((tmp_path / "observer.json").read_text())
+    assert doc["settings"]["w_ee"] == Settings().w_ee
+
+
+def test_an_explicit_plant_mesh_that_contradicts_the_fmu_is_refused(
+        fmu: str, tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """An FMU stating the mesh 2,2,2,2 with ``plant_elements`` set to the default mesh: the
+    file's mesh does not silently win."""
+    import zipfile
+
+    other = tmp_path / "other.fmu"
+    with zipfile.ZipFile(fmu) as zin, zipfile.ZipFile(other, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "documentation/model_info.json":
+                info = json.loads(data)
+                info["elements"] = [2, 2, 2, 2]
+                data = json.dumps(info).encode()
+            zout.writestr(item, data)
+    out = tmp_path / "out"
+    for given in (["--set", "plant_elements=1,2,2,1"], ["--config", str(tmp_path / "c.toml")]):
+        (tmp_path / "c.toml").write_text('plant_elements = "1,2,2,1"\n')
+        _one_line_refusal(["run", "joint", "--set", f"fmu={other}", *given, "--out", str(out),
+                           "--quiet"], f"fmu {other} is the mesh 2,2,2,2, plant_elements is "
+                           "1,2,2,1: set one of them", capsys)
+    assert not out.exists()
+
+
+# --- failures say what happened ---------------------------------------------------------------
+
+def test_an_unreachable_scheduler_is_refused_at_once(tmp_path: pathlib.Path) -> None:
+    import socket
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    t0 = time.perf_counter()
+    p = subprocess.run([PY, "-m", "cosim", "study", "lookahead", "--reduced", "--quiet",
+                        "--scheduler", f"tcp://127.0.0.1:{port}", "--cache",
+                        str(tmp_path / "c"), "--fig-dir", str(tmp_path / "f")], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)
+    assert time.perf_counter() - t0 < 20  # Dask's own connect timeout is 30 s
+    assert p.returncode == 2, p.stderr
+    assert p.stderr == (f"error: cannot reach the Dask scheduler at tcp://127.0.0.1:{port}: "
+                        "Connection refused (start one with `dask scheduler`, see "
+                        "docs/cosim.md)\n")
+    assert not (tmp_path / "c").exists()
+
+
+def test_ctrl_c_during_a_study_prints_one_line(tmp_path: pathlib.Path) -> None:
+    """SIGINT to the whole process group (what Ctrl-C does), while the local cluster's
+    workers compute: one line, exit 130, no worker's traceback."""
+    p = subprocess.Popen([PY, "-m", "cosim", "study", "horizon-map", "--quiet",  # minutes
+                          "--cache", str(tmp_path / "c"), "--fig-dir", str(tmp_path / "f")],
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+
+    def workers() -> int:
+        n = 0
+        for task in pathlib.Path(f"/proc/{p.pid}/task").glob("*"):  # any thread's children
+            try:
+                for k in (task / "children").read_text().split():
+                    n += "spawn_main" in pathlib.Path(f"/proc/{k}/cmdline").read_text(
+                        errors="replace")
+            except OSError:
+                continue
+        return n
+
+    _wait_for(lambda: workers() >= 1 or p.poll() is not None, 120, "the workers to start")
+    time.sleep(3.0)  # the workers import and start computing
+    assert p.poll() is None, "the study ended before the interrupt"
+    os.killpg(p.pid, signal.SIGINT)
+    out, err = p.communicate(timeout=90)
+    assert p.returncode == 130, (out, err)
+    assert re.fullmatch(r"interrupted: the runs completed so far are stored in .*; the same "
+                        r"command goes on from there\n", err), err

@@ -72,8 +72,9 @@ def output_paths(args: argparse.Namespace) -> tuple[pathlib.Path, pathlib.Path]:
     if args.jobs is not None and args.jobs < 1:
         raise SettingsError(f"--jobs must be >= 1, got {args.jobs}")
     base = report.DOCS if docs else BUILD_DIRS["reduced" if args.reduced else "full"]
-    md = pathlib.Path(args.out) if getattr(args, "out", None) else base / "results.md"
-    fig_dir = pathlib.Path(args.fig_dir) if getattr(args, "fig_dir", None) else (
+    md = pathlib.Path(args.out) if getattr(args, "out", None) is not None else \
+        base / "results.md"
+    fig_dir = pathlib.Path(args.fig_dir) if getattr(args, "fig_dir", None) is not None else (
         report.FIG_DIR if docs else md.parent / "figures")
     return md, fig_dir
 
@@ -136,9 +137,10 @@ def _check_paths(args: argparse.Namespace, md: pathlib.Path, fig_dir: pathlib.Pa
     from cosim.outputs import check_dir, check_out_file
 
     cache = None if args.cache is None else check_dir(args.cache, "--cache")
-    check_dir(fig_dir, "--fig-dir")
+    given = getattr(args, "fig_dir", None)  # (as given: pathlib reads '' as '.')
+    check_dir(fig_dir if given is None else given, "--fig-dir")
     if args.cmd == "report":
-        check_out_file(md, "--out")
+        check_out_file(md if args.out is None else args.out, "--out")
     return cache
 
 
