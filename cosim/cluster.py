@@ -267,3 +267,22 @@ def close() -> None:
     with _lock:
         _close_locked()
 
+
+def close_interrupted() -> None:
+    """Close after an interrupt (Ctrl-C) without Dask's log lines: the embedded cluster's
+    worker processes are killed first (the runs they compute are abandoned; nothing of them
+    is stored), so none of them reports its cancelled task."""
+    import logging
+    import signal
+
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+    with _lock:
+        cluster = _current.cluster if _current is not None else None
+        if cluster is not None:
+            for nanny in list(getattr(cluster, "workers", {}).values()):
+                pid = getattr(getattr(nanny, "process", None), "pid", None)
+                if pid:
+                    with contextlib.suppress(OSError):
+                        os.kill(pid, signal.SIGKILL)
+        _close_locked()

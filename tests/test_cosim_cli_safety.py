@@ -572,19 +572,11 @@ def test_ctrl_c_during_a_study_prints_one_line(tmp_path: pathlib.Path) -> None:
                          start_new_session=True,
                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
-    def workers() -> int:
-        n = 0
-        for task in pathlib.Path(f"/proc/{p.pid}/task").glob("*"):  # any thread's children
-            try:
-                for k in (task / "children").read_text().split():
-                    n += "spawn_main" in pathlib.Path(f"/proc/{k}/cmdline").read_text(
-                        errors="replace")
-            except OSError:
-                continue
-        return n
-
-    _wait_for(lambda: workers() >= 1 or p.poll() is not None, 120, "the workers to start")
-    time.sleep(3.0)  # the workers import and start computing
+    cache = tmp_path / "c"
+    # the cluster is up and computing once the first run is stored (a Ctrl-C during the
+    # cluster's start, ~2 s, can be lost: the workers are started with SIGINT ignored)
+    _wait_for(lambda: any(cache.glob("*.npz")) or p.poll() is not None, 180,
+              "the first run of the study")
     assert p.poll() is None, "the study ended before the interrupt"
     os.killpg(p.pid, signal.SIGINT)
     out, err = p.communicate(timeout=90)

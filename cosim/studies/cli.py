@@ -104,7 +104,12 @@ def main(args: argparse.Namespace) -> int:
         with use_scheduler(getattr(args, "scheduler", None)):
             return _run(args)
     except KeyboardInterrupt:
-        _quiet_close()
+        from cosim.cluster import close_interrupted
+
+        try:
+            close_interrupted()
+        except KeyboardInterrupt:  # a second Ctrl-C: the exit hooks finish the job
+            pass
         cache = args.cache or "build/run-cache"
         print(f"interrupted: the runs completed so far are stored in {cache}; the same "
               "command goes on from there", file=sys.stderr)
@@ -113,21 +118,6 @@ def main(args: argparse.Namespace) -> int:
 
 #: Exit status of an interrupted ``study``/``report`` (SIGINT), as for ``run``.
 EXIT_INTERRUPTED = 130
-
-
-def _quiet_close() -> None:
-    """Close the cluster after an interrupt without Dask's log lines (its workers got the
-    same SIGINT and are killed)."""
-    import logging
-
-    from cosim.cluster import close
-
-    for name in ("distributed", "tornado", "asyncio"):
-        logging.getLogger(name).setLevel(logging.CRITICAL)
-    try:
-        close()
-    except KeyboardInterrupt:  # a second Ctrl-C: the exit hooks finish the job
-        pass
 
 
 def _check_paths(args: argparse.Namespace, md: pathlib.Path, fig_dir: pathlib.Path
