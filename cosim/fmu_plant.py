@@ -111,7 +111,9 @@ class FmuPlant:
                                    instanceName="cosim")
         except Exception as exc:  # fmpy raises plain exceptions (no binary, wrong binary)
             fmu_unpack.discard(sha)
-            raise FmuError(f"cannot load {p}: {exc}") from exc
+            # (the archive's member, not the process's temporary extraction directory)
+            raise FmuError(f"cannot load {p}: {str(exc).replace(md.directory, p.name)}"
+                           ) from exc
         self._vr_y = [self.vr[n] for n in self.measured]
         self._vr_tau = [self.vr["tau1"], self.vr["tau2"]]
         self._vr_C = [self.vr["xC"], self.vr["yC"]]

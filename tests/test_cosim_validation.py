@@ -283,8 +283,9 @@ def test_the_plant_removes_what_it_extracted_from_a_broken_fmu(
     scratch = tmp_path / "tmp"
     scratch.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(scratch))
-    with pytest.raises(FmuError):
+    with pytest.raises(FmuError) as err:
         FmuPlant(str(bad_fmus[kind]), home_q())
+    assert str(scratch) not in str(err.value)  # no temporary path in the message
     assert list(scratch.iterdir()) == []
     assert not pathlib.Path("/tmp/cosim-evil").exists()
 
