@@ -94,13 +94,10 @@ def use_scheduler(address: str | None) -> Iterator[None]:
     """Within the block, batches go to the scheduler at ``address`` (None: no change).
 
     Raises:
-        ClusterError: ``address`` is empty or blank, or its TCP port does not accept a
-            connection (checked at once: nothing is prepared for a cluster that is not there).
+        ClusterError: ``address`` is empty or blank.
     """
     if address is not None and not address.strip():
         raise ClusterError("--scheduler needs an address such as tcp://127.0.0.1:8786")
-    if address:
-        _probe(address.strip(), PROBE_TIMEOUT)
     _override.append(address.strip() if address else None)
     try:
         yield
@@ -165,9 +162,10 @@ def connect_timeout() -> float:
 PROBE_TIMEOUT = 5.0
 
 
-def _probe(address: str, wait: float) -> None:
-    """Refuse (:class:`ClusterError`) a scheduler whose TCP port does not accept a connection,
-    before a Dask client waits for it (its retries take the whole ``connect_timeout``)."""
+def check_reachable(address: str, wait: float = PROBE_TIMEOUT) -> None:
+    """Refuse (:class:`ClusterError`) a scheduler whose TCP port does not accept a connection
+    within ``wait`` [s], before a Dask client waits for it (its retries take the whole
+    :func:`connect_timeout`)."""
     import socket
 
     from distributed.comm import get_address_host_port
@@ -177,7 +175,7 @@ def _probe(address: str, wait: float) -> None:
     except (ValueError, NotImplementedError, TypeError):
         return  # not a TCP address: Dask's own timeout applies
     try:
-        socket.create_connection((host, port), timeout=min(wait, PROBE_TIMEOUT)).close()
+        socket.create_connection((host, port), timeout=wait).close()
     except OSError as exc:
         raise ClusterError(f"cannot reach the Dask scheduler at {address}: "
                            f"{exc.strerror or exc} (start one with `dask scheduler`, see "
@@ -188,7 +186,7 @@ def _connect(address: str) -> Client:
     from distributed import Client
 
     wait = connect_timeout()
-    _probe(address, wait)
+    check_reachable(address, min(wait, PROBE_TIMEOUT))
     try:
         client = Client(address, timeout=wait, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:

@@ -98,10 +98,13 @@ def main(args: argparse.Namespace) -> int:
     """Dispatch ``study``/``report``; prints the table (study) or the wall time (report).
 
     Returns 0, or :data:`EXIT_RUN_ERRORS` if any run errored (the runs are listed)."""
-    from cosim.cluster import use_scheduler
+    from cosim.cluster import check_reachable, scheduler_address, use_scheduler
 
     try:
         with use_scheduler(getattr(args, "scheduler", None)):
+            address = scheduler_address()
+            if address:  # at once: nothing is prepared for a cluster that is not there
+                check_reachable(address)
             return _run(args)
     except KeyboardInterrupt:
         from cosim.cluster import close_interrupted
