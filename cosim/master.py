@@ -257,7 +257,8 @@ def run(settings: Settings, progress: bool = False,
 
     Args:
         settings: validated :class:`Settings` (raises ``SettingsError`` otherwise, also for a
-            plant the model cannot be paired with).
+            plant the model cannot be paired with and for an FMU file that cannot be loaded,
+            :func:`cosim.plant_fmu.check_archive`).
         progress: show a tqdm progress bar.
         schedule: design schedule overriding ``settings.schedule`` (e.g. a test's own).
         stop: checked once per step; when set, the run ends with status ``"interrupted"``.
