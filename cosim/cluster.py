@@ -105,12 +105,33 @@ def use_scheduler(address: str | None) -> Iterator[None]:
         _override.pop()
 
 
+@contextlib.contextmanager
+def _workers_ignore_sigint() -> Iterator[None]:
+    """Ignore SIGINT while the cluster's worker processes are started, so they inherit
+    that: a Ctrl-C (sent to the whole process group) reaches this process alone, which closes
+    the cluster, instead of every worker printing its traceback. SIGINT is also blocked
+    meanwhile, so one that comes during the start is kept (the kernel queues a blocked
+    signal even while it is ignored) and delivered once the handler is back."""
+    import signal
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, handler)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+
+
 def _start_local(n: int) -> tuple[Client, Any]:
     import dask
     from distributed import Client, LocalCluster
 
     try:
-        with dask.config.set(LOCAL_CONFIG):
+        with dask.config.set(LOCAL_CONFIG), _workers_ignore_sigint():
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    host="127.0.0.1", dashboard_address="127.0.0.1:0")
     except Exception as exc:  # e.g. a script without a main guard: its workers re-run it
@@ -136,10 +157,36 @@ def connect_timeout() -> float:
     return float(parse_timedelta(dask.config.get("distributed.comm.timeouts.connect"), "s"))
 
 
+#: Longest wait for the scheduler's TCP port to accept a connection [s] (a refused port
+#: answers at once; a host that drops the packets is given this long).
+PROBE_TIMEOUT = 5.0
+
+
+def check_reachable(address: str, wait: float = PROBE_TIMEOUT) -> None:
+    """Refuse (:class:`ClusterError`) a scheduler whose TCP port does not accept a connection
+    within ``wait`` [s], before a Dask client waits for it (its retries take the whole
+    :func:`connect_timeout`)."""
+    import socket
+
+    from distributed.comm import get_address_host_port
+
+    try:
+        host, port = get_address_host_port(address)
+    except (ValueError, NotImplementedError, TypeError):
+        return  # not a TCP address: Dask's own timeout applies
+    try:
+        socket.create_connection((host, port), timeout=wait).close()
+    except OSError as exc:
+        raise ClusterError(f"cannot reach the Dask scheduler at {address}: "
+                           f"{exc.strerror or exc} (start one with `dask scheduler`, see "
+                           "docs/cosim.md)") from None
+
+
 def _connect(address: str) -> Client:
     from distributed import Client
 
     wait = connect_timeout()
+    check_reachable(address, min(wait, PROBE_TIMEOUT))
     try:
         client = Client(address, timeout=wait, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:
@@ -218,3 +265,22 @@ def close() -> None:
     with _lock:
         _close_locked()
 
+
+def close_interrupted() -> None:
+    """Close after an interrupt (Ctrl-C) without Dask's log lines: the embedded cluster's
+    worker processes are killed first (the runs they compute are abandoned; nothing of them
+    is stored), so none of them reports its cancelled task."""
+    import logging
+    import signal
+
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+    with _lock:
+        cluster = _current.cluster if _current is not None else None
+        if cluster is not None:
+            for nanny in list(getattr(cluster, "workers", {}).values()):
+                pid = getattr(getattr(nanny, "process", None), "pid", None)
+                if pid:
+                    with contextlib.suppress(OSError):
+                        os.kill(pid, signal.SIGKILL)
+        _close_locked()

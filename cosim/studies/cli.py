@@ -79,8 +79,9 @@ def output_paths(args: argparse.Namespace) -> tuple[pathlib.Path, pathlib.Path]:
     if args.jobs is not None and args.jobs < 1:
         raise SettingsError(f"--jobs must be >= 1, got {args.jobs}")
     base = report.DOCS if docs else BUILD_DIRS["reduced" if args.reduced else "full"]
-    md = pathlib.Path(args.out) if getattr(args, "out", None) else base / "results.md"
-    fig_dir = pathlib.Path(args.fig_dir) if getattr(args, "fig_dir", None) else (
+    md = pathlib.Path(args.out) if getattr(args, "out", None) is not None else \
+        base / "results.md"
+    fig_dir = pathlib.Path(args.fig_dir) if getattr(args, "fig_dir", None) is not None else (
         report.FIG_DIR if docs else md.parent / "figures")
     return md, fig_dir
 
@@ -104,10 +105,43 @@ def main(args: argparse.Namespace) -> int:
     """Dispatch ``study``/``report``; prints the table (study) or the wall time (report).
 
     Returns 0, or :data:`EXIT_RUN_ERRORS` if any run errored (the runs are listed)."""
-    from cosim.cluster import use_scheduler
+    from cosim.cluster import check_reachable, scheduler_address, use_scheduler
 
-    with use_scheduler(getattr(args, "scheduler", None)):
-        return _run(args)
+    try:
+        with use_scheduler(getattr(args, "scheduler", None)):
+            address = scheduler_address()
+            if address:  # at once: nothing is prepared for a cluster that is not there
+                check_reachable(address)
+            return _run(args)
+    except KeyboardInterrupt:
+        from cosim.cluster import close_interrupted
+
+        try:
+            close_interrupted()
+        except KeyboardInterrupt:  # a second Ctrl-C: the exit hooks finish the job
+            pass
+        cache = args.cache or "build/run-cache"
+        print(f"interrupted: the runs completed so far are stored in {cache}; the same "
+              "command goes on from there", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+#: Exit status of an interrupted ``study``/``report`` (SIGINT), as for ``run``.
+EXIT_INTERRUPTED = 130
+
+
+def _check_paths(args: argparse.Namespace, md: pathlib.Path, fig_dir: pathlib.Path
+                 ) -> pathlib.Path | None:
+    """Refuse (``OutputError``, one line) a cache, figure directory or (``report``) Markdown
+    file that cannot be written, before any run; the cache directory (None: the default)."""
+    from cosim.outputs import check_dir, check_out_file
+
+    cache = None if args.cache is None else check_dir(args.cache, "--cache")
+    given = getattr(args, "fig_dir", None)  # (as given: pathlib reads '' as '.')
+    check_dir(fig_dir if given is None else given, "--fig-dir")
+    if args.cmd == "report":
+        check_out_file(md if args.out is None else args.out, "--out")
+    return cache
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -121,7 +155,7 @@ def _run(args: argparse.Namespace) -> int:
     if pairing and getattr(args, "docs", False):
         raise SettingsError("--docs writes the committed report of the paper's pairing: not "
                             "with --set")
-    cache = pathlib.Path(args.cache) if args.cache else None
+    cache = _check_paths(args, md, fig_dir)
     fig_dir.mkdir(parents=True, exist_ok=True)
     progress = not args.quiet and sys.stderr.isatty()  # a bar in a log file is noise
     if args.cmd == "study":
