@@ -15,21 +15,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from cosim.presets import PRESETS
-from cosim.settings import FIELDS, SCENARIOS, Settings
+from cosim.settings import FIELDS, Settings, applies_to
 
 #: Settings that do not change a run's numbers (the FMU file is keyed by its content; pacing
 #: against the wall clock): listed apart from those that shaped the result.
 EXECUTION: tuple[str, ...] = ("fmu", "realtime")
-
-#: Settings only the closed loop reads: the MPC and its references, the design schedule and
-#: the model bank, the joint-error stop, k2's window and the frozen-loop check. In the
-#: observer scenario (open loop) only the observer runs, so they do not apply there.
-CLOSED_LOOP: tuple[str, ...] = (
-    "Hp", "Hc", "w_u1", "w_u18", "w_q1", "w_q2", "w_tau", "w_dtau", "w_ee", "weight_convention",
-    "lookahead", "T_ref", "tau_max", "dtau_max", "schedule", "schedule_step_deg",
-    "schedule_from", "schedule_interpolate", "deformation_ff", "model_bank", "model_bank_ratio",
-    "model_bank_memory", "model_bank_warmup", "model_bank_switch", "joint_error_bound",
-    "k2_start", "k2_end", "frozen_check")
 
 #: What each scenario's loop is, in words.
 LOOPS: dict[str, str] = {
@@ -39,22 +29,12 @@ LOOPS: dict[str, str] = {
 }
 
 
-def scenario_of_setting(name: str) -> str | None:
-    """The scenario a setting belongs to (its help starts with ``"<scenario>:"``), or None for
-    a setting of every scenario."""
-    help_ = FIELDS[name].metadata.get("help", "")
-    head = help_.split(":", 1)[0]
-    return head if head in SCENARIOS else None
-
-
 def applies(name: str, scenario: str) -> bool:
-    """True if setting ``name`` can change the result of a ``scenario`` run."""
+    """True if setting ``name`` can change the result of a ``scenario`` run (the scenarios its
+    field declares, :func:`cosim.settings.applies_to`; never the :data:`EXECUTION` settings)."""
     if name in EXECUTION or name == "scenario":
         return False
-    own = scenario_of_setting(name)
-    if own is not None and own != scenario:
-        return False
-    return not (scenario == "observer" and name in CLOSED_LOOP)
+    return scenario in applies_to(name)
 
 
 def format_value(v: Any) -> str:

@@ -18,9 +18,13 @@ from cosim import plant_fmu
 from cosim.outputs import summary_text, write_json
 from cosim.plots import settings_text
 from cosim.presets import PRESETS, preset_values
-from cosim.provenance import CLOSED_LOOP, EXECUTION, provenance, recognise_preset
+from cosim.provenance import EXECUTION, provenance, recognise_preset
 from cosim.result import RunResult
-from cosim.settings import FIELDS, SCENARIOS, Settings, make_settings, settings_hash
+from cosim.settings import CLOSED_LOOP as CLOSED_LOOP_SCENARIOS
+from cosim.settings import FIELDS, SCENARIOS, Settings, applies_to, make_settings, settings_hash
+
+#: The settings only the closed-loop scenarios read (as their fields declare).
+CLOSED_LOOP = tuple(n for n in FIELDS if applies_to(n) == CLOSED_LOOP_SCENARIOS)
 
 
 def _other_value(name: str) -> object:
@@ -62,11 +66,8 @@ def test_every_setting_that_differs_is_named_in_its_place(scenario: str) -> None
         where = [k for k, d in (("changed", p.changed), ("unused", p.unused),
                                 ("execution", p.execution)) if name in d]
         assert len(where) == 1, (name, where)
-        others = [sc for sc in SCENARIOS if sc != scenario]
-        foreign = FIELDS[name].metadata["help"].split(":")[0] in others
         expected = ("execution" if name in EXECUTION else
-                    "unused" if foreign or (scenario == "observer" and name in CLOSED_LOOP)
-                    else "changed")
+                    "changed" if scenario in applies_to(name) else "unused")
         assert where == [expected], name
         assert len(p.changed) + len(p.unused) + len(p.execution) == 1, name
     assert provenance(Settings(scenario=scenario)).paper
