@@ -18,6 +18,8 @@ import tempfile
 import time
 from typing import Any
 
+from fmu_build.numerics import one_blas_thread
+
 
 def _warm() -> float:
     """On a worker: import what a run imports and compute the code version; its CPU time [s]."""
@@ -67,6 +69,7 @@ def batch_on(n_workers: int, size: str = "reduced") -> dict[str, Any]:
     return out
 
 
+@one_blas_thread()
 def main(argv: list[str] | None = None) -> int:
     """Print the batch figures per cluster size and the scaling ratio; 0 if no run errored."""
     ap = argparse.ArgumentParser(prog="python -m cosim.bench_cluster", description=__doc__,

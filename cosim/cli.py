@@ -27,6 +27,7 @@ from cosim.settings import (
     make_settings,
     parse_assignments,
 )
+from fmu_build.numerics import one_blas_thread
 
 if TYPE_CHECKING:
     from cosim.result import RunResult
@@ -205,6 +206,7 @@ def _staged_png(out: pathlib.Path, name: str) -> pathlib.Path:
     return out / f".{name}.png.{os.getpid()}.tmp.png"
 
 
+@one_blas_thread()  # all of a command's numerical work (fmu_build.numerics)
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the process exit code (see the module docstring)."""
     from cosim.outputs import OutputError

@@ -40,6 +40,7 @@ from cosim.settings import Settings
 from fmu_build.model.layout import StateLayout, layout_for
 from fmu_build.model.linear import Array
 from fmu_build.model.mesh import DEFAULT_ELEMENTS
+from fmu_build.numerics import one_blas_thread
 
 if TYPE_CHECKING:  # pycontroller is imported lazily at run time (fast CLI start, --help)
     from cosim.scenarios import Scenario
@@ -93,6 +94,7 @@ def controller_settings(s: Settings) -> ControllerSettings:
 
 
 @lru_cache(maxsize=512)
+@one_blas_thread()  # cached: computed as the runs that share it compute
 def _linear(q1: float, q2: float, elements: tuple[int, ...] = DEFAULT_ELEMENTS,
             damping_scale: float = 1.0, e_scale: float = 1.0,
             m_scale: float = 1.0) -> LinearModel:

@@ -59,6 +59,7 @@ from cosim.trajectories import Array
 from fmu_build.model.formulations import index as formulation_index
 from fmu_build.model.layout import StateLayout, layout_for, state_map
 from fmu_build.model.mesh import DEFAULT_ELEMENTS
+from fmu_build.numerics import numerical_environment, one_blas_thread
 
 __all__ = ["RunFailureError", "RunResult", "run", "plant_layout"]
 
@@ -233,6 +234,7 @@ def _raise_check(s: Settings, t: float, obs_error: Array, y: Array, closed: bool
                                   f"a row (last status {last_status!r}) at t = {t:.3f} s")
 
 
+@one_blas_thread()  # every run on one BLAS thread: the figures do not depend on the process
 def run(settings: Settings, progress: bool = False,
         schedule: control.DesignSchedule | None = None,
         stop: StopRequest | None = None,
@@ -276,7 +278,8 @@ def run(settings: Settings, progress: bool = False,
                             "plant_mesh": list(plant_lay.mesh.elements),
                             "model_mesh": list(lay.mesh.elements),
                             "plant_formulation": s.plant_formulation,
-                            "measured_variables": list(names)}
+                            "measured_variables": list(names),
+                            "numerics": numerical_environment()}  # not in the settings hash
     rec = Recorder(N + 1, lay)
     # the columns written per step (into the record's row); time and reference in one block
     # now, the derived columns after the loop (_derived_columns)

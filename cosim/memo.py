@@ -10,6 +10,8 @@ from typing import Generic, TypeVar
 
 import numpy as np
 
+from fmu_build.numerics import one_blas_thread
+
 _T = TypeVar("_T")
 _V = TypeVar("_V")
 
@@ -49,7 +51,9 @@ def content_key(*arrays: np.ndarray, extra: object = None) -> str:
 
 
 class Memo(Generic[_V]):
-    """Values by key, each built once by :meth:`get` and made read-only (:func:`frozen`).
+    """Values by key, each built once by :meth:`get` (on one BLAS thread, like the runs
+    that share it: :func:`fmu_build.numerics.one_blas_thread`) and made read-only
+    (:func:`frozen`).
     The store is emptied when it would hold more than ``limit`` values (a bound on memory;
     a process's batches use far fewer keys). ``freeze=False`` keeps the values as built (for
     objects that are not plain data)."""
@@ -63,7 +67,8 @@ class Memo(Generic[_V]):
         """The value of ``key``, built by ``build()`` the first time."""
         got = self._store.get(key)
         if got is None:
-            got = build()
+            with one_blas_thread():  # shared by later runs: computed as they compute
+                got = build()
             if self.freeze:
                 got = frozen(got)
             if len(self._store) >= self.limit:

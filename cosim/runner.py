@@ -50,6 +50,7 @@ from cosim.result import ENVIRONMENT_ERRORS, RunResult
 from cosim.settings import Settings, from_dict, to_dict
 from cosim.stop import StopRequest
 from fmu_build.model.layout import StateLayout
+from fmu_build.numerics import one_blas_thread
 
 
 def compact_columns(layout: StateLayout) -> tuple[str, ...]:
@@ -161,6 +162,7 @@ def loop_diagnostics(s: Settings) -> dict[str, float]:
     return out
 
 
+@one_blas_thread()  # the run and its diagnostics, here or on a worker (_worker)
 def compute(s: Settings, key: str, fmu: str, columns: Sequence[str] | None,
             progress: bool = False, stop: StopRequest | None = None
             ) -> tuple[cache.Entry | None, RunResult]:

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from fmu_build import interface as fv
+from fmu_build.numerics import one_blas_thread
 from fmu_build.reference import BAR, cached_reference, compare, impulse_torque
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -178,6 +179,7 @@ def _fmt_row(label: str, run: Run, err: dict[str, float]) -> str:
             f"{100 * err['dutip_rel']:8.3f} {1e6 * err['dC']:8.3f}  {'meets bar' if ok else '-'}")
 
 
+@one_blas_thread()
 def main(argv: list[str] | None = None) -> int:
     """Print the real-time factor, us per doStep, and accuracy vs speed for several settings."""
     ap = argparse.ArgumentParser(prog="python -m fmu_build.bench", description=__doc__)

@@ -38,6 +38,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from fmu_build.model.layout import DEFAULT_LAYOUT, StateLayout
+from fmu_build.numerics import one_blas_thread
 from pycontroller.controller import Controller, ControllerSettings
 from pycontroller.linear_model import Array, LinearModel, output_slices
 from pycontroller.model_bank import ModelBank
@@ -352,6 +353,7 @@ def _load() -> str:
     return " ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
+@one_blas_thread()
 def main(argv: list[str] | None = None) -> int:
     """Command line entry point; returns 0 (with ``--strict``: 1 if a CPU-time bound of the
     nominal or nearest-design run, or the deviation bound, is missed)."""

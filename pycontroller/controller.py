@@ -28,6 +28,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from fmu_build.numerics import one_blas_thread
 from pycontroller.disturbance import (
     AugmentedModel,
     DisturbanceSettings,
@@ -83,10 +84,12 @@ class Design:
     mpc_prepared: PreparedModel | None = None
 
     @classmethod
+    @one_blas_thread()
     def build(cls, linear: LinearModel, settings: ControllerSettings) -> Design:
         """Discretize, augment (raises ``UnobservableDisturbanceError``), append the end
         effector to the controlled outputs when the MPC weighs it, and design the gain (on
-        the measured outputs)."""
+        the measured outputs). On one BLAS thread (:func:`fmu_build.numerics.one_blas_thread`):
+        a design is the same whichever process builds it, and whenever it is reused."""
         model = augment(discretize(linear, settings.Ts), settings.disturbance)
         if settings.mpc.end_effector:
             model = with_end_effector(model)
