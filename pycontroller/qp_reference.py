@@ -7,6 +7,12 @@ depends on for the model). :func:`kkt_residuals` states how far a point is from 
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import io
+import os
+import sys
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,17 +45,44 @@ def kkt_residuals(P: Array, q: Array, A: Array, b: Array, x: Array, nu: Array) -
                complementarity=float(np.max(np.abs(nu[fin] * s[fin]), initial=0.0)))
 
 
+@contextlib.contextmanager
+def _silenced_stdout() -> Iterator[None]:
+    """Within the block, nothing reaches the standard output: neither what is written to
+    Python's ``sys.stdout`` (CasADi routes its C++ output there) nor what C code prints to
+    file descriptor 1 (its buffer flushed before the descriptor is restored)."""
+    sys.stdout.flush()
+    libc = ctypes.CDLL(None)
+    libc.fflush(None)
+    saved = os.dup(1)
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 1)
+        with contextlib.redirect_stdout(io.StringIO()):
+            yield
+    finally:
+        libc.fflush(None)
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(null)
+
+
 class ReferenceQp:
-    """qpOASES on QPs of one size: ``n`` variables, ``r`` one-sided rows (dense)."""
+    """qpOASES on QPs of one size: ``n`` variables, ``r`` one-sided rows (dense).
+
+    qpOASES prints its licence notice whenever a solver is constructed, before CasADi hands
+    it ``printLevel`` ``"none"``: the construction runs with the standard output silenced (it
+    prints nothing else); the solves print nothing at that level."""
 
     def __init__(self, n: int, r: int) -> None:
         import casadi as ca
 
         self._ca = ca
         self.n, self.r = n, r
-        self._solver = ca.conic("reference_qp", "qpoases",
-                                {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity.dense(r, n)},
-                                {"printLevel": "none", "error_on_fail": False})
+        with _silenced_stdout():
+            self._solver = ca.conic("reference_qp", "qpoases",
+                                    {"h": ca.Sparsity.dense(n, n),
+                                     "a": ca.Sparsity.dense(r, n)},
+                                    {"printLevel": "none", "error_on_fail": False})
 
     def solve(self, P: Array, q: Array, A: Array, b: Array) -> tuple[Array, Array]:
         """``(x, nu)``: the optimum (n,) and the multipliers (r,) of ``A x <= b``; rows with
