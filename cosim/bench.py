@@ -6,7 +6,9 @@ closed-loop co-simulation (``joint``, 1 s): as fast as possible with the default
 interleaved with the same run at the tight reference integrator setting
 (``integrator_tol = 1e-10``) so that their ratio shows the gain on a loaded machine; then paced
 in real time at 1 kHz, under the normal scheduler and, where the machine permits it, under
-``SCHED_FIFO``. Every figure is printed next to its bound, with the machine's load average.
+``SCHED_FIFO``; then the same run on one BLAS thread (as every run computes) against the BLAS
+library's default thread count. Every figure is printed next to its bound, with the machine's
+load average.
 
 Run: ``python -m cosim.bench [--quick] [--skip-parts] [--repeat N]`` (``--quick``: default FMU
 setting only, 2000 controller steps).
@@ -27,6 +29,7 @@ import numpy as np
 from cosim.master import run
 from cosim.result import RunResult
 from cosim.settings import Settings, make_settings
+from fmu_build.numerics import library_default_threads, one_blas_thread
 
 TIGHT_REFERENCE = {"integrator_tol": 1e-10}
 """FMU parameters of the tight reference run (the accuracy the defaults are compared with)."""
@@ -125,6 +128,60 @@ def loop_bench(repeat: int = 3, settings: Settings | None = None) -> dict[str, A
             "tight": _figures(best_t), "loose": _figures(_best(loose)), "paced": paced}
 
 
+def blas_bench(repeat: int = 3, settings: Settings | None = None) -> dict[str, Any]:
+    """The closed-loop ``joint`` run on one BLAS thread (as every run computes) against the
+    same run at the BLAS library's default thread count
+    (:func:`fmu_build.numerics.library_default_threads`): ``repeat`` interleaved pairs, each
+    run with the per-process caches emptied first (so that its setup builds the design), the
+    fastest of each kind kept.
+
+    Returns:
+        ``{"one": ..., "default": ...}``, each with ``threads`` (the BLAS threads in effect),
+        ``controller_cpu_median``, ``controller_median`` (per step [s]), ``loop_seconds``
+        (the 1 s run's loop) and ``setup_seconds`` (controller and FMU set up [s]); ``same``:
+        whether the two kinds gave bit-identical k1 and k2.
+    """
+    from cosim import control
+
+    fast = settings if settings is not None else make_settings(
+        {"scenario": "joint", "frozen_check": False})
+    runs: dict[str, list[RunResult]] = {"one": [], "default": []}
+    for _ in range(repeat):
+        control.clear_caches()
+        runs["one"].append(run(fast))
+        control.clear_caches()
+        with library_default_threads():
+            runs["default"].append(run(fast))
+    out: dict[str, Any] = {}
+    for kind, rs in runs.items():
+        b = _best(rs)
+        f = _figures(b)
+        out[kind] = {"threads": max(lib["num_threads"] for lib in b.meta["numerics"]["blas"]),
+                     "controller_cpu_median": f["controller_cpu_median"],
+                     "controller_median": f["controller_median"],
+                     "loop_seconds": f["loop_seconds"],
+                     "setup_seconds": min(r.meta["setup_seconds"] for r in rs)}
+    a, b = runs["one"][0], runs["default"][0]
+    out["same"] = a.merit["k1"] == b.merit["k1"] and a.merit["k2"] == b.merit["k2"]
+    return out
+
+
+def print_blas(r: dict[str, Any]) -> None:
+    """Print :func:`blas_bench`'s figures: one thread, the default, and their ratio."""
+    one, dft = r["one"], r["default"]
+    print(f"BLAS threads: {one['threads']} (every run) | library default ({dft['threads']}) | "
+          f"ratio default / one")
+    for name, key, fmt in (("controller CPU median per step", "controller_cpu_median", _us),
+                           ("controller wall median per step", "controller_median", _us),
+                           ("loop wall time, 1 s simulated", "loop_seconds",
+                            lambda x: f"{x:7.3f} s "),
+                           ("setup (design built afresh)", "setup_seconds",
+                            lambda x: f"{x:7.3f} s ")):
+        ratio = dft[key] / one[key] if one[key] else math.nan
+        print(f"  {name:<38s} {fmt(one[key])} | {fmt(dft[key])} | {ratio:5.2f}")
+    print(f"  k1, k2 bit-identical across the two: {'yes' if r['same'] else 'no'}")
+
+
 def _us(x: float) -> str:
     return f"{x * 1e6:7.1f} us"
 
@@ -181,6 +238,7 @@ def print_loop(r: dict[str, Any]) -> bool:
     return all(checks)
 
 
+@one_blas_thread()
 def main(argv: list[str] | None = None) -> int:
     """Run the three benchmarks; 0 if every part ran and met its own target, else 1."""
     ap = argparse.ArgumentParser(prog="python -m cosim.bench", description=__doc__)
@@ -215,6 +273,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"load average after: {_load()}")
     print(f"closed-loop bounds: {_verdict(ok)}")
     codes.append(0 if r["status"] == "ok" and ok else 1)
+    print_blas(blas_bench(args.repeat))
     from cosim.bench_cluster import main as cluster_bench
 
     print("=" * 30, "batches on Dask, 1 and 2 workers (cosim.bench_cluster)", "=" * 30,
