@@ -132,8 +132,8 @@ def blas_bench(repeat: int = 3, settings: Settings | None = None) -> dict[str, A
     """The closed-loop ``joint`` run on one BLAS thread (as every run computes) against the
     same run at the BLAS library's default thread count
     (:func:`fmu_build.numerics.library_default_threads`): ``repeat`` interleaved pairs, each
-    run with the per-process caches emptied first (so that its setup builds the design), the
-    fastest of each kind kept.
+    run with the per-process caches emptied first (so that its setup builds the design); each
+    figure is the smallest of its kind's runs (the one least disturbed by other processes).
 
     Returns:
         ``{"one": ..., "default": ...}``, each with ``threads`` (the BLAS threads in effect),
@@ -154,12 +154,10 @@ def blas_bench(repeat: int = 3, settings: Settings | None = None) -> dict[str, A
             runs["default"].append(run(fast))
     out: dict[str, Any] = {}
     for kind, rs in runs.items():
-        b = _best(rs)
-        f = _figures(b)
-        out[kind] = {"threads": max(lib["num_threads"] for lib in b.meta["numerics"]["blas"]),
-                     "controller_cpu_median": f["controller_cpu_median"],
-                     "controller_median": f["controller_median"],
-                     "loop_seconds": f["loop_seconds"],
+        figs = [_figures(r) for r in rs]
+        out[kind] = {"threads": max(lib["num_threads"] for lib in rs[0].meta["numerics"]["blas"]),
+                     **{k: min(f[k] for f in figs) for k in (
+                         "controller_cpu_median", "controller_median", "loop_seconds")},
                      "setup_seconds": min(r.meta["setup_seconds"] for r in rs)}
     a, b = runs["one"][0], runs["default"][0]
     out["same"] = a.merit["k1"] == b.merit["k1"] and a.merit["k2"] == b.merit["k2"]
