@@ -36,6 +36,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from fmu_build import reference as ref_mod
+from fmu_build.numerics import one_blas_thread
 
 #: Methods: name -> (order, highest phi function used).
 METHODS: dict[str, tuple[int, int]] = {"exprb2": (2, 1), "exprb32": (3, 3), "exprb43": (4, 4)}
@@ -118,6 +119,7 @@ def impulse_errors(method: str, substeps: int, elements: tuple[int, ...] = (1, 2
     return ref_mod.compare(ref, xs[:, lay.q], xs[:, lay.u][:, 0], xs[:, lay.u][:, -1], C)
 
 
+@one_blas_thread()
 def main(argv: Sequence[str] | None = None) -> int:
     """Print the impulse-test errors of each method and number of substeps per millisecond."""
     ap = argparse.ArgumentParser(prog="python -m fmu_build.exponential", description=__doc__,

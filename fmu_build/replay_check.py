@@ -26,6 +26,7 @@ import numpy as np
 
 from fmu_build import interface as fv
 from fmu_build.bench import DEFAULT_FMU, FmuRunner
+from fmu_build.numerics import one_blas_thread
 from fmu_build.reference import BAR, ROOT, Reference, compare, model_digest, solve_held
 
 #: Communication step [s] of the replay (the closed loop's sampling time).
@@ -96,6 +97,7 @@ def replay_errors(runner: FmuRunner, tau: np.ndarray, ref: Reference,
     return compare(ref, r.q, r.u1, r.utip, r.C), r.seconds / max(r.n_steps, 1)
 
 
+@one_blas_thread()
 def main(argv: Sequence[str] | None = None) -> int:
     """Print the replay errors of the FMU for each tolerance against the bar."""
     ap = argparse.ArgumentParser(prog="python -m fmu_build.replay_check", description=__doc__,

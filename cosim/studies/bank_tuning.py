@@ -46,6 +46,7 @@ from cosim.studies.opspace import (
     steps_at_bound,
     torques_after_motion,
 )
+from fmu_build.numerics import one_blas_thread
 
 #: Held-out plants: name -> (E scale, m scale); frequency factors sqrt(E/m) 0.92-1.11.
 HELD_OUT_PLANTS: dict[str, tuple[float, float]] = {
@@ -168,6 +169,7 @@ def versus_known(seeds: range, jobs: int | None, cache_dir: str,
                 for p in plants} for c in configs}
 
 
+@one_blas_thread()
 def main(argv: list[str] | None = None) -> int:
     """Run the procedure (or the stability scan) and print the result."""
     ap = argparse.ArgumentParser(prog="python -m cosim.studies.bank_tuning",

@@ -50,6 +50,8 @@ from typing import Any
 
 import numpy as np
 
+from fmu_build.numerics import one_blas_thread
+
 #: Search ranges (log-uniform): setting or scale -> (low, high).
 SPACE: dict[str, tuple[float, float]] = {
     "w_ee": (3.0e2, 1.0e5),
@@ -228,6 +230,7 @@ def tune(samples: int, keep: int, seed: int, rounds: int, seeds: int, per_seed: 
     return rows
 
 
+@one_blas_thread()
 def main(argv: list[str] | None = None) -> int:
     """Run the procedure and print the ranked candidates and the chosen values."""
     ap = argparse.ArgumentParser(prog="python -m cosim.studies.opspace_tuning",
