@@ -139,8 +139,8 @@ def test_a_run_here_with_several_blas_threads_equals_the_run_on_a_worker(
         tmp_path: pathlib.Path) -> None:
     """Several BLAS threads forced on this process, the worker as Dask starts it (one thread);
     then this process on one thread and the worker with several forced on it: every run is
-    bit-identical to the others, and each recorded one thread in effect. Without the limit
-    the first pair differs in the 8th digit on a 2-core AMD EPYC with the wheels' OpenBLAS."""
+    bit-identical to the others, and each recorded one thread in effect (without the limit
+    the pairs differ where threaded kernels sum in another order: docs/cosim.md)."""
     s = make_settings(SHORT)
     with threadpool_limits(FORCED, user_api="blas"):
         if set(_blas_threads()) != {FORCED}:
