@@ -1,12 +1,10 @@
-"""BLAS/LAPACK threads of the numerical work, and the numerical environment a run records.
+"""BLAS/LAPACK on one thread for the numerical work, and the numerical environment of a run.
 
-OpenBLAS's threaded kernels split a product or a factorization into blocks per thread and sum
-them in another order than its single-threaded ones, so the same computation differs in the
-last bits with the thread count. Every simulation, controller design and benchmark runs inside
-:func:`one_blas_thread` (one BLAS thread in every BLAS library this process has loaded, through
-``threadpoolctl``), so that its figures do not depend on the cores of the machine nor on the
-process (a Dask worker, whose nanny starts it with one thread, or the client, which has one per
-core by default). :func:`numerical_environment` says what computed a run.
+OpenBLAS's threaded kernels sum in another order than its single-threaded ones, so a result
+depends on the thread count. Simulations, designs and benchmarks run inside
+:func:`one_blas_thread` (through ``threadpoolctl``), so that they give the same bits in any
+process (a Dask worker, started with one thread, or the client, with one per core by default).
+docs/cosim.md, "Reproducibility", says what that covers.
 """
 
 from __future__ import annotations
@@ -54,8 +52,8 @@ def _scan() -> list[Any]:
 def blas_libraries(rescan: bool = False) -> list[Any]:
     """threadpoolctl's controllers of the loaded BLAS libraries (``user_api == "blas"``).
 
-    The scan (1-10 ms) runs once, and again on ``rescan`` when modules were imported since the
-    last one (a shared library is loaded by the import of an extension module)."""
+    The scan runs once, and again on ``rescan`` when modules were imported since the last one
+    (a shared library is loaded by the import of an extension module)."""
     st = _STATE
     if st.libraries is None or (rescan and len(sys.modules) != st.modules):
         st.libraries = _scan()
