@@ -60,6 +60,7 @@ from cosim.trajectories import Array
 from fmu_build.model.formulations import index as formulation_index
 from fmu_build.model.layout import StateLayout, layout_for, state_map
 from fmu_build.model.mesh import DEFAULT_ELEMENTS
+from fmu_build.numerics import numerical_environment, one_blas_thread
 
 __all__ = ["RunFailureError", "RunResult", "run", "plant_layout"]
 
@@ -250,6 +251,7 @@ def _grown(rows: Array, rec: Recorder, lay: StateLayout) -> str | None:
         "q2D - q2": (rows[:, ix["q2D"]] - rows[:, meas[iq2]], "rad")})
 
 
+@one_blas_thread()  # every run on one BLAS thread: the figures do not depend on the process
 def run(settings: Settings, progress: bool = False,
         schedule: control.DesignSchedule | None = None,
         stop: StopRequest | None = None,
@@ -294,7 +296,8 @@ def run(settings: Settings, progress: bool = False,
                             "plant_mesh": list(plant_lay.mesh.elements),
                             "model_mesh": list(lay.mesh.elements),
                             "plant_formulation": s.plant_formulation,
-                            "measured_variables": list(names)}
+                            "measured_variables": list(names),
+                            "numerics": numerical_environment()}  # not in the settings hash
     rec = Recorder(N + 1, lay)
     # the columns written per step (into the record's row); time and reference in one block
     # now, the derived columns after the loop (_derived_columns)

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from fmu_build.numerics import one_blas_thread
 from pycontroller.delay import discretize_delayed
 from pycontroller.disturbance import (
     AugmentedModel,
@@ -90,10 +91,13 @@ class Design:
     mpc_prepared: PreparedModel | None = None
 
     @classmethod
+    @one_blas_thread()
     def build(cls, linear: LinearModel, settings: ControllerSettings) -> Design:
         """Discretize (with the design's actuation delay and drive lag, if any), augment
         (raises ``UnobservableDisturbanceError``), append the end effector to the controlled
-        outputs when the MPC weighs it, and design the gain (on the measured outputs)."""
+        outputs when the MPC weighs it, and design the gain (on the measured outputs). On one
+        BLAS thread (:func:`fmu_build.numerics.one_blas_thread`): a design is the same
+        whichever process builds it, and whenever it is reused."""
         model = augment(discretize_delayed(linear, settings.Ts, settings.design_delay,
                                            settings.drive_time_constant),
                         settings.disturbance)
