@@ -230,6 +230,43 @@ class FmuPlant:
                            f"{self._last_log()}")
         self.t += self.Ts
 
+    def step_split(self, before: tuple[float, float], after: tuple[float, float],
+                   f: float) -> None:
+        """One communication step ``Ts`` with a torque switch ``f`` [s] after its start:
+        ``before`` (2,) [N m] over ``[t, t + f)``, ``after`` over ``[t + f, t + Ts)``; two
+        ``doStep`` calls (of ``f`` and ``Ts - f``) with the torques set before each, or one
+        :meth:`step` when ``f <= 0`` (``after`` throughout) or ``f >= Ts`` (``before``). The
+        step ends at the same time as :meth:`step`'s.
+
+        Raises:
+            FmuError: the FMU answered fmi2Discard, fmi2Error or fmi2Fatal.
+        """
+        if f <= 0.0:
+            self.step(after)
+            return
+        if f >= self.Ts:
+            self.step(before)
+            return
+        t, t_end = self.t, self.t + self.Ts
+        self._advance(before, t, f)
+        self._advance(after, t + f, t_end - (t + f))
+        self.t = t_end
+
+    def _advance(self, tau: tuple[float, float], t: float, h: float) -> None:
+        """Set ``tau`` and ``doStep`` from ``t`` over ``h`` [s] (``self.t`` is not moved)."""
+        u = self._tau
+        u[0], u[1] = tau
+        status = self._set_real(self._component, self._c_vr_tau, self._n_tau, u)
+        if status > 1:
+            raise FmuError(f"FMU fmi2SetReal of tau1, tau2 = {u[0]:.6g}, {u[1]:.6g} N m at "
+                           f"t = {t:.4f} s returned "
+                           f"{_STATUS.get(status, f'status {status}')}.{self._last_log()}")
+        status = self._do_step(self._component, ctypes.c_double(t), ctypes.c_double(h),
+                               self._true)
+        if status > 1:
+            raise FmuError(f"FMU fmi2DoStep at t = {t:.6f} s (step {h:g} s) returned "
+                           f"{_STATUS.get(status, f'status {status}')}.{self._last_log()}")
+
     def _last_log(self) -> str:
         """`` FMU log: <last message>`` or empty."""
         return f" FMU log: {self.log[-1]}" if self.log else ""

@@ -11,6 +11,12 @@ Per step ``k`` (time ``t_k = k Ts``, ``k = 0..N``):
 5. check: estimate finite and within ``observer_bound`` of ``y_m``; the gauge rotations below
    ``elastic_bound`` and the joint errors below ``joint_error_bound`` (divergence);
 6. apply ``tau + torque noise`` (zero-order hold) and ``doStep`` (except after the last row).
+   With an ``actuation_delay`` ``d = n Ts + f`` the torque commanded at ``t_k`` acts from
+   ``t_k + d``: step ``k`` holds the command of ``k - n - 1`` over ``[t_k, t_k + f)`` and
+   applies that of ``k - n`` after it (two ``doStep`` calls, :meth:`FmuPlant.step_split`;
+   zero torque before the first command); with ``actuation_delay_measured`` ``d`` is the
+   step's measured controller time (at most ``Ts``). The controller is always given the
+   torque it commanded last (a design with ``design_delay`` delays it in its model).
 
 Everything is recorded (``cosim.recorder``). A failure (FMU discard/error, divergence, controller
 exception or repeated solver fallbacks) ends the run with ``status = "failed"`` and a message;
@@ -191,10 +197,10 @@ def pacing_figures(lateness: Array, misses: int) -> dict[str, Any]:
             "policy": policy}
 
 
-def _derived_columns(rec: Recorder, sc: Scenario, tau_noise: Array) -> None:
+def _derived_columns(rec: Recorder, sc: Scenario, tau_noise: Array, s: Settings) -> None:
     """The columns computed from recorded ones, for the rows reached, in one pass: the
-    end-effector error and path error (from xC, yC) and the applied torque (the command plus
-    the torque noise)."""
+    end-effector error and path error (from xC, yC), and the torque as it acted over each
+    step (:func:`actuation_columns`)."""
     n = rec.rows
     d = rec.data[:n]
     e, tq = rec.group_slice("end_effector").start, rec.group_slice("torque").start
@@ -202,7 +208,43 @@ def _derived_columns(rec: Recorder, sc: Scenario, tau_noise: Array) -> None:
     d[:, e + 2] = np.hypot(xC - sc.C_D[:n, 0], yC - sc.C_D[:n, 1])
     if sc.segment is not None:
         d[:, e + 3] = merit.segment_distance(d[:, e:e + 2], *sc.segment)
-    d[:, tq + 2:tq + 4] = d[:, tq:tq + 2] + tau_noise[:n]
+    act = rec.group_slice("actuation")
+    d[:, tq + 2:tq + 4], d[:, act.start:act.start + 2], d[:, act.start + 2:act.stop] = \
+        actuation_columns(s, d[:, rec.index["t"]], d[:, tq:tq + 2], tau_noise[:n],
+                          d[:, rec.index["t_controller"]])
+
+
+def actuation_columns(s: Settings, t: Array, tau: Array, noise: Array,
+                      t_controller: Array) -> tuple[Array, Array, Array]:
+    """The torque as it acted over each step ``[t_k, t_k+1)`` (what :func:`run` applies).
+
+    Args:
+        s: the run's settings (``Ts``, ``actuation_delay``, ``actuation_delay_measured``).
+        t: (n,) sample times [s]. tau: (n, 2) commanded torques [N m]. noise: (n, 2) torque
+            noise of each step [N m]. t_controller: (n,) measured controller wall times [s]
+            (the delays of the ``measured`` mode).
+
+    Returns:
+        ``(applied, delay_switch, held)``: (n, 2) the torque acting after the step's switch,
+        up to ``t_k+1`` [N m]; (n, 2) the delay of the command computed at ``t_k`` [s] and
+        the switch time ``t_k + f`` [s]; (n, 2) the torque held before it, on
+        ``[t_k, t_k + f)`` [N m]. Noise included. With no delay the switch is at ``t_k``
+        and ``applied`` is ``tau + noise``, bit for bit.
+    """
+    n = t.shape[0]
+    zero = np.zeros((1, 2))
+    if s.actuation_delay_measured:
+        delay = np.minimum(t_controller, s.Ts)
+        f, whole = delay, 0
+    else:
+        from pycontroller.delay import split_delay
+
+        whole, frac = split_delay(s.actuation_delay, s.Ts)
+        delay, f = np.full(n, s.actuation_delay), np.full(n, frac)
+    padded = np.vstack([np.repeat(zero, whole + 1, axis=0), tau])  # row j: command j-whole-1
+    applied = padded[1:n + 1] + noise
+    held = padded[:n] + noise
+    return applied, np.column_stack([delay, t + f]), held
 
 
 def _raise_check(s: Settings, t: float, obs_error: Array, y: Array, closed: bool,
@@ -305,6 +347,13 @@ def run(settings: Settings, progress: bool = False,
     win = s.Hp + 1 if s.lookahead else 1
     tau_noise, meas_noise = noise_sequences(s, N + 1, lay)
 
+    from pycontroller.delay import split_delay
+
+    measured_delay = s.actuation_delay_measured
+    delayed = measured_delay or s.actuation_delay > 0
+    n_whole, f_delay = split_delay(s.actuation_delay, s.Ts)
+    commands: list[tuple[float, float]] = [(0.0, 0.0)] * (n_whole + 1)  # row j: command
+    # j - n_whole - 1 (zero torque before the first command)
     ctrl = control.build_controller(s, sc.q_start)
     bank = control.build_bank(s, sc.q_start, ctrl) if closed else None
     sched = schedule if schedule is not None else (
@@ -437,7 +486,13 @@ def run(settings: Settings, progress: bool = False,
                 f0 = time.perf_counter()
                 fc0 = time.thread_time()
                 master_cpu[k] = cpu_before + (fc0 - cc1)
-                plant.step(w)
+                if not delayed:
+                    plant.step(w)
+                else:  # the held command until t_k + f, the delayed one after it
+                    commands.append((ta, tb))
+                    (ha, hb), (aa, ab) = commands[k], commands[k + 1]
+                    plant.step_split((ha + na, hb + nb), (aa + na, ab + nb),
+                                     min(c1 - c0, s.Ts) if measured_delay else f_delay)
                 fc1 = time.thread_time()
                 fmu_cpu += fc1 - fc0
                 row[i_fmu] = time.perf_counter() - f0
@@ -464,7 +519,7 @@ def run(settings: Settings, progress: bool = False,
             bar.close()
         if plant is not None:
             plant.close()
-    _derived_columns(rec, sc, tau_noise)
+    _derived_columns(rec, sc, tau_noise, s)
     if status == "ok":
         message = f"completed {N} steps ({sc.t[-1]:.3f} s)"
     data = rec.matrix().copy()

@@ -39,6 +39,9 @@ def column_groups(layout: StateLayout = DEFAULT_LAYOUT) -> dict[str, list[str]]:
         "disturbance_estimate": [f"dist_{g1}_int", f"dist_{g2}_int", "dist_tau1", "dist_tau2"],
         "timing": ["t_controller", "t_controller_cpu", "t_observer", "t_mpc", "t_fmu",
                    "mpc_iterations", "mpc_ok", "design_index", "deadline_miss"],
+        # the torque as it acted over [t_k, t_k+1): tau_held on [t_k, t_switch), then
+        # tau_applied (cosim.master.actuation_columns)
+        "actuation": ["actuation_delay", "t_switch", "tau1_held", "tau2_held"],
     }
 
 

@@ -48,7 +48,7 @@ INF = math.inf
 
 _TOL = INTEGRATOR_SETTINGS["plant_integrator_tol"][1]
 _HMIN = INTEGRATOR_SETTINGS["plant_integrator_hmin"][1]
-#: Longest run [steps]: the record keeps about 1 kB per step in memory (114 columns of float64)
+#: Longest run [steps]: the record keeps about 1 kB per step in memory (118 columns of float64)
 #: and about 1.3 kB per step in the CSV, so 600 000 steps (10 min at Ts = 1 ms) is ~0.6 GB.
 MAX_STEPS = 600_000
 #: Most controller designs a schedule may build before the first step (``grid``, ``path``,
@@ -59,6 +59,10 @@ MAX_DESIGNS = 300
 #: stepped every period (about 1 µs each in one batched product) and each design takes
 #: 0.15-0.4 s to build.
 MAX_BANK = 10
+#: Longest actuation or design delay [samples of Ts]: the master queues that many torques
+#: and the design model holds that many (two states each); beyond one or two samples every
+#: design of the bench has lost stability long before (docs/controller.md, "Actuation delay").
+MAX_DELAY_SAMPLES = 10
 
 
 @dataclass(frozen=True)
@@ -295,6 +299,15 @@ class Settings:
     meas_noise_std: float = _f(0.0, "measurement noise std on u1, u18, q1, q2 [rad]",
                                NON_NEGATIVE)
     seed: int = _f(0, "seed of the noise sequences", Allowed(lo=0))
+    # real-time implementation (docs/cosim.md, "Actuation delay")
+    actuation_delay: float = _f(0.0, "the torque computed from y(t_k) acts from t_k + this "
+                                     "[s], the previous one held before (0: the paper's "
+                                     f"ideal loop; at most {MAX_DELAY_SAMPLES} Ts)",
+                                NON_NEGATIVE)
+    actuation_delay_measured: bool = _f(False, "each step's torque acts after that step's "
+                                               "measured controller time (t_controller, at "
+                                               "most Ts) instead of actuation_delay (which "
+                                               "must then be 0)")
     # execution
     realtime: bool = _f(False, "pace the loop against the wall clock at 1/Ts, count misses")
     observer_bound: float = _f(0.05, "stop if |y - y_hat| exceeds this on any channel [rad]",
@@ -437,6 +450,13 @@ def validate(s: Settings, check_fmu: bool = True) -> None:
     if steps > MAX_STEPS:
         raise SettingsError(f"duration {default_duration(s):g} s at Ts = {s.Ts:g} s is "
                             f"{steps:.0f} steps, more than the limit of {MAX_STEPS}")
+    for name in ("actuation_delay",):
+        if getattr(s, name) > MAX_DELAY_SAMPLES * s.Ts * (1 + 1e-12):
+            raise _fail(name, f"must be at most {MAX_DELAY_SAMPLES} Ts = "
+                        f"{MAX_DELAY_SAMPLES * s.Ts:g} s", getattr(s, name))
+    if s.actuation_delay_measured and s.actuation_delay > 0:
+        raise SettingsError("actuation_delay_measured uses each step's measured time as the "
+                            f"delay: actuation_delay must be 0, got {s.actuation_delay!r}")
     if s.k2_end <= s.k2_start:
         raise SettingsError(f"k2 window [{s.k2_start}, {s.k2_end}] s is empty")
     _check_poses(s)
