@@ -89,7 +89,8 @@ def controller_settings(s: Settings) -> ControllerSettings:
         dtau_max=per_motor(s.dtau_max), T_ref=s.T_ref, lookahead=s.lookahead,
         w_ee=(s.w_ee, s.w_ee))
     return ControllerSettings(Ts=s.Ts, mpc=mpc,
-                              noise=NoiseSettings(measurement_std=(s.obs_meas_std,) * lay.n_y))
+                              noise=NoiseSettings(measurement_std=(s.obs_meas_std,) * lay.n_y),
+                              design_delay=s.design_delay)
 
 
 @lru_cache(maxsize=512)
@@ -413,19 +414,26 @@ def build_bank(s: Settings, q_start: Array, ctrl: Controller | None = None
 
 
 def frozen_spectral_radius(s: Settings, q_design: Array, q_plant: Array,
-                           params: Params | None = None) -> float:
+                           params: Params | None = None, delay: float | None = None) -> float:
     """Spectral radius of the unconstrained loop: controller (model mesh) designed at
     ``q_design``, the plant (its own mesh, :func:`plant_linear_at`, with ``params``: default
-    nominal) linearized at ``q_plant`` (both [rad]); > 1 means the frozen loop is unstable.
+    nominal) linearized at ``q_plant`` (both [rad]) with the actuation ``delay`` [s] (default
+    ``s.actuation_delay``; > 0: the exact delayed discretization,
+    :func:`pycontroller.closed_loop.delayed_loop_matrix`); > 1 means the frozen loop is
+    unstable.
 
     Cached per process, keyed by every controller setting, the design pose, the model mesh
-    and its damping scale, the plant's pose, mesh, parameters and formulation (a float:
-    nothing to share by reference)."""
+    and its damping scale, the plant's pose, mesh, parameters and formulation and the delay
+    (a float: nothing to share by reference)."""
+    d = s.actuation_delay if delay is None else float(delay)
     key = (repr(controller_settings(s)), float(q_design[0]), float(q_design[1]),
            model_elements(s), float(s.design_damping_scale), float(s.design_E_scale),
-           float(s.design_m_scale), _plant_key(s, q_plant, params))
-    from pycontroller.closed_loop import closed_loop_matrix, spectral_radius
+           float(s.design_m_scale), _plant_key(s, q_plant, params), d)
+    from pycontroller.closed_loop import closed_loop_matrix, delayed_loop_matrix, spectral_radius
 
+    if d > 0:
+        return _RADII.get(key, lambda: float(spectral_radius(delayed_loop_matrix(
+            _analysis_controller(s, key[:7]), plant_linear_at(s, q_plant, params), d))))
     return _RADII.get(key, lambda: float(spectral_radius(closed_loop_matrix(
         _analysis_controller(s, key[:7]), _plant_discrete(s, q_plant, params)))))
 

@@ -557,13 +557,23 @@ def run(settings: Settings, progress: bool = False,
     if s.frozen_check and closed:
         try:
             meta["frozen_rho_end"] = control.frozen_spectral_radius(
-                s, control.design_pose(s), sc.q_D[N])
+                s, control.design_pose(s), sc.q_D[N], delay=_frozen_delay(s, d))
         except ENVIRONMENT_ERRORS:
             raise
         except Exception as exc:  # diagnostic only
             meta["frozen_rho_end"] = f"unavailable: {exc!r}"
     meta["settings"] = to_dict(s)
     return res
+
+
+def _frozen_delay(s: Settings, d: dict[str, Array]) -> float:
+    """The plant's actuation delay of the frozen-loop check [s]: ``actuation_delay``, or in
+    the ``measured`` mode the median of the delays the run used."""
+    if not s.actuation_delay_measured:
+        return s.actuation_delay
+    used = d["actuation_delay"][:-1]
+    used = used[np.isfinite(used)]
+    return float(np.median(used)) if used.size else 0.0
 
 
 def scenario_of(s: Settings) -> Scenario:

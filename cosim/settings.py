@@ -308,6 +308,9 @@ class Settings:
                                                "measured controller time (t_controller, at "
                                                "most Ts) instead of actuation_delay (which "
                                                "must then be 0)")
+    design_delay: float = _f(0.0, "actuation delay the controller's design model includes "
+                                  "[s] (pycontroller.delay; 0: none, the paper's design; at "
+                                  f"most {MAX_DELAY_SAMPLES} Ts)", NON_NEGATIVE)
     # execution
     realtime: bool = _f(False, "pace the loop against the wall clock at 1/Ts, count misses")
     observer_bound: float = _f(0.05, "stop if |y - y_hat| exceeds this on any channel [rad]",
@@ -450,7 +453,7 @@ def validate(s: Settings, check_fmu: bool = True) -> None:
     if steps > MAX_STEPS:
         raise SettingsError(f"duration {default_duration(s):g} s at Ts = {s.Ts:g} s is "
                             f"{steps:.0f} steps, more than the limit of {MAX_STEPS}")
-    for name in ("actuation_delay",):
+    for name in ("actuation_delay", "design_delay"):
         if getattr(s, name) > MAX_DELAY_SAMPLES * s.Ts * (1 + 1e-12):
             raise _fail(name, f"must be at most {MAX_DELAY_SAMPLES} Ts = "
                         f"{MAX_DELAY_SAMPLES * s.Ts:g} s", getattr(s, name))

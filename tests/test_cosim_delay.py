@@ -1,6 +1,6 @@
 """Actuation delay in the co-simulation master, through the real FMU: the torque computed at
 ``t_k`` acts from ``t_k + d`` (the FMU's step split there), the ``measured`` mode, the record
-of the torque as it acted."""
+of the torque as it acted, and the paper's design with and without delay compensation."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from cosim import control
 from cosim.fmu_plant import FmuPlant
 from cosim.master import RunResult, noise_sequences, run
 from cosim.recorder import state_labels
@@ -127,12 +128,33 @@ def test_measured_mode_uses_each_steps_time(fmu: str) -> None:
     np.testing.assert_array_equal(d["tau1_held"][1:], d["tau1"][:-1])
 
 
+def test_paper_design_needs_the_compensation(fmu: str) -> None:
+    """A quarter-sample delay is beyond the paper's design's delay margin (0.075 samples,
+    docs/controller.md): the frozen loop on the delayed plant is unstable and the joint test
+    diverges within 0.1 s; the design that includes the delay (``design_delay``) is stable at
+    its design pose and runs."""
+    base = {"scenario": "joint", "duration": 0.3, "actuation_delay": 0.25 * TS,
+            "frozen_check": True}
+    plain = run(_settings(fmu, **base))
+    compensated = run(_settings(fmu, **base, design_delay=0.25 * TS))
+    # (it grows by ~1.4 per sample: the FMU may refuse a step before a sample sees it)
+    assert plain.failure in ("diverged", "fmu"), plain.message
+    assert plain.data.shape[0] < 100
+    assert plain.meta["frozen_rho_end"] > 1.2
+    assert compensated.ok, compensated.message
+    home = control.design_pose(compensated.settings)  # (the design pose: away from it even
+    # the ideal loop's frozen radius exceeds 1 a little, docs/cosim.md)
+    assert control.frozen_spectral_radius(plain.settings, home, home) > 1.2
+    assert control.frozen_spectral_radius(compensated.settings, home, home) < 1.0
+    assert compensated.merit["k1"] < 15e-3  # the ideal loop's 7.3 mrad, a little more
+
+
 def test_delay_settings_checked() -> None:
     """Negative, too long (more than 10 samples) and the measured mode with a fixed delay
     are refused before anything runs."""
     for bad in ({"actuation_delay": -1e-4}, {"actuation_delay": 11 * TS},
-                {"actuation_delay_measured": True,
+                {"design_delay": 0.02}, {"actuation_delay_measured": True,
                                          "actuation_delay": 1e-4}):
         with pytest.raises(SettingsError):
             make_settings(bad, check_fmu=False)
-    make_settings({"actuation_delay": 10 * TS}, check_fmu=False)
+    make_settings({"actuation_delay": 10 * TS, "design_delay": 10 * TS}, check_fmu=False)
