@@ -167,6 +167,19 @@ def step_torque(ax: plt.Axes, t: np.ndarray, tau: np.ndarray, **kw: object) -> N
     ax.step(t, tau, where="post", **kw)
 
 
+def acted_torque(t: np.ndarray, t_switch: np.ndarray, held: np.ndarray,
+                 applied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The torque as it acted, as a polyline: over step k ``held[k]`` on
+    ``[t[k], t_switch[k])`` then ``applied[k]`` up to ``t[k+1]`` (the record's actuation
+    columns, :func:`cosim.master.actuation_columns`); all (n,) arrays, the last row's step
+    ending one period after it. Returns ``(times, values)``, (4 n,) each."""
+    dt = np.diff(t)
+    t_end = t + np.append(dt, dt[-1] if dt.size else 0.0)
+    times = np.column_stack([t, t_switch, t_switch, t_end]).ravel()
+    values = np.column_stack([held, held, applied, applied]).ravel()
+    return times, values
+
+
 def robust_limits(whole: Sequence[np.ndarray], robust: Sequence[np.ndarray],
                   pct: float = 1.0, spread: float = 1.25,
                   pad: float = 0.08) -> tuple[tuple[float, float], bool]:
@@ -225,8 +238,15 @@ def _torque_plot(res: RunResult, out: pathlib.Path, name: str, title: str,
     d = res.signals()
     t = d["t"] * t_scale
     fig, ax = plt.subplots(figsize=(8, 3.6), layout="constrained")
+    delayed = "t_switch" in d and bool(np.any(d["t_switch"] != d["t"]))  # an actuation delay
     for k in ("tau1", "tau2"):
-        step_torque(ax, t, d[k], label=f"{k} (held over each step)")
+        step_torque(ax, t, d[k], label=f"{k} ({'commanded, ' if delayed else ''}held over "
+                                       "each step)")
+    if delayed:
+        for k, color in (("tau1", "C0"), ("tau2", "C1")):
+            ax.plot(*acted_torque(t, d["t_switch"] * t_scale, d[f"{k}_held"],
+                                  d[f"{k}_applied"]), color=color, ls="--", lw=0.9,
+                    label=f"{k} as it acted (actuation delay)")
     if xlim is not None:
         ax.set_xlim(*xlim)
     ax.set(xlabel="t [ms]" if t_scale != 1.0 else "t [s]", ylabel="torque [N m]")

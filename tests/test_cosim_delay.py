@@ -12,6 +12,7 @@ import pytest
 from cosim import control
 from cosim.fmu_plant import FmuPlant
 from cosim.master import RunResult, noise_sequences, run
+from cosim.plots import acted_torque
 from cosim.recorder import state_labels
 from cosim.scenarios import build
 from cosim.settings import DEFAULT_FMU, Settings, SettingsError, make_settings
@@ -158,3 +159,13 @@ def test_delay_settings_checked() -> None:
         with pytest.raises(SettingsError):
             make_settings(bad, check_fmu=False)
     make_settings({"actuation_delay": 10 * TS, "design_delay": 10 * TS}, check_fmu=False)
+
+
+def test_acted_torque_polyline() -> None:
+    """The plotted torque holds each step's old value up to its switch, then the new one up
+    to the next sample (the last step one period long)."""
+    t = np.array([0.0, 1.0, 2.0])
+    times, values = acted_torque(t, t + np.array([0.25, 0.0, 0.5]), np.array([0.0, 1.0, 2.0]),
+                                 np.array([1.0, 2.0, 3.0]))
+    np.testing.assert_array_equal(times, [0, .25, .25, 1, 1, 1, 1, 2, 2, 2.5, 2.5, 3])
+    np.testing.assert_array_equal(values, [0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3])
