@@ -4,7 +4,9 @@ Per step ``k`` (time ``t_k = k Ts``, ``k = 0..N``):
 
 1. read the FMU's outputs ``y = [u_gauge1, u_gauge2, q1, q2]`` (``u1, u18`` on the default mesh),
    the end effector and the full state;
-2. add measurement noise (``meas_noise_std``) to get the measured ``y_m``;
+2. add measurement noise (``meas_noise_std``) to get the measured ``y_m``, then the sensors'
+   readings where they are not ideal (:mod:`cosim.sensors`: encoder counts, the gauges'
+   offset, anti-alias filter and ADC);
 3. let the schedule choose the design (``Controller.use_design`` on a change);
 4. observer + MPC: ``tau = Controller.step(y_m, set-point window, tau(k-1))``; in the observer
    scenario only the observer runs and ``tau`` is the prescribed impulse torque;
@@ -59,6 +61,7 @@ from cosim.plant_integrator import SETTINGS as INTEGRATOR_SETTINGS
 from cosim.recorder import Recorder
 from cosim.result import ENVIRONMENT_ERRORS, RunResult
 from cosim.scenarios import Scenario, build
+from cosim.sensors import Sensors
 from cosim.settings import Settings, settings_hash, to_dict, validate
 from cosim.stop import StopRequest
 from cosim.trajectories import Array
@@ -354,6 +357,10 @@ def run(settings: Settings, progress: bool = False,
     n_whole, f_delay = split_delay(s.actuation_delay, s.Ts)
     commands: list[tuple[float, float]] = [(0.0, 0.0)] * (n_whole + 1)  # row j: command
     # j - n_whole - 1 (zero torque before the first command)
+    sensors = Sensors(list(y_gauge), list(y_q), np.asarray(sc.q_start, dtype=float),
+                      s.encoder_counts, s.gauge_adc_bits, s.gauge_range, s.gauge_offset,
+                      s.gauge_filter_hz, s.Ts)
+    sensing = sensors.active
     ctrl = control.build_controller(s, sc.q_start)
     bank = control.build_bank(s, sc.q_start, ctrl) if closed else None
     sched = schedule if schedule is not None else (
@@ -419,6 +426,8 @@ def run(settings: Settings, progress: bool = False,
                 row = rows[k]
                 rec.rows = k + 1
                 y_m = np.add(y, meas_rows[k], out=meas_views[k])  # (a view of the row)
+                if sensing:
+                    sensors.apply(y_m)
                 row[c_true] = x
                 row[c_xy] = C
                 yl = y.tolist()

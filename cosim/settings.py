@@ -311,6 +311,15 @@ class Settings:
     design_delay: float = _f(0.0, "actuation delay the controller's design model includes "
                                   "[s] (pycontroller.delay; 0: none, the paper's design; at "
                                   f"most {MAX_DELAY_SAMPLES} Ts)", NON_NEGATIVE)
+    encoder_counts: int = _f(0, "crank encoders' counts per revolution (lines x 4 with "
+                                "quadrature), zeroed at the start pose; the observer sees "
+                                "the counted angle (0: ideal)", Allowed(lo=0, hi=2 ** 32))
+    gauge_adc_bits: int = _f(0, "strain-gauge ADC resolution [bits] over +-gauge_range, "
+                                "saturating (0: ideal)", Allowed(lo=0, hi=32))
+    gauge_range: float = _f(0.05, "strain-gauge channels' full scale +- [rad]", POSITIVE)
+    gauge_offset: float = _f(0.0, "offset added to both strain-gauge channels [rad]", FINITE)
+    gauge_filter_hz: float = _f(0.0, "strain-gauge anti-alias filter: first-order cut-off "
+                                     "[Hz] (0: none)", NON_NEGATIVE)
     # execution
     realtime: bool = _f(False, "pace the loop against the wall clock at 1/Ts, count misses")
     observer_bound: float = _f(0.05, "stop if |y - y_hat| exceeds this on any channel [rad]",
