@@ -12,7 +12,9 @@ Per step ``k`` (time ``t_k = k Ts``, ``k = 0..N``):
    scenario only the observer runs and ``tau`` is the prescribed impulse torque;
 5. check: estimate finite and within ``observer_bound`` of ``y_m``; the gauge rotations below
    ``elastic_bound`` and the joint errors below ``joint_error_bound`` (divergence);
-6. apply ``tau + torque noise`` (zero-order hold) and ``doStep`` (except after the last row).
+6. apply ``tau + torque noise`` (zero-order hold) and ``doStep`` (except after the last row);
+   with ``torque_dac_bits`` the drives get ``tau`` at the DAC's resolution (and the
+   controller is told that torque).
    With an ``actuation_delay`` ``d = n Ts + f`` the torque commanded at ``t_k`` acts from
    ``t_k + d``: step ``k`` holds the command of ``k - n - 1`` over ``[t_k, t_k + f)`` and
    applies that of ``k - n`` after it (two ``doStep`` calls, :meth:`FmuPlant.step_split`;
@@ -61,7 +63,7 @@ from cosim.plant_integrator import SETTINGS as INTEGRATOR_SETTINGS
 from cosim.recorder import Recorder
 from cosim.result import ENVIRONMENT_ERRORS, RunResult
 from cosim.scenarios import Scenario, build
-from cosim.sensors import Sensors
+from cosim.sensors import Sensors, adc_reading
 from cosim.settings import Settings, settings_hash, to_dict, validate
 from cosim.stop import StopRequest
 from cosim.trajectories import Array
@@ -222,8 +224,9 @@ def actuation_columns(s: Settings, t: Array, tau: Array, noise: Array,
     """The torque as it acted over each step ``[t_k, t_k+1)`` (what :func:`run` applies).
 
     Args:
-        s: the run's settings (``Ts``, ``actuation_delay``, ``actuation_delay_measured``).
-        t: (n,) sample times [s]. tau: (n, 2) commanded torques [N m]. noise: (n, 2) torque
+        s: the run's settings (``Ts``, ``actuation_delay``, ``actuation_delay_measured``,
+            the torque DAC's). t: (n,) sample times [s]. tau: (n, 2) commanded torques
+            [N m], before the DAC. noise: (n, 2) torque
             noise of each step [N m]. t_controller: (n,) measured controller wall times [s]
             (the delays of the ``measured`` mode).
 
@@ -236,6 +239,8 @@ def actuation_columns(s: Settings, t: Array, tau: Array, noise: Array,
     """
     n = t.shape[0]
     zero = np.zeros((1, 2))
+    if s.torque_dac_bits:
+        tau = adc_reading(tau, s.torque_dac_bits, s.torque_range)
     if s.actuation_delay_measured:
         delay = np.minimum(t_controller, s.Ts)
         f, whole = delay, 0
@@ -361,6 +366,7 @@ def run(settings: Settings, progress: bool = False,
                       s.encoder_counts, s.gauge_adc_bits, s.gauge_range, s.gauge_offset,
                       s.gauge_filter_hz, s.Ts)
     sensing = sensors.active
+    dac_bits = s.torque_dac_bits
     ctrl = control.build_controller(s, sc.q_start)
     bank = control.build_bank(s, sc.q_start, ctrl) if closed else None
     sched = schedule if schedule is not None else (
@@ -490,6 +496,8 @@ def run(settings: Settings, progress: bool = False,
                     break
                 # tau(k) + torque noise, held over the step (Python floats: the same IEEE
                 # additions as numpy's, without an array)
+                if dac_bits:  # the drives' resolution (the controller knows the code)
+                    tau = adc_reading(tau, dac_bits, s.torque_range)
                 (ta, tb), (na, nb) = tau.tolist(), noise_rows[k]
                 w = (ta + na, tb + nb)
                 f0 = time.perf_counter()

@@ -320,6 +320,10 @@ class Settings:
     gauge_offset: float = _f(0.0, "offset added to both strain-gauge channels [rad]", FINITE)
     gauge_filter_hz: float = _f(0.0, "strain-gauge anti-alias filter: first-order cut-off "
                                      "[Hz] (0: none)", NON_NEGATIVE)
+    torque_dac_bits: int = _f(0, "drives' torque command resolution [bits] over "
+                                 "+-torque_range, saturating; the controller is told the "
+                                 "quantized torque (0: ideal)", Allowed(lo=0, hi=32))
+    torque_range: float = _f(5.0, "drives' torque command full scale +- [N m]", POSITIVE)
     # execution
     realtime: bool = _f(False, "pace the loop against the wall clock at 1/Ts, count misses")
     observer_bound: float = _f(0.05, "stop if |y - y_hat| exceeds this on any channel [rad]",

@@ -83,3 +83,41 @@ def test_run_measures_through_the_sensors(fmu: str) -> None:
         assert np.max(np.abs(d[f"meas_{name}"] - d[f"true_{name}"] - 1e-3)) <= step_u / 2 + 1e-12
     with pytest.raises(SettingsError):
         make_settings({"gauge_adc_bits": 33}, check_fmu=False)
+
+
+def test_drives_apply_the_dac_torque(fmu: str) -> None:
+    """With a 4-bit torque DAC over +-1 N m the 0.3 N m impulses act as 0.25 N m (the
+    commanded column keeps 0.3), and the FMU's state is that of an instance stepped with the
+    DAC's torque, bit for bit; in closed loop every applied torque is a code within half a
+    step of the command."""
+    from cosim.fmu_plant import FmuPlant
+    from cosim.recorder import state_labels
+
+    s = make_settings({"fmu": fmu, "scenario": "observer", "duration": 0.04, "impulse": 0.3,
+                       "torque_dac_bits": 4, "torque_range": 1.0, "frozen_check": False})
+    res = run(s)
+    assert res.ok, res.message
+    d = res.signals()
+    assert np.max(d["tau1"]) == 0.3 and np.max(d["tau1_applied"]) == 0.25
+    assert np.min(d["tau2_applied"]) == -0.25
+    plant = FmuPlant(s.fmu, build(s).q_start, Ts=s.Ts)
+    try:
+        x = [plant.read()[2].copy()]
+        for w in zip(d["tau1_applied"][:-1], d["tau2_applied"][:-1], strict=True):
+            plant.step((float(w[0]), float(w[1])))
+            x.append(plant.read()[2].copy())
+    finally:
+        plant.close()
+    true = np.column_stack([d[f"true_{c}"] for c in state_labels(res.layout)])
+    np.testing.assert_array_equal(true, np.array(x))
+
+    closed = run(make_settings({"fmu": fmu, "duration": 0.05, "torque_dac_bits": 6,
+                                "torque_range": 2.0, "frozen_check": False}))
+    assert closed.ok, closed.message
+    c = closed.signals()
+    step = 4.0 / 2 ** 6
+    for j in ("tau1", "tau2"):
+        codes = c[f"{j}_applied"] / step
+        np.testing.assert_array_equal(codes, np.round(codes))
+        assert np.max(np.abs(c[f"{j}_applied"] - c[j])) <= step / 2
+        assert np.any(c[f"{j}_applied"] != c[j])
