@@ -571,6 +571,11 @@ def run(settings: Settings, progress: bool = False,
                               "final_E_scale": scales[bank.active]}
     if s.realtime:
         meta["pacing"] = pacing_figures(lateness[np.isfinite(lateness)], misses)
+    if delayed:  # the delays the steps used [s] (all equal unless measured)
+        used = d["actuation_delay"][:-1]
+        used = used[np.isfinite(used)]
+        meta["actuation_delay"] = {q: float(np.percentile(used, p)) if used.size else math.nan
+                                   for q, p in (("median", 50), ("p99", 99), ("max", 100))}
     if s.frozen_check and closed:
         try:
             meta["frozen_rho_end"] = control.frozen_spectral_radius(

@@ -127,6 +127,9 @@ def test_measured_mode_uses_each_steps_time(fmu: str) -> None:
     np.testing.assert_array_equal(d["t_switch"], d["t"] + used)
     np.testing.assert_array_equal(d["tau1_applied"], d["tau1"])
     np.testing.assert_array_equal(d["tau1_held"][1:], d["tau1"][:-1])
+    assert res.meta["actuation_delay"]["median"] == pytest.approx(float(np.median(used[:-1])),
+                                                           rel=1e-12)
+    assert res.meta["actuation_delay"]["max"] == float(np.max(used[:-1]))
 
 
 def test_paper_design_needs_the_compensation(fmu: str) -> None:
