@@ -4,13 +4,23 @@ Per step ``k`` (time ``t_k = k Ts``, ``k = 0..N``):
 
 1. read the FMU's outputs ``y = [u_gauge1, u_gauge2, q1, q2]`` (``u1, u18`` on the default mesh),
    the end effector and the full state;
-2. add measurement noise (``meas_noise_std``) to get the measured ``y_m``;
+2. add measurement noise (``meas_noise_std``) to get the measured ``y_m``, then the sensors'
+   readings where they are not ideal (:mod:`cosim.sensors`: encoder counts, the gauges'
+   offset, anti-alias filter and ADC);
 3. let the schedule choose the design (``Controller.use_design`` on a change);
 4. observer + MPC: ``tau = Controller.step(y_m, set-point window, tau(k-1))``; in the observer
    scenario only the observer runs and ``tau`` is the prescribed impulse torque;
 5. check: estimate finite and within ``observer_bound`` of ``y_m``; the gauge rotations below
    ``elastic_bound`` and the joint errors below ``joint_error_bound`` (divergence);
-6. apply ``tau + torque noise`` (zero-order hold) and ``doStep`` (except after the last row).
+6. apply ``tau + torque noise`` (zero-order hold) and ``doStep`` (except after the last row);
+   with ``torque_dac_bits`` the drives get ``tau`` at the DAC's resolution (and the
+   controller is told that torque).
+   With an ``actuation_delay`` ``d = n Ts + f`` the torque commanded at ``t_k`` acts from
+   ``t_k + d``: step ``k`` holds the command of ``k - n - 1`` over ``[t_k, t_k + f)`` and
+   applies that of ``k - n`` after it (two ``doStep`` calls, :meth:`FmuPlant.step_split`;
+   zero torque before the first command); with ``actuation_delay_measured`` ``d`` is the
+   step's measured controller time (at most ``Ts``). The controller is always given the
+   torque it commanded last (a design with ``design_delay`` delays it in its model).
 
 Everything is recorded (``cosim.recorder``). A failure (FMU discard/error, divergence, controller
 exception or repeated solver fallbacks) ends the run with ``status = "failed"`` and a message;
@@ -54,6 +64,7 @@ from cosim.plant_integrator import SETTINGS as INTEGRATOR_SETTINGS
 from cosim.recorder import Recorder
 from cosim.result import ENVIRONMENT_ERRORS, RunResult
 from cosim.scenarios import Scenario, build
+from cosim.sensors import Sensors, adc_reading
 from cosim.settings import Settings, settings_hash, to_dict, validate
 from cosim.stop import StopRequest
 from cosim.trajectories import Array
@@ -193,10 +204,10 @@ def pacing_figures(lateness: Array, misses: int) -> dict[str, Any]:
             "policy": policy}
 
 
-def _derived_columns(rec: Recorder, sc: Scenario, tau_noise: Array) -> None:
+def _derived_columns(rec: Recorder, sc: Scenario, tau_noise: Array, s: Settings) -> None:
     """The columns computed from recorded ones, for the rows reached, in one pass: the
-    end-effector error and path error (from xC, yC) and the applied torque (the command plus
-    the torque noise)."""
+    end-effector error and path error (from xC, yC), and the torque as it acted over each
+    step (:func:`actuation_columns`)."""
     n = rec.rows
     d = rec.data[:n]
     e, tq = rec.group_slice("end_effector").start, rec.group_slice("torque").start
@@ -204,7 +215,46 @@ def _derived_columns(rec: Recorder, sc: Scenario, tau_noise: Array) -> None:
     d[:, e + 2] = np.hypot(xC - sc.C_D[:n, 0], yC - sc.C_D[:n, 1])
     if sc.segment is not None:
         d[:, e + 3] = merit.segment_distance(d[:, e:e + 2], *sc.segment)
-    d[:, tq + 2:tq + 4] = d[:, tq:tq + 2] + tau_noise[:n]
+    act = rec.group_slice("actuation")
+    d[:, tq + 2:tq + 4], d[:, act.start:act.start + 2], d[:, act.start + 2:act.stop] = \
+        actuation_columns(s, d[:, rec.index["t"]], d[:, tq:tq + 2], tau_noise[:n],
+                          d[:, rec.index["t_controller"]])
+
+
+def actuation_columns(s: Settings, t: Array, tau: Array, noise: Array,
+                      t_controller: Array) -> tuple[Array, Array, Array]:
+    """The torque as it acted over each step ``[t_k, t_k+1)`` (what :func:`run` applies).
+
+    Args:
+        s: the run's settings (``Ts``, ``actuation_delay``, ``actuation_delay_measured``,
+            the torque DAC's). t: (n,) sample times [s]. tau: (n, 2) commanded torques
+            [N m], before the DAC. noise: (n, 2) torque
+            noise of each step [N m]. t_controller: (n,) measured controller wall times [s]
+            (the delays of the ``measured`` mode).
+
+    Returns:
+        ``(applied, delay_switch, held)``: (n, 2) the torque acting after the step's switch,
+        up to ``t_k+1`` [N m]; (n, 2) the delay of the command computed at ``t_k`` [s] and
+        the switch time ``t_k + f`` [s]; (n, 2) the torque held before it, on
+        ``[t_k, t_k + f)`` [N m]. Noise included. With no delay the switch is at ``t_k``
+        and ``applied`` is ``tau + noise``, bit for bit.
+    """
+    n = t.shape[0]
+    zero = np.zeros((1, 2))
+    if s.torque_dac_bits:
+        tau = adc_reading(tau, s.torque_dac_bits, s.torque_range)
+    if s.actuation_delay_measured:
+        delay = np.minimum(t_controller, s.Ts)
+        f, whole = delay, 0
+    else:
+        from pycontroller.delay import split_delay
+
+        whole, frac = split_delay(s.actuation_delay, s.Ts)
+        delay, f = np.full(n, s.actuation_delay), np.full(n, frac)
+    padded = np.vstack([np.repeat(zero, whole + 1, axis=0), tau])  # row j: command j-whole-1
+    applied = padded[1:n + 1] + noise
+    held = padded[:n] + noise
+    return applied, np.column_stack([delay, t + f]), held
 
 
 def _raise_check(s: Settings, t: float, obs_error: Array, y: Array, closed: bool,
@@ -324,6 +374,18 @@ def run(settings: Settings, progress: bool = False,
     win = s.Hp + 1 if s.lookahead else 1
     tau_noise, meas_noise = noise_sequences(s, N + 1, lay)
 
+    from pycontroller.delay import split_delay
+
+    measured_delay = s.actuation_delay_measured
+    delayed = measured_delay or s.actuation_delay > 0
+    n_whole, f_delay = split_delay(s.actuation_delay, s.Ts)
+    commands: list[tuple[float, float]] = [(0.0, 0.0)] * (n_whole + 1)  # row j: command
+    # j - n_whole - 1 (zero torque before the first command)
+    sensors = Sensors(list(y_gauge), list(y_q), np.asarray(sc.q_start, dtype=float),
+                      s.encoder_counts, s.gauge_adc_bits, s.gauge_range, s.gauge_offset,
+                      s.gauge_filter_hz, s.Ts)
+    sensing = sensors.active
+    dac_bits = s.torque_dac_bits
     ctrl = control.build_controller(s, sc.q_start)
     bank = control.build_bank(s, sc.q_start, ctrl) if closed else None
     sched = schedule if schedule is not None else (
@@ -389,6 +451,8 @@ def run(settings: Settings, progress: bool = False,
                 row = rows[k]
                 rec.rows = k + 1
                 y_m = np.add(y, meas_rows[k], out=meas_views[k])  # (a view of the row)
+                if sensing:
+                    sensors.apply(y_m)
                 row[c_true] = x
                 row[c_xy] = C
                 yl = y.tolist()
@@ -451,12 +515,20 @@ def run(settings: Settings, progress: bool = False,
                     break
                 # tau(k) + torque noise, held over the step (Python floats: the same IEEE
                 # additions as numpy's, without an array)
+                if dac_bits:  # the drives' resolution (the controller knows the code)
+                    tau = adc_reading(tau, dac_bits, s.torque_range)
                 (ta, tb), (na, nb) = tau.tolist(), noise_rows[k]
                 w = (ta + na, tb + nb)
                 f0 = time.perf_counter()
                 fc0 = time.thread_time()
                 master_cpu[k] = cpu_before + (fc0 - cc1)
-                plant.step(w)
+                if not delayed:
+                    plant.step(w)
+                else:  # the held command until t_k + f, the delayed one after it
+                    commands.append((ta, tb))
+                    (ha, hb), (aa, ab) = commands[k], commands[k + 1]
+                    plant.step_split((ha + na, hb + nb), (aa + na, ab + nb),
+                                     min(c1 - c0, s.Ts) if measured_delay else f_delay)
                 fc1 = time.thread_time()
                 fmu_cpu += fc1 - fc0
                 row[i_fmu] = time.perf_counter() - f0
@@ -488,7 +560,7 @@ def run(settings: Settings, progress: bool = False,
             bar.close()
         if plant is not None:
             plant.close()
-    _derived_columns(rec, sc, tau_noise)
+    _derived_columns(rec, sc, tau_noise, s)
     if status == "ok":
         message = f"completed {N} steps ({sc.t[-1]:.3f} s)"
     data = rec.matrix().copy()
@@ -523,16 +595,31 @@ def run(settings: Settings, progress: bool = False,
                               "final_E_scale": scales[bank.active]}
     if s.realtime:
         meta["pacing"] = pacing_figures(lateness[np.isfinite(lateness)], misses)
+    if delayed:  # the delays the steps used [s] (all equal unless measured)
+        used = d["actuation_delay"][:-1]
+        used = used[np.isfinite(used)]
+        meta["actuation_delay"] = {q: float(np.percentile(used, p)) if used.size else math.nan
+                                   for q, p in (("median", 50), ("p99", 99), ("max", 100))}
     if s.frozen_check and closed:
         try:
             meta["frozen_rho_end"] = control.frozen_spectral_radius(
-                s, control.design_pose(s), sc.q_D[N])
+                s, control.design_pose(s), sc.q_D[N], delay=_frozen_delay(s, d))
         except ENVIRONMENT_ERRORS:
             raise
         except Exception as exc:  # diagnostic only
             meta["frozen_rho_end"] = f"unavailable: {exc!r}"
     meta["settings"] = to_dict(s)
     return res
+
+
+def _frozen_delay(s: Settings, d: dict[str, Array]) -> float:
+    """The plant's actuation delay of the frozen-loop check [s]: ``actuation_delay``, or in
+    the ``measured`` mode the median of the delays the run used."""
+    if not s.actuation_delay_measured:
+        return s.actuation_delay
+    used = d["actuation_delay"][:-1]
+    used = used[np.isfinite(used)]
+    return float(np.median(used)) if used.size else 0.0
 
 
 def scenario_of(s: Settings) -> Scenario:
