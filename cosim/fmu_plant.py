@@ -216,13 +216,7 @@ class FmuPlant:
         Raises:
             FmuError: the FMU answered fmi2Discard, fmi2Error or fmi2Fatal.
         """
-        u = self._tau
-        u[0], u[1] = tau
-        status = self._set_real(self._component, self._c_vr_tau, self._n_tau, u)
-        if status > 1:
-            raise FmuError(f"FMU fmi2SetReal of tau1, tau2 = {u[0]:.6g}, {u[1]:.6g} N m at "
-                           f"t = {self.t:.4f} s returned "
-                           f"{_STATUS.get(status, f'status {status}')}.{self._last_log()}")
+        self._set_tau(tau, self.t)
         c_t = self._c_t
         c_t.value = self.t
         status = self._do_step(self._component, c_t, self._h, self._true)
@@ -254,8 +248,13 @@ class FmuPlant:
         self._advance(after, t + f, t_end - (t + f))
         self.t = t_end
 
-    def _advance(self, tau: tuple[float, float], t: float, h: float) -> None:
-        """Set ``tau`` and ``doStep`` from ``t`` over ``h`` [s] (``self.t`` is not moved)."""
+    def _set_tau(self, tau: Array | tuple[float, float], t: float) -> None:
+        """Set the torques ``tau`` (2,) [N m] of the next ``doStep`` (at time ``t`` [s], for
+        the message).
+
+        Raises:
+            FmuError: the FMU answered fmi2Discard, fmi2Error or fmi2Fatal.
+        """
         u = self._tau
         u[0], u[1] = tau
         status = self._set_real(self._component, self._c_vr_tau, self._n_tau, u)
@@ -263,6 +262,10 @@ class FmuPlant:
             raise FmuError(f"FMU fmi2SetReal of tau1, tau2 = {u[0]:.6g}, {u[1]:.6g} N m at "
                            f"t = {t:.4f} s returned "
                            f"{_STATUS.get(status, f'status {status}')}.{self._last_log()}")
+
+    def _advance(self, tau: tuple[float, float], t: float, h: float) -> None:
+        """Set ``tau`` and ``doStep`` from ``t`` over ``h`` [s] (``self.t`` is not moved)."""
+        self._set_tau(tau, t)
         status = self._do_step(self._component, ctypes.c_double(t), ctypes.c_double(h),
                                self._true)
         if status > 1:
