@@ -25,7 +25,8 @@ from typing import Any
 from cosim.plant_integrator import SETTINGS as INTEGRATOR_SETTINGS
 from cosim.plant_integrator import problem as integrator_problem
 from fmu_build.model.formulations import names as formulation_names
-from fmu_build.model.mesh import DEFAULT_ELEMENTS
+from fmu_build.model.mesh import DEFAULT_ELEMENTS, MAX_ELEMENTS
+from fmu_build.model.mesh import parse_elements as parse_mesh
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 DEFAULT_FMU = ROOT / "dist" / "FlexibleFiveBar.fmu"
@@ -123,25 +124,8 @@ NON_NEGATIVE = Allowed(lo=0.0)
 HALF_TURN = Allowed(lo=-180.0, hi=180.0)
 #: A horizon [samples].
 HORIZON = Allowed(lo=1, hi=200)
-#: Most beam elements per link of a mesh setting (a 4,4,4,4 plant has 48 elastic DOFs).
-MAX_ELEMENTS = 8
 #: The default mesh, as a setting.
 DEFAULT_MESH = ",".join(map(str, DEFAULT_ELEMENTS))
-
-
-def parse_mesh(text: str) -> tuple[int, int, int, int]:
-    """``"1,2,2,1"`` -> (1, 2, 2, 1): four integers in 1..:data:`MAX_ELEMENTS`.
-
-    Raises:
-        ValueError: anything else (the message says what is expected).
-    """
-    parts = str(text).replace(" ", "").split(",")
-    if len(parts) != 4 or not all(p.isdigit() for p in parts):
-        raise ValueError(f"must be four comma-separated integers n1,n2,n3,n4, got {text!r}")
-    vals = tuple(int(p) for p in parts)
-    if any(v < 1 or v > MAX_ELEMENTS for v in vals):
-        raise ValueError(f"must be four integers in 1..{MAX_ELEMENTS}, got {text!r}")
-    return vals  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ import casadi as ca
 from fmu_build.model import formulations
 from fmu_build.model.kinematics import home_q
 from fmu_build.model.layout import layout_of
-from fmu_build.model.mesh import DEFAULT_ELEMENTS
+from fmu_build.model.mesh import DEFAULT_ELEMENTS, parse_elements
 from fmu_build.model.params import (
     DEFAULT_PARAMS,
     N_PARAMS,
@@ -43,18 +43,6 @@ def model_name(elements: tuple[int, ...]) -> str:
     if elements == DEFAULT_ELEMENTS:
         return "FlexibleFiveBar"
     return "FlexibleFiveBar_" + "_".join(str(e) for e in elements)
-
-
-def parse_elements(text: str) -> tuple[int, int, int, int]:
-    """Parse ``"1,2,2,1"`` into a tuple of four positive ints, with a clear error."""
-    try:
-        vals = tuple(int(v) for v in text.split(","))
-    except ValueError:
-        msg = f"--elements must be four comma-separated integers, got {text!r}"
-        raise ValueError(msg) from None
-    if len(vals) != 4 or any(v < 1 or v > 32 for v in vals):
-        raise ValueError(f"--elements must be four integers in 1..32 (n1,n2,n3,n4), got {text!r}")
-    return vals  # type: ignore[return-value]
 
 
 def _c_string(s: str) -> str:
@@ -142,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         elements = parse_elements(args.elements)
     except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: --elements {exc}", file=sys.stderr)
         return 2
     info = generate(args.out, elements)
     print(f"generated {info['model_name']} ({info['n_u']} elastic DOFs) into {args.out}")

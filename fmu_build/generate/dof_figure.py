@@ -15,9 +15,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fmu_build.generate.c_code import parse_elements  # noqa: E402
 from fmu_build.model.kinematics import home_q, joint_positions  # noqa: E402
-from fmu_build.model.mesh import LINK_ENDS, make_mesh  # noqa: E402
+from fmu_build.model.mesh import LINK_ENDS, make_mesh, parse_elements  # noqa: E402
 
 
 def draw(elements: tuple[int, ...], out: pathlib.Path) -> None:

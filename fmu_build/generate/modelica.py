@@ -36,10 +36,9 @@ from dataclasses import dataclass
 import casadi as ca
 
 from fmu_build import interface as fv
-from fmu_build.generate.c_code import parse_elements
 from fmu_build.model import formulations
 from fmu_build.model.layout import DEFAULT_LAYOUT, layout_of
-from fmu_build.model.mesh import DEFAULT_ELEMENTS, Mesh
+from fmu_build.model.mesh import DEFAULT_ELEMENTS, Mesh, parse_elements
 from fmu_build.model.params import PARAM_NAMES
 from fmu_build.model.symbolic import build_model
 from fmu_build.reference import DT, IMPULSES, T_END
@@ -537,7 +536,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         elements = parse_elements(args.elements)
     except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: --elements {exc}", file=sys.stderr)
         return 2
     text = generate_text(elements)
     args.out.parent.mkdir(parents=True, exist_ok=True)

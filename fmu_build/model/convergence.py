@@ -13,7 +13,7 @@ import argparse
 
 import numpy as np
 
-from fmu_build.generate.c_code import parse_elements
+from fmu_build.model.mesh import parse_elements
 from fmu_build.model.plant import Plant
 
 DEFAULT_MESHES = ((1, 2, 2, 1), (2, 2, 2, 2), (4, 4, 4, 4), (8, 8, 8, 8))

@@ -19,6 +19,10 @@ from dataclasses import dataclass
 from fractions import Fraction
 
 DEFAULT_ELEMENTS: tuple[int, int, int, int] = (1, 2, 2, 1)
+#: Most beam elements per link of a mesh, for the FMU builder and the co-simulation alike: every
+#: mesh up to 8,8,8,8 (96 elastic DOFs) meets the FMU's accuracy bar with its defaults, which
+#: the tests check on 8,8,8,8 (docs/fmu.md, "Refined meshes").
+MAX_ELEMENTS = 8
 #: Start point and end point name of each link (link frames run A->B, B->C, C->D, E->D).
 LINK_ENDS: tuple[tuple[str, str], ...] = (("A", "B"), ("B", "C"), ("C", "D"), ("E", "D"))
 CONSTRAINED = -1
@@ -105,6 +109,21 @@ def _describe_label(label: str) -> str:
         link, node = where.split(".")
         return f"elastic {axis} displacement of link {link}, interior node {node} [m]"
     return f"elastic {axis} displacement of joint {where} [m]"
+
+
+def parse_elements(text: str) -> tuple[int, int, int, int]:
+    """``"1,2,2,1"`` -> (1, 2, 2, 1): four integers in 1..:data:`MAX_ELEMENTS` (spaces ignored).
+
+    Raises:
+        ValueError: anything else; the message says what is expected (``must be ..., got ...``).
+    """
+    parts = str(text).replace(" ", "").split(",")
+    if len(parts) != 4 or not all(p.isdigit() for p in parts):
+        raise ValueError(f"must be four comma-separated integers n1,n2,n3,n4, got {text!r}")
+    vals = tuple(int(p) for p in parts)
+    if any(v < 1 or v > MAX_ELEMENTS for v in vals):
+        raise ValueError(f"must be four integers in 1..{MAX_ELEMENTS}, got {text!r}")
+    return vals  # type: ignore[return-value]
 
 
 def make_mesh(elements: tuple[int, ...] = DEFAULT_ELEMENTS) -> Mesh:

@@ -333,12 +333,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-win64", action="store_true",
                     help=f"skip the win64 binary (or {toolchain.ENV_NO_WIN64}=1)")
     args = ap.parse_args(argv)
-    from fmu_build.generate import c_code as codegen
+    from fmu_build.model.mesh import parse_elements
 
     try:
-        elements = codegen.parse_elements(args.elements)
+        elements = parse_elements(args.elements)
     except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: --elements {exc}", file=sys.stderr)
         return 2
     try:
         build_fmu(elements, args.out, args.build_dir, args.cache_dir, args.no_win64)
