@@ -1,15 +1,15 @@
 """The plant FMU's integrator settings of a run: the FMU's own defaults unless a run sets them.
 
 The FMU's defaults (``integrator_tol`` 5e-8 and a substep acceptance threshold
-``integrator_hmin`` of 0.1 ms; docs/fmu.md) are chosen by the open-loop accuracy bar of the
-impulse test against Radau, and every run keeps them unless it sets ``plant_integrator_tol`` or
+``integrator_hmin`` of 0.1 ms on the default mesh, smaller on finer meshes:
+``fmu_build.interface.integrator_defaults``, docs/fmu.md) are chosen by the open-loop accuracy
+bar of the impulse test, and every run keeps them unless it sets ``plant_integrator_tol`` or
 ``plant_integrator_hmin`` (each < 0 by default: the FMU's value;
 :func:`cosim.master.integrator_parameters` turns them into the instance's parameters). What
 other values cost and gain in the closed loop is measured in docs/fmu.md ("Looser settings in
 the closed loop"): a looser tolerance makes the loop faster (``plant_integrator_tol=1e-6``:
 the paper's joint test at about twice the speed), at an accuracy that is enough for some
-figures and not for others; no threshold (``plant_integrator_hmin=0``) makes the refined
-plants' figures agree with a tight run.
+figures and not for others.
 """
 
 from __future__ import annotations

@@ -14,6 +14,7 @@ stored in a spare slot of the state (how a new parameter is first declared).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -45,6 +46,7 @@ DEFAULT_HMAX = 1e-3
 DEFAULT_JAC_INTERVAL = 0
 DEFAULT_RESTART_LEVELS = 2
 DEFAULT_RESTART_DTAU = 0.1
+#: integrator_tol and integrator_hmin [s] of the default mesh; other meshes: integrator_defaults.
 DEFAULT_TOL = 5e-8
 #: Accepted values of integrator_tol (the runtime checks them too).
 TOL_RANGE = (1e-14, 1e-2)
@@ -53,6 +55,27 @@ DEFAULT_HMIN = 1e-4
 HMIN_RANGE = (0.0, 1.0)
 DEFAULT_ERROR_CONTROL = 1
 DEFAULT_ERROR_NORM = 1
+
+
+def integrator_defaults(elements: tuple[int, ...]) -> tuple[float, float]:
+    """Start values (integrator_tol, integrator_hmin [s]) of the FMU of mesh ``elements``.
+
+    The default mesh's are :data:`DEFAULT_TOL`, :data:`DEFAULT_HMIN`, and so are those of any
+    mesh with no more second-order DOFs n_z. A finer mesh, with s = n_z(default) / n_z < 1,
+    gets ``DEFAULT_TOL * sqrt(s)`` and ``DEFAULT_HMIN * s**2``: the error norm is an RMS over
+    the 2 n_z components, which would dilute the error of q and of the low modes among the
+    added DOFs (sqrt(s) keeps its Euclidean bound), and the highest beam mode's frequency
+    grows with the square of the elements per link (the substep accepted whatever its error
+    shrinks with it). Every mesh up to 8,8,8,8 then meets the accuracy bar (docs/fmu.md,
+    "Refined meshes").
+    """
+    from fmu_build.model.mesh import DEFAULT_ELEMENTS, make_mesh
+
+    n_z, n_z_default = make_mesh(tuple(elements)).n_z, make_mesh(DEFAULT_ELEMENTS).n_z
+    if n_z <= n_z_default:
+        return DEFAULT_TOL, DEFAULT_HMIN
+    s = n_z_default / n_z
+    return DEFAULT_TOL * math.sqrt(s), DEFAULT_HMIN * s**2
 
 # Value references.
 VR_Q1_START, VR_Q2_START, VR_QD1_START, VR_QD2_START = 20, 21, 22, 23
@@ -169,6 +192,7 @@ def variables(info: dict[str, Any]) -> list[Variable]:
 
     lay = layout_for(tuple(info["elements"]))
     n_u = lay.n_u
+    tol, hmin = integrator_defaults(tuple(info["elements"]))
     g1, g2 = lay.gauge_u
     forms = enumerations()[0]
     out: list[Variable] = []
@@ -229,7 +253,7 @@ def variables(info: dict[str, Any]) -> list[Variable]:
         Variable("integrator_tol", VR_TOL, "Real", "parameter", "fixed",
                  "error control of the substeps (integrator_error_control = 1): local error "
                  "tolerance on positions (rates weighted by 1000 rad/s), substeps up to "
-                 "integrator_hmax", "exact", DEFAULT_TOL, None,
+                 "integrator_hmax", "exact", tol, None,
                  {"min": TOL_RANGE[0], "max": TOL_RANGE[1]},
                  source="integ.tol"),
         Variable("integrator_hmin", VR_HMIN, "Real", "parameter", "fixed",
@@ -237,7 +261,7 @@ def variables(info: dict[str, Any]) -> list[Variable]:
                  "error estimate, and a rejected one is retried no shorter (bounds the cost "
                  "after input jumps; the substeps after such an acceptance may be shorter); "
                  "0 = every substep meets the tolerance",
-                 "exact", DEFAULT_HMIN, "s", {"min": HMIN_RANGE[0], "max": HMIN_RANGE[1]},
+                 "exact", hmin, "s", {"min": HMIN_RANGE[0], "max": HMIN_RANGE[1]},
                  source="integ.hmin"),
         Variable("tau1", VR_TAU1, "Real", "input", "continuous",
                  "motor torque on crank 1 (q1), held constant over a communication step", None,

@@ -112,6 +112,7 @@ def documentation_html(info: dict[str, Any], variables: list[fv.Variable]) -> st
         for v in variables)
     methods = "".join(f"<li>{k}: {html.escape(n)} &mdash; {html.escape(d)}</li>"
                       for k, (n, d) in fv.METHODS.items())
+    tol, hmin = fv.integrator_defaults(tuple(info["elements"]))
     return f"""<!DOCTYPE html>
 <html><head><meta charset="utf-8"><title>{info['model_name']}</title>
 <style>body{{font-family:sans-serif;max-width:70em}}td,th{{border:1px solid #ccc;padding:2px 6px}}
@@ -128,7 +129,7 @@ structure, M + h&gamma;C + (h&gamma;)<sup>2</sup>K (one {info['n_z']}&times;{inf
 substep), optionally
 with the stages solved as the index-1 DAE in (z, dz/dt, d<sup>2</sup>z/dt<sup>2</sup>) (no
 Cholesky per stage). Default: RODAS5P in the DAE form with error control (integrator_tol =
-{fv.DEFAULT_TOL:g}; substeps between integrator_hmin = {fv.DEFAULT_HMIN:g} s and
+{tol:.3g}; substeps between integrator_hmin = {hmin:.3g} s and
 integrator_hmax = {fv.DEFAULT_HMAX:g} s, landing exactly on the communication points), the
 Jacobian at every substep, and a graded start after input jumps larger than
 integrator_restart_dtau. With integrator_error_control = 0 each communication step H is split
