@@ -62,12 +62,12 @@ def integrator_defaults(elements: tuple[int, ...]) -> tuple[float, float]:
 
     The default mesh's are :data:`DEFAULT_TOL`, :data:`DEFAULT_HMIN`, and so are those of any
     mesh with no more second-order DOFs n_z. A finer mesh, with s = n_z(default) / n_z < 1,
-    gets ``DEFAULT_TOL * sqrt(s)`` and ``DEFAULT_HMIN * s**2``: the error norm is an RMS over
+    gets ``DEFAULT_TOL * sqrt(s)`` and ``DEFAULT_HMIN * s**3``: the error norm is an RMS over
     the 2 n_z components, which would dilute the error of q and of the low modes among the
     added DOFs (sqrt(s) keeps its Euclidean bound), and the highest beam mode's frequency
-    grows with the square of the elements per link (the substep accepted whatever its error
-    shrinks with it). Every mesh up to 8,8,8,8 then meets the accuracy bar (docs/fmu.md,
-    "Refined meshes").
+    grows with the square of the elements per link, so the substep accepted whatever its error
+    must shrink faster than that (s**2 leaves 8,8,8,8 outside the bar, s**3 does not). Every
+    mesh up to 8,8,8,8 then meets the accuracy bar (docs/fmu.md, "Refined meshes").
     """
     from fmu_build.model.mesh import DEFAULT_ELEMENTS, make_mesh
 
@@ -75,7 +75,7 @@ def integrator_defaults(elements: tuple[int, ...]) -> tuple[float, float]:
     if n_z <= n_z_default:
         return DEFAULT_TOL, DEFAULT_HMIN
     s = n_z_default / n_z
-    return DEFAULT_TOL * math.sqrt(s), DEFAULT_HMIN * s**2
+    return DEFAULT_TOL * math.sqrt(s), DEFAULT_HMIN * s**3
 
 # Value references.
 VR_Q1_START, VR_Q2_START, VR_QD1_START, VR_QD2_START = 20, 21, 22, 23
