@@ -14,7 +14,6 @@ stored in a spare slot of the state (how a new parameter is first declared).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -60,22 +59,24 @@ DEFAULT_ERROR_NORM = 1
 def integrator_defaults(elements: tuple[int, ...]) -> tuple[float, float]:
     """Start values (integrator_tol, integrator_hmin [s]) of the FMU of mesh ``elements``.
 
-    The default mesh's are :data:`DEFAULT_TOL`, :data:`DEFAULT_HMIN`, and so are those of any
-    mesh with no more second-order DOFs n_z. A finer mesh, with s = n_z(default) / n_z < 1,
-    gets ``DEFAULT_TOL * sqrt(s)`` and ``DEFAULT_HMIN * s**3``: the error norm is an RMS over
-    the 2 n_z components, which would dilute the error of q and of the low modes among the
-    added DOFs (sqrt(s) keeps its Euclidean bound), and the highest beam mode's frequency
-    grows with the square of the elements per link, so the substep accepted whatever its error
-    must shrink faster than that (s**2 leaves 8,8,8,8 outside the bar, s**3 does not). Every
-    mesh up to 8,8,8,8 then meets the accuracy bar (docs/fmu.md, "Refined meshes").
+    The rule (docs/fmu.md, "Refined meshes"), by the shortest beam element, min over the links
+    of L_k / n_k (the default lengths L1..L4), against the default mesh's: with r its ratio,
+    a mesh with r >= 1 (the default mesh, or a coarser one) keeps :data:`DEFAULT_TOL` and
+    :data:`DEFAULT_HMIN`; a finer one gets ``DEFAULT_TOL * r`` and ``DEFAULT_HMIN * r**2``. The
+    highest mode's frequency grows as 1 / r**2, and the substep accepted whatever its error
+    shrinks with its period; the tolerance that holds the q bar was measured to shrink with
+    r (a mesh refined on the cranks, 8,1,1,8, needs as tight a one as 8,8,8,8).
     """
-    from fmu_build.model.mesh import DEFAULT_ELEMENTS, make_mesh
+    from fmu_build.model.mesh import DEFAULT_ELEMENTS
+    from fmu_build.model.params import DEFAULT_PARAMS
 
-    n_z, n_z_default = make_mesh(tuple(elements)).n_z, make_mesh(DEFAULT_ELEMENTS).n_z
-    if n_z <= n_z_default:
+    def shortest(mesh: tuple[int, ...]) -> float:
+        return min(length / n for length, n in zip(DEFAULT_PARAMS.L[:4], mesh, strict=True))
+
+    r = shortest(tuple(elements)) / shortest(DEFAULT_ELEMENTS)
+    if r >= 1.0:
         return DEFAULT_TOL, DEFAULT_HMIN
-    s = n_z_default / n_z
-    return DEFAULT_TOL * math.sqrt(s), DEFAULT_HMIN * s**3
+    return DEFAULT_TOL * r, DEFAULT_HMIN * r**2
 
 # Value references.
 VR_Q1_START, VR_Q2_START, VR_QD1_START, VR_QD2_START = 20, 21, 22, 23

@@ -38,10 +38,12 @@ TIGHT_CACHE = ROOT / "build" / "mesh-tight"
 HORIZON = 0.2
 #: The tight run's settings.
 TIGHT = {"integrator_tol": 1e-10, "integrator_hmin": 0.0}
-#: Meshes of the test: the default, then refined ones up to the limit (marked: each builds its
-#: FMU once, the finest in about 3 min of CPU).
+#: Meshes of the test: the default, then refined ones up to the limit, and the cranks alone
+#: refined to it, where the rule's margin is smallest (marked: each builds its FMU once, the
+#: finest in about 4 min of CPU).
 MESHES = [DEFAULT_ELEMENTS, *(pytest.param(m, marks=pytest.mark.refined_mesh)
-                              for m in ((2, 2, 2, 2), (4, 4, 4, 4), (MAX_ELEMENTS,) * 4))]
+                              for m in ((2, 2, 2, 2), (4, 4, 4, 4), (MAX_ELEMENTS,) * 4,
+                                        (MAX_ELEMENTS, 1, 1, MAX_ELEMENTS)))]
 #: Outputs compared, by value reference: q1, q2, the two gauges, xC, yC.
 OUTPUTS = (fv.VR_Q1, fv.VR_Q2, fv.VR_U1, fv.VR_UTIP, fv.VR_XC, fv.VR_YC)
 
