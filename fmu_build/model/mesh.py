@@ -21,7 +21,8 @@ from fractions import Fraction
 DEFAULT_ELEMENTS: tuple[int, int, int, int] = (1, 2, 2, 1)
 #: Most beam elements per link of a mesh, for the FMU builder and the co-simulation alike: every
 #: mesh up to 8,8,8,8 (96 elastic DOFs) meets the FMU's accuracy bar with its defaults, which
-#: the tests check on 8,8,8,8 (docs/fmu.md, "Refined meshes").
+#: the tests check on 8,8,8,8 and 8,1,1,8 (docs/fmu.md, "Refined meshes"); a fresh 8,8,8,8
+#: build takes about 4 min of CPU.
 MAX_ELEMENTS = 8
 #: Start point and end point name of each link (link frames run A->B, B->C, C->D, E->D).
 LINK_ENDS: tuple[tuple[str, str], ...] = (("A", "B"), ("B", "C"), ("C", "D"), ("E", "D"))
