@@ -6,13 +6,14 @@ modelDescription, against a tight run of the same FMU (integrator_tol 1e-10, int
 0), with the bar of ``fmu_build.reference.BAR``: |dq| <= 1e-6 rad, |du| <= 2 % of peak at both
 gauges, |dC| <= 2 um. Horizon 0.2 s: the four torque jumps, where the error is made, and
 170 ms (30 cycles) of the 170-190 Hz modes in which q takes part and on which the q bar binds
-(docs/fmu.md, "Refined meshes", gives the 1 s figures too). The tight run is 1e4 times tighter
-than the defaults: its own error is below 1e-9 rad (measured against tol 1e-11 on 4,4,4,4).
+(docs/fmu.md, "Refined meshes", gives the 1 s figures too). The tight run's tolerance is 60 to
+500 times the defaults': its own error is below 1e-9 rad (measured against tol 1e-11 on
+4,4,4,4).
 
-Negative control: on the refined meshes the mesh-independent start values (the default mesh's
-integrator_tol and integrator_hmin) fail the q bar. The refined FMUs come from the plant FMU
-cache (``cosim.plant_fmu``, shared with the co-simulation tests and the studies) and the tight
-runs are cached under build/mesh-tight/, keyed by the FMU file.
+Negative control: on the meshes with more than two elements on a link, the mesh-independent
+start values (the default mesh's integrator_tol and integrator_hmin) fail the q bar. The refined
+FMUs come from the plant FMU cache (``cosim.plant_fmu``, shared with the co-simulation tests
+and the studies) and the tight runs are cached under build/mesh-tight/, keyed by the FMU file.
 """
 
 from __future__ import annotations
