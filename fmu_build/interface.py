@@ -46,6 +46,7 @@ DEFAULT_HMAX = 1e-3
 DEFAULT_JAC_INTERVAL = 0
 DEFAULT_RESTART_LEVELS = 2
 DEFAULT_RESTART_DTAU = 0.1
+#: integrator_tol and integrator_hmin [s] of the default mesh; other meshes: integrator_defaults.
 DEFAULT_TOL = 5e-8
 #: Accepted values of integrator_tol (the runtime checks them too).
 TOL_RANGE = (1e-14, 1e-2)
@@ -54,6 +55,29 @@ DEFAULT_HMIN = 1e-4
 HMIN_RANGE = (0.0, 1.0)
 DEFAULT_ERROR_CONTROL = 1
 DEFAULT_ERROR_NORM = 1
+
+
+def integrator_defaults(elements: tuple[int, ...]) -> tuple[float, float]:
+    """Start values (integrator_tol, integrator_hmin [s]) of the FMU of mesh ``elements``.
+
+    The rule (docs/fmu.md, "Refined meshes"), by the shortest beam element, min over the links
+    of L_k / n_k (the default lengths L1..L4), against the default mesh's: with r its ratio,
+    a mesh with r >= 1 (the default mesh, or a coarser one) keeps :data:`DEFAULT_TOL` and
+    :data:`DEFAULT_HMIN`; a finer one gets ``DEFAULT_TOL * r`` and ``DEFAULT_HMIN * r**2``. The
+    highest mode's frequency grows as 1 / r**2, and the substep accepted whatever its error
+    shrinks with its period; the tolerance that holds the q bar was measured to shrink with
+    r (a mesh refined on the cranks, 8,1,1,8, needs as tight a one as 8,8,8,8).
+    """
+    from fmu_build.model.mesh import DEFAULT_ELEMENTS
+    from fmu_build.model.params import DEFAULT_PARAMS
+
+    def shortest(mesh: tuple[int, ...]) -> float:
+        return min(length / n for length, n in zip(DEFAULT_PARAMS.L[:4], mesh, strict=True))
+
+    r = shortest(tuple(elements)) / shortest(DEFAULT_ELEMENTS)
+    if r >= 1.0:
+        return DEFAULT_TOL, DEFAULT_HMIN
+    return DEFAULT_TOL * r, DEFAULT_HMIN * r**2
 
 # Value references.
 VR_Q1_START, VR_Q2_START, VR_QD1_START, VR_QD2_START = 20, 21, 22, 23
@@ -197,6 +221,7 @@ def variables(info: dict[str, Any]) -> list[Variable]:
 
     lay = layout_for(tuple(info["elements"]))
     n_u = lay.n_u
+    tol, hmin = integrator_defaults(tuple(info["elements"]))
     g1, g2 = lay.gauge_u
     forms = enumerations()[0]
     out: list[Variable] = []
@@ -258,7 +283,7 @@ def variables(info: dict[str, Any]) -> list[Variable]:
         Variable("integrator_tol", VR_TOL, "Real", "parameter", "fixed",
                  "error control of the substeps (integrator_error_control = 1): local error "
                  "tolerance on positions (rates weighted by 1000 rad/s), substeps up to "
-                 "integrator_hmax", "exact", DEFAULT_TOL, None,
+                 "integrator_hmax", "exact", tol, None,
                  {"min": TOL_RANGE[0], "max": TOL_RANGE[1]},
                  source="integ.tol"),
         Variable("integrator_hmin", VR_HMIN, "Real", "parameter", "fixed",
@@ -266,7 +291,7 @@ def variables(info: dict[str, Any]) -> list[Variable]:
                  "error estimate, and a rejected one is retried no shorter (bounds the cost "
                  "after input jumps; the substeps after such an acceptance may be shorter); "
                  "0 = every substep meets the tolerance",
-                 "exact", DEFAULT_HMIN, "s", {"min": HMIN_RANGE[0], "max": HMIN_RANGE[1]},
+                 "exact", hmin, "s", {"min": HMIN_RANGE[0], "max": HMIN_RANGE[1]},
                  source="integ.hmin"),
         Variable("tau1", VR_TAU1, "Real", "input", "continuous",
                  "motor torque on crank 1 (q1), held constant over a communication step", None,
