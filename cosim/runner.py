@@ -91,7 +91,9 @@ class RunRecord:
             :attr:`ok` or :meth:`value` before trusting them).
         signals: column -> (rows,) arrays of the requested columns (empty for an error).
         info: what the runner adds: ``frozen_rho_end``, ``design_swaps``, ``rho_matched_end``,
-            ``rho_start_plant`` (see :func:`loop_diagnostics`), ``wall`` [s].
+            ``rho_start_plant`` (see :func:`loop_diagnostics`), ``wall`` [s]; with an
+            actuation delay ``actuation_delay_median``, ``_p99``, ``_max`` [s] (the delays
+            the steps used).
         cached: True if it came from the cache.
     """
 
@@ -195,6 +197,8 @@ def compute(s: Settings, key: str, fmu: str, columns: Sequence[str] | None,
     bank = res.meta.get("model_bank")
     if bank is not None:
         info["bank_final_E_scale"] = float(bank["final_E_scale"])
+    for q, v in res.meta.get("actuation_delay", {}).items():  # the delays the steps used [s]
+        info[f"actuation_delay_{q}"] = float(v)
     if s.scenario != "observer":
         try:
             info.update(loop_diagnostics(s))

@@ -169,3 +169,29 @@ def test_spillover_paper_design_diverges_on_the_refined_plant(reduced: dict[str,
     rows = {r["plant"]: r for r in _rows(reduced, "spillover")}
     assert rows["1,2,2,1"]["ok"] and rows["1,2,2,1"]["frozen_rho"] < 1.01
     assert not rows["2,2,2,2"]["ok"] and rows["2,2,2,2"]["frozen_rho"] > 1.5
+
+
+def test_realtime_rows_margin_and_delay_outcome(reduced: dict[str, Any]) -> None:
+    """One row per design x delay x compensation of the reduced grid; the paper design's
+    margin column is :func:`pycontroller.margins.delay_margin` of an independently built
+    controller (to its 1 % of Ts bisection: exactly the same search); at 0.25 samples, beyond
+    that margin, the uncompensated run diverges and its frozen ρ is > 1, the compensated one
+    completes."""
+    from cosim import control
+    from pycontroller import Controller
+    from pycontroller.margins import delay_margin
+
+    rows = _rows(reduced, "realtime")
+    keys = [(r["design"], r["delay"], r["compensated"]) for r in rows]
+    assert sorted(keys) == sorted([("paper", 0.0, False), ("paper", 0.25, False),
+                                   ("paper", 0.25, True)])
+    s = make_settings({})
+    q = control.design_pose(s)
+    m = delay_margin(Controller(control.fixed_design(s), control.controller_settings(s)),
+                     control.plant_linear_at(s, q))
+    by = {(r["delay"], r["compensated"]): r for r in rows}
+    assert 0.0 < m.samples < 0.25
+    assert by[0.0, False]["margin"] == pytest.approx(m.samples, abs=1e-12)
+    assert by[0.0, False]["ok"]
+    assert not by[0.25, False]["ok"] and by[0.25, False]["frozen_rho"] > 1.0
+    assert by[0.25, True]["ok"] and by[0.25, True]["margin_low"] < 0.25 < by[0.25, True]["margin"]

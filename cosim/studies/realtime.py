@@ -34,6 +34,7 @@ from cosim.studies.common import (
     StudyResult,
     by_tag,
     figure,
+    growth,
     markdown_table,
     num,
     save,
@@ -51,13 +52,13 @@ DESIGNS: dict[str, tuple[dict[str, Any], dict[str, Any], str]] = {
     "opspace": (preset_values("opspace"), {"scenario": "cartesian", "T": 1.0},
                 "operational-space MPC (`--preset opspace`), straight line T = 1 s"),
 }
-#: Hardware sensor sets: name -> settings. Gauges: 12-bit ADC over +-0.01 rad (LSB 4.9 µrad,
-#: the gauges stay below 2 mrad on these tests) and an offset of 1e-4 rad on both channels.
+#: Hardware sensor sets: name -> settings. Gauges: 12-bit ADC over +-0.05 rad (LSB 24 µrad;
+#: the paper's joint test reaches 12 mrad) and an offset of 1e-4 rad on both channels.
 SENSORS: dict[str, dict[str, Any]] = {
     "ideal": {},
     "encoder 2^16": {"encoder_counts": 2 ** 16},
     "encoder 2^12": {"encoder_counts": 2 ** 12},
-    "gauge 12 bit": {"gauge_adc_bits": 12, "gauge_range": 0.01},
+    "gauge 12 bit": {"gauge_adc_bits": 12, "gauge_range": 0.05},
     "gauge offset": {"gauge_offset": 1e-4},
 }
 #: The sensor runs: (design, compensated delay [samples]); the compensated operational-space
@@ -175,13 +176,16 @@ def render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyR
     diverged runs marked at the top, the uncompensated margin as a line; table of every run."""
     mg = margins(size)
     designs = [d for d in DESIGNS if by_tag(records, design=d)]
-    fig, ax = figure(1, len(designs), w=4.0 * len(designs) + 1.0, h=3.4)
+    fig, ax = figure(1, len(designs), w=4.4 * len(designs) + 1.0, h=4.0)
     for j, d in enumerate(designs):
         a = ax[0, j]
         ideal = [r for r in by_tag(records, design=d, sensors="ideal")
                  if isinstance(r.spec.tags["delay"], float)]
-        top = max([_merit(r) for r in ideal if r.ok] + [1e-6]) * 3.0
-        for c, style, lab in ((False, {"color": "C0", "marker": "o"}, "uncompensated"),
+        joint = DESIGNS[d][1]["scenario"] == "joint"
+        done = [_merit(r) for r in ideal if r.ok] or [1.0]
+        top = max(done) * (3.0 if joint else 1.1)
+        for c, style, lab in ((False, {"color": "C0", "marker": "o", "zorder": 3},
+                               "uncompensated"),
                               (True, {"color": "C1", "marker": "s", "ls": "--"},
                                "compensated (design_delay = delay)")):
             rs = sorted([r for r in ideal if r.spec.tags["compensated"] == c
@@ -189,6 +193,10 @@ def render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyR
             ok = [r for r in rs if r.ok]
             a.plot([r.spec.tags["delay"] for r in ok], [_merit(r) for r in ok], label=lab,
                    **style)
+            grow = [r for r in ok if growth(r) is not None]
+            if grow:
+                a.plot([r.spec.tags["delay"] for r in grow], [_merit(r) for r in grow], "o",
+                       mfc="none", mec="C3", ms=13, mew=1.5, label="completes, still growing")
             bad = [r for r in rs if not r.ok]
             if bad:
                 a.plot([r.spec.tags["delay"] for r in bad], [top] * len(bad), "x",
@@ -198,15 +206,16 @@ def render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyR
         if m0 is not None and math.isfinite(m0.delay):
             a.axvline(m0.samples, color="C0", ls=":", lw=1.2)
             a.axvspan(m0.samples, max(DELAYS) * 1.05, color="C3", alpha=0.07)
-            a.text(m0.samples, top, f" margin {m0.samples:.3f}", color="C0", fontsize=8,
-                   va="top")
-        a.set_yscale("log")
+            a.text(m0.samples, 0.03, f" margin {m0.samples:.3f} Ts", color="C0", fontsize=8,
+                   transform=a.get_xaxis_transform())
+        if joint:
+            a.set_yscale("log")
         a.set_xlabel("actuation delay [samples of Ts = 1 ms]")
-        a.set_ylabel("k2 [mrad]" if DESIGNS[d][1]["scenario"] == "joint" else "max e [mm]")
-        test = "joint test" if DESIGNS[d][1]["scenario"] == "joint" else "line T = 1 s"
+        a.set_ylabel("k2 [mrad]" if joint else "max e [mm]")
+        test = "joint test" if joint else "line T = 1 s"
         a.set_title(f"{d}: {test}", fontsize=9)
         a.grid(alpha=0.3, which="both")
-        a.legend(fontsize=7, loc="center right")
+        a.legend(fontsize=7, loc="best")
     path = save(fig, fig_dir / "study_realtime.png")
 
     def order(r: RunRecord) -> tuple[Any, ...]:
@@ -223,6 +232,10 @@ def render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyR
         m = mg.get((t["design"], dl if t["compensated"] else 0.0)) if isinstance(
             dl, float) else mg.get((t["design"], 0.0))
         row = {"label": r.spec.label, **t, "ok": r.ok, "t_end": r.t_end,
+               "growing": r.ok and growth(r) is not None,
+               "scenario": r.spec.settings.scenario,
+               **{f"delay_{q}": r.info.get(f"actuation_delay_{q}", math.nan)
+                  for q in ("median", "p99", "max")},
                "frozen_rho": frozen_rho(r),
                "margin": m.samples if m is not None else math.nan,
                "margin_low": m.low / m.Ts if m is not None else math.nan,
@@ -277,7 +290,9 @@ def _get(rows: list[dict], **tags: Any) -> dict | None:
 def _fate(r: dict | None) -> str:
     if r is None:
         return "not run"
-    return "holds" if r["ok"] else f"diverges at {r['t_end']:.3f} s"
+    if not r["ok"]:
+        return f"diverges at {r['t_end']:.3f} s"
+    return "completes but still grows" if r["growing"] else "holds"
 
 
 def _ours(rows: list[dict]) -> str:
@@ -301,14 +316,30 @@ def _ours(rows: list[dict]) -> str:
             line += "; compensated " + ", ".join(f"{r['delay']:g} Ts {_fate(r)}"
                                                  for r in comp)
         parts.append(line + ".")
+    unst = [r for r in rows if r["ok"] and r["frozen_rho"] > 1.0 and r["sensors"] == "ideal"
+            and isinstance(r["delay"], float) and r["delay"] > 0]
+    if unst:
+        parts.append("Completed although the frozen loop at the final pose is unstable: "
+                     + ", ".join(
+            f"{r['design']} {'compensated' if r['compensated'] else 'uncompensated'} at "
+            f"{r['delay']:g} Ts (ρ {r['frozen_rho']:.4f})" for r in unst)
+            + ": the linear check gives it no margin there, the run's bounds hold it over "
+            "this test; not a design to rely on.")
+    pc = [r for r in rows if r["design"] == "paper" and r["compensated"] and not r["ok"]
+          and r["sensors"] == "ideal"]
+    if pc:
+        parts.append("The paper's compensated design fails at " + ", ".join(
+            f"{r['delay']:g} Ts (frozen ρ at the joint test's end {r['frozen_rho']:.4f})"
+            for r in pc) + ": designed at home it is stable there with the delay, not at the "
+            "end pose; the scheduled design, compensated at the pose in use, holds.")
     one = [r for r in rows if r["sensors"] == "ideal" and r["delay"] == 1.0 and r["compensated"]]
-    held = [r["design"] for r in one if r["ok"]]
+    held = [r["design"] for r in one if r["ok"] and not r["growing"]]
     if one:
         parts.append(
             "So a rig that writes the torque a sample late (the common embedded timing) "
             "cannot run the paper's controller as designed: it needs a design that includes "
-            "the delay; " + (f"of the compensated designs, {', '.join(held)} hold(s) at one "
-                             "sample" if held else "none of the compensated designs holds at "
+            "the delay; " + (f"of the compensated designs, {' and '.join(held)} hold at "
+                             "one sample" if held else "none of the compensated designs holds at "
                              "one sample") + ". A compensated design is stable only near the "
                      "delay it assumes (the stable ranges in the table), so the delay must be "
                      "known and constant: a fixed one-sample output latency, not a variable "
@@ -318,14 +349,19 @@ def _ours(rows: list[dict]) -> str:
         parts.append("Sensors: " + "; ".join(
             f"{r['design']}{' (comp. 1 Ts)' if r['compensated'] else ''} with {r['sensors']} "
             + (_fate(r) if not r["ok"] else
-               (f"k2 {r['k2'] * MRAD:.3g} mrad" if math.isfinite(r["k2"])
+               (f"k2 {r['k2'] * MRAD:.3g} mrad" if r["scenario"] == "joint"
                 else f"max e {r['ee_error_max'] * MM:.3g} mm")) for r in sens) + ".")
     meas = _get(rows, delay="measured")
     if meas is not None:
-        parts.append(f"With the measured controller time as the delay (one paced run) the "
-                     f"paper's design {_fate(meas)} (frozen ρ {meas['frozen_rho']:.4f}): its "
-                     "median time is well inside the margin here, but the result depends on "
-                     "the machine.")
+        med, p99 = meas["delay_median"], meas["delay_p99"]
+        parts.append(f"With the measured controller time as the delay (one paced run: median "
+                     f"{med / 1e-3:.3f} Ts, p99 {p99 / 1e-3:.3f} Ts on this machine) the "
+                     f"paper's design {_fate(meas)} (frozen ρ at the median delay "
+                     f"{meas['frozen_rho']:.4f})." + (
+                         f" Its margin of {meas['margin']:.3f} Ts lies between the median and "
+                         "the tail of its own computation time, so even on a desktop core the "
+                         "outcome of a paced run depends on the machine's load, run to run."
+                         if med < meas["margin"] * 1e-3 < p99 else ""))
     return " ".join(parts)
 
 
