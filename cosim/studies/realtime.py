@@ -323,8 +323,8 @@ def _ours(rows: list[dict]) -> str:
                      + ", ".join(
             f"{r['design']} {'compensated' if r['compensated'] else 'uncompensated'} at "
             f"{r['delay']:g} Ts (ρ {r['frozen_rho']:.4f})" for r in unst)
-            + ": the linear check gives it no margin there, the run's bounds hold it over "
-            "this test; not a design to rely on.")
+            + ": completing this test is no proof of stability; the linear check at the end "
+            "pose (unconstrained, no bounds) says it has no margin there.")
     pc = [r for r in rows if r["design"] == "paper" and r["compensated"] and not r["ok"]
           and r["sensors"] == "ideal"]
     if pc:
