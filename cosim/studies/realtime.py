@@ -359,7 +359,7 @@ def _ours(rows: list[dict]) -> str:
                      f"paper's design {_fate(meas)} (frozen ρ at the median delay "
                      f"{meas['frozen_rho']:.4f})." + (
                          f" Its margin of {meas['margin']:.3f} Ts lies between the median and "
-                         "the tail of its own computation time, so even on a desktop core the "
+                         "the tail of its own computation time, so the "
                          "outcome of a paced run depends on the machine's load, run to run."
                          if med < meas["margin"] * 1e-3 < p99 else ""))
     return " ".join(parts)
