@@ -20,6 +20,7 @@ from cosim import control
 from cosim.presets import preset_values
 from cosim.settings import Settings, make_settings
 from fmu_build.model.linear import LinearModel
+from fmu_build.numerics import one_blas_thread
 from pycontroller import Controller, ControllerSettings, Design, MpcSettings
 from pycontroller.closed_loop import closed_loop_matrix, delayed_loop_matrix, spectral_radius
 from pycontroller.delay import discretize_delayed, split_delay
@@ -32,6 +33,15 @@ from pycontroller.prediction import discretize
 from pycontroller.scheduling import ModelScheduler, PoseTable
 
 TS = 1.0e-3
+
+
+@pytest.fixture(autouse=True)
+def _blas_as_the_designs() -> object:
+    """Every test on one BLAS thread, as the designs and the frozen-loop radii are built
+    (:func:`fmu_build.numerics.one_blas_thread`): the references computed here compare like
+    with like, bit for bit, whatever the thread count of the test process."""
+    with one_blas_thread():
+        yield
 #: the paper's configuration (Hp = 10, Hc = 5, the MATLAB weights of the defaults)
 PAPER = Settings()
 

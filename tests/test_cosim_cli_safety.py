@@ -251,7 +251,9 @@ def test_signal_during_the_loop_saves_the_partial_record(sig: signal.Signals, fm
     p = _cli("run", "joint", "--set", "duration=60", "--set", f"fmu={fmu}", "--out",
              str(tmp_path), "--no-plots", "--quiet")
     _wait_for(lambda: _fmu_loaded(p.pid) or p.poll() is not None, 120, "the FMU to load")
-    time.sleep(1.0)  # inside the loop (60 s of simulated time: minutes of wall time)
+    # inside the loop: the master prepares its per-step views of the 60 001 rows after the
+    # FMU loads (a second or more on a loaded machine); 60 s of simulated time last minutes
+    time.sleep(3.0)
     t_sig = time.perf_counter()
     p.send_signal(sig)
     out, err = p.communicate(timeout=60)
