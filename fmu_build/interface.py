@@ -63,10 +63,11 @@ def integrator_defaults(elements: tuple[int, ...]) -> tuple[float, float]:
     The rule (docs/fmu.md, "Refined meshes"), by the shortest beam element, min over the links
     of L_k / n_k (the default lengths L1..L4), against the default mesh's: with r its ratio,
     a mesh with r >= 1 (the default mesh, or a coarser one) keeps :data:`DEFAULT_TOL` and
-    :data:`DEFAULT_HMIN`; a finer one gets ``DEFAULT_TOL * r`` and ``DEFAULT_HMIN * r**2``. The
-    highest mode's frequency grows as 1 / r**2, and the substep accepted whatever its error
-    shrinks with its period; the tolerance that holds the q bar was measured to shrink with
-    r (a mesh refined on the cranks, 8,1,1,8, needs as tight a one as 8,8,8,8).
+    :data:`DEFAULT_HMIN`; a finer one gets ``0.4 * DEFAULT_TOL * r**2`` and
+    ``DEFAULT_HMIN * r**3``. The error of q over the 1 s impulse test was measured to grow
+    about as the tolerance times 1 / r**2 (most where the cranks are refined: 8,1,1,8 needs a
+    tighter one than 8,8,8,8), and the threshold below which a substep is accepted whatever
+    its error must stay below the period of the highest mode, which shrinks as r**2.
     """
     from fmu_build.model.mesh import DEFAULT_ELEMENTS
     from fmu_build.model.params import DEFAULT_PARAMS
@@ -77,7 +78,7 @@ def integrator_defaults(elements: tuple[int, ...]) -> tuple[float, float]:
     r = shortest(tuple(elements)) / shortest(DEFAULT_ELEMENTS)
     if r >= 1.0:
         return DEFAULT_TOL, DEFAULT_HMIN
-    return DEFAULT_TOL * r, DEFAULT_HMIN * r**2
+    return 0.4 * DEFAULT_TOL * r**2, DEFAULT_HMIN * r**3
 
 # Value references.
 VR_Q1_START, VR_Q2_START, VR_QD1_START, VR_QD2_START = 20, 21, 22, 23
