@@ -2,16 +2,15 @@
 
 The impulse test (``fmu_build.reference``: tau1 = 0.5 N m on 0-10 ms, tau2 = -0.5 N m on
 20-30 ms, 1 ms steps) of each mesh's FMU with the integrator start values of its
-modelDescription, against a tight run of the same FMU (integrator_tol 1e-10, integrator_hmin
-0), with the bar of ``fmu_build.reference.BAR``: |dq| <= 1e-6 rad, |du| <= 2 % of peak at both
-gauges, |dC| <= 2 um. Horizon 0.2 s: the four torque jumps, where the error is made, and
-170 ms (30 cycles) of the 170-190 Hz modes in which q takes part and on which the q bar binds
-(docs/fmu.md, "Refined meshes", gives the 1 s figures too). The tight run's tolerance is 60 to
-500 times the defaults': its own error is below 1e-9 rad (measured against tol 1e-11 on
-4,4,4,4).
+modelDescription, against a tight run of the same FMU, with the bar of
+``fmu_build.reference.BAR``: |dq| <= 1e-6 rad, |du| <= 2 % of peak at both gauges,
+|dC| <= 2 um, over the whole 1 s of the test: the error is made at the four torque jumps, and
+the q bar binds on its drift through the free vibration after them. The tight run
+(integrator_tol 1e-11, hmin 0) is 30 to 5000 times tighter than the defaults; its own error
+against 1e-12 is at most 7e-9 rad (8,1,1,8), where at 1e-10 it would be 1.9e-7 rad.
 
-Negative control: on the meshes with more than two elements on a link, the mesh-independent
-start values (the default mesh's integrator_tol and integrator_hmin) fail the q bar. The refined
+Negative control: on every mesh finer than the default, the mesh-independent start values
+(the default mesh's integrator_tol and integrator_hmin) fail the q bar. The refined
 FMUs come from the plant FMU cache (``cosim.plant_fmu``, shared with the co-simulation tests
 and the studies) and the tight runs are cached under build/mesh-tight/, keyed by the FMU file.
 """
@@ -36,9 +35,9 @@ from fmu_build.reference import BAR, impulse_torque
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 TIGHT_CACHE = ROOT / "build" / "mesh-tight"
 #: Horizon of the comparison [s] (module docstring).
-HORIZON = 0.2
+HORIZON = 1.0
 #: The tight run's settings.
-TIGHT = {"integrator_tol": 1e-10, "integrator_hmin": 0.0}
+TIGHT = {"integrator_tol": 1e-11, "integrator_hmin": 0.0}
 #: Meshes of the test: the default, then refined ones up to the limit, and the cranks alone
 #: refined to it, where the rule's margin is smallest (marked: each builds its FMU once, the
 #: finest in about 4 min of CPU).
@@ -155,7 +154,7 @@ def test_default_settings_meet_the_bar_against_a_tight_run(impulse: Any) -> None
         assert err[k] <= bar, (impulse.elements, k, err[k], bar)
     # not trivially met: the response is large against the bar
     assert np.ptp(tight[:, 0]) > 100 * BAR["dq"] and np.max(np.abs(tight[:, 2])) > 1e-4
-    if max(impulse.elements) > max(DEFAULT_ELEMENTS):
+    if fv.integrator_defaults(impulse.elements) != (fv.DEFAULT_TOL, fv.DEFAULT_HMIN):
         # negative control: the default mesh's start values fail the bar on this mesh
         old = errors(impulse.run({"integrator_tol": fv.DEFAULT_TOL,
                                   "integrator_hmin": fv.DEFAULT_HMIN}), tight)
