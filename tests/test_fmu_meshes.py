@@ -7,7 +7,7 @@ modelDescription, against a tight run of the same FMU, with the bar of
 |dC| <= 2 um, over the whole 1 s of the test: the error is made at the four torque jumps, and
 the q bar binds on its drift through the free vibration after them. The tight run
 (integrator_tol 1e-11, hmin 0) is 30 to 5000 times tighter than the defaults; its own error
-against 1e-12 is at most 7e-9 rad (8,1,1,8), where at 1e-10 it would be 1.9e-7 rad.
+against 1e-12 is at most 7.3e-9 rad (8,1,1,8), where at 1e-10 it would be 1.9e-7 rad.
 
 Negative control: on every mesh finer than the default, the mesh-independent start values
 (the default mesh's integrator_tol and integrator_hmin) fail the q bar. The refined
