@@ -1,8 +1,4 @@
-"""Shared helpers for the FMU tests (tests/test_fmu_*.py).
-
-The FMU is built once per session with ``fmu_build.package.build.build`` (cached objects make a
-rebuild take seconds); the Radau reference of the impulse test is cached under build/.
-"""
+"""Shared helpers for the FMU tests (tests/test_fmu_*.py); their fixtures are in conftest.py."""
 
 from __future__ import annotations
 
@@ -10,17 +6,12 @@ import concurrent.futures
 import hashlib
 import os
 import pathlib
-import shutil
 import subprocess
-import tempfile
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
-import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-TEST_DIST = ROOT / "build" / "test-dist"
 
 
 class LogCapture:
@@ -37,47 +28,6 @@ class LogCapture:
     def errors(self) -> list[str]:
         """Messages logged with status fmi2Error (3) or fmi2Discard (2)."""
         return [m for s, _, m in self.records if s in (2, 3)]
-
-
-@pytest.fixture(scope="session")
-def fmu_path() -> pathlib.Path:
-    """The default-mesh FMU, freshly built into build/test-dist."""
-    from fmu_build.package.build import build
-
-    return build((1, 2, 2, 1), TEST_DIST, ROOT / "build")
-
-
-@pytest.fixture(scope="session")
-def fmu_dir(fmu_path: pathlib.Path) -> Iterator[pathlib.Path]:
-    """The FMU extracted into a temporary directory."""
-    from fmpy import extract
-
-    d = pathlib.Path(tempfile.mkdtemp(prefix="ffb_fmu_"))
-    extract(str(fmu_path), str(d))
-    yield d
-    shutil.rmtree(d, ignore_errors=True)
-
-
-@pytest.fixture(scope="session")
-def model_description(fmu_path: pathlib.Path) -> Any:
-    """fmpy ModelDescription of the FMU."""
-    from fmpy import read_model_description
-
-    return read_model_description(str(fmu_path))
-
-
-@pytest.fixture(scope="session")
-def vr(model_description: Any) -> dict[str, int]:
-    """Value reference by variable name."""
-    return {v.name: v.valueReference for v in model_description.modelVariables}
-
-
-@pytest.fixture(scope="session")
-def reference() -> Any:
-    """Radau (rtol 1e-10) reference of the impulse test, computed once and cached."""
-    from fmu_build.reference import cached_reference
-
-    return cached_reference()
 
 
 def make_slave(fmu_dir: pathlib.Path, md: Any, name: str = "inst",

@@ -1,4 +1,3 @@
-# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """FMU against the Python reference (scipy Radau, rtol 1e-10) on the impulse test.
 
 The bar (docs/fmu.md): over 1 s in 1 ms communication steps, max |dq| <= 1e-6 rad, max |du1|,
@@ -10,16 +9,7 @@ tolerance 1e4 times tighter than the bar, so the comparison measures the FMU's i
 from __future__ import annotations
 
 import numpy as np
-from fmu_support import (
-    fmu_dir,
-    fmu_path,
-    initialize,
-    make_slave,
-    model_description,
-    reference,
-    run_impulse,
-    vr,
-)
+from fmu_support import initialize, make_slave, run_impulse
 
 from fmu_build.reference import BAR, compare
 

@@ -1,4 +1,3 @@
-# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """Every doStep returns in bounded time, through fmpy on the optimized FMU.
 
 Each case runs in a forked child process with a timeout, so a hang fails the test instead of
@@ -17,7 +16,7 @@ import time
 from typing import Any
 
 import pytest
-from fmu_support import LogCapture, fmu_dir, fmu_path, make_slave, model_description, vr
+from fmu_support import LogCapture, make_slave
 
 ERROR, DISCARD = 3, 2
 

@@ -1,4 +1,3 @@
-# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """FMU packaging: modelDescription validity, variables, exports, sources, build errors."""
 
 from __future__ import annotations
@@ -13,16 +12,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from fmu_support import (
-    ROOT,
-    fmu_dir,
-    fmu_path,
-    initialize,
-    make_slave,
-    model_description,
-    run_impulse,
-    vr,
-)
+from fmu_support import ROOT, initialize, make_slave, run_impulse
 
 
 def test_validate_fmu_reports_nothing(fmu_path: pathlib.Path) -> None:

@@ -1,20 +1,10 @@
-# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """Co-simulation behaviour: fmpy.simulate_fmu vs a hand-written master, FMU state round trips,
 independent instances, reset, variable communication step sizes."""
 
 from __future__ import annotations
 
 import numpy as np
-from fmu_support import (
-    fmu_dir,
-    fmu_path,
-    initialize,
-    make_slave,
-    model_description,
-    reference,
-    run_impulse,
-    vr,
-)
+from fmu_support import initialize, make_slave, run_impulse
 
 from fmu_build.reference import BAR, impulse_input_table, impulse_torque
 

@@ -1,4 +1,3 @@
-# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """The default integrator's accuracy and cost on the impulse test, bounded close to measurement.
 
 The accuracy bar of the impulse test (tests/test_fmu_accuracy.py) sits 5x above what the
@@ -16,16 +15,7 @@ an input jump (graded start), and the error control restarts from hmax/2^L after
 from __future__ import annotations
 
 import numpy as np
-from fmu_support import (
-    fmu_dir,
-    fmu_path,
-    initialize,
-    make_slave,
-    model_description,
-    reference,
-    run_impulse,
-    vr,
-)
+from fmu_support import initialize, make_slave, run_impulse
 
 from fmu_build.reference import compare
 

@@ -1,4 +1,3 @@
-# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """The C runtime against hostile input, under AddressSanitizer + UndefinedBehaviorSanitizer.
 
 The driver fmu_build/harness/linux/ffb_fuzz.c is linked with the FMU's sources, all instrumented
@@ -22,7 +21,7 @@ import pathlib
 import time
 
 import pytest
-from fmu_support import build_sanitized, fmu_dir, fmu_path, run_sanitized
+from fmu_support import build_sanitized, run_sanitized
 
 
 @pytest.fixture(scope="module")

@@ -1,11 +1,10 @@
-# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """The FMU in a second, independent FMI importer: libcosim (Open Simulation Platform) through
 libcosimpy, which loads FMUs with the FMI Library (FMIL), not fmpy."""
 
 from __future__ import annotations
 
 import numpy as np
-from fmu_support import fmu_dir, fmu_path, initialize, make_slave, model_description, vr
+from fmu_support import initialize, make_slave
 
 
 def test_libcosim_runs_the_fmu_like_fmpy(fmu_path, fmu_dir, model_description, vr) -> None:

@@ -1,4 +1,3 @@
-# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """Bad input and misuse: every case returns fmi2Error/fmi2Discard and logs a clear message."""
 
 from __future__ import annotations
@@ -6,15 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from fmu_support import (
-    LogCapture,
-    fmu_dir,
-    fmu_path,
-    initialize,
-    make_slave,
-    model_description,
-    vr,
-)
+from fmu_support import LogCapture, initialize, make_slave
 
 ERROR, DISCARD = 3, 2
 

@@ -1,4 +1,3 @@
-# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """Every physical parameter of the FMU is validated at initialization like the model requires.
 
 The classes come from the model's own parameter definition (``fmu_build.model.params``): a
@@ -15,7 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from fmu_support import LogCapture, fmu_dir, fmu_path, make_slave, model_description, vr
+from fmu_support import LogCapture, make_slave
 
 from fmu_build.model.params import DEFAULT_PARAMS, PARAM_NAMES, Params
 

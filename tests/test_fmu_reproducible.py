@@ -1,4 +1,3 @@
-# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """The FMU build is reproducible and its compile cache is exact.
 
 - The same sources give the same FMU, byte for byte: a second build in another build
@@ -22,7 +21,7 @@ import sys
 import zipfile
 
 import pytest
-from fmu_support import ROOT, fmu_dir, fmu_path
+from fmu_support import ROOT
 
 from fmu_build.package import objects, toolchain
 from fmu_build.package.build import (

@@ -1,4 +1,3 @@
-# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """The C runtime under AddressSanitizer + UndefinedBehaviorSanitizer.
 
 The FMU sources (generated model code and the hand-written runtime) are compiled together with
@@ -13,7 +12,7 @@ import pathlib
 import subprocess
 
 import pytest
-from fmu_support import build_sanitized, fmu_dir, fmu_path, run_sanitized
+from fmu_support import build_sanitized, run_sanitized
 
 
 @pytest.fixture(scope="module")

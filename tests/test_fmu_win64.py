@@ -1,4 +1,3 @@
-# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """The win64 binary (mingw-w64 cross build) run under wine, against the linux64 binary.
 
 Both binaries are driven by the same FMI 2.0 master, ``fmu_build/harness/win64/
@@ -45,16 +44,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from fmu_support import (
-    ROOT,
-    fmu_dir,
-    fmu_path,
-    initialize,
-    make_slave,
-    model_description,
-    run_impulse,
-    vr,
-)
+from fmu_support import ROOT, initialize, make_slave, run_impulse
 from optional_tools import need
 
 from fmu_build.package import toolchain, win64

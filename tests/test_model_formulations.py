@@ -1,4 +1,3 @@
-# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """The formulation registry: a third formulation, defined in one file
 (tests/reference/formulation_nogyro.py) and registered, reaches the symbolic model, the C
 dispatch and enumeration, the FMU's XML and the Modelica model, with nothing else edited."""
@@ -13,7 +12,6 @@ import subprocess
 
 import numpy as np
 import pytest
-from fmu_support import fmu_dir, fmu_path
 
 from fmu_build.model import formulations
 from fmu_build.model.params import DEFAULT_PARAMS

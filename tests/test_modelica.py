@@ -1,4 +1,3 @@
-# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """The generated Modelica model (modelica/FlexibleFiveBar.mo), checked by an independent compiler.
 
 rumoca (PyPI, a Rust Modelica compiler with its own parser, flattener and ODE solvers) compiles
@@ -7,7 +6,7 @@ are compared with
 
 - the Python reference (scipy Radau, rtol 1e-10, on the same generated equations; cached under
   build/ by ``fmu_build.reference``), which measures rumoca's integration error, and
-- the FMU itself (built fresh by the ``fmu_path`` fixture of tests/fmu_support.py), end to end.
+- the FMU itself (built fresh by the ``fmu_path`` fixture of tests/conftest.py), end to end.
 
 Tolerances (over the 1 s test, 1 ms output grid):
 
@@ -47,7 +46,7 @@ import casadi as ca
 import numpy as np
 import pytest
 import rumoca
-from fmu_support import fmu_dir, fmu_path, initialize, make_slave, model_description, run_impulse
+from fmu_support import initialize, make_slave, run_impulse
 
 from fmu_build.generate import modelica as modelica_gen
 from fmu_build.model.layout import DEFAULT_LAYOUT
