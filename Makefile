@@ -13,7 +13,7 @@ ifeq ($(CI),true)
 export FFB_REQUIRE_WIN64 ?= 1
 endif
 
-.PHONY: demo test bench fmu pymodel qpkernel modelica lint clean venv
+.PHONY: demo test test-fast bench fmu pymodel qpkernel modelica lint clean venv
 
 venv: $(STAMP)
 
@@ -42,6 +42,12 @@ demo: $(STAMP) fmu qpkernel
 test: $(STAMP) fmu pymodel
 	$(PY) -m ruff check .
 	$(PY) -m pytest -n $(JOBS) -q tests
+
+# The fast subset (docs/testing.md): everything but the slow, Dask, wine and sanitizer tests.
+FAST := not slow and not cluster and not win64 and not sanitizer
+test-fast: $(STAMP) fmu pymodel
+	$(PY) -m ruff check .
+	$(PY) -m pytest -n $(JOBS) -q -m "$(FAST)" tests
 
 bench: $(STAMP) fmu qpkernel
 	$(PY) -m cosim.bench

@@ -24,6 +24,8 @@ from cosim.master import run
 from cosim.runner import RunRecord, RunSpec, run_specs
 from cosim.settings import DEFAULT_FMU, make_settings
 
+pytestmark = pytest.mark.cluster
+
 SHORT = {"scenario": "joint", "duration": 0.1, "frozen_check": False}
 
 

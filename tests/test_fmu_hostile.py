@@ -23,6 +23,8 @@ import time
 import pytest
 from fmu_support import build_sanitized, run_sanitized
 
+pytestmark = pytest.mark.sanitizer
+
 
 @pytest.fixture(scope="module")
 def fuzz_driver(fmu_dir: pathlib.Path) -> pathlib.Path:

@@ -14,6 +14,8 @@ import subprocess
 import pytest
 from fmu_support import build_sanitized, run_sanitized
 
+pytestmark = pytest.mark.sanitizer
+
 
 @pytest.fixture(scope="module")
 def sanitized_harness(fmu_dir: pathlib.Path) -> pathlib.Path:

@@ -49,6 +49,8 @@ from optional_tools import need
 
 from fmu_build.package import toolchain, win64
 
+pytestmark = pytest.mark.win64
+
 HARNESS_DIR = ROOT / "fmu_build" / "harness" / "win64"
 WINE_PREFIX = ROOT / "build" / "wine-prefix"
 OUTS = ("q1", "q2", "u1", "u18", "xC", "yC")
