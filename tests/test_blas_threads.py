@@ -135,6 +135,8 @@ def test_the_limit_holds_inside_and_is_lifted_after() -> None:
         assert {b["num_threads"] for b in numerical_environment()["blas"]} == {FORCED}
 
 
+@pytest.mark.cluster
+@pytest.mark.slow
 def test_a_run_here_with_several_blas_threads_equals_the_run_on_a_worker(
         tmp_path: pathlib.Path) -> None:
     """Several BLAS threads forced on this process, the worker as Dask starts it (one thread);

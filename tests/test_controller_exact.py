@@ -200,6 +200,7 @@ def test_a_law_met_for_the_first_time_solves_like_an_installed_one(home: LinearM
             np.testing.assert_allclose(res.dW, x_ref, rtol=0, atol=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", METHODS)
 def test_exact_and_osqp_agree_along_a_loop(home: LinearModel, method: str) -> None:
     """A closed loop of 600 steps on the linear plant with the bounds active for a good part

@@ -94,6 +94,7 @@ def test_steady_state_update_is_the_current_estimator(plant, model) -> None:
         np.testing.assert_allclose(obs.x_dev, xa, rtol=1e-10, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_time_varying_filter_gain_converges_to_riccati_gain(plant, model) -> None:
     obs_ss = KalmanObserver(model)
     obs_tv = KalmanObserver(model, time_varying=True)

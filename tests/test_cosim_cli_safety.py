@@ -162,6 +162,7 @@ def _sha(p: pathlib.Path) -> str:
     return hashlib.sha256(p.read_bytes()).hexdigest()
 
 
+@pytest.mark.slow
 def test_kill_during_writing_leaves_a_complete_record_or_a_refused_one(
         tmp_path: pathlib.Path) -> None:
     """SIGKILL a writer at several points of writing record B over a complete record A: the
@@ -224,6 +225,7 @@ def test_second_writer_of_a_record_is_refused(tmp_path: pathlib.Path,
     assert not (tmp_path / ".joint.lock").exists()
 
 
+@pytest.mark.slow
 def test_concurrent_runs_into_one_out_never_mix(fmu: str, tmp_path: pathlib.Path) -> None:
     """Two `cosim run joint` into the same --out at once: one runs, the other is refused
     before it starts; the record on disk is one whole run. (Without --quiet: into a pipe the
@@ -245,6 +247,7 @@ def test_concurrent_runs_into_one_out_never_mix(fmu: str, tmp_path: pathlib.Path
 
 # --- SIGINT / SIGTERM --------------------------------------------------------------------------
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_during_the_loop_saves_the_partial_record(sig: signal.Signals, fmu: str,
                                                          tmp_path: pathlib.Path) -> None:
@@ -274,6 +277,7 @@ def test_signal_during_the_loop_saves_the_partial_record(sig: signal.Signals, fm
 
 # --- console -----------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_progress_bar_never_glues_onto_the_summary(fmu: str, tmp_path: pathlib.Path) -> None:
     """In a terminal (a pty for stdout and stderr) the bar is drawn, then cleared before the
     summary: each summary line starts at column 0 after the last carriage return."""
@@ -373,6 +377,7 @@ def _one_line_refusal(argv: list[str], fragment: str, capsys: pytest.CaptureFixt
     assert cap.out == ""
 
 
+@pytest.mark.slow
 def test_empty_out_is_refused_and_nothing_is_written(tmp_path: pathlib.Path) -> None:
     """``--out ''`` would be the current directory: refused, nothing written there."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -544,6 +549,7 @@ def test_an_explicit_plant_mesh_that_contradicts_the_fmu_is_refused(
 
 # --- failures say what happened ---------------------------------------------------------------
 
+@pytest.mark.slow
 def test_an_unreachable_scheduler_is_refused_at_once(tmp_path: pathlib.Path) -> None:
     import socket
 
@@ -563,6 +569,7 @@ def test_an_unreachable_scheduler_is_refused_at_once(tmp_path: pathlib.Path) -> 
     assert not (tmp_path / "c").exists()
 
 
+@pytest.mark.slow
 def test_ctrl_c_during_a_study_prints_one_line(tmp_path: pathlib.Path) -> None:
     """SIGINT to the whole process group (what Ctrl-C does), while the local cluster's
     workers compute: one line, exit 130, no worker's traceback."""

@@ -74,6 +74,7 @@ def _same_figures(rec: RunRecord, serial: Any) -> None:
 
 
 # ----------------------------------------------------------------------- local cluster --
+@pytest.mark.slow
 def test_local_cluster_of_two_workers_runs_a_batch_with_two_fmus(tmp_path: pathlib.Path) -> None:
     """Two worker processes share a batch; the two FMU files (different bytes) each reach each
     worker once, by hash, into the worker's own directory; figures equal an in-process run."""
@@ -198,6 +199,7 @@ def _batch_in_thread(specs: list[RunSpec], cache_dir: pathlib.Path) -> tuple[
     return th, out
 
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_batch_loses_only_its_runs_which_are_retried_once(
         tmp_path: pathlib.Path) -> None:
     """SIGKILL of a worker process while it computes: its runs go to another worker and
@@ -220,6 +222,7 @@ def test_a_worker_killed_mid_batch_loses_only_its_runs_which_are_retried_once(
     client.wait_for_workers(2, timeout=60)  # restarted by its nanny
 
 
+@pytest.mark.slow
 def test_a_run_whose_workers_die_twice_is_reported_and_the_rest_completes(
         tmp_path: pathlib.Path) -> None:
     base = make_settings({**SHORT, "duration": 0.3})
@@ -255,6 +258,7 @@ def test_a_run_whose_workers_die_twice_is_reported_and_the_rest_completes(
 
 
 # -------------------------------------------------------------- a cluster started by hand --
+@pytest.mark.slow
 def test_reduced_study_on_a_dask_scheduler_with_two_workers_equals_a_serial_run(
         tmp_path: pathlib.Path) -> None:
     """``dask scheduler`` + 2 ``dask worker`` on 127.0.0.1 (their own directories, no

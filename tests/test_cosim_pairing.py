@@ -82,6 +82,7 @@ def test_state_map_is_the_identity_on_the_same_mesh() -> None:
     assert np.array_equal(state_map(lay, lay), np.arange(lay.n_x))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("plant", [(2, 2, 2, 2), (4, 4, 4, 4), (2, 4, 4, 2)])
 def test_refined_plant_dofs_respond_like_the_model_dofs_they_map_to(plant: tuple) -> None:
     """Physical check of the mapping: at 2 Hz (quasi-static, far below every elastic mode) the
@@ -126,6 +127,7 @@ def test_measured_outputs_are_the_link_tips_on_every_mesh() -> None:
     assert plant_fmu.measured_names(layout_for((4, 4, 4, 4)), model)[:2] == ("u1", "u48")
 
 
+@pytest.mark.slow
 def test_refined_fmu_outputs_are_the_states_at_the_link_tips(refined_fmu: pathlib.Path) -> None:
     """In the FMU itself: after a torque pulse, the outputs u1 and u24 of the 2,2,2,2 FMU equal
     its states u[1] (theta_B(1)) and u[24] (theta_D(4)), and the alias u18 equals u24."""
@@ -161,6 +163,7 @@ def test_resolve_finds_the_default_fmu_and_the_cached_refined_one(
                                          "plant_elements": "4,4,4,4"}))
 
 
+@pytest.mark.slow
 def test_run_cache_key_holds_the_plant_fmu_content(refined_fmu: pathlib.Path) -> None:
     from cosim.fmu_plant import fmu_sha256
 
@@ -225,6 +228,7 @@ def _refused(fmu: str) -> str:
     return msg
 
 
+@pytest.mark.slow
 def test_other_link_lengths_are_refused_before_the_run(refined_fmu: pathlib.Path,
                                                        tmp_path: pathlib.Path) -> None:
     import re
@@ -237,6 +241,7 @@ def test_other_link_lengths_are_refused_before_the_run(refined_fmu: pathlib.Path
     assert "L1 = 0.35 m" in msg and "other link lengths" in msg
 
 
+@pytest.mark.slow
 def test_a_missing_gauge_output_is_refused_before_the_run(refined_fmu: pathlib.Path,
                                                           tmp_path: pathlib.Path) -> None:
     def drop_u24(text: str) -> str:
@@ -263,6 +268,7 @@ def test_mesh_settings_are_validated() -> None:
 
 
 # ---------------------------------------------------------------------------- closed loop --
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["joint", "cartesian"])
 def test_refined_plant_gives_the_matched_figures_within_bounds(refined_fmu: pathlib.Path,
                                                                scenario: str) -> None:
@@ -273,6 +279,7 @@ def test_refined_plant_gives_the_matched_figures_within_bounds(refined_fmu: path
     assert mismatches(ref, res) == []
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["joint", "cartesian"])
 def test_negative_control_wrong_measurement_node_fails_the_bounds(refined_fmu: pathlib.Path,
                                                                   scenario: str) -> None:
@@ -295,6 +302,7 @@ def test_paper_tuning_on_the_refined_plant_is_unstable_as_a_frozen_loop() -> Non
     assert control.frozen_spectral_radius(r, q, q) > 1.5
 
 
+@pytest.mark.slow
 def test_cached_fmu_dir_is_removable(refined_fmu: pathlib.Path, tmp_path: pathlib.Path) -> None:
     """The cache is a plain directory: a copy of an FMU found there runs as a given ``fmu``."""
     copy = tmp_path / "copy.fmu"
@@ -304,6 +312,8 @@ def test_cached_fmu_dir_is_removable(refined_fmu: pathlib.Path, tmp_path: pathli
 
 
 # -------------------------------------------------------------------- studies and report --
+@pytest.mark.cluster
+@pytest.mark.slow
 def test_a_study_runs_with_another_pairing(refined_fmu: pathlib.Path,
                                            tmp_path: pathlib.Path) -> None:
     """``study --set``: a study's runs take the pairing (here a refined model on the refined

@@ -52,6 +52,7 @@ def test_a_looser_tolerance_does_less_work_and_is_recorded(fmu: str) -> None:
                ).meta["plant_integrator"] == {}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("tol", "agrees"), [(-1.0, True), (1e-6, False)])
 def test_the_opspace_preset_judges_a_tolerance(fmu: str, tol: float, agrees: bool) -> None:
     case = {**preset_values("opspace"), "scenario": "joint", "plant_integrator_tol": tol}

@@ -38,6 +38,8 @@ def _files(d: pathlib.Path) -> list[str]:
 
 
 # ------------------------------------------------------------------------ runs and batches --
+@pytest.mark.cluster
+@pytest.mark.slow
 def test_run_specs_parallel_and_cached(tmp_path: pathlib.Path) -> None:
     grid = [RunSpec(f"Hc={hc}", make_settings({**SHORT, "duration": 0.1, "Hc": hc}))
             for hc in (2, 5)]
@@ -61,6 +63,8 @@ def test_run_specs_parallel_and_cached(tmp_path: pathlib.Path) -> None:
     assert again[1].merit["k1"] == direct.merit["k1"]
 
 
+@pytest.mark.cluster
+@pytest.mark.slow
 def test_records_are_handed_over_as_they_arrive(tmp_path: pathlib.Path) -> None:
     """``on_record`` gets every spec once (duplicates included), the cached ones first, with
     the record ``run_specs`` returns for it."""
@@ -108,6 +112,7 @@ def test_run_one_serves_single_runs_from_the_same_cache(tmp_path: pathlib.Path) 
     assert not cached and len(_files(tmp_path)) == n
 
 
+@pytest.mark.cluster
 def test_failed_runs_are_outcomes_and_cached(tmp_path: pathlib.Path) -> None:
     s = make_settings({**SHORT, "duration": 0.3, "elastic_bound": 1e-4})
     (rec,), st = run_specs([RunSpec("tiny-bound", s)], tmp_path, jobs=1, progress=False)
@@ -116,6 +121,7 @@ def test_failed_runs_are_outcomes_and_cached(tmp_path: pathlib.Path) -> None:
     assert st.cached == 1 and again.failure == "diverged" and again.t_end == rec.t_end
 
 
+@pytest.mark.cluster
 def test_environment_errors_are_reported_not_cached(tmp_path: pathlib.Path,
                                                     monkeypatch: pytest.MonkeyPatch) -> None:
     """A disk-full error inside a run (put into the Dask workers' processes, and into this one
@@ -153,6 +159,7 @@ def test_machine_errors_are_not_turned_into_controller_failures(
         run(make_settings(SHORT))
 
 
+@pytest.mark.cluster
 def test_a_study_with_an_errored_run_exits_nonzero_and_names_it(
         tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture[str]) -> None:
@@ -201,6 +208,7 @@ def _copy_tree(dst: pathlib.Path) -> pathlib.Path:
     return dst
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", [
     "fmu_build/model/beam.py", "fmu_build/model/symbolic.py", "fmu_build/model/mesh.py",
     "fmu_build/model/kinematics.py", "cosim/runner.py", "cosim/cache.py", "cosim/master.py",
@@ -236,6 +244,7 @@ def test_beam_edit_changes_the_key_of_a_study_run(tmp_path: pathlib.Path) -> Non
     assert cache.run_key(s, code=cache.compute_code_version(tree)) != key0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", ["cosim/plots.py", "cosim/studies/report.py",
                                   "cosim/cli.py", "fmu_build/package/build.py"])
 def test_code_a_run_never_executes_leaves_the_key(tmp_path: pathlib.Path, path: str) -> None:
@@ -246,6 +255,7 @@ def test_code_a_run_never_executes_leaves_the_key(tmp_path: pathlib.Path, path: 
     assert cache.compute_code_version(tree) == v0
 
 
+@pytest.mark.slow
 def test_the_hashed_modules_cover_what_runs_import(tmp_path: pathlib.Path) -> None:
     """Every module of the packages loaded while the runner computes runs of all three
     scenarios (and a scheduled one) is in the statically derived set, and plots, outputs,
@@ -289,6 +299,7 @@ def _doc_with(parts: dict[str, np.ndarray], **changes: object) -> dict[str, np.n
     return {**parts, "doc": np.array(json.dumps(doc))}
 
 
+@pytest.mark.cluster
 def test_entries_are_validated_and_bad_ones_recomputed(tmp_path: pathlib.Path) -> None:
     s = make_settings(SHORT)
     spec = [RunSpec("a", s)]

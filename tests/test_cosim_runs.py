@@ -142,6 +142,7 @@ def test_plant_parameters_reach_the_fmu(fmu: str) -> None:
     assert abs(res.merit["k2"] - nominal.merit["k2"]) > 0.1 * nominal.merit["k2"]
 
 
+@pytest.mark.slow
 def test_divergence_stops_with_message_and_partial_record(fmu: str,
                                                           tmp_path: pathlib.Path) -> None:
     """A move beyond the fixed design's stable range (home + (70, 50) deg; frozen-loop spectral
@@ -162,6 +163,7 @@ def test_divergence_stops_with_message_and_partial_record(fmu: str,
     assert d["t"].size == rows and d["t"][-1] == pytest.approx((rows - 1) * 1e-3)
 
 
+@pytest.mark.slow
 def test_scheduled_design_keeps_the_wide_move_stable(fmu: str) -> None:
     """Designs along the path (nearest to the estimated pose) stabilize the same move."""
     res = run(make_settings({"scenario": "joint", "dq1_deg": 70, "dq2_deg": 50,
@@ -181,6 +183,7 @@ def test_fmu_discard_stops_the_run(fmu: str) -> None:
     assert 1 <= res.data.shape[0] < 51
 
 
+@pytest.mark.slow
 def test_outputs_hold_every_signal(fmu: str, tmp_path: pathlib.Path) -> None:
     res = _run(fmu, scenario="cartesian")
     files = write_run(res, tmp_path, "cart")
@@ -227,6 +230,7 @@ def test_realtime_mode_paces_the_loop(fmu: str) -> None:
     assert 0 <= res.meta["deadline_misses"] <= 200
 
 
+@pytest.mark.slow
 def test_schedule_hook_swaps_designs_where_expected(fmu: str) -> None:
     """A custom schedule through ``run(..., schedule=)``: two designs (start and end pose),
     chosen by the set-point; the swap happens where q_D passes the midpoint (t = 0.25 s)."""
@@ -291,6 +295,7 @@ def test_controller_exception_and_solver_failures_stop_the_run(
     assert res.data.shape[0] == 10
 
 
+@pytest.mark.slow
 def test_cli_run_writes_files_and_prints_the_summary(fmu: str, tmp_path: pathlib.Path,
                                                      capsys: pytest.CaptureFixture[str]) -> None:
     from cosim.cli import main

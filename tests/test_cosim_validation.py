@@ -303,6 +303,7 @@ def test_validation_is_cheap_for_the_default_and_bounded_for_schedules() -> None
     assert np.isfinite(design_count(Settings(scenario="cartesian", schedule="grid")))
 
 
+@pytest.mark.slow
 def test_extraction_is_shared_by_the_instances_of_a_process_and_removed_at_exit(
         tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """One extraction per FMU content and process: a second instance (after the first one

@@ -9,6 +9,7 @@ tolerance 1e4 times tighter than the bar, so the comparison measures the FMU's i
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from fmu_support import initialize, make_slave, run_impulse
 
 from fmu_build.reference import BAR, compare
@@ -100,6 +101,7 @@ def test_error_control_converges_with_the_tolerance(fmu_dir, model_description, 
     assert errs[1]["du1_rel"] < errs[0]["du1_rel"] / 5
 
 
+@pytest.mark.slow
 def test_noisy_input_accuracy_and_bounded_cost(fmu_dir, model_description, vr) -> None:
     """Torque noise as docs/cosim.md defines it (sigma 0.316 N.m, a jump at every step): the default
     stays within 1e-6 rad of a much tighter run (tol 1e-10), while fixed 0.2 ms substeps are off

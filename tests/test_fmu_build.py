@@ -119,6 +119,7 @@ def _extra_parameter() -> Any:
                        {"min": 0.0})
 
 
+@pytest.mark.slow
 def test_a_parameter_added_to_the_table_reaches_xml_fmu_and_modelica(
         fmu_dir: pathlib.Path, tmp_path: pathlib.Path) -> None:
     """One new row in a copy of the interface table: it appears in modelDescription.xml, the
@@ -216,6 +217,7 @@ def test_only_fmi_symbols_exported(fmu_dir: pathlib.Path) -> None:
         assert f in syms
 
 
+@pytest.mark.slow
 def test_sources_compile_into_a_working_binary(fmu_dir: pathlib.Path, model_description, vr,
                                                tmp_path: pathlib.Path) -> None:
     """sources/ is complete: compiled on its own (as an importer would) it gives the same run."""
@@ -261,6 +263,7 @@ def test_missing_compiler_is_a_clear_error(tmp_path: pathlib.Path) -> None:
     assert "no-such-compiler-ffb" in res.stderr and "not found" in res.stderr
 
 
+@pytest.mark.slow
 def test_refined_mesh_builds_under_its_own_name(tmp_path: pathlib.Path) -> None:
     """Another mesh gives another model name, index-named tip output and the u18 alias."""
     from fmpy import read_model_description

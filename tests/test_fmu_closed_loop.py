@@ -40,6 +40,7 @@ def test_start_values_reach_the_instance(fmu) -> None:
     assert r.rejected == 0
 
 
+@pytest.mark.slow
 def test_defaults_agree_with_the_tight_run_on_the_joint_test(fmu) -> None:
     settings, _ = closed_loop.CASES["joint"]
     default = closed_loop.run_loop(settings, {}, fmu)

@@ -43,11 +43,13 @@ def _check(exe: pathlib.Path, *args: str, timeout: float) -> str:
     return res.stdout
 
 
+@pytest.mark.slow
 def test_corrupted_states_are_refused_or_valid(fuzz_driver: pathlib.Path) -> None:
     out = _check(fuzz_driver, "state", "4000", "20261216", timeout=300)
     assert "state fuzz: 4000 cases" in out
 
 
+@pytest.mark.slow
 def test_random_call_sequences_follow_the_state_machine(fuzz_driver: pathlib.Path) -> None:
     out = _check(fuzz_driver, "calls", "2000", "20261216", timeout=300)
     assert "call sequences: 2000 sequences" in out

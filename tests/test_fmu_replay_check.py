@@ -11,6 +11,7 @@ from fmu_build import reference
 from fmu_build.replay_check import DT, held_input_reference
 
 
+@pytest.mark.slow
 def test_held_input_reference_agrees_with_the_impulse_reference(tmp_path) -> None:
     """The impulse torques fed step by step (Radau restarted at every 1 ms step) reproduce the
     impulse reference (Radau across each 10 ms torque interval) over 25 ms: both solve to rtol

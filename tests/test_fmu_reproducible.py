@@ -45,6 +45,7 @@ def _attr(xml: str, name: str) -> str:
     return xml.split(f'{name}="', 1)[1].split('"', 1)[0]
 
 
+@pytest.mark.slow
 def test_rebuild_elsewhere_is_byte_identical_and_compiles_nothing(
         fmu_path: pathlib.Path, tmp_path: pathlib.Path) -> None:
     res = build_fmu((1, 2, 2, 1), tmp_path / "out", tmp_path / "build", cache_dir=CACHE)
@@ -70,6 +71,7 @@ def test_archive_is_normalized(fmu_path: pathlib.Path) -> None:
     assert _attr(_xml(fmu_path), "generationDateAndTime") == iso_date(epoch)
 
 
+@pytest.mark.slow
 def test_source_date_epoch_sets_the_date_and_nothing_else(
         fmu_path: pathlib.Path, tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")
@@ -106,6 +108,7 @@ def _targets() -> list[toolchain.Target]:
     return out
 
 
+@pytest.mark.slow
 def test_objects_do_not_depend_on_where_they_are_compiled(fmu_dir: pathlib.Path,
                                                            tmp_path: pathlib.Path) -> None:
     """The runtime from the FMU's sources/ (one flat directory, unlike the build's two),
@@ -160,6 +163,7 @@ def test_cache_key_follows_the_included_headers(fmu_dir: pathlib.Path,
     assert (objects.object_key(other, objects.Source(src / n, False), inc) != after[n])
 
 
+@pytest.mark.slow
 def test_compile_failure_is_one_line_with_the_output_in_a_log(tmp_path: pathlib.Path) -> None:
     """A compiler that fails (a script standing in for gcc): one line naming the file and the
     compiler's first error, exit 1, no traceback; the full output is in the log it names."""

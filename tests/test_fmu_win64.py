@@ -355,6 +355,7 @@ def test_libm_is_the_whole_difference(trajectories: dict[str, Any], wine_env: di
     np.testing.assert_array_equal(x87, trajectories["win64"])
 
 
+@pytest.mark.slow
 def test_fmpy_source_build_reproduces_the_shipped_binary(fmu_dir: pathlib.Path,
                                                          model_description: Any,
                                                          vr: dict[str, int],
@@ -417,6 +418,7 @@ def _build_cli(env: dict[str, str], out: pathlib.Path) -> subprocess.CompletedPr
                           check=False)
 
 
+@pytest.mark.slow
 def test_missing_cross_compiler_skips_the_win64_binary_in_one_line(
         tmp_path: pathlib.Path) -> None:
     """Without mingw-w64 (hidden by naming a compiler that does not exist) the build installs
@@ -451,6 +453,7 @@ def test_required_win64_toolchain_missing_is_a_one_line_error(tmp_path: pathlib.
     assert not (tmp_path / "out" / "FlexibleFiveBar.fmu").exists()
 
 
+@pytest.mark.slow
 def test_no_win64_option_builds_without_it(tmp_path: pathlib.Path) -> None:
     import sys
 

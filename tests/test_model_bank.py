@@ -190,6 +190,7 @@ def test_bank_rejects_bad_arguments():
         ctrl.observer.set_estimate(np.full(d[0].model.n_aug, np.nan))
 
 
+@pytest.mark.slow
 def test_every_robustness_plant_has_stable_bank_designs():
     """What the adaptive preset rests on: for the nominal plant and each robustness plant
     (E, m +-20 % together and apart) at least two of the bank's designs have a frozen loop

@@ -28,6 +28,7 @@ def _energy_run(plant: Plant, qd0, t_end: float, params: Params = UNDAMPED):
     return E
 
 
+@pytest.mark.slow
 def test_consistent_formulation_conserves_energy(plant_consistent: Plant) -> None:
     """alpha = beta = 0, tau = 0, from home with qd = (2, -1) rad/s: |dE|/E <= 1e-9 over 1 s."""
     E = _energy_run(plant_consistent, [2.0, -1.0], 1.0)
@@ -35,6 +36,7 @@ def test_consistent_formulation_conserves_energy(plant_consistent: Plant) -> Non
     assert drift < 1e-9, drift
 
 
+@pytest.mark.slow
 def test_erls_energy_drift_is_nonzero_and_shrinks_with_speed(plant_erls: Plant) -> None:
     """The published form neglects terms of first order in u (times qdot^2, qdot^3): its energy
     is not conserved, and the relative drift falls faster than the speed does."""
@@ -72,6 +74,7 @@ def _integrate_piecewise(fun, x0, t_end, method, **kw):
     return np.concatenate(ts), np.vstack(xs)
 
 
+@pytest.mark.slow
 def test_work_energy_theorem_consistent(plant_consistent: Plant) -> None:
     """No damping: E(t) - E(0) = int tau . qdot dt to 1e-9 of the work."""
     pl = plant_consistent
@@ -90,6 +93,7 @@ def test_work_energy_theorem_consistent(plant_consistent: Plant) -> None:
     assert err < 1e-9, err
 
 
+@pytest.mark.slow
 def test_rigid_limit_follows_rigid_fivebar(plant_erls: Plant) -> None:
     """E x 1e4: the crank angles under the pulse test follow the rigid model to 1e-5 rad."""
     stiff = Params().with_(E=200e9 * 1e4)
@@ -173,6 +177,7 @@ def test_frequencies_default_mesh_in_expected_bands(plant_erls: Plant) -> None:
     assert 7e3 < max_eig_hz / (2 * np.pi) < 9e3  # stiffest (axial) mode near 8 kHz
 
 
+@pytest.mark.slow
 def test_mesh_convergence_is_monotone_and_below_one_percent() -> None:
     rows = convergence_table()
     f = np.array([r["freqs_hz"] for r in rows])

@@ -64,6 +64,7 @@ def test_third_formulation_in_model_enums_xml_and_modelica(three: tuple[str, ...
     assert "formulation == 2 then" in disp and "erls_nogyro_energy(x, p)" in disp
 
 
+@pytest.mark.slow
 def test_third_formulation_through_the_c_dispatch(three: tuple[str, ...], fmu_dir: pathlib.Path,
                                                   tmp_path: pathlib.Path) -> None:
     """The runtime's dispatch (ffb_model_glue.c), compiled against the generated enumeration

@@ -90,6 +90,7 @@ def test_static_torques_equal_the_rigid_virtual_work(plant_erls: Plant, plant_co
         assert np.max(np.abs(u_e - u_c)) < 1e-9 * np.max(np.abs(u_e))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("formulation", "rel"), [("consistent", 1e-9), ("erls", 1e-4)])
 def test_energy_is_conserved_while_the_mechanism_falls(formulation: str, rel: float,
                                                        request: pytest.FixtureRequest) -> None:

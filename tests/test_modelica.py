@@ -379,6 +379,7 @@ def _check_home_and_energy(run: RumocaRun, radau: Reference) -> None:
     assert np.max(np.abs(e_mo - e_ref)) <= 1e-5 * np.max(e_ref), np.c_[e_ref, e_mo]
 
 
+@pytest.mark.slow
 def test_rumoca_impulse_test_matches_radau_and_the_fmu(
         rumoca_model: tuple[Any, float], radau: Reference, fmu_dir: pathlib.Path,
         model_description: Any) -> None:
@@ -417,6 +418,7 @@ def _radau(formulation: str, params: Params, x0: np.ndarray, t_end: float
     return out
 
 
+@pytest.mark.slow
 def test_rumoca_consistent_formulation_with_other_parameters(
         rumoca_model: tuple[Any, float]) -> None:
     """Formulation 1 (energy-consistent, selected by the Integer parameter at run time), with

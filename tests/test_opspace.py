@@ -278,6 +278,7 @@ def test_bench_runs_a_presets_controller(capsys) -> None:
     assert "preset opspace-robust: Hp=30 Hc=5" in out and "|tau| <= 2 N m" in out
 
 
+@pytest.mark.slow
 def test_increment_std_matches_a_simulated_loop() -> None:
     """The Lyapunov prediction of the torque-increment std under white torque noise against
     the controller itself stepped on the same linear plant (paper's configuration, no bounds,

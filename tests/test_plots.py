@@ -248,6 +248,7 @@ def _run_figures(monkeypatch, tmp_path, res: RunResult) -> list[plt.Figure]:
     return _figures(monkeypatch, lambda: plot_run(res, tmp_path, "r"))
 
 
+@pytest.mark.slow
 def test_torques_are_drawn_as_held_steps_in_every_figure(short_runs, monkeypatch,
                                                          tmp_path) -> None:
     assert all(r.ok for n, r in short_runs.items() if n != "joint_failed")
@@ -276,6 +277,7 @@ def _joint_error_axes(fig, d: dict[str, np.ndarray]) -> list:
     return [ax for ax in fig.axes if any(_same(ln, e) for ln in ax.lines for e in errs)]
 
 
+@pytest.mark.slow
 def test_the_k2_window_is_shaded_on_every_joint_error_panel(short_runs, monkeypatch,
                                                             tmp_path) -> None:
     from cosim.plots import plot_lookahead
@@ -303,6 +305,7 @@ def _overlap(a, b) -> bool:
     return a.x0 < b.x1 and b.x0 < a.x1 and a.y0 < b.y1 and b.y0 < a.y1
 
 
+@pytest.mark.slow
 def test_event_labels_cover_no_curve_legend_title_or_other_label(short_runs, monkeypatch,
                                                                  tmp_path) -> None:
     """Each "end of motion" / "stopped" label lies outside every axes (curves are clipped to

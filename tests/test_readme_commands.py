@@ -152,6 +152,7 @@ def test_the_rule_picks_out_exactly_the_slow_commands() -> None:
     assert len([c for c in CASES if c[0] == "README.md"]) >= 10
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("doc", "kind", "text"), CASES,
                          ids=[f"{d}:{t.splitlines()[0][:60]}" for d, _, t in CASES])
 def test_command_works_as_written(doc: str, kind: str, text: str) -> None:

@@ -95,6 +95,7 @@ def test_acceleration_at_rest_is_inverse_inertia_times_torque() -> None:
         )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scheme", ["partition", "baumgarte"])
 def test_energy_conserved_without_torque(scheme: str) -> None:
     t_eval = np.linspace(0.0, 1.0, 21)
@@ -134,6 +135,7 @@ def test_work_energy_with_torque_pulse(scheme: str) -> None:
     assert np.ptp(E[after]) < 1e-9 * E[-1]
 
 
+@pytest.mark.slow
 def test_schemes_agree() -> None:
     t_eval = np.linspace(0.0, 0.6, 7)
     a = rfb.simulate_full(rfb.HOME_Q, QD0, _pulse, t_eval, scheme="partition", max_step=0.01)

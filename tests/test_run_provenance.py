@@ -135,6 +135,7 @@ def test_presets_are_recognised_by_their_values() -> None:
     assert recognise_preset(Settings()) is None
 
 
+@pytest.mark.slow
 def test_a_plant_build_relays_the_builders_progress_to_stderr(monkeypatch, capsys) -> None:
     monkeypatch.setattr(plant_fmu, "HEARTBEAT", 0.3)
     code = ("import time; print('[fmu_build] generating', flush=True); time.sleep(1.5); "

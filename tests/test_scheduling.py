@@ -283,6 +283,7 @@ def fmu() -> str:
     return str(pathlib.Path(DEFAULT_FMU))
 
 
+@pytest.mark.slow
 def test_scheduled_controller_holds_the_joint_test_the_fixed_one_loses(fmu: str) -> None:
     """Joint-space test on the FMU with a 1e-6 rad observer measurement std (a known behaviour
     of the paper's controller, docs/controller.md): the fixed home design diverges before the

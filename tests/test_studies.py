@@ -19,6 +19,8 @@ from cosim.runner import RunSpec, run_specs
 from cosim.settings import DEFAULT_FMU, make_settings
 from cosim.studies import STUDIES
 
+pytestmark = [pytest.mark.slow, pytest.mark.cluster]
+
 
 def _ensure_fmu() -> None:
     if not DEFAULT_FMU.is_file():  # make test builds it first; build here when run alone
