@@ -1,4 +1,3 @@
-# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """FMU against the Python reference (scipy Radau, rtol 1e-10) on the impulse test.
 
 The bar (docs/fmu.md): over 1 s in 1 ms communication steps, max |dq| <= 1e-6 rad, max |du1|,
@@ -10,16 +9,8 @@ tolerance 1e4 times tighter than the bar, so the comparison measures the FMU's i
 from __future__ import annotations
 
 import numpy as np
-from fmu_support import (
-    fmu_dir,
-    fmu_path,
-    initialize,
-    make_slave,
-    model_description,
-    reference,
-    run_impulse,
-    vr,
-)
+import pytest
+from fmu_support import initialize, make_slave, run_impulse
 
 from fmu_build.reference import BAR, compare
 
@@ -110,6 +101,7 @@ def test_error_control_converges_with_the_tolerance(fmu_dir, model_description, 
     assert errs[1]["du1_rel"] < errs[0]["du1_rel"] / 5
 
 
+@pytest.mark.slow
 def test_noisy_input_accuracy_and_bounded_cost(fmu_dir, model_description, vr) -> None:
     """Torque noise as docs/cosim.md defines it (sigma 0.316 N.m, a jump at every step): the default
     stays within 1e-6 rad of a much tighter run (tol 1e-10), while fixed 0.2 ms substeps are off

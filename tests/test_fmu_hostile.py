@@ -1,4 +1,3 @@
-# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """The C runtime against hostile input, under AddressSanitizer + UndefinedBehaviorSanitizer.
 
 The driver fmu_build/harness/linux/ffb_fuzz.c is linked with the FMU's sources, all instrumented
@@ -22,7 +21,9 @@ import pathlib
 import time
 
 import pytest
-from fmu_support import build_sanitized, fmu_dir, fmu_path, run_sanitized
+from fmu_support import build_sanitized, run_sanitized
+
+pytestmark = pytest.mark.sanitizer
 
 
 @pytest.fixture(scope="module")
@@ -42,11 +43,13 @@ def _check(exe: pathlib.Path, *args: str, timeout: float) -> str:
     return res.stdout
 
 
+@pytest.mark.slow
 def test_corrupted_states_are_refused_or_valid(fuzz_driver: pathlib.Path) -> None:
     out = _check(fuzz_driver, "state", "4000", "20261216", timeout=300)
     assert "state fuzz: 4000 cases" in out
 
 
+@pytest.mark.slow
 def test_random_call_sequences_follow_the_state_machine(fuzz_driver: pathlib.Path) -> None:
     out = _check(fuzz_driver, "calls", "2000", "20261216", timeout=300)
     assert "call sequences: 2000 sequences" in out

@@ -41,7 +41,7 @@ TIGHT = {"integrator_tol": 1e-11, "integrator_hmin": 0.0}
 #: Meshes of the test: the default, then refined ones up to the limit, and the cranks alone
 #: refined to it, where the rule's margin is smallest (marked: each builds its FMU once, the
 #: finest in about 4 min of CPU).
-MESHES = [DEFAULT_ELEMENTS, *(pytest.param(m, marks=pytest.mark.refined_mesh)
+MESHES = [DEFAULT_ELEMENTS, *(pytest.param(m, marks=[pytest.mark.refined_mesh, pytest.mark.slow])
                               for m in ((2, 2, 2, 2), (4, 4, 4, 4), (MAX_ELEMENTS,) * 4,
                                         (MAX_ELEMENTS, 1, 1, MAX_ELEMENTS)))]
 #: Outputs compared, by value reference: q1, q2, the two gauges, xC, yC.

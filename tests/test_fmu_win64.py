@@ -1,4 +1,3 @@
-# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """The win64 binary (mingw-w64 cross build) run under wine, against the linux64 binary.
 
 Both binaries are driven by the same FMI 2.0 master, ``fmu_build/harness/win64/
@@ -45,19 +44,12 @@ from typing import Any
 
 import numpy as np
 import pytest
-from fmu_support import (
-    ROOT,
-    fmu_dir,
-    fmu_path,
-    initialize,
-    make_slave,
-    model_description,
-    run_impulse,
-    vr,
-)
+from fmu_support import ROOT, initialize, make_slave, run_impulse
 from optional_tools import need
 
 from fmu_build.package import toolchain, win64
+
+pytestmark = pytest.mark.win64
 
 HARNESS_DIR = ROOT / "fmu_build" / "harness" / "win64"
 WINE_PREFIX = ROOT / "build" / "wine-prefix"
@@ -363,6 +355,7 @@ def test_libm_is_the_whole_difference(trajectories: dict[str, Any], wine_env: di
     np.testing.assert_array_equal(x87, trajectories["win64"])
 
 
+@pytest.mark.slow
 def test_fmpy_source_build_reproduces_the_shipped_binary(fmu_dir: pathlib.Path,
                                                          model_description: Any,
                                                          vr: dict[str, int],
@@ -425,6 +418,7 @@ def _build_cli(env: dict[str, str], out: pathlib.Path) -> subprocess.CompletedPr
                           check=False)
 
 
+@pytest.mark.slow
 def test_missing_cross_compiler_skips_the_win64_binary_in_one_line(
         tmp_path: pathlib.Path) -> None:
     """Without mingw-w64 (hidden by naming a compiler that does not exist) the build installs
@@ -459,6 +453,7 @@ def test_required_win64_toolchain_missing_is_a_one_line_error(tmp_path: pathlib.
     assert not (tmp_path / "out" / "FlexibleFiveBar.fmu").exists()
 
 
+@pytest.mark.slow
 def test_no_win64_option_builds_without_it(tmp_path: pathlib.Path) -> None:
     import sys
 

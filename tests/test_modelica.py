@@ -1,4 +1,3 @@
-# ruff: noqa: F401, F811  (pytest fixtures imported from fmu_support are used as parameters)
 """The generated Modelica model (modelica/FlexibleFiveBar.mo), checked by an independent compiler.
 
 rumoca (PyPI, a Rust Modelica compiler with its own parser, flattener and ODE solvers) compiles
@@ -7,7 +6,7 @@ are compared with
 
 - the Python reference (scipy Radau, rtol 1e-10, on the same generated equations; cached under
   build/ by ``fmu_build.reference``), which measures rumoca's integration error, and
-- the FMU itself (built fresh by the ``fmu_path`` fixture of tests/fmu_support.py), end to end.
+- the FMU itself (built fresh by the ``fmu_path`` fixture of tests/conftest.py), end to end.
 
 Tolerances (over the 1 s test, 1 ms output grid):
 
@@ -47,7 +46,7 @@ import casadi as ca
 import numpy as np
 import pytest
 import rumoca
-from fmu_support import fmu_dir, fmu_path, initialize, make_slave, model_description, run_impulse
+from fmu_support import initialize, make_slave, run_impulse
 
 from fmu_build.generate import modelica as modelica_gen
 from fmu_build.model.layout import DEFAULT_LAYOUT
@@ -380,6 +379,7 @@ def _check_home_and_energy(run: RumocaRun, radau: Reference) -> None:
     assert np.max(np.abs(e_mo - e_ref)) <= 1e-5 * np.max(e_ref), np.c_[e_ref, e_mo]
 
 
+@pytest.mark.slow
 def test_rumoca_impulse_test_matches_radau_and_the_fmu(
         rumoca_model: tuple[Any, float], radau: Reference, fmu_dir: pathlib.Path,
         model_description: Any) -> None:
@@ -418,6 +418,7 @@ def _radau(formulation: str, params: Params, x0: np.ndarray, t_end: float
     return out
 
 
+@pytest.mark.slow
 def test_rumoca_consistent_formulation_with_other_parameters(
         rumoca_model: tuple[Any, float]) -> None:
     """Formulation 1 (energy-consistent, selected by the Integer parameter at run time), with
