@@ -46,6 +46,7 @@ plant's for the FMU's variables.
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import math
 import os
@@ -58,6 +59,7 @@ from typing import Any
 import numpy as np
 
 from cosim import control, merit, plant_fmu
+from cosim.divergence import WINDOW as GROWTH_WINDOW
 from cosim.divergence import growth
 from cosim.fmu_plant import SCALED_PARAMS, FmuError, FmuPlant
 from cosim.plant_integrator import SETTINGS as INTEGRATOR_SETTINGS
@@ -143,6 +145,19 @@ def plant_parameters(s: Settings) -> dict[str, float]:
         if scale != 1.0:
             out[name] = float(getattr(DEFAULT_PARAMS, name)) * scale
     return out
+
+
+def start_radius(s: Settings, q_start: Array) -> float:
+    """Spectral radius of the frozen loop at the start pose ``q_start`` (2,) [rad]: the run's
+    design (the fixed design's pose, or the start pose for a schedule) against the plant
+    with the run's parameter scaling (its own mesh; > 1: unstable from the start)."""
+    from fmu_build.model.params import DEFAULT_PARAMS
+
+    pp = plant_parameters(s)
+    q_d = control.design_pose(s) if s.schedule == "fixed" else q_start
+    return control.frozen_spectral_radius(s, q_d, q_start,
+                                          dataclasses.replace(DEFAULT_PARAMS, **pp) if pp
+                                          else None)
 
 
 def integrator_parameters(s: Settings) -> dict[str, float]:
@@ -551,6 +566,12 @@ def run(settings: Settings, progress: bool = False,
     except FmuError as exc:
         status, failure, message = "failed", "fmu", str(exc)
         grew = _grown(data[:rec.rows], rec, lay) if closed else None
+        if closed and grew is None and rec.rows < 2 * GROWTH_WINDOW:
+            # too few rows to watch a growth: a frozen loop unstable from the start says it
+            rho = start_radius(s, sc.q_start)
+            if rho > 1.0:
+                grew = (f"its frozen loop is unstable from the start (spectral radius "
+                        f"{rho:.4g} > 1: an error grows x{rho:.3g} per step)")
         if grew:  # the loop diverged and the FMU gave up first: say both
             failure = "diverged"
             message = (f"closed loop diverged at t = {t_col[rec.rows - 1]:.3f} s: {grew}, "

@@ -150,18 +150,13 @@ def loop_diagnostics(s: Settings) -> dict[str, float]:
     """
 
     from cosim import control
-    from cosim.master import plant_parameters
+    from cosim.master import start_radius
     from cosim.scenarios import build
-    from fmu_build.model.params import DEFAULT_PARAMS
 
     sc = build(s)
     q0, qe = sc.q_start, sc.q_D[sc.n_steps]
-    out = {"rho_matched_end": control.frozen_spectral_radius(s, qe, qe)}
-    pp = plant_parameters(s)
-    q_d = control.design_pose(s) if s.schedule == "fixed" else q0
-    out["rho_start_plant"] = control.frozen_spectral_radius(
-        s, q_d, q0, replace(DEFAULT_PARAMS, **pp) if pp else None)
-    return out
+    return {"rho_matched_end": control.frozen_spectral_radius(s, qe, qe),
+            "rho_start_plant": start_radius(s, q0)}
 
 
 @one_blas_thread()  # the run and its diagnostics, here or on a worker (_worker)

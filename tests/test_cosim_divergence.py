@@ -77,3 +77,22 @@ def test_an_fmu_failure_of_a_loop_that_does_not_grow_stays_an_fmu_failure(
                              "fmu": fmu}))
     assert res.status == "failed" and res.failure == "fmu", res.message
     assert res.message.startswith("FMU fmi2DoStep at t = 0.3")
+
+
+@pytest.mark.parametrize(("e_scale", "kind"), [(0.8, "diverged"), (1.0, "fmu")])
+def test_an_fmu_failure_too_early_to_watch_a_growth_asks_the_frozen_loop(
+        e_scale: float, kind: str, fmu: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The FMU failing at 2 ms (three rows: too few to compare two windows) of a joint run:
+    with the plant's E 20 % low the frozen loop is unstable from the start (radius 1.59): a
+    divergence, both said; on the nominal plant (radius 0.9993): an FMU failure (control)."""
+    _failing_step(monkeypatch, 0.002)
+    res = run(make_settings({"scenario": "joint", "duration": 0.05, "frozen_check": False,
+                             "plant_E_scale": e_scale, "fmu": fmu}))
+    assert res.status == "failed" and res.failure == kind, res.message
+    assert res.data.shape[0] == 3
+    if kind == "diverged":
+        assert res.message.startswith("closed loop diverged at t = 0.002 s: its frozen loop "
+                                      "is unstable from the start (spectral radius 1.589")
+        assert "then the FMU gave up: FMU fmi2DoStep at t = 0.0020 s" in res.message
+    else:
+        assert res.message.startswith("FMU fmi2DoStep at t = 0.0020 s"), res.message
