@@ -209,6 +209,12 @@ def by_tag(records: list[RunRecord], **tags: Any) -> list[RunRecord]:
     return [r for r in records if all(r.spec.tags.get(k) == v for k, v in tags.items())]
 
 
+def first_row(rows: list[dict], **tags: Any) -> dict | None:
+    """The first of a study's table rows (dicts) whose items include ``tags``, or None."""
+    m = [r for r in rows if all(r.get(k) == v for k, v in tags.items())]
+    return m[0] if m else None
+
+
 def one(records: list[RunRecord], **tags: Any) -> RunRecord:
     """The single record matching ``tags``."""
     m = by_tag(records, **tags)

@@ -34,6 +34,7 @@ from cosim.studies.common import (
     StudyResult,
     by_tag,
     figure,
+    first_row,
     growth,
     markdown_table,
     num,
@@ -282,11 +283,6 @@ def render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyR
                        _ours(rows), notes)
 
 
-def _get(rows: list[dict], **tags: Any) -> dict | None:
-    m = [r for r in rows if all(r.get(k) == v for k, v in tags.items())]
-    return m[0] if m else None
-
-
 def _fate(r: dict | None) -> str:
     if r is None:
         return "not run"
@@ -298,7 +294,7 @@ def _fate(r: dict | None) -> str:
 def _ours(rows: list[dict]) -> str:
     """The verdict in words, from the measured rows."""
     parts = []
-    p0 = _get(rows, design="paper", delay=0.0, sensors="ideal")
+    p0 = first_row(rows, design="paper", delay=0.0, sensors="ideal")
     if p0 is not None:
         parts.append(f"The paper's design has a delay margin of **{p0['margin']:.3f} "
                      f"samples** ({p0['margin']:.3f} ms at Ts = 1 ms) on the linear plant at "
@@ -351,7 +347,7 @@ def _ours(rows: list[dict]) -> str:
             + (_fate(r) if not r["ok"] else
                (f"k2 {r['k2'] * MRAD:.3g} mrad" if r["scenario"] == "joint"
                 else f"max e {r['ee_error_max'] * MM:.3g} mm")) for r in sens) + ".")
-    meas = _get(rows, delay="measured")
+    meas = first_row(rows, delay="measured")
     if meas is not None:
         med, p99 = meas["delay_median"], meas["delay_p99"]
         parts.append(f"With the measured controller time as the delay (one paced run: median "

@@ -27,6 +27,7 @@ from cosim.studies.common import (
     StudyResult,
     by_tag,
     figure,
+    first_row,
     joint_error,
     mark_k2,
     markdown_table,
@@ -196,11 +197,6 @@ def render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyR
         ours, notes)
 
 
-def _get(rows: list[dict], **tags: Any) -> dict | None:
-    m = [r for r in rows if all(r.get(k) == v for k, v in tags.items())]
-    return m[0] if m else None
-
-
 def _ours(rows: list[dict]) -> str:
     """The comparison in words, from the measured rows."""
     parts = []
@@ -210,15 +206,15 @@ def _ours(rows: list[dict]) -> str:
                  + ("every scheduled run completed." if not sched_bad else
                     f"scheduled runs that did not: {', '.join(sched_bad)}."))
     for std in OBS_STD:
-        f = _get(rows, scenario="joint", variant="fixed", std=std, wide=False)
-        p = _get(rows, scenario="joint", variant="path5", std=std, wide=False)
+        f = first_row(rows, scenario="joint", variant="fixed", std=std, wide=False)
+        p = first_row(rows, scenario="joint", variant="path5", std=std, wide=False)
         if f and p:
             fk2 = f"{f['k2'] * MRAD:.3g} mrad" if f["ok"] else "diverged"
             parts.append(f"Joint test, obs. std {std:g} rad: k2 fixed {fk2}, path5 "
                          f"{p['k2'] * MRAD:.3g} mrad.")
     for std in OBS_STD:
-        f = _get(rows, scenario="cartesian", variant="fixed", std=std)
-        p = _get(rows, scenario="cartesian", variant="path5", std=std)
+        f = first_row(rows, scenario="cartesian", variant="fixed", std=std)
+        p = first_row(rows, scenario="cartesian", variant="path5", std=std)
         if f and p and p["ok"]:
             parts.append(f"Straight line, obs. std {std:g} rad: max end-effector error fixed "
                          f"{f['ee_error_max'] * MM:.3f} mm, path5 {p['ee_error_max'] * MM:.3f} "
@@ -226,9 +222,9 @@ def _ours(rows: list[dict]) -> str:
                          f"{p['ee_peak_rigid'] * MM:.3f} mm from the joint errors and the rest "
                          "from the links' elastic deflection.")
     for std in OBS_STD:
-        f = _get(rows, scenario="cartesian", variant="fixed", std=std)
-        p = _get(rows, scenario="cartesian", variant="path5-ff", std=std)
-        ff = _get(rows, scenario="cartesian", variant="fixed-ff", std=std)
+        f = first_row(rows, scenario="cartesian", variant="fixed", std=std)
+        p = first_row(rows, scenario="cartesian", variant="path5-ff", std=std)
+        ff = first_row(rows, scenario="cartesian", variant="fixed-ff", std=std)
         if f and p and ff and p["ok"]:
             parts.append(f"With the deformation feedforward (obs. std {std:g} rad): max "
                          f"end-effector error {p['ee_error_max'] * MM:.3f} mm scheduled, "

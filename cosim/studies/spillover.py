@@ -33,6 +33,7 @@ from cosim.studies.common import (
     StudyResult,
     by_tag,
     figure,
+    first_row,
     joint_error,
     mark_k2,
     markdown_table,
@@ -193,11 +194,6 @@ def render(records: list[RunRecord], fig_dir: pathlib.Path, size: str) -> StudyR
                        _ours(rows, gains, eig), notes)
 
 
-def _get(rows: list[dict], **tags: Any) -> dict | None:
-    m = [r for r in rows if all(r.get(k) == v for k, v in tags.items())]
-    return m[0] if m else None
-
-
 def _fate(r: dict | None) -> str:
     if r is None:
         return "not run"
@@ -212,7 +208,7 @@ def _ours(rows: list[dict], gains: dict[str, float], eig: dict[str, complex]) ->
         fates = []
         for mesh in PLANTS[1:]:
             for form in FORMULATIONS:
-                r = _get(rows, scenario="joint", controller=ctl, plant=mesh, formulation=form)
+                r = first_row(rows, scenario="joint", controller=ctl, plant=mesh, formulation=form)
                 if r is not None:
                     fates.append(f"{mesh}/{form} {_fate(r)}")
         parts.append(f"Joint test, {ctl} controller on the refined plants: " + "; ".join(fates)
@@ -235,8 +231,8 @@ def _ours(rows: list[dict], gains: dict[str, float], eig: dict[str, complex]) ->
         + (": on the refined plants a real eigenvalue below -1, the torque alternating sign "
            "every step and growing." if all(eig[m].real < -1 and abs(eig[m].imag) < 1e-9
                                              for m in PLANTS[1:]) else "."))
-    pairs = [(_get(rows, scenario=sc, controller=c, plant=m, formulation=FORMULATIONS[0]),
-              _get(rows, scenario=sc, controller=c, plant=m, formulation=f))
+    pairs = [(first_row(rows, scenario=sc, controller=c, plant=m, formulation=FORMULATIONS[0]),
+              first_row(rows, scenario=sc, controller=c, plant=m, formulation=f))
              for sc in SCENARIOS for c in CONTROLLERS for m in PLANTS for f in FORMULATIONS[1:]]
     same = all(a["ok"] == b["ok"] for a, b in pairs if a and b)
     parts.append("The consistent formulation gives the same outcome as ERLS in every case "
@@ -246,9 +242,9 @@ def _ours(rows: list[dict], gains: dict[str, float], eig: dict[str, complex]) ->
     det = [r for r in rows if r["controller"] == "detuned"]
     if det:
         ok = sum(r["ok"] for r in det)
-        m0 = _get(rows, scenario="cartesian", controller="detuned", plant=MODEL,
+        m0 = first_row(rows, scenario="cartesian", controller="detuned", plant=MODEL,
                   formulation=FORMULATIONS[0])
-        m1 = _get(rows, scenario="cartesian", controller="detuned", plant=PLANTS[1],
+        m1 = first_row(rows, scenario="cartesian", controller="detuned", plant=PLANTS[1],
                   formulation=FORMULATIONS[0])
         bad = [r for r in det if not r["ok"]]
         line = f"The detuned controller completes {ok} of its {len(det)} runs"
