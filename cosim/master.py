@@ -617,8 +617,7 @@ def run(settings: Settings, progress: bool = False,
     if s.realtime:
         meta["pacing"] = pacing_figures(lateness[np.isfinite(lateness)], misses)
     if delayed:  # the delays the steps used [s] (all equal unless measured)
-        used = d["actuation_delay"][:-1]
-        used = used[np.isfinite(used)]
+        used = _used_delays(d)
         meta["actuation_delay"] = {q: float(np.percentile(used, p)) if used.size else math.nan
                                    for q, p in (("median", 50), ("p99", 99), ("max", 100))}
     if s.frozen_check and closed:
@@ -638,9 +637,15 @@ def _frozen_delay(s: Settings, d: dict[str, Array]) -> float:
     the ``measured`` mode the median of the delays the run used."""
     if not s.actuation_delay_measured:
         return s.actuation_delay
-    used = d["actuation_delay"][:-1]
-    used = used[np.isfinite(used)]
+    used = _used_delays(d)
     return float(np.median(used)) if used.size else 0.0
+
+
+def _used_delays(d: dict[str, Array]) -> Array:
+    """The actuation delays [s] the run's steps used (the last row takes no step; NaN rows
+    were not reached)."""
+    used = d["actuation_delay"][:-1]
+    return used[np.isfinite(used)]
 
 
 def scenario_of(s: Settings) -> Scenario:
